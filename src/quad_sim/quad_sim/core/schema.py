@@ -14,6 +14,7 @@ import dataclasses
 import difflib
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -168,14 +169,15 @@ def check_values(
 
 
 def build_params(cls: type[T], schema: Sequence[Field], values: Mapping[str, Any],
-                 where: str = "") -> T:
+                 where: str = "", prefix: str = "") -> T:
     """Build the frozen dataclass ``cls`` from ``values`` checked against ``schema``.
 
     Every field of the schema must be given (a missing key is an error); the dataclass field
-    names are the schema names with dots replaced by underscores.
+    names are the schema names without ``prefix`` (e.g. ``"vehicle."``), dots replaced by
+    underscores.
     """
     checked = check_values(schema, values, where=where, require_all=True)
-    kwargs = {name.replace(".", "_"): v for name, v in checked.items()}
+    kwargs = {name.removeprefix(prefix).replace(".", "_"): v for name, v in checked.items()}
     field_names = {f.name for f in dataclasses.fields(cls)}
     if set(kwargs) != field_names:
         raise TypeError(
@@ -197,6 +199,21 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+class _ParamsLoader(yaml.SafeLoader):
+    """SafeLoader that also reads exponent floats without a dot (``1e-5``, ``-2E3``, ``1.0e5``).
+
+    PyYAML follows YAML 1.1, where those are strings; ROS's parameter parser (and YAML 1.2)
+    reads them as doubles, so without this the core would refuse a file that ROS accepts.
+    """
+
+
+_ParamsLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
 def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     """Read a ROS 2 params YAML file: ``{node_name: {dotted_param: value}}``.
 
@@ -207,7 +224,7 @@ def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh)
+            doc = yaml.load(fh, Loader=_ParamsLoader)  # noqa: S506 - a SafeLoader subclass
     except FileNotFoundError:
         raise ConfigError(f"{path}: parameters file not found") from None
     except yaml.YAMLError as exc:
