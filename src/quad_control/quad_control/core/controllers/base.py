@@ -1,0 +1,482 @@
+"""Shared controller interface and maths: measurement transform, model, allocation, anti-windup.
+
+Every law (BSTC, BSMC, PID) works per channel ``x`` in (z, phi, theta, psi) on the
+near-hover model of the paper with our torque convention (docs/derivation.md)::
+
+    x_ddot = f_x + b_x * U_x + Delta_x
+    f_z = -g                                   b_z = cos(phi) cos(theta) / m
+    f_phi = a1 theta_dot psi_dot + a2 theta_dot Omega      b_phi = 1 / Ixx
+    f_theta = a3 phi_dot psi_dot + a4 phi_dot Omega        b_theta = 1 / Iyy
+    f_psi = a5 phi_dot theta_dot                           b_psi = 1 / Izz
+    a1 = (Iyy - Izz)/Ixx, a2 = Jr/Ixx, a3 = (Izz - Ixx)/Iyy, a4 = -Jr/Iyy, a5 = (Ixx - Iyy)/Izz
+
+A law chooses a desired acceleration ``acc`` of each channel; the requested input is
+``U_x = (acc - f_x) / b_x`` (PID drops every f_x except gravity). Euler rates come from the
+measured body rates through the exact kinematics matrix (a measurement transform, not the
+near-hover shortcut); Omega = w2 + w4 - w1 - w3 from the measured rotor speeds.
+
+Tilt guard: ``cos(phi) cos(theta)`` is the cosine of the tilt angle; below
+``cos(tilt_limit)`` (or upside down) the controller uses ``cos(tilt_limit)``, so U1 stays
+bounded by m (g + acc) / cos(tilt_limit) instead of growing without bound near 90 deg tilt.
+
+Order of one update (fixed control period ``control_period``, never wall time): compute U
+from the current internal state, pass it through the actuator model
+(``quad_sim.core.actuators.allocate_row``: attitude priority when the vehicle model is
+``rotor_limited``, passthrough when ``ideal``), then advance the internal states one forward
+Euler step. Anti-windup (conditional integration): when a channel's applied U differs from
+the requested one, an integrator of that channel is frozen for the step if its derivative
+would push the requested U further past the limit. A step with a non-finite requested U
+(bad measurement or reference) returns that non-finite U, reports ``saturated = False`` and
+leaves every internal state of that vehicle unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from numba import njit
+
+from quad_sim.core.actuators import allocate_row
+from quad_sim.core.layout import (
+    INPUT_SIZE,
+    P,
+    PHI,
+    PSI,
+    Q,
+    R,
+    REF_SIZE,
+    STATE_SIZE,
+    THETA,
+    VZ,
+    W1,
+    W2,
+    W3,
+    W4,
+    Z,
+)
+from quad_sim.core.plant import euler_rates_row
+from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
+from quad_sim.core.vehicle import (
+    V_G,
+    V_IXX,
+    V_IYY,
+    V_IZZ,
+    V_JR,
+    V_MASS,
+    VehicleParams,
+    check_vehicle_batch,
+    vehicle_array,
+)
+
+CHANNELS = ("z", "phi", "theta", "psi")
+# Units of a channel's value, rate and acceleration, for descriptions.
+CHANNEL_UNITS = {"z": ("m", "m/s", "m/s^2"), "phi": ("rad", "rad/s", "rad/s^2"),
+                 "theta": ("rad", "rad/s", "rad/s^2"), "psi": ("rad", "rad/s", "rad/s^2")}
+STATUS_NAMES = ("tracking_error", "velocity_error", "sliding_surface", "surface_integral",
+                "sta_state")
+MAX_GAINS = 5  # gains per channel in the packed gain array [N, 4, MAX_GAINS]
+
+# Indices into the status buffer [5, N, 4]
+S_E, S_ZJ, S_S, S_I, S_V = 0, 1, 2, 3, 4
+
+COMMON_SCHEMA: tuple[Field, ...] = (
+    Field("control_period", float, 0.001,
+          "fixed step of the controller's internal states (forward Euler), s", low=0.0,
+          low_open=True, high=1.0),
+    Field("anti_windup", bool, True,
+          "freeze integrators (surface integral, STA v, PID integral) of a limited channel "
+          "while integrating would push further into the limit"),
+    Field("tilt_limit", float, 1.0,
+          "tilt angle beyond which the model uses cos(tilt_limit) for cos(phi)cos(theta), rad",
+          low=0.0, low_open=True, high=math.pi / 2, high_open=True),
+)
+
+
+def channel_schema(gains: Sequence[tuple[str, str, Sequence[float], dict[str, Any]]]
+                   ) -> tuple[Field, ...]:
+    """Per-channel gain fields ``<channel>.<gain>`` from ``(gain, description, defaults[4],
+    bounds)`` tuples; ``description`` may use ``{x}``, ``{v}``, ``{a}`` for the channel's value,
+    rate and acceleration units."""
+    fields = []
+    for ci, ch in enumerate(CHANNELS):
+        x, v, a = CHANNEL_UNITS[ch]
+        for name, desc, defaults, bounds in gains:
+            fields.append(Field(f"{ch}.{name}", float, float(defaults[ci]),
+                                f"{ch}: " + desc.format(x=x, v=v, a=a), **bounds))
+    return tuple(fields)
+
+
+def params_class(name: str, schema: Sequence[Field], doc: str) -> type:
+    """Frozen dataclass with one attribute per schema field (dots -> underscores)."""
+    cls = dataclasses.make_dataclass(
+        name, [(f.name.replace(".", "_"), f.kind if f.kind is not list else tuple)
+               for f in schema], frozen=True)
+    cls.__doc__ = doc
+    return cls
+
+
+def sta_max_disturbance(k1: float, k2: float) -> float:
+    """Largest L with k2 > L and k1^2 >= 4 L (k2 + L) / (k2 - L) (the paper's STA condition).
+
+    Solves 4 L^2 + (4 k2 + k1^2) L - k1^2 k2 <= 0 for its positive root (always < k2).
+    Units: those of s_dot's rate of change (m/s^3 for z, rad/s^3 for attitude when L bounds
+    the perturbation's derivative; see docs/derivation.md).
+    """
+    b = 4.0 * k2 + k1 * k1
+    return (-b + math.sqrt(b * b + 16.0 * k1 * k1 * k2)) / 8.0
+
+
+def sta_condition_holds(k1: float, k2: float, bound: float) -> bool:
+    """True when k2 > L and k1^2 >= 4 L (k2 + L)/(k2 - L) for L = ``bound``."""
+    return k2 > bound and k1 * k1 >= 4.0 * bound * (k2 + bound) / (k2 - bound)
+
+
+# ---------------------------------------------------------------- numba helpers (one vehicle)
+
+@njit(cache=True)
+def sat(y: float) -> float:
+    """Saturation: y clipped to [-1, 1] (NaN stays NaN)."""
+    if y > 1.0:
+        return 1.0
+    if y < -1.0:
+        return -1.0
+    return y
+
+
+@njit(cache=True)
+def measure_row(x: np.ndarray, cos_min: float):
+    """Channel values, Euler rates and Omega of one measured state row ``x[16]``.
+
+    Returns (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, Omega, cc): Euler rates
+    from the body rates by the exact kinematics (the plant's ``euler_rates_row``), Omega =
+    w2 + w4 - w1 - w3, cc = cos(phi) cos(theta) floored at ``cos_min`` (NaN stays NaN).
+    """
+    phi = x[PHI]
+    theta = x[THETA]
+    phi_dot, theta_dot, psi_dot = euler_rates_row(phi, theta, x[P], x[Q], x[R])
+    cc = math.cos(phi) * math.cos(theta)
+    if cc < cos_min:
+        cc = cos_min
+    omega = x[W2] + x[W4] - x[W1] - x[W3]
+    return (x[Z], phi, theta, x[PSI], x[VZ], phi_dot, theta_dot, psi_dot, omega, cc)
+
+
+@njit(cache=True)
+def model_row(vp: np.ndarray, phi_dot: float, theta_dot: float, psi_dot: float, omega: float,
+              cc: float, full: bool):
+    """Drift accelerations f_x and input gains 1/b_x of the near-hover model (module docs).
+
+    With ``full = False`` only gravity is kept in f (PID's feed-forward).
+    Returns (f_z, f_phi, f_theta, f_psi, m/cc, Ixx, Iyy, Izz).
+    """
+    ixx = vp[V_IXX]
+    iyy = vp[V_IYY]
+    izz = vp[V_IZZ]
+    jr = vp[V_JR]
+    if full:
+        f_phi = (iyy - izz) / ixx * theta_dot * psi_dot + jr / ixx * theta_dot * omega
+        f_theta = (izz - ixx) / iyy * phi_dot * psi_dot - jr / iyy * phi_dot * omega
+        f_psi = (ixx - iyy) / izz * phi_dot * theta_dot
+    else:
+        f_phi = 0.0
+        f_theta = 0.0
+        f_psi = 0.0
+    return (-vp[V_G], f_phi, f_theta, f_psi, vp[V_MASS] / cc, ixx, iyy, izz)
+
+
+@njit(cache=True)
+def finish_row(i: int, vp: np.ndarray, u_cmd: np.ndarray, u: np.ndarray, w_sq: np.ndarray,
+               saturated: np.ndarray, integ: np.ndarray, v: np.ndarray, d_integ: np.ndarray,
+               d_v: np.ndarray, integ_sign: float, dt: float, anti_windup: bool) -> None:
+    """Allocate vehicle ``i``'s request, then advance its integrators (anti-windup).
+
+    ``integ_sign`` is the sign of dU/d(integ) (-1 for the sliding surface integral, +1 for a
+    PID integral); dU/dv is always +1 (scaled by the positive 1/b). ``d_integ``/``d_v`` hold
+    this step's state derivatives.
+    """
+    finite = True
+    for ch in range(4):
+        if not math.isfinite(u_cmd[i, ch]):
+            finite = False
+    if not finite:
+        for ch in range(4):
+            u[i, ch] = u_cmd[i, ch]
+        saturated[i] = False
+        return
+    saturated[i] = allocate_row(u_cmd[i, 0], u_cmd[i, 1], u_cmd[i, 2], u_cmd[i, 3], vp,
+                                u[i], w_sq[i])
+    for ch in range(4):
+        excess = u_cmd[i, ch] - u[i, ch]
+        di = d_integ[i, ch]
+        dv = d_v[i, ch]
+        if anti_windup and excess != 0.0:
+            if integ_sign * di * excess > 0.0:
+                di = 0.0
+            if dv * excess > 0.0:
+                dv = 0.0
+        integ[i, ch] += dt * di
+        v[i, ch] += dt * dv
+
+
+REACH_STA = 0  # super-twisting: s_dot = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)
+REACH_SMC = 1  # conventional: s_dot = -k_s s - eta sat(s/Phi)
+
+
+@njit(cache=True)
+def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.ndarray,
+                        vp: np.ndarray, cos_min: float, dt: float, anti_windup: bool,
+                        u_cmd: np.ndarray, u: np.ndarray, w_sq: np.ndarray,
+                        saturated: np.ndarray, status: np.ndarray, integ: np.ndarray,
+                        v: np.ndarray, d_integ: np.ndarray, d_v: np.ndarray) -> None:
+    """Backstepping sliding-mode step for N vehicles (docs/derivation.md, eqs. B1-B6).
+
+    Per channel with gains (c, lambda, g1, g2, Phi) = gains[i, ch]:
+    e = xd - x, alpha = xd_dot + c e, z_j = x_dot - alpha, s = z_j + lambda I,
+    acc = xd_ddot + c (xd_dot - x_dot) - lambda z_j + reach(s), U = (acc - f) / b,
+    I_dot = z_j; STA: reach = -g1 |s|^(1/2) sat(s/Phi) + v, v_dot = -g2 sat(s/Phi);
+    SMC: reach = -g1 s - g2 sat(s/Phi).
+    """
+    n = x.shape[0]
+    shared_ref = ref.shape[0] == 1
+    shared_vp = vp.shape[0] == 1
+    for i in range(n):
+        xi = x[i]
+        ri = ref[0] if shared_ref else ref[i]
+        vpi = vp[0] if shared_vp else vp[i]
+        (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
+         cc) = measure_row(xi, cos_min)
+        f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vpi, phi_dot, theta_dot, psi_dot, omega,
+                                                   cc, True)
+        for ch in range(4):
+            if ch == 0:
+                pos, vel, f, scale = z, z_dot, f0, s0
+            elif ch == 1:
+                pos, vel, f, scale = phi, phi_dot, f1, s1
+            elif ch == 2:
+                pos, vel, f, scale = theta, theta_dot, f2, s2
+            else:
+                pos, vel, f, scale = psi, psi_dot, f3, s3
+            g = gains[i, ch]
+            c = g[0]
+            lam = g[1]
+            xd = ri[3 * ch]
+            xd_dot = ri[3 * ch + 1]
+            xd_ddot = ri[3 * ch + 2]
+            e = xd - pos
+            e_dot = xd_dot - vel
+            zj = vel - (xd_dot + c * e)
+            s = zj + lam * integ[i, ch]
+            sg = sat(s / g[4])
+            if reach == REACH_STA:
+                r_term = -g[2] * math.sqrt(abs(s)) * sg + v[i, ch]
+                d_v[i, ch] = -g[3] * sg
+            else:
+                r_term = -g[2] * s - g[3] * sg
+                d_v[i, ch] = 0.0
+            acc = xd_ddot + c * e_dot - lam * zj + r_term
+            u_cmd[i, ch] = (acc - f) * scale
+            d_integ[i, ch] = zj
+            status[S_E, i, ch] = e
+            status[S_ZJ, i, ch] = zj
+            status[S_S, i, ch] = s
+            status[S_I, i, ch] = integ[i, ch]
+            status[S_V, i, ch] = v[i, ch]
+        finish_row(i, vpi, u_cmd, u, w_sq, saturated, integ, v, d_integ, d_v, -1.0, dt,
+                   anti_windup)
+
+
+# ---------------------------------------------------------------- Python side
+
+
+def _model_batch(vehicle: VehicleParams | np.ndarray, n: int) -> np.ndarray:
+    if isinstance(vehicle, VehicleParams):
+        return vehicle_array(vehicle)[None, :]
+    return check_vehicle_batch(vehicle, n)
+
+
+class Controller:
+    """Batch-first controller: ``update(t, x_meas[N,16], ref[N,12]) -> u[N,4]``.
+
+    ``gains`` is the law's parameter dataclass (gains + control_period, anti_windup,
+    tilt_limit); ``vehicle`` the controller's model (VehicleParams, or a packed array
+    [NV] / [N, NV] for per-vehicle models); ``gains_batch`` [N, G] optional per-vehicle gains in
+    the order of :attr:`gain_vector_names` (e.g. for PSO).
+
+    After :meth:`update`: ``u`` [N,4] applied (after the actuator model), ``u_cmd`` [N,4]
+    requested, ``saturated`` [N] bool, ``status`` dict of [N,4] arrays (STATUS_NAMES, channel
+    order z, phi, theta, psi) describing the state the output was computed from. These arrays
+    are overwritten by the next update; ``update`` returns a copy of ``u``.
+    """
+
+    name: ClassVar[str] = ""
+    schema: ClassVar[tuple[Field, ...]] = ()
+    params_type: ClassVar[type] = object
+    gain_names: ClassVar[tuple[str, ...]] = ()  # per channel, kernel order
+
+    def __init__(self, gains: Any, vehicle: VehicleParams | np.ndarray, n: int = 1,
+                 gains_batch: np.ndarray | None = None) -> None:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise ConfigError(f"n: {n!r} is out of range; allowed [1, inf)")
+        self.n = n
+        self.vehicle = vehicle
+        self._vp = _model_batch(vehicle, n)
+        self._gains = np.zeros((n, 4, MAX_GAINS), dtype=np.float64)
+        self.u = np.zeros((n, INPUT_SIZE), dtype=np.float64)
+        self.u_cmd = np.zeros((n, INPUT_SIZE), dtype=np.float64)
+        self.saturated = np.zeros(n, dtype=np.bool_)
+        self._w_sq = np.zeros((n, 4), dtype=np.float64)
+        self._status = np.zeros((len(STATUS_NAMES), n, 4), dtype=np.float64)
+        self.status = {name: self._status[k] for k, name in enumerate(STATUS_NAMES)}
+        self._integ = np.zeros((n, 4), dtype=np.float64)
+        self._v = np.zeros((n, 4), dtype=np.float64)
+        self._d_integ = np.zeros((n, 4), dtype=np.float64)
+        self._d_v = np.zeros((n, 4), dtype=np.float64)
+        self.set_gains(gains)
+        if gains_batch is not None:
+            self.set_gains_batch(gains_batch)
+
+    # -- parameters
+    @classmethod
+    def gain_vector_names(cls) -> tuple[str, ...]:
+        """Names of the columns of ``gains_batch``: ``<channel>.<gain>``, channel-major."""
+        return tuple(f"{ch}.{g}" for ch in CHANNELS for g in cls.gain_names)
+
+    def set_gains(self, gains: Any) -> None:
+        """Apply a parameter dataclass to every vehicle (live retune; internal state kept)."""
+        if not isinstance(gains, self.params_type):
+            raise ConfigError(
+                f"gains: expected {self.params_type.__name__}, got {type(gains).__name__}")
+        self.params = gains
+        self.control_period = float(gains.control_period)
+        self.anti_windup = bool(gains.anti_windup)
+        self.cos_min = math.cos(gains.tilt_limit)
+        row = np.array([getattr(gains, n.replace(".", "_")) for n in self.gain_vector_names()],
+                       dtype=np.float64)
+        self._gains[:, :, :len(self.gain_names)] = row.reshape(4, len(self.gain_names))
+
+    def set_gains_batch(self, gains_batch: np.ndarray) -> None:
+        """Per-vehicle gains [N, G] (columns :meth:`gain_vector_names`), each checked against
+        the schema range of its column; internal state kept."""
+        names = self.gain_vector_names()
+        g = np.asarray(gains_batch, dtype=np.float64)
+        if g.shape != (self.n, len(names)):
+            raise ConfigError(f"gains_batch: shape {g.shape} not allowed; allowed "
+                              f"({self.n}, {len(names)}) with columns {','.join(names)}")
+        fields = {f.name: f for f in self.schema}
+        for j, name in enumerate(names):
+            col = g[:, j]
+            bad = np.flatnonzero(~_in_range(col, fields[name]))
+            if bad.size:
+                fields[name].check(float(col[bad[0]]), where=f"gains_batch[{bad[0]}].")
+        self._gains[:, :, :len(self.gain_names)] = g.reshape(self.n, 4, len(self.gain_names))
+
+    # -- state
+    def reset(self) -> None:
+        """Zero every internal state (surface integrals, STA v, PID integrals) and outputs."""
+        for a in (self._integ, self._v, self._d_integ, self._d_v, self._status, self.u,
+                  self.u_cmd, self._w_sq):
+            a.fill(0.0)
+        self.saturated.fill(False)
+
+    def update(self, t: float, x_meas: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Control step at time ``t`` (s): measured state [N,16] (or [16]) and reference
+        [N,12] (or [12] / [1,12] shared by all vehicles) -> applied U [N,4] (N, N*m)."""
+        x_meas = np.asarray(x_meas, dtype=np.float64)
+        ref = np.asarray(ref, dtype=np.float64)
+        if x_meas.ndim == 1:
+            x_meas = x_meas[None, :]
+        if ref.ndim == 1:
+            ref = ref[None, :]
+        if x_meas.shape != (self.n, STATE_SIZE):
+            raise ValueError(f"x_meas: shape {x_meas.shape} not allowed; allowed "
+                             f"({self.n}, {STATE_SIZE})")
+        if ref.shape[1:] != (REF_SIZE,) or ref.shape[0] not in (1, self.n):
+            raise ValueError(f"ref: shape {ref.shape} not allowed; allowed ({self.n}, "
+                             f"{REF_SIZE}) or (1, {REF_SIZE})")
+        self._kernel(x_meas, ref)
+        return self.u.copy()
+
+    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
+        raise NotImplementedError
+
+    @property
+    def integrator_state(self) -> np.ndarray:
+        """Surface integral I (BSTC/BSMC) or integral of e (PID), [N,4]: m, rad x3."""
+        return self._integ
+
+    @property
+    def sta_state(self) -> np.ndarray:
+        """Super-twisting v [N,4] (BSTC; zero for the others): m/s^2, rad/s^2 x3."""
+        return self._v
+
+
+def param_getter(params: Any):
+    """``get(dotted_name)`` for a parameter dataclass or a dotted-name mapping."""
+    if isinstance(params, Mapping):
+        return params.__getitem__
+    return lambda name: getattr(params, name.replace(".", "_"))
+
+
+def params_yaml(node: str, values: Mapping[str, Any], header: str = "") -> str:
+    """ROS params YAML text ``node: ros__parameters: {...}`` with dotted names nested
+    (floats written with repr, so they read back bit-identical and stay floats)."""
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
+    lines += [f"{node}:", "  ros__parameters:"]
+    groups: dict[str, list[tuple[str, Any]]] = {}
+    plain: list[tuple[str, Any]] = []
+    for name, value in values.items():
+        head, _, tail = name.partition(".")
+        if tail:
+            groups.setdefault(head, []).append((tail, value))
+        else:
+            plain.append((name, value))
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, float):
+            return repr(v)
+        return str(v)
+
+    for head, items in groups.items():
+        lines.append(f"    {head}:")
+        lines += [f"      {k}: {fmt(v)}" for k, v in items]
+    lines += [f"    {k}: {fmt(v)}" for k, v in plain]
+    return "\n".join(lines) + "\n"
+
+
+def _in_range(col: np.ndarray, f: Field) -> np.ndarray:
+    ok = np.isfinite(col)
+    if f.low is not None:
+        ok &= (col > f.low) if f.low_open else (col >= f.low)
+    if f.high is not None:
+        ok &= (col < f.high) if f.high_open else (col <= f.high)
+    return ok
+
+
+def make_params(cls: type[Controller], values: Mapping[str, Any] | None = None,
+                where: str = "") -> Any:
+    """Parameter dataclass of controller class ``cls`` from dotted values (missing ->
+    schema defaults)."""
+    merged: dict[str, Any] = {f.name: f.default for f in cls.schema}
+    merged.update(values or {})
+    return build_params(cls.params_type, cls.schema, merged, where=where)
+
+
+def load_params(cls: type[Controller], files: Sequence[str | os.PathLike[str]],
+                node_name: str | None = None) -> Any:
+    """Read controller ``cls``'s parameters from ROS params files (node ``<name>_node``).
+
+    Every schema key is required. Keys of the shared ``vehicle.*`` group and ROS's
+    ``use_sim_time`` belong elsewhere and are skipped; any other unknown key is refused.
+    """
+    node = node_name or f"{cls.name}_node"
+    merged = params_for_node(files, node)
+    values = {k: v for k, v in merged.items()
+              if not k.startswith("vehicle.") and k != "use_sim_time"}
+    return build_params(cls.params_type, cls.schema, values, where=f"{node}: ")

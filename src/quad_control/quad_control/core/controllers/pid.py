@@ -1,0 +1,132 @@
+"""PID per channel with tilt-compensated gravity feed-forward, the paper's linear baseline.
+
+Per channel (docs/derivation.md, docs/gains.md)::
+
+    a_x = Kp e + Ki int(e) + Kd (xd_dot - x_dot),   e = xd - x
+
+derivative on the measurement plus the reference-rate feed-forward Kd xd_dot (identical to
+Kd e_dot, but no derivative kick when a step reference's rate is reported as 0), no
+acceleration feed-forward and no model terms other than gravity:
+U1 = m / (cos(phi) cos(theta)) (g + a_z), U2 = Ixx a_phi, U3 = Iyy a_theta, U4 = Izz a_psi.
+The integral has conditional-integration anti-windup (see base.py).
+
+Gains by pole placement (:func:`derive_pid_gains`): on the double integrator x_ddot = a_x the
+error obeys e''' + Kd e'' + Kp e' + Ki e = 0; place its poles at the BSTC's linearised
+closed-loop poles -c, -lambda and a third real pole -p3 with p3 = sqrt(k2/Phi), the natural
+frequency of the BSTC's super-twisting block linearised inside its boundary layer:
+Kd = c + lambda + p3, Kp = c lambda + (c + lambda) p3, Ki = c lambda p3.
+``python -m quad_control.core.controllers.derive pid``
+prints the resulting ``pid_node`` parameters file.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from quad_control.core.controllers.base import (
+    CHANNELS,
+    COMMON_SCHEMA,
+    S_E,
+    S_I,
+    S_S,
+    S_V,
+    S_ZJ,
+    Controller,
+    channel_schema,
+    finish_row,
+    measure_row,
+    model_row,
+    param_getter,
+    params_class,
+)
+from quad_control.core.controllers.bstc import BSTC_SCHEMA
+
+
+def derive_pid_gains(bstc: Any) -> dict[str, float]:
+    """PID gains (dotted names) placing the poles at -c, -lambda, -sqrt(k2/Phi) of ``bstc``."""
+    get = param_getter(bstc)
+    out: dict[str, float] = {}
+    for ch in CHANNELS:
+        c = get(f"{ch}.c")
+        lam = get(f"{ch}.lambda")
+        p3 = math.sqrt(get(f"{ch}.k2") / get(f"{ch}.boundary"))
+        out[f"{ch}.kp"] = c * lam + (c + lam) * p3
+        out[f"{ch}.ki"] = c * lam * p3
+        out[f"{ch}.kd"] = c + lam + p3
+    return out
+
+
+_D = derive_pid_gains({f.name: f.default for f in BSTC_SCHEMA})
+_NONNEG = {"low": 0.0, "high": 1.0e7}
+
+PID_SCHEMA = channel_schema((
+    ("kp", "proportional gain on e (output {a}), 1/s^2",
+     tuple(_D[f"{ch}.kp"] for ch in CHANNELS), _NONNEG),
+    ("ki", "integral gain on int(e) (output {a}), 1/s^3",
+     tuple(_D[f"{ch}.ki"] for ch in CHANNELS), _NONNEG),
+    ("kd", "derivative gain on xd_dot - x_dot (output {a}), 1/s",
+     tuple(_D[f"{ch}.kd"] for ch in CHANNELS), _NONNEG),
+)) + COMMON_SCHEMA
+
+PidParams = params_class("PidParams", PID_SCHEMA,
+                         "PID gains (pole placement, docs/gains.md) and common parameters.")
+
+
+@njit(cache=True)
+def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray,
+               cos_min: float, dt: float, anti_windup: bool, u_cmd: np.ndarray, u: np.ndarray,
+               w_sq: np.ndarray, saturated: np.ndarray, status: np.ndarray, integ: np.ndarray,
+               v: np.ndarray, d_integ: np.ndarray, d_v: np.ndarray) -> None:
+    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd, -, -)."""
+    n = x.shape[0]
+    shared_ref = ref.shape[0] == 1
+    shared_vp = vp.shape[0] == 1
+    for i in range(n):
+        ri = ref[0] if shared_ref else ref[i]
+        vpi = vp[0] if shared_vp else vp[i]
+        (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
+         cc) = measure_row(x[i], cos_min)
+        f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vpi, phi_dot, theta_dot, psi_dot, omega,
+                                                   cc, False)
+        for ch in range(4):
+            if ch == 0:
+                pos, vel, f, scale = z, z_dot, f0, s0
+            elif ch == 1:
+                pos, vel, f, scale = phi, phi_dot, f1, s1
+            elif ch == 2:
+                pos, vel, f, scale = theta, theta_dot, f2, s2
+            else:
+                pos, vel, f, scale = psi, psi_dot, f3, s3
+            g = gains[i, ch]
+            e = ri[3 * ch] - pos
+            e_dot = ri[3 * ch + 1] - vel
+            acc = g[0] * e + g[1] * integ[i, ch] + g[2] * e_dot
+            u_cmd[i, ch] = (acc - f) * scale
+            d_integ[i, ch] = e
+            d_v[i, ch] = 0.0
+            status[S_E, i, ch] = e
+            status[S_ZJ, i, ch] = e_dot
+            status[S_S, i, ch] = 0.0
+            status[S_I, i, ch] = integ[i, ch]
+            status[S_V, i, ch] = 0.0
+        finish_row(i, vpi, u_cmd, u, w_sq, saturated, integ, v, d_integ, d_v, 1.0, dt,
+                   anti_windup)
+
+
+class PID(Controller):
+    """PID with gravity feed-forward and conditional-integration anti-windup."""
+
+    name = "pid"
+    schema = PID_SCHEMA
+    params_type = PidParams
+    gain_names = ("kp", "ki", "kd")
+
+    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
+        pid_kernel(x_meas, ref, self._gains, self._vp, self.cos_min, self.control_period,
+                   self.anti_windup, self.u_cmd, self.u, self._w_sq, self.saturated,
+                   self._status, self._integ, self._v, self._d_integ, self._d_v)
+
