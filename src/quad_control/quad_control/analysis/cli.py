@@ -1,0 +1,89 @@
+"""``quad-analyze BAG [BAG ...]``: metrics, tables and plots of recorded runs.
+
+Exit codes: 0 success, 2 bad input (one line on stderr, never a traceback). Warnings about
+partial bags (missing optional topics, lost messages) go to stderr and do not change the
+exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from quad_control.bagio import BagError
+from quad_sim.core.schema import ConfigError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        """One line and exit 2, instead of usage + message."""
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="quad-analyze", description="Metrics, tables and plots from bags of "
+                "quadrotor runs (rosbags only; no ROS installation needed).")
+    p.add_argument("bags", nargs="+", metavar="BAG",
+                   help="rosbag2 directory (or .mcap/.db3 file) of one run")
+    p.add_argument("--out", default="quad_analysis", metavar="DIR",
+                   help="output directory for metrics.md, metrics.csv, metrics.json and PNGs "
+                   "(default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="also print the JSON to stdout")
+    p.add_argument("--cutoff", type=float, default=20.0, metavar="HZ",
+                   help="chattering cut-off frequency, Hz (default: %(default)s)")
+    p.add_argument("--band", type=float, default=0.05, metavar="M",
+                   help="altitude error band for the rise times, m (default: %(default)s)")
+    p.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
+                   help="time window (s) of the max |error| metrics (default: whole run)")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help="vehicle namespace when a bag holds several")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``quad-analyze`` and ``python -m quad_control.analysis``."""
+    args = build_parser().parse_args(argv)
+    # Imported here so that --help and argument errors stay fast.
+    from quad_control.analysis.report import analyze, to_json, write_csv, write_markdown
+
+    try:
+        reports = analyze(args.bags, band=args.band, cutoff_hz=args.cutoff,
+                          window=args.window, namespace=args.namespace)
+    except (BagError, ConfigError) as exc:
+        print(f"quad-analyze: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    for r in reports:
+        for w in r.run.warnings:
+            print(f"quad-analyze: warning: {w}", file=sys.stderr)
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"quad-analyze: error: --out {out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    options = {"band_m": args.band, "cutoff_hz": args.cutoff, "window_s": args.window,
+               "bags": list(args.bags)}
+    doc = to_json(reports, options)
+    text = json.dumps(doc, indent=2, allow_nan=False)
+    (out / "metrics.json").write_text(text + "\n", encoding="utf-8")
+    written = [write_markdown(reports, out / "metrics.md"),
+               write_csv(reports, out / "metrics.csv"), out / "metrics.json"]
+    if not args.no_plots:
+        from quad_control.analysis.plots import write_plots
+
+        written += write_plots(reports, out)
+    if args.json:
+        print(text)
+    else:
+        print((out / "metrics.md").read_text(encoding="utf-8"))
+    print("quad-analyze: wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""Synthetic runs with known closed forms, shared by the analysis tests (and a child process)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from quad_control import bagio
+from quad_sim.core import layout
+
+DT_NS = 1_000_000  # 1 ms
+
+
+@dataclass
+class FakeSimResult:
+    """The fields of the runner's SimResult that write_sim_result uses (see bagio)."""
+
+    t_ns: np.ndarray
+    x: np.ndarray
+    ref: np.ndarray
+    u: np.ndarray
+    u_cmd: np.ndarray
+    dist: np.ndarray
+    saturated: np.ndarray
+    status: dict[str, np.ndarray]
+    controller: str
+    euler_rates: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def first_order_run(
+    k: int = 3000, tau: float = 0.3, target: float = 20.0, controller: str = "bstc",
+    seed: int = 0,
+) -> FakeSimResult:
+    """z = target (1 - exp(-t/tau)) towards a constant reference; other channels random.
+
+    Closed forms: band entry (5 cm) = tau ln(target / 0.05), 10-90 % rise = tau ln 9, no
+    overshoot. Random values elsewhere make every field distinguishable in round trips.
+    """
+    rng = np.random.default_rng(seed)
+    t_ns = np.arange(k, dtype=np.int64) * DT_NS
+    t = t_ns / 1e9
+    x = rng.normal(size=(k, layout.STATE_SIZE)) * 0.01
+    x[:, layout.Z] = target * (1.0 - np.exp(-t / tau))
+    ref = rng.normal(size=(k, layout.REF_SIZE)) * 0.01
+    ref[:, layout.ref_index(layout.CH_Z, 0)] = target
+    u = np.column_stack([9.81 + 0.2 * np.sin(2.0 * math.pi * 50.0 * t)] * 4)
+    return FakeSimResult(
+        t_ns=t_ns, x=x, ref=ref, u=u, u_cmd=u + 1.0,
+        dist=rng.normal(size=(k, layout.DIST_SIZE)),
+        saturated=rng.random(k) < 0.1,
+        status={f: rng.normal(size=(k, 4)) for f in bagio.STATUS_FIELDS},
+        controller=controller, euler_rates=rng.normal(size=(k, 3)),
+        meta={"case": "synthetic", "tau": tau},
+    )
+
+
+def write_stream(path, n, segment_seconds=1.0, storage="mcap", drop=None, roles=None):
+    """n steps at 1 kHz written like the recorder node does (raw CDR, one call per message).
+
+    Topics /state, /reference, /control_input (or the subset ``roles``) with sequence = step;
+    ``drop`` {topic: sequence numbers} leaves those messages out. Returns the open recorder.
+    """
+    res = first_order_run(k=n)
+    drop = drop or {}
+    roles = roles or ("state", "reference", "control_input")
+    rec = bagio.BagRecorder(path, storage=storage, segment_seconds=segment_seconds)
+    for i in range(n):
+        t = int(res.t_ns[i])
+        head = {"sec": t // 10**9, "nanosec": t % 10**9, "sequence": i}
+        rows = {
+            "state": (bagio.STATE_T, "world", np.concatenate(
+                (res.x[i, 0:9], res.euler_rates[i], res.x[i, 9:16])), {}),
+            "reference": (bagio.REFERENCE_T, "world", res.ref[i], {}),
+            "control_input": (bagio.CONTROL_T, "base_link", res.u[i],
+                              {"controller": "pid", "saturated": False}),
+        }
+        for role in roles:
+            msgtype, frame, values, extra = rows[role]
+            topic = "/" + role
+            if i in drop.get(topic, ()):
+                continue
+            rec.write_raw(topic, msgtype, t, bagio.codec(msgtype).pack(
+                {**head, "frame_id": frame, "values": values.tolist(), **extra}))
+    return rec
