@@ -1,0 +1,180 @@
+"""quad-analyze as a user runs it: a subprocess on real bags in tmp_path."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+from numpy.testing import assert_allclose
+from synth import write_stream
+
+from quad_control import bagio
+
+
+def analyze(*args, timeout=120):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "quad_control.analysis", *map(str, args)],
+                          capture_output=True, text=True, env=env, timeout=timeout)
+
+
+def test_first_order_bags_match_closed_form(tmp_path, run_bag):
+    """Two runs, tau = 0.3 s and 0.5 s, z -> 20 m, band 5 cm, 6 s at 1 kHz.
+
+    Band entry (first = stays, monotone response) = tau ln(20 / 0.05) = tau ln 400;
+    10-90 % rise = tau ln 9; overshoot 0; U1 = 9.81 + 0.2 sin(2 pi 50 t): HF power above
+    20 Hz = 0.2^2 / 2 = 0.02, TV/s = 4 * 0.2 * 50 = 40.
+    """
+    bstc, _ = run_bag("bstc_run", k=6000, tau=0.3, controller="bstc")
+    pid, _ = run_bag("pid_run", k=6000, tau=0.5, controller="pid")
+    out = analyze(bstc, pid, "--out", tmp_path / "out", "--json")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    runs = {r["label"]: r for r in doc["runs"]}
+    assert set(runs) == {"bstc", "pid"}
+    for label, tau in (("bstc", 0.3), ("pid", 0.5)):
+        m = runs[label]["metrics"]
+        assert_allclose(m["z_band_entry_s"], tau * math.log(400.0), rtol=1e-5)
+        assert_allclose(m["z_band_first_entry_s"], tau * math.log(400.0), rtol=1e-5)
+        assert_allclose(m["z_rise_10_90_s"], tau * math.log(9.0), rtol=1e-5)
+        assert m["z_overshoot_pct"] == 0.0 and m["z_settled_in_band"] is True
+        assert_allclose(m["u1_hf_power"], 0.02, rtol=2e-3)
+        assert_allclose(m["u1_tv_per_s"], 40.0, rtol=1e-3)
+        assert all(lo["lost"] == 0 for lo in runs[label]["loss"].values())
+    files = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"metrics.md", "metrics.csv", "metrics.json", "altitude.png", "attitude.png",
+            "inputs.png", "errors.png"} <= files
+    for png in ("altitude.png", "attitude.png", "inputs.png", "errors.png"):
+        assert (tmp_path / "out" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with (tmp_path / "out" / "metrics.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["label"] for r in rows] == ["bstc", "pid"]
+    assert_allclose(float(rows[1]["z_band_entry_s"]), 0.5 * math.log(400.0), rtol=1e-5)
+    md = (tmp_path / "out" / "metrics.md").read_text()
+    assert "| bstc |" in md and "| pid |" in md
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text()) == doc
+
+
+def test_options_band_and_window(tmp_path, run_bag):
+    """--band 0.2 m: entry at tau ln(20 / 0.2) = tau ln 100; --window 1 2: e_z max at t = 1,
+    20 exp(-1/0.3) (the error of the monotone response falls over the window)."""
+    bag, _ = run_bag(k=3000, tau=0.3)
+    out = analyze(bag, "--out", tmp_path / "o", "--json", "--no-plots", "--band", "0.2",
+                  "--window", "1", "2", "--cutoff", "100")
+    assert out.returncode == 0, out.stderr
+    m = json.loads(out.stdout)["runs"][0]["metrics"]
+    assert_allclose(m["z_band_entry_s"], 0.3 * math.log(100.0), rtol=1e-5)
+    assert_allclose(m["z_max_abs_error"], 20.0 * math.exp(-1.0 / 0.3), rtol=1e-9)
+    assert m["cutoff_hz"] == 100.0
+    assert not (tmp_path / "o" / "altitude.png").exists()
+
+
+def test_loss_reported_by_cli(tmp_path):
+    write_stream(tmp_path / "l", 800, drop={"/control_input": {10, 11, 500}}).close()
+    out = analyze(tmp_path / "l", "--out", tmp_path / "o", "--json", "--no-plots")
+    assert out.returncode == 0, out.stderr
+    loss = json.loads(out.stdout)["runs"][0]["loss"]
+    assert loss["/control_input"]["missing"] == [10, 11, 500]
+    assert loss["/state"]["missing"] == [] and loss["/reference"]["lost"] == 0
+    assert "message loss: /control_input lost 3" in out.stderr
+    md = (tmp_path / "o" / "metrics.md").read_text()
+    assert "| pid | /control_input | 797 | 3 | 10-11, 500 | 0 |" in md
+
+
+def test_partial_bag_warns_and_succeeds(tmp_path):
+    write_stream(tmp_path / "p", 500, roles=("state", "reference")).close()
+    out = analyze(tmp_path / "p", "--out", tmp_path / "o", "--json")
+    assert out.returncode == 0, out.stderr
+    assert "warning" in out.stderr and "no control_input topic" in out.stderr
+    m = json.loads(out.stdout)["runs"][0]["metrics"]
+    assert m["u1_effort_abs"] is None and m["z_iae"] is not None
+
+
+def _make_bad(tmp_path, run_bag, case):
+    if case == "missing":
+        return tmp_path / "nope"
+    if case == "not_a_bag":
+        p = tmp_path / "notes.txt"
+        p.write_text("not a bag\n")
+        return p
+    if case == "empty_dir":
+        (tmp_path / "e").mkdir()
+        return tmp_path / "e"
+    if case == "garbage":
+        p = tmp_path / "g.mcap"
+        p.write_bytes(os.urandom(10000))
+        return p
+    if case == "empty_file":
+        p = tmp_path / "z.mcap"
+        p.write_bytes(b"")
+        return p
+    path, _ = run_bag("b", k=300)
+    if case == "truncated":
+        f = path / "b_0.mcap"
+        f.write_bytes(f.read_bytes()[:5000])
+    elif case == "deleted_segment":
+        (path / "b_0.mcap").unlink()
+    elif case == "corrupt_metadata":
+        (path / "metadata.yaml").write_text("{{{ not yaml")
+    elif case == "wrong_type":
+        path = tmp_path / "w"
+        rec = bagio.BagRecorder(path)
+        ts = bagio.typestore()
+        rec.write("/state", ts.types["std_msgs/msg/String"](data="hi"), 0)
+        rec.write("/reference", ts.types["std_msgs/msg/String"](data="hi"), 0)
+        rec.close()
+    elif case == "no_messages":
+        path = tmp_path / "n"
+        rec = bagio.BagRecorder(path)
+        rec.add_topic("/state", bagio.STATE_T)
+        rec.add_topic("/reference", bagio.REFERENCE_T)
+        rec.close()
+    return path
+
+
+BAD = {
+    "missing": "no such file or directory",
+    "not_a_bag": "not a rosbag2 bag",
+    "empty_dir": "no metadata.yaml",
+    "garbage": "File magic is invalid",
+    "empty_file": "seems to be empty",
+    "truncated": "File end magic is invalid",
+    "deleted_segment": "Some database files are missing",
+    "corrupt_metadata": "Could not load YAML",
+    "wrong_type": "found /state of type std_msgs/msg/String",
+    "no_messages": "topic /state has no messages",
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2_with_one_line(tmp_path, run_bag, case):
+    bag = _make_bad(tmp_path, run_bag, case)
+    out = analyze(bag, "--out", tmp_path / "o", "--no-plots")
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("quad-analyze: error: "), out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""
+    assert BAD[case] in lines[0] and str(bag) in lines[0]
+
+
+def test_one_bad_bag_among_good_ones_fails(tmp_path, run_bag):
+    good, _ = run_bag(k=300)
+    out = analyze(good, tmp_path / "nope", "--out", tmp_path / "o")
+    assert out.returncode == 2 and "nope: no such file" in out.stderr
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--cutoff", "800"], "cutoff_hz: 800.0 is out of range; allowed (0, 500)"),
+    (["--band", "-1"], "band: -1.0 is out of range"),
+    (["--window", "3", "1"], "window: (3.0, 1.0) is empty"),
+    (["--band", "abc"], "argument --band: invalid float value: 'abc'"),
+])
+def test_bad_options_exit_2_with_one_line(tmp_path, run_bag, args, text):
+    bag, _ = run_bag(k=300)
+    out = analyze(bag, "--out", tmp_path / "o", "--no-plots", *args)
+    assert out.returncode == 2
+    assert len(out.stderr.strip().splitlines()) == 1 and text in out.stderr, out.stderr
