@@ -150,8 +150,8 @@ _CDR_LE = b"\x00\x01"
 class _Codec:
     """Little-endian CDR (XCDR1, as ROS 2 writes it) of one fixed quad_interfaces layout.
 
-    Per-message cost is one or two length reads and one ``struct`` call, ~30x faster than
-    building message objects; bytes are identical to rosbags' serializer (tested). A
+    Per-message cost is one or two length reads and one ``struct`` call (~1.3 us, ~10x
+    faster than rosbags' deserializer); bytes are identical to rosbags' serializer (tested). A
     ``struct.Struct`` is cached per combination of string lengths.
     """
 
