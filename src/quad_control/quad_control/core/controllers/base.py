@@ -189,38 +189,46 @@ def model_row(vp: np.ndarray, phi_dot: float, theta_dot: float, psi_dot: float, 
     return (-vp[V_G], f_phi, f_theta, f_psi, vp[V_MASS] / cc, ixx, iyy, izz)
 
 
-@njit(cache=True)
-def finish_row(i: int, vp: np.ndarray, u_cmd: np.ndarray, u: np.ndarray, w_sq: np.ndarray,
-               saturated: np.ndarray, integ: np.ndarray, v: np.ndarray, d_integ: np.ndarray,
-               d_v: np.ndarray, integ_sign: float, dt: float, anti_windup: bool) -> None:
-    """Allocate vehicle ``i``'s request, then advance its integrators (anti-windup).
+# Per-vehicle work buffer buf[N, NB, 4] (one array, so a kernel call unboxes few arguments)
+B_UCMD, B_U, B_WSQ = 0, 1, 2  # requested U, applied U, rotor w^2
+B_I, B_V, B_DI, B_DV = 3, 4, 5, 6  # integrators I (or PID int e), STA v, their derivatives
+B_STATUS = 7  # + S_E .. S_V: the status arrays
+NB = B_STATUS + len(STATUS_NAMES)
+# Scalar configuration cfg[3]
+C_COS_MIN, C_DT, C_ANTI_WINDUP = 0, 1, 2
 
-    ``integ_sign`` is the sign of dU/d(integ) (-1 for the sliding surface integral, +1 for a
-    PID integral); dU/dv is always +1 (scaled by the positive 1/b). ``d_integ``/``d_v`` hold
-    this step's state derivatives.
+
+@njit(cache=True)
+def finish_row(vp: np.ndarray, cfg: np.ndarray, b: np.ndarray, integ_sign: float) -> bool:
+    """Allocate one vehicle's request b[B_UCMD], then advance its integrators; returns
+    ``saturated``.
+
+    ``integ_sign`` is the sign of dU/dI (-1 for the sliding-surface integral, +1 for a PID
+    integral); dU/dv is +1 (times the positive 1/b_x). b[B_DI], b[B_DV] hold this step's
+    state derivatives; conditional integration as in the module docstring.
     """
-    finite = True
+    u_cmd = b[B_UCMD]
+    u = b[B_U]
     for ch in range(4):
-        if not math.isfinite(u_cmd[i, ch]):
-            finite = False
-    if not finite:
-        for ch in range(4):
-            u[i, ch] = u_cmd[i, ch]
-        saturated[i] = False
-        return
-    saturated[i] = allocate_row(u_cmd[i, 0], u_cmd[i, 1], u_cmd[i, 2], u_cmd[i, 3], vp,
-                                u[i], w_sq[i])
+        if not math.isfinite(u_cmd[ch]):
+            for k in range(4):
+                u[k] = u_cmd[k]
+            return False
+    saturated = allocate_row(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], vp, u, b[B_WSQ])
+    dt = cfg[C_DT]
+    anti_windup = cfg[C_ANTI_WINDUP] != 0.0
     for ch in range(4):
-        excess = u_cmd[i, ch] - u[i, ch]
-        di = d_integ[i, ch]
-        dv = d_v[i, ch]
+        excess = u_cmd[ch] - u[ch]
+        di = b[B_DI, ch]
+        dv = b[B_DV, ch]
         if anti_windup and excess != 0.0:
             if integ_sign * di * excess > 0.0:
                 di = 0.0
             if dv * excess > 0.0:
                 dv = 0.0
-        integ[i, ch] += dt * di
-        v[i, ch] += dt * dv
+        b[B_I, ch] += dt * di
+        b[B_V, ch] += dt * dv
+    return saturated
 
 
 REACH_STA = 0  # super-twisting: s_dot = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)
@@ -229,10 +237,8 @@ REACH_SMC = 1  # conventional: s_dot = -k_s s - eta sat(s/Phi)
 
 @njit(cache=True)
 def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.ndarray,
-                        vp: np.ndarray, cos_min: float, dt: float, anti_windup: bool,
-                        u_cmd: np.ndarray, u: np.ndarray, w_sq: np.ndarray,
-                        saturated: np.ndarray, status: np.ndarray, integ: np.ndarray,
-                        v: np.ndarray, d_integ: np.ndarray, d_v: np.ndarray) -> None:
+                        vp: np.ndarray, cfg: np.ndarray, buf: np.ndarray,
+                        saturated: np.ndarray) -> None:
     """Backstepping sliding-mode step for N vehicles (docs/derivation.md, eqs. B1-B6).
 
     Per channel with gains (c, lambda, g1, g2, Phi) = gains[i, ch]:
@@ -244,12 +250,13 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
     n = x.shape[0]
     shared_ref = ref.shape[0] == 1
     shared_vp = vp.shape[0] == 1
+    cos_min = cfg[C_COS_MIN]
     for i in range(n):
-        xi = x[i]
-        ri = ref[0] if shared_ref else ref[i]
+        ir = 0 if shared_ref else i
         vpi = vp[0] if shared_vp else vp[i]
+        b = buf[i]
         (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
-         cc) = measure_row(xi, cos_min)
+         cc) = measure_row(x[i], cos_min)
         f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vpi, phi_dot, theta_dot, psi_dot, omega,
                                                    cc, True)
         for ch in range(4):
@@ -261,33 +268,31 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
                 pos, vel, f, scale = theta, theta_dot, f2, s2
             else:
                 pos, vel, f, scale = psi, psi_dot, f3, s3
-            g = gains[i, ch]
-            c = g[0]
-            lam = g[1]
-            xd = ri[3 * ch]
-            xd_dot = ri[3 * ch + 1]
-            xd_ddot = ri[3 * ch + 2]
-            e = xd - pos
+            c = gains[i, ch, 0]
+            lam = gains[i, ch, 1]
+            xd_dot = ref[ir, 3 * ch + 1]
+            e = ref[ir, 3 * ch] - pos
             e_dot = xd_dot - vel
             zj = vel - (xd_dot + c * e)
-            s = zj + lam * integ[i, ch]
-            sg = sat(s / g[4])
+            integ = b[B_I, ch]
+            v = b[B_V, ch]
+            s = zj + lam * integ
+            sg = sat(s / gains[i, ch, 4])
             if reach == REACH_STA:
-                r_term = -g[2] * math.sqrt(abs(s)) * sg + v[i, ch]
-                d_v[i, ch] = -g[3] * sg
+                r_term = -gains[i, ch, 2] * math.sqrt(abs(s)) * sg + v
+                b[B_DV, ch] = -gains[i, ch, 3] * sg
             else:
-                r_term = -g[2] * s - g[3] * sg
-                d_v[i, ch] = 0.0
-            acc = xd_ddot + c * e_dot - lam * zj + r_term
-            u_cmd[i, ch] = (acc - f) * scale
-            d_integ[i, ch] = zj
-            status[S_E, i, ch] = e
-            status[S_ZJ, i, ch] = zj
-            status[S_S, i, ch] = s
-            status[S_I, i, ch] = integ[i, ch]
-            status[S_V, i, ch] = v[i, ch]
-        finish_row(i, vpi, u_cmd, u, w_sq, saturated, integ, v, d_integ, d_v, -1.0, dt,
-                   anti_windup)
+                r_term = -gains[i, ch, 2] * s - gains[i, ch, 3] * sg
+                b[B_DV, ch] = 0.0
+            acc = ref[ir, 3 * ch + 2] + c * e_dot - lam * zj + r_term
+            b[B_UCMD, ch] = (acc - f) * scale
+            b[B_DI, ch] = zj
+            b[B_STATUS + S_E, ch] = e
+            b[B_STATUS + S_ZJ, ch] = zj
+            b[B_STATUS + S_S, ch] = s
+            b[B_STATUS + S_I, ch] = integ
+            b[B_STATUS + S_V, ch] = v
+        saturated[i] = finish_row(vpi, cfg, b, -1.0)
 
 
 # ---------------------------------------------------------------- Python side
@@ -326,16 +331,13 @@ class Controller:
         self.vehicle = vehicle
         self._vp = _model_batch(vehicle, n)
         self._gains = np.zeros((n, 4, MAX_GAINS), dtype=np.float64)
-        self.u = np.zeros((n, INPUT_SIZE), dtype=np.float64)
-        self.u_cmd = np.zeros((n, INPUT_SIZE), dtype=np.float64)
+        self._cfg = np.zeros(3, dtype=np.float64)
+        self._buf = np.zeros((n, NB, 4), dtype=np.float64)
         self.saturated = np.zeros(n, dtype=np.bool_)
-        self._w_sq = np.zeros((n, 4), dtype=np.float64)
-        self._status = np.zeros((len(STATUS_NAMES), n, 4), dtype=np.float64)
-        self.status = {name: self._status[k] for k, name in enumerate(STATUS_NAMES)}
-        self._integ = np.zeros((n, 4), dtype=np.float64)
-        self._v = np.zeros((n, 4), dtype=np.float64)
-        self._d_integ = np.zeros((n, 4), dtype=np.float64)
-        self._d_v = np.zeros((n, 4), dtype=np.float64)
+        self.u = self._buf[:, B_U, :]
+        self.u_cmd = self._buf[:, B_UCMD, :]
+        self.status = {name: self._buf[:, B_STATUS + k, :]
+                       for k, name in enumerate(STATUS_NAMES)}
         self.set_gains(gains)
         if gains_batch is not None:
             self.set_gains_batch(gains_batch)
@@ -355,6 +357,9 @@ class Controller:
         self.control_period = float(gains.control_period)
         self.anti_windup = bool(gains.anti_windup)
         self.cos_min = math.cos(gains.tilt_limit)
+        self._cfg[C_COS_MIN] = self.cos_min
+        self._cfg[C_DT] = self.control_period
+        self._cfg[C_ANTI_WINDUP] = 1.0 if self.anti_windup else 0.0
         row = np.array([getattr(gains, n.replace(".", "_")) for n in self.gain_vector_names()],
                        dtype=np.float64)
         self._gains[:, :, :len(self.gain_names)] = row.reshape(4, len(self.gain_names))
@@ -378,9 +383,7 @@ class Controller:
     # -- state
     def reset(self) -> None:
         """Zero every internal state (surface integrals, STA v, PID integrals) and outputs."""
-        for a in (self._integ, self._v, self._d_integ, self._d_v, self._status, self.u,
-                  self.u_cmd, self._w_sq):
-            a.fill(0.0)
+        self._buf.fill(0.0)
         self.saturated.fill(False)
 
     def update(self, t: float, x_meas: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -407,12 +410,12 @@ class Controller:
     @property
     def integrator_state(self) -> np.ndarray:
         """Surface integral I (BSTC/BSMC) or integral of e (PID), [N,4]: m, rad x3."""
-        return self._integ
+        return self._buf[:, B_I, :]
 
     @property
     def sta_state(self) -> np.ndarray:
         """Super-twisting v [N,4] (BSTC; zero for the others): m/s^2, rad/s^2 x3."""
-        return self._v
+        return self._buf[:, B_V, :]
 
 
 def param_getter(params: Any):
@@ -459,6 +462,11 @@ def _in_range(col: np.ndarray, f: Field) -> np.ndarray:
     return ok
 
 
+# Parameter groups a controller node also receives but does not own: the vehicle model and the
+# sensor-noise model applied to its input.
+FOREIGN_GROUPS = ("vehicle.", "noise.")
+
+
 def make_params(cls: type[Controller], values: Mapping[str, Any] | None = None,
                 where: str = "") -> Any:
     """Parameter dataclass of controller class ``cls`` from dotted values (missing ->
@@ -472,11 +480,12 @@ def load_params(cls: type[Controller], files: Sequence[str | os.PathLike[str]],
                 node_name: str | None = None) -> Any:
     """Read controller ``cls``'s parameters from ROS params files (node ``<name>_node``).
 
-    Every schema key is required. Keys of the shared ``vehicle.*`` group and ROS's
-    ``use_sim_time`` belong elsewhere and are skipped; any other unknown key is refused.
+    Every schema key is required. Keys of the groups in ``FOREIGN_GROUPS`` (read by their own
+    loaders from the same files) and ROS's ``use_sim_time`` are skipped; any other unknown key
+    is refused.
     """
     node = node_name or f"{cls.name}_node"
     merged = params_for_node(files, node)
     values = {k: v for k, v in merged.items()
-              if not k.startswith("vehicle.") and k != "use_sim_time"}
+              if not k.startswith(FOREIGN_GROUPS) and k != "use_sim_time"}
     return build_params(cls.params_type, cls.schema, values, where=f"{node}: ")

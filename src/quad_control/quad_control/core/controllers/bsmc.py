@@ -78,8 +78,5 @@ class BSMC(Controller):
     gain_names = ("c", "lambda", "k_s", "eta", "boundary")
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        backstepping_kernel(REACH_SMC, x_meas, ref, self._gains, self._vp, self.cos_min,
-                            self.control_period, self.anti_windup, self.u_cmd, self.u,
-                            self._w_sq, self.saturated, self._status, self._integ, self._v,
-                            self._d_integ, self._d_v)
-
+        backstepping_kernel(REACH_SMC, x_meas, ref, self._gains, self._vp, self._cfg, self._buf,
+                            self.saturated)

@@ -50,7 +50,5 @@ class BSTC(Controller):
     gain_names = ("c", "lambda", "k1", "k2", "boundary")
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        backstepping_kernel(REACH_STA, x_meas, ref, self._gains, self._vp, self.cos_min,
-                            self.control_period, self.anti_windup, self.u_cmd, self.u,
-                            self._w_sq, self.saturated, self._status, self._integ, self._v,
-                            self._d_integ, self._d_v)
+        backstepping_kernel(REACH_STA, x_meas, ref, self._gains, self._vp, self._cfg, self._buf,
+                            self.saturated)

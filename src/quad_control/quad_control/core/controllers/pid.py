@@ -30,6 +30,12 @@ from numba import njit
 from quad_control.core.controllers.base import (
     CHANNELS,
     COMMON_SCHEMA,
+    B_DI,
+    B_DV,
+    B_I,
+    B_STATUS,
+    B_UCMD,
+    C_COS_MIN,
     S_E,
     S_I,
     S_S,
@@ -78,16 +84,16 @@ PidParams = params_class("PidParams", PID_SCHEMA,
 
 @njit(cache=True)
 def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray,
-               cos_min: float, dt: float, anti_windup: bool, u_cmd: np.ndarray, u: np.ndarray,
-               w_sq: np.ndarray, saturated: np.ndarray, status: np.ndarray, integ: np.ndarray,
-               v: np.ndarray, d_integ: np.ndarray, d_v: np.ndarray) -> None:
-    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd, -, -)."""
+               cfg: np.ndarray, buf: np.ndarray, saturated: np.ndarray) -> None:
+    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd, -, -); buffers as in base.py."""
     n = x.shape[0]
     shared_ref = ref.shape[0] == 1
     shared_vp = vp.shape[0] == 1
+    cos_min = cfg[C_COS_MIN]
     for i in range(n):
-        ri = ref[0] if shared_ref else ref[i]
+        ir = 0 if shared_ref else i
         vpi = vp[0] if shared_vp else vp[i]
+        b = buf[i]
         (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
          cc) = measure_row(x[i], cos_min)
         f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vpi, phi_dot, theta_dot, psi_dot, omega,
@@ -101,20 +107,19 @@ def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray
                 pos, vel, f, scale = theta, theta_dot, f2, s2
             else:
                 pos, vel, f, scale = psi, psi_dot, f3, s3
-            g = gains[i, ch]
-            e = ri[3 * ch] - pos
-            e_dot = ri[3 * ch + 1] - vel
-            acc = g[0] * e + g[1] * integ[i, ch] + g[2] * e_dot
-            u_cmd[i, ch] = (acc - f) * scale
-            d_integ[i, ch] = e
-            d_v[i, ch] = 0.0
-            status[S_E, i, ch] = e
-            status[S_ZJ, i, ch] = e_dot
-            status[S_S, i, ch] = 0.0
-            status[S_I, i, ch] = integ[i, ch]
-            status[S_V, i, ch] = 0.0
-        finish_row(i, vpi, u_cmd, u, w_sq, saturated, integ, v, d_integ, d_v, 1.0, dt,
-                   anti_windup)
+            e = ref[ir, 3 * ch] - pos
+            e_dot = ref[ir, 3 * ch + 1] - vel
+            integ = b[B_I, ch]
+            acc = gains[i, ch, 0] * e + gains[i, ch, 1] * integ + gains[i, ch, 2] * e_dot
+            b[B_UCMD, ch] = (acc - f) * scale
+            b[B_DI, ch] = e
+            b[B_DV, ch] = 0.0
+            b[B_STATUS + S_E, ch] = e
+            b[B_STATUS + S_ZJ, ch] = e_dot
+            b[B_STATUS + S_S, ch] = 0.0
+            b[B_STATUS + S_I, ch] = integ
+            b[B_STATUS + S_V, ch] = 0.0
+        saturated[i] = finish_row(vpi, cfg, b, 1.0)
 
 
 class PID(Controller):
@@ -126,7 +131,4 @@ class PID(Controller):
     gain_names = ("kp", "ki", "kd")
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        pid_kernel(x_meas, ref, self._gains, self._vp, self.cos_min, self.control_period,
-                   self.anti_windup, self.u_cmd, self.u, self._w_sq, self.saturated,
-                   self._status, self._integ, self._v, self._d_integ, self._d_v)
-
+        pid_kernel(x_meas, ref, self._gains, self._vp, self._cfg, self._buf, self.saturated)
