@@ -1,0 +1,34 @@
+# Case 2 of the paper (Table 4): the references of case 1 held unchanged (z_d = 20 m, the
+# attitude sinusoids keep running through the gust), plus
+#  - a vertical step gust of 2 m/s at t = 8 s, modelled as air velocity (0, 0, -2) m/s (a
+#    downdraft: the paper reports a dip) acting through the plant's drag model on v - wind;
+#  - the lumped Delta(t) = sin(t) + 1.5 cos(t + pi/4) added to all four channels
+#    (m/s^2 on z, rad/s^2 on p, q, r) for the whole run.
+reference_node:
+  ros__parameters:
+    reference:
+      shape: climb
+      initial: [0.0, 0.0, 0.0, 0.0]
+      final: [20.0, 0.0, 0.0, 0.0]
+      step_time: 0.0
+      attitude_amplitude: [0.15, 0.1, 0.2]
+      attitude_frequency: [0.8, 0.6, 0.4]
+      attitude_envelope: 1.0
+disturbance_node:
+  ros__parameters:
+    gust_enabled: true
+    gust_start_time: 8.0                     # s
+    gust_velocity: [0.0, 0.0, -2.0]          # world ENU, m/s
+    lumped_enabled: true
+    lumped_a: 1.0                            # sin amplitude
+    lumped_b: 1.5                            # cos amplitude
+    lumped_omega: 1.0                        # rad/s
+    lumped_phase: 0.7853981633974483         # pi/4
+    lumped_channels: [1.0, 1.0, 1.0, 1.0]    # z, phi, theta, psi
+    turbulence_std: 0.0
+    seed: 0
+plant_node:
+  ros__parameters:
+    duration: 20.0
+    initial_position: [0.0, 0.0, 0.0]
+    initial_euler: [0.0, 0.0, 0.0]
