@@ -14,8 +14,9 @@ def run_bag(tmp_path):
 
     def make(name: str = "run", namespace: str = "", storage: str = "mcap", **kw):
         result = first_order_run(**kw)
-        path = bagio.write_sim_result(result, tmp_path / name, namespace=namespace,
-                                      storage=storage)
+        path = bagio.write_sim_result(
+            result, tmp_path / name, namespace=namespace, storage=storage
+        )
         return path, result
 
     return make

@@ -32,7 +32,10 @@ class FakeSimResult:
 
 
 def first_order_run(
-    k: int = 3000, tau: float = 0.3, target: float = 20.0, controller: str = "bstc",
+    k: int = 3000,
+    tau: float = 0.3,
+    target: float = 20.0,
+    controller: str = "bstc",
     seed: int = 0,
 ) -> FakeSimResult:
     """z = target (1 - exp(-t/tau)) towards a constant reference; other channels random.
@@ -49,11 +52,16 @@ def first_order_run(
     ref[:, layout.ref_index(layout.CH_Z, 0)] = target
     u = np.column_stack([9.81 + 0.2 * np.sin(2.0 * math.pi * 50.0 * t)] * 4)
     return FakeSimResult(
-        t_ns=t_ns, x=x, ref=ref, u=u, u_cmd=u + 1.0,
+        t_ns=t_ns,
+        x=x,
+        ref=ref,
+        u=u,
+        u_cmd=u + 1.0,
         dist=rng.normal(size=(k, layout.DIST_SIZE)),
         saturated=rng.random(k) < 0.1,
         status={f: rng.normal(size=(k, 4)) for f in bagio.STATUS_FIELDS},
-        controller=controller, euler_rates=rng.normal(size=(k, 3)),
+        controller=controller,
+        euler_rates=rng.normal(size=(k, 3)),
         meta={"case": "synthetic", "tau": tau},
     )
 
@@ -72,17 +80,31 @@ def write_stream(path, n, segment_seconds=1.0, storage="mcap", drop=None, roles=
         t = int(res.t_ns[i])
         head = {"sec": t // 10**9, "nanosec": t % 10**9, "sequence": i}
         rows = {
-            "state": (bagio.STATE_T, "world", np.concatenate(
-                (res.x[i, 0:9], res.euler_rates[i], res.x[i, 9:16])), {}),
+            "state": (
+                bagio.STATE_T,
+                "world",
+                np.concatenate((res.x[i, 0:9], res.euler_rates[i], res.x[i, 9:16])),
+                {},
+            ),
             "reference": (bagio.REFERENCE_T, "world", res.ref[i], {}),
-            "control_input": (bagio.CONTROL_T, "base_link", res.u[i],
-                              {"controller": "pid", "saturated": False}),
+            "control_input": (
+                bagio.CONTROL_T,
+                "base_link",
+                res.u[i],
+                {"controller": "pid", "saturated": False},
+            ),
         }
         for role in roles:
             msgtype, frame, values, extra = rows[role]
             topic = "/" + role
             if i in drop.get(topic, ()):
                 continue
-            rec.write_raw(topic, msgtype, t, bagio.codec(msgtype).pack(
-                {**head, "frame_id": frame, "values": values.tolist(), **extra}))
+            rec.write_raw(
+                topic,
+                msgtype,
+                t,
+                bagio.codec(msgtype).pack(
+                    {**head, "frame_id": frame, "values": values.tolist(), **extra}
+                ),
+            )
     return rec

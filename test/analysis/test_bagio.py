@@ -21,28 +21,71 @@ from synth import DT_NS, write_stream
 
 def _messages(ts, fid: str, ctl: str, rng):
     T = ts.types
-    h = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=12, nanosec=345),
-                                 frame_id=fid)
+    h = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=12, nanosec=345), frame_id=fid
+    )
     return {
         bagio.STATE_T: T[bagio.STATE_T](
-            header=h, sequence=7, position=rng.normal(size=3), velocity=rng.normal(size=3),
-            euler=rng.normal(size=3), euler_rates=rng.normal(size=3),
-            body_rates=rng.normal(size=3), rotor_speeds=rng.normal(size=4)),
+            header=h,
+            sequence=7,
+            position=rng.normal(size=3),
+            velocity=rng.normal(size=3),
+            euler=rng.normal(size=3),
+            euler_rates=rng.normal(size=3),
+            body_rates=rng.normal(size=3),
+            rotor_speeds=rng.normal(size=4),
+        ),
         bagio.REFERENCE_T: T[bagio.REFERENCE_T](
-            header=h, sequence=8, **{n: float(v) for n, v in zip(
-                ("z", "z_dot", "z_ddot", "phi", "phi_dot", "phi_ddot", "theta", "theta_dot",
-                 "theta_ddot", "psi", "psi_dot", "psi_ddot"), rng.normal(size=12),
-                strict=True)}),
+            header=h,
+            sequence=8,
+            **{
+                n: float(v)
+                for n, v in zip(
+                    (
+                        "z",
+                        "z_dot",
+                        "z_ddot",
+                        "phi",
+                        "phi_dot",
+                        "phi_ddot",
+                        "theta",
+                        "theta_dot",
+                        "theta_ddot",
+                        "psi",
+                        "psi_dot",
+                        "psi_ddot",
+                    ),
+                    rng.normal(size=12),
+                    strict=True,
+                )
+            },
+        ),
         bagio.CONTROL_T: T[bagio.CONTROL_T](
-            header=h, sequence=2**40 + 3, u1=1.5, u2=-2.0, u3=3.25, u4=-4.0, controller=ctl,
-            saturated=True),
+            header=h,
+            sequence=2**40 + 3,
+            u1=1.5,
+            u2=-2.0,
+            u3=3.25,
+            u4=-4.0,
+            controller=ctl,
+            saturated=True,
+        ),
         bagio.STATUS_T: T[bagio.STATUS_T](
-            header=h, sequence=3, controller=ctl, tracking_error=rng.normal(size=4),
-            velocity_error=rng.normal(size=4), sliding_surface=rng.normal(size=4),
-            surface_integral=rng.normal(size=4), sta_state=rng.normal(size=4),
-            compute_time_us=12.5, mode=1, saturated=True),
+            header=h,
+            sequence=3,
+            controller=ctl,
+            tracking_error=rng.normal(size=4),
+            velocity_error=rng.normal(size=4),
+            sliding_surface=rng.normal(size=4),
+            surface_integral=rng.normal(size=4),
+            sta_state=rng.normal(size=4),
+            compute_time_us=12.5,
+            mode=1,
+            saturated=True,
+        ),
         bagio.DISTURBANCE_T: T[bagio.DISTURBANCE_T](
-            header=h, sequence=5, lumped=rng.normal(size=4), wind_velocity=rng.normal(size=3)),
+            header=h, sequence=5, lumped=rng.normal(size=4), wind_velocity=rng.normal(size=3)
+        ),
     }
 
 
@@ -61,8 +104,11 @@ def test_codec_matches_rosbags_serializer(fid, ctl):
         fields = {}
         for name, kind in c.layout:
             v = flat[c.index[name]]
-            fields[name] = v[0].rstrip(b"\x00").decode() if kind == "str" else (
-                list(v) if kind[:-1] else v[0])
+            fields[name] = (
+                v[0].rstrip(b"\x00").decode()
+                if kind == "str"
+                else (list(v) if kind[:-1] else v[0])
+            )
         assert fields["frame_id"] == fid and fields["sequence"] == msg.sequence
         assert c.pack(fields) == raw
         back = ts.deserialize_cdr(c.pack(fields), msgtype)
@@ -97,8 +143,9 @@ def test_sim_bag_is_a_plain_rosbag2_bag(run_bag):
     with AnyReader([path]) as reader:
         assert reader.message_count == 5 * 50
         conns = [c for c in reader.connections if c.topic == "/state"]
-        msgs = [reader.deserialize(raw, c.msgtype)
-                for c, _, raw in reader.messages(connections=conns)]
+        msgs = [
+            reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)
+        ]
     assert [m.sequence for m in msgs] == list(range(50))
     assert_array_equal(np.array([m.position for m in msgs]), res.x[:, 0:3])
     assert msgs[3].header.stamp.nanosec == 3 * DT_NS and msgs[3].header.frame_id == "world"
@@ -124,7 +171,8 @@ def test_recorder_rotates_on_wall_time(tmp_path):
     """Messages 0.3 s apart in wall time but 1 ms apart in stamp still split at 0.2 s."""
     rec = bagio.BagRecorder(tmp_path / "b", segment_seconds=0.2)
     data = bagio.codec(bagio.STATE_T).pack(
-        {"sec": 0, "nanosec": 0, "frame_id": "", "sequence": 0, "values": [0.0] * 19})
+        {"sec": 0, "nanosec": 0, "frame_id": "", "sequence": 0, "values": [0.0] * 19}
+    )
     rec.write_raw("/state", bagio.STATE_T, 0, data)
     time.sleep(0.3)
     assert rec.flush_if_due()  # a timer in the recorder node calls this
@@ -148,8 +196,9 @@ def test_sigkill_loses_at_most_the_open_segment(tmp_path):
     segments (t < 3 s) stay readable, before and after recover(); the open one is skipped."""
     here = str(Path(__file__).resolve().parent)
     script = CHILD.format(paths=[here] + sys.path, path=str(tmp_path / "k"))
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         line = proc.stdout.readline()
         assert line.strip() == "written", proc.stderr.read()
@@ -179,12 +228,18 @@ def test_recover_cli_prints_summary(tmp_path):
     rec._segment = None  # forget segment 1 unclosed, as a SIGKILL would (cheap variant)
     (tmp_path / "c" / "metadata.yaml").unlink()
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    out = subprocess.run([sys.executable, "-m", "quad_control.bagio", "recover",
-                          str(tmp_path / "c")], capture_output=True, text=True, env=env,
-                         timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "quad_control.bagio", "recover", str(tmp_path / "c")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
-    assert ("1 file(s), 3000 messages (/control_input 1000, /reference 1000, /state 1000)"
-            in out.stdout)
+    assert (
+        "1 file(s), 3000 messages (/control_input 1000, /reference 1000, /state 1000)"
+        in out.stdout
+    )
     assert "skipped unreadable/incomplete: c_1.partial" in out.stdout
 
 
@@ -201,7 +256,7 @@ def test_loss_accounting_reports_exactly_the_removed_messages(tmp_path):
     assert any("/control_input lost 4" in w for w in run.warnings)
     # A lost input is held from the previous step (what a zero-order hold plant applies).
     i = int(np.searchsorted(run.t_ns, 5 * DT_NS))
-    assert_array_equal(run.u[i:i + 3], np.repeat(run.u[i - 1:i], 3, axis=0))
+    assert_array_equal(run.u[i : i + 3], np.repeat(run.u[i - 1 : i], 3, axis=0))
 
 
 def test_partial_bag_is_analysable_with_warning(tmp_path):
@@ -224,11 +279,24 @@ def test_namespaces_select_one_vehicle(tmp_path):
     """Two vehicles in one bag (a merged recording): ambiguous without a namespace."""
     rec = bagio.BagRecorder(tmp_path / "two", segment_seconds=None)
     for ns in ("a", "b"):
-        for role, msgtype, n in (("state", bagio.STATE_T, 19),
-                                 ("reference", bagio.REFERENCE_T, 12)):
-            rec.write_raw(f"/{ns}/{role}", msgtype, 0, bagio.codec(msgtype).pack(
-                {"sec": 0, "nanosec": 0, "frame_id": "world", "sequence": 0,
-                 "values": [1.0 if ns == "a" else 2.0] * n}))
+        for role, msgtype, n in (
+            ("state", bagio.STATE_T, 19),
+            ("reference", bagio.REFERENCE_T, 12),
+        ):
+            rec.write_raw(
+                f"/{ns}/{role}",
+                msgtype,
+                0,
+                bagio.codec(msgtype).pack(
+                    {
+                        "sec": 0,
+                        "nanosec": 0,
+                        "frame_id": "world",
+                        "sequence": 0,
+                        "values": [1.0 if ns == "a" else 2.0] * n,
+                    }
+                ),
+            )
     rec.close()
     with pytest.raises(bagio.BagError, match="several quad_interfaces/msg/QuadState topics"):
         bagio.read_run(tmp_path / "two")
@@ -241,9 +309,20 @@ def _valid_mcap(tmp_path, run_bag) -> Path:
     return path / "valid_0.mcap"
 
 
-@pytest.mark.parametrize("case", ["missing", "empty_dir", "text_file", "garbage_mcap",
-                                  "truncated", "bad_metadata", "no_messages", "wrong_type",
-                                  "no_reference"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "missing",
+        "empty_dir",
+        "text_file",
+        "garbage_mcap",
+        "truncated",
+        "bad_metadata",
+        "no_messages",
+        "wrong_type",
+        "no_reference",
+    ],
+)
 def test_bad_bags_raise_one_line_bag_error(tmp_path, run_bag, case):
     target = tmp_path / case
     if case == "empty_dir":
@@ -280,9 +359,13 @@ def test_bad_bags_raise_one_line_bag_error(tmp_path, run_bag, case):
     text = str(info.value)
     assert "\n" not in text and str(target) in text
     expected = {
-        "missing": "no such file", "empty_dir": "no metadata.yaml", "text_file": "not a rosbag2",
-        "garbage_mcap": "cannot read bag", "truncated": "cannot read bag",
-        "bad_metadata": "cannot read bag", "no_messages": "topic /state has no messages",
+        "missing": "no such file",
+        "empty_dir": "no metadata.yaml",
+        "text_file": "not a rosbag2",
+        "garbage_mcap": "cannot read bag",
+        "truncated": "cannot read bag",
+        "bad_metadata": "cannot read bag",
+        "no_messages": "topic /state has no messages",
         "wrong_type": "found /state of type std_msgs/msg/String",
         "no_reference": "missing needed topic(s): reference",
     }[case]

@@ -18,8 +18,13 @@ from quad_control import bagio
 
 def analyze(*args, timeout=120):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "quad_control.analysis", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "quad_control.analysis", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+    )
 
 
 def test_first_order_bags_match_closed_form(tmp_path, run_bag):
@@ -46,8 +51,15 @@ def test_first_order_bags_match_closed_form(tmp_path, run_bag):
         assert_allclose(m["u1_tv_per_s"], 40.0, rtol=1e-3)
         assert all(lo["lost"] == 0 for lo in runs[label]["loss"].values())
     files = {p.name for p in (tmp_path / "out").iterdir()}
-    assert {"metrics.md", "metrics.csv", "metrics.json", "altitude.png", "attitude.png",
-            "inputs.png", "errors.png"} <= files
+    assert {
+        "metrics.md",
+        "metrics.csv",
+        "metrics.json",
+        "altitude.png",
+        "attitude.png",
+        "inputs.png",
+        "errors.png",
+    } <= files
     for png in ("altitude.png", "attitude.png", "inputs.png", "errors.png"):
         assert (tmp_path / "out" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with (tmp_path / "out" / "metrics.csv").open() as fh:
@@ -63,8 +75,20 @@ def test_options_band_and_window(tmp_path, run_bag):
     """--band 0.2 m: entry at tau ln(20 / 0.2) = tau ln 100; --window 1 2: e_z max at t = 1,
     20 exp(-1/0.3) (the error of the monotone response falls over the window)."""
     bag, _ = run_bag(k=3000, tau=0.3)
-    out = analyze(bag, "--out", tmp_path / "o", "--json", "--no-plots", "--band", "0.2",
-                  "--window", "1", "2", "--cutoff", "100")
+    out = analyze(
+        bag,
+        "--out",
+        tmp_path / "o",
+        "--json",
+        "--no-plots",
+        "--band",
+        "0.2",
+        "--window",
+        "1",
+        "2",
+        "--cutoff",
+        "100",
+    )
     assert out.returncode == 0, out.stderr
     m = json.loads(out.stdout)["runs"][0]["metrics"]
     assert_allclose(m["z_band_entry_s"], 0.3 * math.log(100.0), rtol=1e-5)
@@ -167,12 +191,15 @@ def test_one_bad_bag_among_good_ones_fails(tmp_path, run_bag):
     assert out.returncode == 2 and "nope: no such file" in out.stderr
 
 
-@pytest.mark.parametrize("args, text", [
-    (["--cutoff", "800"], "cutoff_hz: 800.0 is out of range; allowed (0, 500)"),
-    (["--band", "-1"], "band: -1.0 is out of range"),
-    (["--window", "3", "1"], "window: (3.0, 1.0) is empty"),
-    (["--band", "abc"], "argument --band: invalid float value: 'abc'"),
-])
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--cutoff", "800"], "cutoff_hz: 800.0 is out of range; allowed (0, 500)"),
+        (["--band", "-1"], "band: -1.0 is out of range"),
+        (["--window", "3", "1"], "window: (3.0, 1.0) is empty"),
+        (["--band", "abc"], "argument --band: invalid float value: 'abc'"),
+    ],
+)
 def test_bad_options_exit_2_with_one_line(tmp_path, run_bag, args, text):
     bag, _ = run_bag(k=300)
     out = analyze(bag, "--out", tmp_path / "o", "--no-plots", *args)

@@ -235,8 +235,11 @@ def test_psi_error_is_wrapped():
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"band": 0.0}, "band: 0.0 is out of range"), ({"window": (2.0, 1.0)}, "window: "),
-     ({"cutoff_hz": 900.0}, "cutoff_hz: ")],
+    [
+        ({"band": 0.0}, "band: 0.0 is out of range"),
+        ({"window": (2.0, 1.0)}, "window: "),
+        ({"cutoff_hz": 900.0}, "cutoff_hz: "),
+    ],
 )
 def test_compute_metrics_bad_options(kwargs, match):
     t, x, ref, u = _run(duration=1.0)

@@ -79,7 +79,11 @@ ROLES: dict[str, tuple[str, str]] = {
 }
 REQUIRED_ROLES = ("state", "reference")
 STATUS_FIELDS = (
-    "tracking_error", "velocity_error", "sliding_surface", "surface_integral", "sta_state"
+    "tracking_error",
+    "velocity_error",
+    "sliding_surface",
+    "surface_integral",
+    "sta_state",
 )
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
@@ -140,8 +144,8 @@ _LAYOUTS: dict[str, tuple[tuple[str, str], ...]] = {
     STATE_T: _HEADER + (("values", "19d"),),
     REFERENCE_T: _HEADER + (("values", "12d"),),
     CONTROL_T: _HEADER + (("values", "4d"), ("controller", "str"), ("saturated", "?")),
-    STATUS_T: _HEADER + (("controller", "str"), ("values", "21d"), ("mode", "B"),
-                         ("saturated", "?")),
+    STATUS_T: _HEADER
+    + (("controller", "str"), ("values", "21d"), ("mode", "B"), ("saturated", "?")),
     DISTURBANCE_T: _HEADER + (("values", "7d"),),
 }
 _CDR_LE = b"\x00\x01"
@@ -163,8 +167,9 @@ class _Codec:
         pos = 0
         for name, kind in self.layout:
             width = 2 if kind == "str" else (int(kind[:-1]) if kind[:-1] else 1)
-            self.index[name] = slice(pos + 1, pos + 2) if kind == "str" else slice(
-                pos, pos + width)
+            self.index[name] = (
+                slice(pos + 1, pos + 2) if kind == "str" else slice(pos, pos + width)
+            )
             pos += width
         self._structs: dict[tuple[int, ...], struct.Struct] = {}
         self._string_at: dict[tuple[int, ...], int] = {}
@@ -174,8 +179,13 @@ class _Codec:
         the next string's length field would be read if ``lens`` is a prefix."""
         fmt, off, it = ["<"], 0, iter(lens)
         for _, kind in self.layout:
-            size, count = (4, 1) if kind in ("i", "I", "str") else (1, 1) if kind in "B?" else (
-                8, int(kind[:-1]) if kind[:-1] else 1)
+            size, count = (
+                (4, 1)
+                if kind in ("i", "I", "str")
+                else (1, 1)
+                if kind in "B?"
+                else (8, int(kind[:-1]) if kind[:-1] else 1)
+            )
             pad = (-off) % size
             fmt.append("x" * pad)
             off += pad
@@ -302,7 +312,8 @@ class BagRecorder:
             if msgtype not in store.types:
                 raise BagError(f"{topic}: message type {msgtype!r} is unknown to the type store")
             self._msgdefs[msgtype] = (
-                store.generate_msgdef(msgtype, ros_version=2)[0], store.hash_rihs01(msgtype)
+                store.generate_msgdef(msgtype, ros_version=2)[0],
+                store.hash_rihs01(msgtype),
             )
         self._types[topic] = (msgtype, tuple(qos))
         self.counts.setdefault(topic, 0)
@@ -312,8 +323,9 @@ class BagRecorder:
     def _connect(self, seg: _Segment, topic: str) -> Any:
         msgtype, qos = self._types[topic]
         msgdef, rihs01 = self._msgdefs[msgtype]
-        conn = seg.writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=rihs01,
-                                         offered_qos_profiles=list(qos))
+        conn = seg.writer.add_connection(
+            topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=list(qos)
+        )
         seg.connections[topic] = conn
         return conn
 
@@ -326,9 +338,14 @@ class BagRecorder:
             self.add_topic(topic, msgtype)
         t_ns = int(t_ns)
         seg = self._segment
-        if seg is not None and self.segment_ns is not None and seg.t0_ns is not None and (
-            t_ns - seg.t0_ns >= self.segment_ns
-            or time.monotonic() - seg.wall0 >= self.segment_seconds
+        if (
+            seg is not None
+            and self.segment_ns is not None
+            and seg.t0_ns is not None
+            and (
+                t_ns - seg.t0_ns >= self.segment_ns
+                or time.monotonic() - seg.wall0 >= self.segment_seconds
+            )
         ):
             self._close_segment()
             seg = None
@@ -347,8 +364,12 @@ class BagRecorder:
     def flush_if_due(self) -> bool:
         """Close the open segment if it is older than ``segment_seconds`` of wall time."""
         seg = self._segment
-        if (seg is None or seg.t0_ns is None or self.segment_seconds is None
-                or time.monotonic() - seg.wall0 < self.segment_seconds):
+        if (
+            seg is None
+            or seg.t0_ns is None
+            or self.segment_seconds is None
+            or time.monotonic() - seg.wall0 < self.segment_seconds
+        ):
             return False
         self._close_segment()
         return True
@@ -410,12 +431,16 @@ def _summarize_file(path: Path) -> dict[str, Any]:
         topics = []
         for c in reader.connections:
             assert isinstance(c.ext, ConnectionExtRosbag2)
-            topics.append({
-                "name": c.topic, "type": c.msgtype, "digest": c.digest or _digest(c),
-                "count": c.msgcount,
-                "serialization_format": c.ext.serialization_format,
-                "qos": list(c.ext.offered_qos_profiles),
-            })
+            topics.append(
+                {
+                    "name": c.topic,
+                    "type": c.msgtype,
+                    "digest": c.digest or _digest(c),
+                    "count": c.msgcount,
+                    "serialization_format": c.ext.serialization_format,
+                    "qos": list(c.ext.offered_qos_profiles),
+                }
+            )
         return {
             "path": path.name,
             "start": reader.start_time if count else 0,
@@ -580,8 +605,9 @@ def write_sim_result(
     t_ns = np.asarray(result.t_ns)
     k = t_ns.shape[0] if t_ns.ndim == 1 else -1
     if t_ns.ndim != 1 or not np.issubdtype(t_ns.dtype, np.integer):
-        raise BagError(f"result.t_ns: expected int64 nanoseconds [K], got {t_ns.dtype} "
-                       f"{t_ns.shape}")
+        raise BagError(
+            f"result.t_ns: expected int64 nanoseconds [K], got {t_ns.dtype} {t_ns.shape}"
+        )
     if k > 1 and np.any(np.diff(t_ns) <= 0):
         raise BagError("result.t_ns: must be strictly increasing")
 
@@ -591,14 +617,20 @@ def write_sim_result(
             raise BagError(f"result.{name}: expected shape ({k}, {width}), got {a.shape}")
         return a
 
-    state = np.hstack((arr("x", result.x, layout.STATE_SIZE)[:, 0:9],
-                       arr("euler_rates", result.euler_rates, 3),
-                       np.asarray(result.x, dtype=float)[:, 9:16]))
+    state = np.hstack(
+        (
+            arr("x", result.x, layout.STATE_SIZE)[:, 0:9],
+            arr("euler_rates", result.euler_rates, 3),
+            np.asarray(result.x, dtype=float)[:, 9:16],
+        )
+    )
     ref = arr("ref", result.ref, layout.REF_SIZE)
     u = arr("u", result.u, layout.INPUT_SIZE)
     dist = arr("dist", result.dist, layout.DIST_SIZE)
-    status = np.hstack([arr(f"status[{f!r}]", result.status[f], 4) for f in STATUS_FIELDS]
-                       + [np.full((k, 1), math.nan)])
+    status = np.hstack(
+        [arr(f"status[{f!r}]", result.status[f], 4) for f in STATUS_FIELDS]
+        + [np.full((k, 1), math.nan)]
+    )
     sat = np.asarray(result.saturated, dtype=bool)
     if sat.shape != (k,):
         raise BagError(f"result.saturated: expected shape ({k},), got {sat.shape}")
@@ -609,12 +641,18 @@ def write_sim_result(
         ("state", STATE_T, "world", state, {}),
         ("reference", REFERENCE_T, "world", ref, {}),
         ("control_input", CONTROL_T, "base_link", u, {"controller": controller}),
-        ("controller_status", STATUS_T, "base_link", status,
-         {"controller": controller, "mode": 0}),
+        (
+            "controller_status",
+            STATUS_T,
+            "base_link",
+            status,
+            {"controller": controller, "mode": 0},
+        ),
         ("disturbance", DISTURBANCE_T, "world", dist, {}),
     )
-    with BagRecorder(path, storage=storage, segment_seconds=None,
-                     custom_data={_META_KEY: meta}) as rec:
+    with BagRecorder(
+        path, storage=storage, segment_seconds=None, custom_data={_META_KEY: meta}
+    ) as rec:
         for i in range(k):
             ts = int(t_ns[i])
             head = {"sec": ts // 1_000_000_000, "nanosec": ts % 1_000_000_000, "sequence": i}
@@ -657,15 +695,20 @@ class TopicLoss:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "topic": self.topic, "count": self.count, "lost": self.lost,
-            "first_sequence": self.first_sequence, "last_sequence": self.last_sequence,
-            "missing": list(self.missing), "duplicates": self.duplicates,
+            "topic": self.topic,
+            "count": self.count,
+            "lost": self.lost,
+            "first_sequence": self.first_sequence,
+            "last_sequence": self.last_sequence,
+            "missing": list(self.missing),
+            "duplicates": self.duplicates,
             "non_increasing_stamps": self.non_increasing_stamps,
         }
 
 
-def loss_from_sequences(topic: str, sequences: Iterable[int], stamps_ns: Iterable[int]
-                        ) -> TopicLoss:
+def loss_from_sequences(
+    topic: str, sequences: Iterable[int], stamps_ns: Iterable[int]
+) -> TopicLoss:
     """Missing numbers in 0..max(sequence), duplicates, and stamps that do not increase."""
     seq = np.asarray(list(sequences), dtype=np.int64)
     st = np.asarray(list(stamps_ns), dtype=np.int64)
@@ -722,8 +765,7 @@ def _open_reader(path: Path) -> AnyReader:
         raise BagError(f"{path}: no such file or directory")
     if path.is_dir() and not (path / "metadata.yaml").exists():
         hint = ""
-        if any(p.suffix in (".mcap", ".db3") or p.name.endswith(_PARTIAL)
-               for p in path.iterdir()):
+        if any(p.suffix in (".mcap", ".db3") or p.name.endswith(_PARTIAL) for p in path.iterdir()):
             hint = f" (a killed recording? run: python -m quad_control.bagio recover {path})"
         raise BagError(f"{path}: not a rosbag2 bag, no metadata.yaml{hint}")
     if path.is_file() and path.suffix not in (".mcap", ".db3"):
@@ -738,8 +780,9 @@ def _open_reader(path: Path) -> AnyReader:
     return reader
 
 
-def _pick_topics(reader: AnyReader, path: Path, namespace: str | None) -> tuple[
-        dict[str, str], list[str], str]:
+def _pick_topics(
+    reader: AnyReader, path: Path, namespace: str | None
+) -> tuple[dict[str, str], list[str], str]:
     by_type: dict[str, list[str]] = {}
     all_types: dict[str, str] = {}
     for c in reader.connections:
@@ -836,24 +879,41 @@ def _decode(msgtype: str, raws: Sequence[bytes]) -> _Rows:
     tuples = []
     for raw in raws:
         if bytes(raw[0:2]) != _CDR_LE:  # big-endian or other: let rosbags normalise it
-            raw = store.serialize_cdr(store.deserialize_cdr(raw, msgtype), msgtype,
-                                      little_endian=True)
+            raw = store.serialize_cdr(
+                store.deserialize_cdr(raw, msgtype), msgtype, little_endian=True
+            )
         tuples.append(c.unpack(raw))
     n, idx = len(tuples), c.index
     width = idx["values"].stop - idx["values"].start
     if n == 0:
-        return _Rows(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, width)), [],
-                     np.zeros(0, bool))
+        return _Rows(
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            np.zeros((0, width)),
+            [],
+            np.zeros(0, bool),
+        )
     cols = list(zip(*tuples, strict=True))
     sec = np.array(cols[idx["sec"].start], dtype=np.int64)
     nsec = np.array(cols[idx["nanosec"].start], dtype=np.int64)
     values = np.array(cols[idx["values"]], dtype=float).T.reshape(n, width)
-    controller = ([b.rstrip(b"\x00").decode("utf-8", "replace")
-                   for b in cols[idx["controller"].start]] if "controller" in idx else [])
-    saturated = (np.array(cols[idx["saturated"].start], dtype=bool) if "saturated" in idx
-                 else np.zeros(n, bool))
-    return _Rows(sec * 1_000_000_000 + nsec, np.array(cols[idx["sequence"].start],
-                 dtype=np.uint64).astype(np.int64), values, controller, saturated)
+    controller = (
+        [b.rstrip(b"\x00").decode("utf-8", "replace") for b in cols[idx["controller"].start]]
+        if "controller" in idx
+        else []
+    )
+    saturated = (
+        np.array(cols[idx["saturated"].start], dtype=bool)
+        if "saturated" in idx
+        else np.zeros(n, bool)
+    )
+    return _Rows(
+        sec * 1_000_000_000 + nsec,
+        np.array(cols[idx["sequence"].start], dtype=np.uint64).astype(np.int64),
+        values,
+        controller,
+        saturated,
+    )
 
 
 def _hold_rows(rows: _Rows, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -868,10 +928,18 @@ def _hold_rows(rows: _Rows, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return values, saturated
 
 
-def _assemble(path: Path, ns: str, topics: dict[str, str], missing: list[str],
-              rows: dict[str, _Rows], meta: dict[str, Any]) -> RunData:
-    loss = {topics[role]: loss_from_sequences(topics[role], r.sequence, r.stamp)
-            for role, r in rows.items()}
+def _assemble(
+    path: Path,
+    ns: str,
+    topics: dict[str, str],
+    missing: list[str],
+    rows: dict[str, _Rows],
+    meta: dict[str, Any],
+) -> RunData:
+    loss = {
+        topics[role]: loss_from_sequences(topics[role], r.sequence, r.stamp)
+        for role, r in rows.items()
+    }
     for role in REQUIRED_ROLES:
         if not len(rows[role]):
             raise BagError(f"{path}: topic {topics[role]} has no messages")
@@ -898,17 +966,31 @@ def _assemble(path: Path, ns: str, topics: dict[str, str], missing: list[str],
         names = rows["control_input"].controller
     if len(rows.get("controller_status", ())):
         sv, _ = _hold_rows(rows["controller_status"], t_ns)
-        status = {f: sv[:, 4 * j:4 * j + 4] for j, f in enumerate(STATUS_FIELDS)}
+        status = {f: sv[:, 4 * j : 4 * j + 4] for j, f in enumerate(STATUS_FIELDS)}
         status["compute_time_us"] = sv[:, 20]
         names = names or rows["controller_status"].controller
     if len(rows.get("disturbance", ())):
         dist = _hold_rows(rows["disturbance"], t_ns)[0]
-    controller = (max(set(names), key=names.count) if names
-                  else str(meta.get("controller", "unknown")))
+    controller = (
+        max(set(names), key=names.count) if names else str(meta.get("controller", "unknown"))
+    )
     return RunData(
-        path=str(path), namespace=ns, controller=controller, t_ns=t_ns, x=x,
-        euler_rates=euler_rates, ref=ref, u=u, saturated=saturated, dist=dist, status=status,
-        topics=dict(topics), loss=loss, missing=missing, warnings=warnings, meta=meta,
+        path=str(path),
+        namespace=ns,
+        controller=controller,
+        t_ns=t_ns,
+        x=x,
+        euler_rates=euler_rates,
+        ref=ref,
+        u=u,
+        saturated=saturated,
+        dist=dist,
+        status=status,
+        topics=dict(topics),
+        loss=loss,
+        missing=missing,
+        warnings=warnings,
+        meta=meta,
     )
 
 
@@ -917,8 +999,9 @@ def _assemble(path: Path, ns: str, topics: dict[str, str], missing: list[str],
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m quad_control.bagio recover BAG`` | ``info BAG``; exit 2 on bad input."""
-    parser = argparse.ArgumentParser(prog="python -m quad_control.bagio",
-                                     description=__doc__.split("\n", 1)[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m quad_control.bagio", description=__doc__.split("\n", 1)[0]
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("recover", help="rebuild metadata.yaml of a killed recording")
     p.add_argument("bag")
@@ -930,12 +1013,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(recover(args.bag).summary())
         else:
             run = read_run(args.bag)
-            print(f"{args.bag}: controller {run.controller}, {run.t_ns.size} states, "
-                  f"t = {run.t[0]:.3f} .. {run.t[-1]:.3f} s")
+            print(
+                f"{args.bag}: controller {run.controller}, {run.t_ns.size} states, "
+                f"t = {run.t[0]:.3f} .. {run.t[-1]:.3f} s"
+            )
             for lo in run.loss.values():
                 gaps = ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in lo.gaps())
-                print(f"  {lo.topic}: {lo.count} messages, lost {lo.lost}"
-                      + (f" (sequence {gaps})" if gaps else ""))
+                print(
+                    f"  {lo.topic}: {lo.count} messages, lost {lo.lost}"
+                    + (f" (sequence {gaps})" if gaps else "")
+                )
             for w in run.warnings:
                 print(f"warning: {w}", file=sys.stderr)
     except BagError as exc:

@@ -25,22 +25,49 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quad-analyze", description="Metrics, tables and plots from bags of "
-                "quadrotor runs (rosbags only; no ROS installation needed).")
-    p.add_argument("bags", nargs="+", metavar="BAG",
-                   help="rosbag2 directory (or .mcap/.db3 file) of one run")
-    p.add_argument("--out", default="quad_analysis", metavar="DIR",
-                   help="output directory for metrics.md, metrics.csv, metrics.json and PNGs "
-                   "(default: %(default)s)")
+    p = _Parser(
+        prog="quad-analyze",
+        description="Metrics, tables and plots from bags of "
+        "quadrotor runs (rosbags only; no ROS installation needed).",
+    )
+    p.add_argument(
+        "bags", nargs="+", metavar="BAG", help="rosbag2 directory (or .mcap/.db3 file) of one run"
+    )
+    p.add_argument(
+        "--out",
+        default="quad_analysis",
+        metavar="DIR",
+        help="output directory for metrics.md, metrics.csv, metrics.json and PNGs "
+        "(default: %(default)s)",
+    )
     p.add_argument("--json", action="store_true", help="also print the JSON to stdout")
-    p.add_argument("--cutoff", type=float, default=20.0, metavar="HZ",
-                   help="chattering cut-off frequency, Hz (default: %(default)s)")
-    p.add_argument("--band", type=float, default=0.05, metavar="M",
-                   help="altitude error band for the rise times, m (default: %(default)s)")
-    p.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
-                   help="time window (s) of the max |error| metrics (default: whole run)")
-    p.add_argument("--namespace", default=None, metavar="NS",
-                   help="vehicle namespace when a bag holds several")
+    p.add_argument(
+        "--cutoff",
+        type=float,
+        default=20.0,
+        metavar="HZ",
+        help="chattering cut-off frequency, Hz (default: %(default)s)",
+    )
+    p.add_argument(
+        "--band",
+        type=float,
+        default=0.05,
+        metavar="M",
+        help="altitude error band for the rise times, m (default: %(default)s)",
+    )
+    p.add_argument(
+        "--window",
+        type=float,
+        nargs=2,
+        metavar=("T0", "T1"),
+        help="time window (s) of the max |error| metrics (default: whole run)",
+    )
+    p.add_argument(
+        "--namespace",
+        default=None,
+        metavar="NS",
+        help="vehicle namespace when a bag holds several",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     return p
 
@@ -52,8 +79,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from quad_control.analysis.report import analyze, to_json, write_csv, write_markdown
 
     try:
-        reports = analyze(args.bags, band=args.band, cutoff_hz=args.cutoff,
-                          window=args.window, namespace=args.namespace)
+        reports = analyze(
+            args.bags,
+            band=args.band,
+            cutoff_hz=args.cutoff,
+            window=args.window,
+            namespace=args.namespace,
+        )
     except (BagError, ConfigError) as exc:
         print(f"quad-analyze: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
@@ -66,13 +98,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"quad-analyze: error: --out {out}: {exc.strerror}", file=sys.stderr)
         return 2
-    options = {"band_m": args.band, "cutoff_hz": args.cutoff, "window_s": args.window,
-               "bags": list(args.bags)}
+    options = {
+        "band_m": args.band,
+        "cutoff_hz": args.cutoff,
+        "window_s": args.window,
+        "bags": list(args.bags),
+    }
     doc = to_json(reports, options)
     text = json.dumps(doc, indent=2, allow_nan=False)
     (out / "metrics.json").write_text(text + "\n", encoding="utf-8")
-    written = [write_markdown(reports, out / "metrics.md"),
-               write_csv(reports, out / "metrics.csv"), out / "metrics.json"]
+    written = [
+        write_markdown(reports, out / "metrics.md"),
+        write_csv(reports, out / "metrics.csv"),
+        out / "metrics.json",
+    ]
     if not args.no_plots:
         from quad_control.analysis.plots import write_plots
 

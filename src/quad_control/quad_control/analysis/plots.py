@@ -23,8 +23,11 @@ from quad_control.core.metrics import tracking_errors  # noqa: E402
 from quad_sim.core import layout  # noqa: E402
 
 ZOOM_S = 0.25  # length of the chattering zoom, s
-_ANGLES = (("phi", layout.PHI, layout.CH_PHI), ("theta", layout.THETA, layout.CH_THETA),
-           ("psi", layout.PSI, layout.CH_PSI))
+_ANGLES = (
+    ("phi", layout.PHI, layout.CH_PHI),
+    ("theta", layout.THETA, layout.CH_THETA),
+    ("psi", layout.PSI, layout.CH_PSI),
+)
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -43,8 +46,9 @@ def plot_altitude(reports: Sequence[RunReport], path: Path) -> Path:
     z_ref = first.run.ref[:, layout.ref_index(layout.CH_Z, 0)]
     for a in (ax, zoom):
         a.plot(t_ref, z_ref, "k--", lw=1.0, label="reference")
-        a.axhspan(target - band, target + band, color="tab:green", alpha=0.2,
-                  label=f"±{band:g} m band")
+        a.axhspan(
+            target - band, target + band, color="tab:green", alpha=0.2, label=f"±{band:g} m band"
+        )
         for r in reports:
             a.plot(r.run.t, r.run.x[:, layout.Z], lw=1.2, label=r.label)
         a.set_xlabel("t (s)")
@@ -62,8 +66,13 @@ def plot_attitude(reports: Sequence[RunReport], path: Path) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     first = reports[0]
     for a, (name, col, ch) in zip(axes, _ANGLES, strict=True):
-        a.plot(first.run.t, first.run.ref[:, layout.ref_index(ch, 0)], "k--", lw=1.0,
-               label="reference")
+        a.plot(
+            first.run.t,
+            first.run.ref[:, layout.ref_index(ch, 0)],
+            "k--",
+            lw=1.0,
+            label="reference",
+        )
         for r in reports:
             a.plot(r.run.t, r.run.x[:, col], lw=1.0, label=r.label)
         a.set_ylabel(f"{name} (rad)")

@@ -57,8 +57,9 @@ def analyze(
         label = run.controller
         if names.count(label) > 1:
             label = f"{label} ({Path(run.path).name})"
-        m = compute_metrics(run.t, run.x, run.ref, run.u, band=band, cutoff_hz=cutoff_hz,
-                            window=window)
+        m = compute_metrics(
+            run.t, run.x, run.ref, run.u, band=band, cutoff_hz=cutoff_hz, window=window
+        )
         reports.append(RunReport(label, run, m))
     return reports
 
@@ -106,51 +107,98 @@ def markdown(reports: Sequence[RunReport]) -> str:
         "",
     ]
     out += _table(
-        ["run", "z0 → target (m)", "band entry, stays (s)", "band first entry (s)",
-         "10-90 % rise (s)", "overshoot (%)", "overshoot (m)", "settling (s)",
-         "final error (m)"],
-        [[r.label, f"{_fmt(r.metrics['z_initial_m'])} → {_fmt(r.metrics['z_target_m'])}",
-          _fmt(r.metrics["z_band_entry_s"]), _fmt(r.metrics["z_band_first_entry_s"]),
-          _fmt(r.metrics["z_rise_10_90_s"]), _fmt(r.metrics["z_overshoot_pct"]),
-          _fmt(r.metrics["z_overshoot_m"]), _fmt(r.metrics["z_settling_s"]),
-          _fmt(r.metrics["z_final_error_m"])] for r in reports],
+        [
+            "run",
+            "z0 → target (m)",
+            "band entry, stays (s)",
+            "band first entry (s)",
+            "10-90 % rise (s)",
+            "overshoot (%)",
+            "overshoot (m)",
+            "settling (s)",
+            "final error (m)",
+        ],
+        [
+            [
+                r.label,
+                f"{_fmt(r.metrics['z_initial_m'])} → {_fmt(r.metrics['z_target_m'])}",
+                _fmt(r.metrics["z_band_entry_s"]),
+                _fmt(r.metrics["z_band_first_entry_s"]),
+                _fmt(r.metrics["z_rise_10_90_s"]),
+                _fmt(r.metrics["z_overshoot_pct"]),
+                _fmt(r.metrics["z_overshoot_m"]),
+                _fmt(r.metrics["z_settling_s"]),
+                _fmt(r.metrics["z_final_error_m"]),
+            ]
+            for r in reports
+        ],
     )
     out += ["## Tracking errors", ""]
     out += _table(
-        ["run", "max abs e_z (m)", "max abs e_phi (rad)", "max abs e_theta (rad)",
-         "max abs e_psi (rad)", "IAE z (m s)", "IAE phi (rad s)", "IAE theta (rad s)",
-         "IAE psi (rad s)", "ITAE z (m s²)"],
-        [[r.label] + [_fmt(r.metrics[f"{c}_max_abs_error"]) for c in CH]
-         + [_fmt(r.metrics[f"{c}_iae"]) for c in CH] + [_fmt(r.metrics["z_itae"])]
-         for r in reports],
+        [
+            "run",
+            "max abs e_z (m)",
+            "max abs e_phi (rad)",
+            "max abs e_theta (rad)",
+            "max abs e_psi (rad)",
+            "IAE z (m s)",
+            "IAE phi (rad s)",
+            "IAE theta (rad s)",
+            "IAE psi (rad s)",
+            "ITAE z (m s²)",
+        ],
+        [
+            [r.label]
+            + [_fmt(r.metrics[f"{c}_max_abs_error"]) for c in CH]
+            + [_fmt(r.metrics[f"{c}_iae"]) for c in CH]
+            + [_fmt(r.metrics["z_itae"])]
+            for r in reports
+        ],
     )
     out += ["## Control effort", ""]
     out += _table(
         ["run"] + [f"∫ abs {u.upper()} dt" for u in IN] + [f"∫ {u.upper()}² dt" for u in IN],
-        [[r.label] + [_fmt(r.metrics[f"{u}_{k}"]) for k in ("effort_abs", "effort_sq")
-                      for u in IN] for r in reports],
+        [
+            [r.label]
+            + [_fmt(r.metrics[f"{u}_{k}"]) for k in ("effort_abs", "effort_sq") for u in IN]
+            for r in reports
+        ],
     )
     out += ["## Chattering", ""]
     out += _table(
-        ["run"] + [f"TV {u.upper()} (/s)" for u in IN] + [f"HF power {u.upper()}" for u in IN]
+        ["run"]
+        + [f"TV {u.upper()} (/s)" for u in IN]
+        + [f"HF power {u.upper()}" for u in IN]
         + [f"HF fraction {u.upper()}" for u in IN],
-        [[r.label] + [_fmt(r.metrics[f"{u}_{k}"]) for k in ("tv_per_s", "hf_power",
-                                                           "hf_fraction") for u in IN]
-         for r in reports],
+        [
+            [r.label]
+            + [
+                _fmt(r.metrics[f"{u}_{k}"])
+                for k in ("tv_per_s", "hf_power", "hf_fraction")
+                for u in IN
+            ]
+            for r in reports
+        ],
     )
-    out += ["Units: U1 in N, U2-U4 in N m; effort in U s and U² s; TV (total variation per "
-            "second) in U/s; HF power in U² (mean square above the cut-off).", "",
-            "## Message loss", ""]
+    out += [
+        "Units: U1 in N, U2-U4 in N m; effort in U s and U² s; TV (total variation per "
+        "second) in U/s; HF power in U² (mean square above the cut-off).",
+        "",
+        "## Message loss",
+        "",
+    ]
     rows = []
     for r in reports:
         for lo in r.run.loss.values():
             gaps = ", ".join(f"{a}-{b}" if a != b else str(a) for a, b in lo.gaps())
-            rows.append([r.label, lo.topic, str(lo.count), str(lo.lost), gaps or "–",
-                         str(lo.duplicates)])
+            rows.append(
+                [r.label, lo.topic, str(lo.count), str(lo.lost), gaps or "–", str(lo.duplicates)]
+            )
         for role in r.run.missing:
             rows.append([r.label, f"({role}: not in bag)", "0", "–", "–", "–"])
-    out += _table(["run", "topic", "messages", "lost", "missing sequence numbers",
-                   "duplicates"], rows)
+    out += _table(
+        ["run", "topic", "messages", "lost", "missing sequence numbers", "duplicates"], rows
+    )
     warnings = [w for r in reports for w in r.run.warnings]
     if warnings:
         out += ["## Warnings", ""] + [f"- {w}" for w in warnings] + [""]
@@ -172,7 +220,9 @@ def write_csv(reports: Sequence[RunReport], path: Path) -> Path:
         w = csv.writer(fh)
         w.writerow(["label", "bag", "controller", *keys, "lost_messages"])
         for r in reports:
-            w.writerow([r.label, r.run.path, r.run.controller]
-                       + ["" if r.metrics[k] is None else r.metrics[k] for k in keys]
-                       + [sum(lo.lost for lo in r.run.loss.values())])
+            w.writerow(
+                [r.label, r.run.path, r.run.controller]
+                + ["" if r.metrics[k] is None else r.metrics[k] for k in keys]
+                + [sum(lo.lost for lo in r.run.loss.values())]
+            )
     return path

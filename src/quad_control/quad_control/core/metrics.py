@@ -338,7 +338,8 @@ def compute_metrics(
                 total_variation_rate(t, u[:, j]),
                 *high_frequency_power(t, u[:, j], cutoff_hz),
             )
-        for key, value in zip(("effort_abs", "effort_sq", "tv_per_s", "hf_power", "hf_fraction"),
-                              values, strict=True):
+        for key, value in zip(
+            ("effort_abs", "effort_sq", "tv_per_s", "hf_power", "hf_fraction"), values, strict=True
+        ):
             out[f"{name}_{key}"] = _clean(value)
     return out
