@@ -1,0 +1,55 @@
+# shellcheck shell=bash
+# Source me (bash): `. scripts/env.sh` -> the venv, the ament underlay and the workspace overlay.
+#
+# Safe under `set -u`. Never builds: run scripts/setup.sh first. Exports
+# ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless it is already set, so nodes do not multicast
+# onto the network. With a system ROS 2 Jazzy, source its setup.bash before this file.
+
+_quad_env() {
+    local root venv mode had_u=0
+    root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+    venv="$root/.venv"
+    if [[ ! -x "$venv/bin/python" || ! -f "$venv/.quad-setup-stamp" ]]; then
+        echo "env.sh: no usable .venv in $root; run scripts/setup.sh first" >&2
+        return 1
+    fi
+    mode="$(sed -n '1s/^mode=\([a-z]*\).*/\1/p' "$venv/.quad-setup-stamp")"
+    if [[ "$mode" == system && "${ROS_DISTRO:-}" != jazzy ]]; then
+        echo "env.sh: this workspace was set up on a system ROS 2 Jazzy; source its" \
+            "setup.bash first" >&2
+        return 1
+    fi
+
+    export VIRTUAL_ENV="$venv"
+    case ":$PATH:" in
+        *":$venv/bin:"*) ;;
+        *) export PATH="$venv/bin:$PATH" ;;
+    esac
+    if [[ "$mode" == wheels ]]; then
+        case ":${AMENT_PREFIX_PATH:-}:" in
+            *":$venv:"*) ;;
+            *) export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;;
+        esac
+    fi
+
+    if [[ -f "$root/install/setup.bash" ]]; then
+        # colcon's setup scripts read unset variables (COLCON_TRACE, ...): relax -u around them.
+        [[ $- == *u* ]] && had_u=1
+        set +u
+        # shellcheck disable=SC1091
+        . "$root/install/setup.bash"
+        ((had_u)) && set -u
+        # colcon leaves an empty entry (= the current directory) at the end: drop it.
+        LD_LIBRARY_PATH="${LD_LIBRARY_PATH%:}"
+        export LD_LIBRARY_PATH="${LD_LIBRARY_PATH#:}"
+    else
+        echo "env.sh: no install/ overlay yet; run scripts/setup.sh to build src/" >&2
+    fi
+    export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    return 0
+}
+_quad_env
+_quad_env_rc=$?
+unset -f _quad_env
+# shellcheck disable=SC2317
+return "$_quad_env_rc" 2>/dev/null || exit "$_quad_env_rc"

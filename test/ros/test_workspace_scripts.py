@@ -1,0 +1,206 @@
+"""scripts/: ros2run finds installed executables, env.sh, setup.sh re-run, test.sh's exit codes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from conftest import REPO_ROOT, wait_until
+
+pytestmark = pytest.mark.ros
+
+ROS2RUN = REPO_ROOT / "scripts" / "ros2run"
+WAIT_S = 30.0
+
+
+def _setup_mode() -> str:
+    """``wheels`` or ``system``: how scripts/setup.sh provisioned this workspace."""
+    stamp = REPO_ROOT / ".venv" / ".quad-setup-stamp"
+    return stamp.read_text().split()[0].removeprefix("mode=")
+
+
+def _run(args: list[str], env: dict[str, str] | None = None, timeout: float = WAIT_S):
+    return subprocess.run(
+        args, env=env, capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+def test_format_state_line() -> None:
+    """One QuadState -> one line: stamp as sec.nanosec (9 digits), 9 significant digits."""
+    from quad_interfaces.msg import QuadState
+    from quad_sim.nodes.echo_node import format_state
+
+    msg = QuadState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 5_000_000
+    msg.sequence = 7
+    msg.position = [1.0, 2.0, 3.5]
+    msg.velocity = [0.0, -0.25, 1e-3]
+    msg.euler = [0.1, -0.2, 3.14159265358979]
+    msg.body_rates = [1.0, 2.0, 3.0]
+    msg.rotor_speeds = [400.0, 401.5, 402.0, 403.0]
+    assert format_state(msg) == (
+        "t=12.005000000 seq=7 pos=[1 2 3.5] vel=[0 -0.25 0.001] euler=[0.1 -0.2 3.14159265] "
+        "euler_rates=[0 0 0] rates=[1 2 3] w=[400 401.5 402 403]"
+    )
+
+
+def test_ros2run_runs_installed_echo_state(processes, ros_env, rclpy_context) -> None:
+    """``ros2run quad_sim echo_state`` prints exactly the QuadStates published to ``state``.
+
+    The publisher (this process) sends sequence 0, 1, 2, ... every 20 ms until the echo
+    process, told ``count:=3``, exits by itself. RELIABLE delivery keeps order, so the three
+    lines are three consecutive sequence numbers, each formatted like ``format_state``.
+    """
+    import rclpy
+
+    from quad_interfaces.msg import QuadState
+    from quad_sim.nodes.echo_node import format_state
+
+    echo = processes.start(
+        [str(ROS2RUN), "quad_sim", "echo_state", "--ros-args", "-p", "count:=3"],
+        env=ros_env,
+        name="echo_state",
+    )
+    node = rclpy.create_node("state_source", context=rclpy_context)
+    try:
+        pub = node.create_publisher(QuadState, "state", 10)
+        wait_until(lambda: pub.get_subscription_count() > 0, WAIT_S, "echo_state to subscribe")
+        sent = []
+        deadline = time.monotonic() + WAIT_S
+        while echo.alive() and time.monotonic() < deadline:
+            msg = QuadState()
+            msg.sequence = len(sent)
+            msg.header.stamp.sec = len(sent)
+            msg.position = [0.5 * len(sent), -1.0, 2.25]
+            msg.rotor_speeds = [500.0, 501.0, 502.0, 503.0 + len(sent)]
+            pub.publish(msg)
+            sent.append(msg)
+            time.sleep(0.02)  # publish rate, not synchronisation
+    finally:
+        node.destroy_node()
+    assert echo.wait(WAIT_S) == 0, echo.describe()
+    lines = echo.stdout_lines
+    assert len(lines) == 3, echo.describe()
+    first = int(lines[0].split(" seq=")[1].split()[0])
+    assert lines == [format_state(sent[first + i]) for i in range(3)]
+
+
+@pytest.mark.parametrize(
+    ("pkg", "exe", "message"),
+    [
+        ("quad_sim", "no_such_exe", "ros2run: no executable 'no_such_exe' in package 'quad_sim'"),
+        ("no_such_pkg", "echo_state", "ros2run: package 'no_such_pkg' not found"),
+        ("quad_sim", "../quad_control/bstc_node", "ros2run: no executable '../quad_control"),
+    ],
+)
+def test_ros2run_wrong_name_is_one_line_exit_2(pkg, exe, message) -> None:
+    """A wrong package or executable: exit code 2, one line on stderr naming it, no stdout."""
+    result = _run([str(ROS2RUN), pkg, exe])
+    assert result.returncode == 2
+    assert result.stdout == ""
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith(message), result.stderr
+
+
+def test_ros2run_prefers_ros2_run_when_available(tmp_path: Path) -> None:
+    """With a ``ros2`` on PATH, ros2run hands over to ``ros2 run PKG EXE ARGS`` unchanged."""
+    fake_bin = tmp_path / "bin"
+    fake_bin.mkdir()
+    fake = fake_bin / "ros2"
+    fake.write_text('#!/bin/sh\necho "fake-ros2 $*"\n')
+    fake.chmod(0o755)
+    env = dict(os.environ, PATH=f"{fake_bin}:{os.environ['PATH']}")
+    result = _run([str(ROS2RUN), "quad_sim", "echo_state", "--ros-args", "-p", "count:=1"], env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "fake-ros2 run quad_sim echo_state --ros-args -p count:=1\n"
+
+
+def test_ros2run_sources_env_sh_without_ament_prefix_path() -> None:
+    """Outside a sourced shell ros2run loads scripts/env.sh itself and still finds quad_sim."""
+    env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    result = _run([str(ROS2RUN), "quad_sim", "no_such_exe"], env)
+    assert result.returncode == 2
+    assert "(available: disturbance_node echo_state plant_node recorder_node)" in result.stderr
+
+
+@pytest.mark.parametrize(("preset", "expected"), [(None, "LOCALHOST"), ("SUBNET", "SUBNET")])
+def test_env_sh_from_a_bare_shell_under_set_u(preset, expected) -> None:
+    """``set -euo pipefail; . scripts/env.sh`` in a bare environment gives a working overlay.
+
+    It imports rclpy, the built messages and the workspace packages, and sets
+    ROS_AUTOMATIC_DISCOVERY_RANGE to LOCALHOST only when the caller has not chosen one.
+    """
+    if _setup_mode() != "wheels":
+        pytest.skip("a bare environment has no system ROS 2 to source")
+    env = {"HOME": os.environ.get("HOME", "/"), "PATH": "/usr/bin:/bin"}
+    if preset is not None:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = preset
+    script = (
+        "set -euo pipefail; . scripts/env.sh; "
+        'python -c "import rclpy, quad_interfaces.msg, quad_sim.nodes, quad_control; '
+        "print('ok')\"; "
+        'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE"'
+    )
+    result = subprocess.run(
+        ["bash", "-c", script],
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["ok", expected]
+
+
+def _tree_mtimes(*dirs: Path) -> dict[str, int]:
+    """lstat mtimes (ns) of every file, link and directory below ``dirs``."""
+    out = {}
+    for top in dirs:
+        for dirpath, dirnames, filenames in os.walk(top):
+            for name in dirnames + filenames:
+                path = os.path.join(dirpath, name)
+                out[path] = os.lstat(path).st_mtime_ns
+    return out
+
+
+@pytest.mark.slow
+def test_setup_sh_rerun_is_a_noop() -> None:
+    """A second setup.sh with nothing changed rebuilds nothing and takes < 15 s.
+
+    Every phase reports itself; pip and build report "up to date", and no file or directory
+    in build/ or install/ changes its mtime.
+    """
+    setup = [str(REPO_ROOT / "scripts" / "setup.sh")]
+    first = _run(setup, timeout=600)
+    assert first.returncode == 0, first.stderr
+    before = _tree_mtimes(REPO_ROOT / "build", REPO_ROOT / "install")
+    start = time.monotonic()
+    second = _run(setup, timeout=600)
+    elapsed = time.monotonic() - start
+    assert second.returncode == 0, second.stderr
+    phases = [line.split()[1] for line in second.stdout.splitlines()]
+    assert phases == ["checks", "venv", "pip", "build"]
+    assert "up to date" in second.stdout.splitlines()[2]
+    assert "up to date" in second.stdout.splitlines()[3]
+    assert _tree_mtimes(REPO_ROOT / "build", REPO_ROOT / "install") == before
+    assert elapsed < 15.0
+
+
+@pytest.mark.slow
+def test_test_sh_fails_when_no_test_ran() -> None:
+    """scripts/test.sh turns pytest's "no tests ran" (exit 5) into a failure with a message."""
+    result = _run(
+        [
+            str(REPO_ROOT / "scripts" / "test.sh"),
+            str(Path(__file__)),
+            "-k",
+            "no_such_test_selected_zzz",
+        ],
+        timeout=600,
+    )
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "test.sh: pytest ran no test (exit code 5): failing" in result.stderr
