@@ -36,14 +36,14 @@ def test_lumped_delta_values():
     """Delta(t) = sin(t) + 1.5 cos(t + pi/4): Delta(0) = 1.5/sqrt(2) = 1.06066;
     Delta(pi/4) = sqrt(2)/2 + 1.5 cos(pi/2) = 0.707107; the same in all four channels.
     a sin t + b cos(t + ph) = (a - b sin ph) sin t + b cos ph cos t, so the peak is
-    sqrt(a^2 + b^2 - 2 a b sin ph) = sqrt(3.25 - 3/sqrt(2)) = 1.06242 (not a + b = 2.5)."""
+    sqrt(a^2 + b^2 - 2 a b sin ph) = sqrt(3.25 - 3/sqrt(2)) = 1.062393 (not a + b = 2.5)."""
     dist = Disturbance(CASE2)
     d = dist.sample_many(np.array([0.0, math.pi / 4]))
     assert_allclose(d[0, :4], 1.5 / math.sqrt(2.0), rtol=1e-15)
     assert_allclose(d[1, :4], math.sqrt(2.0) / 2.0, rtol=1e-14, atol=1e-15)
     t = np.linspace(0.0, 2 * math.pi, 200001)
     amp = math.sqrt(1.0 + 2.25 - 3.0 * math.sin(math.pi / 4))
-    assert_allclose(amp, 1.06242, rtol=1e-5)
+    assert_allclose(amp, 1.062393, rtol=1e-6)
     assert_allclose(np.max(np.abs(dist.sample_many(t)[:, L.DZ])), amp, rtol=1e-9)
 
 
