@@ -1,0 +1,109 @@
+"""The paper's Tables 3 and 4 as data, and markdown tables that set measured metrics beside them.
+
+Measured metrics are the flat dicts of :func:`quad_control.core.metrics.compute_metrics`
+(from the in-process runner or from bags), keyed ``{case: {controller: metrics}}``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+CONTROLLER_ORDER = ("pid", "bsmc", "bstc")
+LABELS = {"pid": "PID", "bsmc": "BSMC", "bstc": "BSTC"}
+
+# Table 3: altitude, time to reach the 5 cm band of 20 m (case 1), s.
+PAPER_RISE_TIME_S = {"pid": 2.840, "bsmc": 1.444, "bstc": 0.972}
+# Table 4: max |attitude error| under the combined disturbances (case 2), rad.
+PAPER_MAX_ERROR_RAD = {
+    "pid": {"phi": 4.21e-2, "theta": 3.98e-2, "psi": 3.05e-2},
+    "bsmc": {"phi": 1.87e-2, "theta": 1.65e-2, "psi": 1.22e-2},
+    "bstc": {"phi": 8.50e-3, "theta": 7.90e-3, "psi": 6.10e-3},
+}
+
+Metrics = Mapping[str, Mapping[str, Mapping[str, Any]]]
+
+
+def _num(value: Any, fmt: str) -> str:
+    return "n/a" if value is None else format(value, fmt)
+
+
+def _ordered(runs: Mapping[str, Any]) -> list[str]:
+    known = [c for c in CONTROLLER_ORDER if c in runs]
+    return known + sorted(c for c in runs if c not in CONTROLLER_ORDER)
+
+
+def table3(metrics: Metrics, case: str = "case1_climb") -> str:
+    """Table 3 (altitude band entry) beside the paper; both rise-time definitions."""
+    runs = metrics.get(case, {})
+    lines = [
+        "| Controller | paper: 5 cm band (s) | first entry (s) | entry to stay (s) | "
+        "10-90 % rise (s) | overshoot (%) | improvement vs PID (stay) | paper improvement |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    pid_stay = runs.get("pid", {}).get("z_band_entry_s")
+    for ctrl in _ordered(runs):
+        m = runs[ctrl]
+        stay = m.get("z_band_entry_s")
+        improve = "–"
+        if ctrl != "pid" and pid_stay and stay is not None:
+            improve = f"{100.0 * (1.0 - stay / pid_stay):.1f} % faster"
+        paper = PAPER_RISE_TIME_S.get(ctrl)
+        paper_improve = "–"
+        if ctrl != "pid" and paper is not None:
+            paper_improve = f"{100.0 * (1.0 - paper / PAPER_RISE_TIME_S['pid']):.1f} % faster"
+        lines.append(
+            f"| {LABELS.get(ctrl, ctrl)} | {_num(paper, '.3f')} | "
+            f"{_num(m.get('z_band_first_entry_s'), '.3f')} | {_num(stay, '.3f')} | "
+            f"{_num(m.get('z_rise_10_90_s'), '.3f')} | {_num(m.get('z_overshoot_pct'), '.2f')} | "
+            f"{improve} | {paper_improve} |"
+        )
+    return "\n".join(lines)
+
+
+def table4(metrics: Metrics, case: str = "case2_gust") -> str:
+    """Table 4 (max |attitude error| under disturbance) beside the paper, rad."""
+    runs = metrics.get(case, {})
+    lines = [
+        "| Controller | max abs phi err | paper | max abs theta err | paper | "
+        "max abs psi err | paper |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for ctrl in _ordered(runs):
+        m = runs[ctrl]
+        paper = PAPER_MAX_ERROR_RAD.get(ctrl, {})
+        cells = []
+        for ch in ("phi", "theta", "psi"):
+            cells.append(_num(m.get(f"{ch}_max_abs_error"), ".3e"))
+            cells.append(_num(paper.get(ch), ".2e"))
+        lines.append(f"| {LABELS.get(ctrl, ctrl)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def chattering_table(metrics: Metrics, case: str) -> str:
+    """Total variation per second and high-frequency power fraction of U1..U4."""
+    runs = metrics.get(case, {})
+    lines = [
+        "| Controller | TV/s U1 (N/s) | TV/s U2 (N·m/s) | TV/s U3 | TV/s U4 | "
+        "HF power U1 | HF U2 | HF U3 | HF U4 |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for ctrl in _ordered(runs):
+        m = runs[ctrl]
+        tv = [_num(m.get(f"{u}_tv_per_s"), ".3g") for u in ("u1", "u2", "u3", "u4")]
+        hf = [_num(m.get(f"{u}_hf_fraction"), ".2e") for u in ("u1", "u2", "u3", "u4")]
+        lines.append(f"| {LABELS.get(ctrl, ctrl)} | " + " | ".join(tv + hf) + " |")
+    return "\n".join(lines)
+
+
+def gust_table(metrics: Metrics, case: str = "case2_gust") -> str:
+    """Altitude tracking under the disturbances: max |z error| and IAE after the gust."""
+    runs = metrics.get(case, {})
+    lines = ["| Controller | max abs z err (m) | z IAE (m·s) | z ITAE (m·s²) |", "|---|---|---|---|"]
+    for ctrl in _ordered(runs):
+        m = runs[ctrl]
+        lines.append(
+            f"| {LABELS.get(ctrl, ctrl)} | {_num(m.get('z_max_abs_error'), '.3e')} | "
+            f"{_num(m.get('z_iae'), '.3g')} | {_num(m.get('z_itae'), '.3g')} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,94 @@
+"""The paper's comparison run in-process (no ROS): both cases x three controllers x modes.
+
+    python -m quad_control.study [--out DIR] [--duration S] [--mode ideal|rotor_limited ...]
+
+Writes ``DIR/study.json`` (every metric of every run) and ``DIR/study.md`` (Tables 3 and 4
+beside the paper's values, chattering, altitude under disturbance) and prints the markdown.
+The recorded, bag-based version of the same study is ``scripts/run_comparison.sh``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from quad_control.core.metrics import compute_metrics
+from quad_control.core.runner import run_closed_loop
+from quad_control.core.scenario import load_run
+from quad_control.paper_tables import chattering_table, gust_table, table3, table4
+from quad_sim.core.schema import ConfigError
+
+CASES = ("case1_climb", "case2_gust")
+CONTROLLERS = ("pid", "bsmc", "bstc")
+MODES = {"ideal": (), "rotor_limited": ("rotor_limited",)}
+
+
+def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
+              controllers: Sequence[str] = CONTROLLERS, duration: float | None = None,
+              cutoff_hz: float = 20.0) -> dict[str, Any]:
+    """Metrics ``{mode: {case: {controller: metrics}}}`` of every combination."""
+    out: dict[str, Any] = {}
+    for mode in modes:
+        if mode not in MODES:
+            raise ConfigError(f"mode: {mode!r} is not allowed; allowed one of "
+                              f"{'|'.join(MODES)}")
+        out[mode] = {}
+        for case in cases:
+            out[mode][case] = {}
+            for ctrl in controllers:
+                setup = load_run(case, ctrl, overlays=MODES[mode])
+                res = run_closed_loop(setup, duration=duration)
+                out[mode][case][ctrl] = compute_metrics(res.t, res.x, res.ref, res.u,
+                                                        cutoff_hz=cutoff_hz)
+    return out
+
+
+def render(study: dict[str, Any]) -> str:
+    """Markdown of the study: per mode, Table 3, Table 4, chattering and altitude tables."""
+    parts = []
+    for mode, metrics in study.items():
+        parts.append(f"### Actuator mode: {mode}\n")
+        if "case1_climb" in metrics:
+            parts += ["Table 3 — case 1, altitude 0 -> 20 m:\n", table3(metrics), "",
+                      "Chattering, case 1:\n", chattering_table(metrics, "case1_climb"), ""]
+        if "case2_gust" in metrics:
+            parts += ["Table 4 — case 2, gust + lumped disturbance (whole run):\n",
+                      table4(metrics), "", "Altitude under disturbance, case 2:\n",
+                      gust_table(metrics), "",
+                      "Chattering, case 2:\n", chattering_table(metrics, "case2_gust"), ""]
+    return "\n".join(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry: run the study and write study.json + study.md."""
+    parser = argparse.ArgumentParser(prog="python -m quad_control.study",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=None, help="folder for study.json/md")
+    parser.add_argument("--duration", type=float, default=None, help="sim seconds per run")
+    parser.add_argument("--mode", action="append", choices=tuple(MODES), default=None)
+    parser.add_argument("--cutoff", type=float, default=20.0, help="chattering cut-off, Hz")
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        study = run_study(modes=args.mode or tuple(MODES), duration=args.duration,
+                          cutoff_hz=args.cutoff)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    text = render(study)
+    print(text)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "study.json").write_text(json.dumps(study, indent=1, sort_keys=True))
+        (args.out / "study.md").write_text(text)
+    print(f"({time.perf_counter() - t0:.1f} s wall)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
