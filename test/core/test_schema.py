@@ -68,3 +68,25 @@ def test_build_params_strips_prefix_and_checks():
     with pytest.raises(ConfigError, match=r"grp\.gian: unknown parameter \(did you mean"):
         build_params(_Group, _SCHEMA, {"grp.gian": 1.0, "grp.gain": 1.0, "grp.inner.k": 1.0},
                      prefix="grp.")
+
+
+def test_group_values_strict_in_own_section_lenient_in_wildcard(tmp_path):
+    """``/**`` carries other nodes' keys (e.g. an overlay's vehicle.actuator_mode): a group
+    takes only its own names from there, but its own node section must not hold strays."""
+    from quad_sim.core.schema import group_values
+
+    schema = (Field("gain", float, 1.0, "a gain, 1/s"),)
+    shared = _file(tmp_path, "s.yaml", "/**:\n  ros__parameters:\n    gain: 2.0\n"
+                   "    vehicle:\n      mass: 0.7\n")
+    own = _file(tmp_path, "o.yaml", "node:\n  ros__parameters:\n    gian: 3.0\n"
+                "    vehicle:\n      mass: 0.8\n    use_sim_time: true\n")
+    assert group_values([shared], "node", schema) == {"gain": 2.0}
+    got = group_values([shared, own], "node", schema, ignore_prefixes=("vehicle.",))
+    assert got == {"gain": 2.0, "gian": 3.0}
+    with pytest.raises(ConfigError, match=r"gian: unknown parameter \(did you mean 'gain'\?\)"):
+        build_params(_GainOnly, schema, got)
+
+
+@dataclass(frozen=True)
+class _GainOnly:
+    gain: float

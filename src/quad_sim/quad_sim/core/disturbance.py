@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quad_sim.core.layout import DIST_SIZE, DZ, WIND_X
-from quad_sim.core.schema import Field, build_params, params_for_node
+from quad_sim.core.schema import Field, build_params, group_values
 
 DISTURBANCE_NODE = "disturbance_node"
 
@@ -77,11 +77,11 @@ def make_disturbance_params(values: dict | None = None, where: str = "") -> Dist
 
 def load_disturbance_params(
     files: Sequence[str | os.PathLike[str]], node_name: str = DISTURBANCE_NODE,
-    ignore: Sequence[str] = ("use_sim_time",),
+    ignore_prefixes: Sequence[str] = (), ignore: Sequence[str] = ("use_sim_time",),
 ) -> DisturbanceParams:
-    """Read the ``disturbance_node`` section of ROS params files (every key required)."""
-    merged = params_for_node(files, node_name)
-    values = {k: v for k, v in merged.items() if k not in ignore}
+    """Read the ``disturbance_node`` group of ROS params files (every key required; unknown
+    keys in the node's own section refused, ``/**`` keys of other groups skipped)."""
+    values = group_values(files, node_name, DISTURBANCE_SCHEMA, ignore_prefixes, ignore)
     return build_params(DisturbanceParams, DISTURBANCE_SCHEMA, values)
 
 

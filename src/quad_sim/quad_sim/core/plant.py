@@ -52,7 +52,7 @@ from quad_sim.core.layout import (
     VZ,
     X,
 )
-from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
+from quad_sim.core.schema import ConfigError, Field, build_params, group_values
 from quad_sim.core.vehicle import (
     V_CD,
     V_CT,
@@ -143,15 +143,13 @@ def load_plant(
 ) -> PlantParams:
     """Read PlantParams from ROS params files (``/**`` then ``node_name`` sections, merged).
 
-    Keys of other groups read by the same node (``vehicle.*``, ``use_sim_time``, or those a
-    node adds through ``ignore``/``ignore_prefixes``) are skipped; any other unknown key,
-    missing key, bad type or range raises ConfigError naming the field.
+    In the node's own section, keys of other groups read by the same node (``vehicle.*``,
+    ``use_sim_time``, or those a node adds through ``ignore``/``ignore_prefixes``) are skipped
+    and any other unknown key is refused; ``/**`` sections contribute only plant keys (see
+    :func:`~quad_sim.core.schema.group_values`). Missing keys, bad types or ranges raise
+    ConfigError naming the field.
     """
-    merged = params_for_node(files, node_name)
-    values = {
-        k: v for k, v in merged.items()
-        if k not in ignore and not any(k.startswith(p) for p in ignore_prefixes)
-    }
+    values = group_values(files, node_name, PLANT_SCHEMA, ignore_prefixes, ignore)
     missing = [f for f in PLANT_SCHEMA if f.name not in values]
     if missing:
         raise ConfigError(f"{missing[0].name}: missing parameter; allowed "

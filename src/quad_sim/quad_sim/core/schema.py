@@ -266,3 +266,32 @@ def params_for_node(
         for key in ("**", node_name):
             merged.update(sections.get(key, {}))
     return merged
+
+
+def group_values(
+    files: Sequence[str | os.PathLike[str]],
+    node_name: str,
+    schema: Sequence[Field],
+    ignore_prefixes: Sequence[str] = (),
+    ignore: Sequence[str] = ("use_sim_time",),
+) -> dict[str, Any]:
+    """Values of one unprefixed parameter group (e.g. the plant's) that ROS would give
+    ``node_name``, merged in file order as :func:`params_for_node` does.
+
+    The node's own sections are checked strictly: every key except ``ignore`` and keys under
+    ``ignore_prefixes`` (other groups of the same node, e.g. ``vehicle.``) is kept, so an
+    unknown one is refused later. From ``/**`` sections, which every node reads, only this
+    group's names are taken; other keys there belong to other nodes (ROS ignores parameters a
+    node does not declare).
+    """
+    names = {f.name for f in schema}
+    merged: dict[str, Any] = {}
+    for path in files:
+        sections = read_params_file(path)
+        merged.update({k: v for k, v in sections.get("**", {}).items() if k in names})
+        if node_name != "**":
+            merged.update({
+                k: v for k, v in sections.get(node_name, {}).items()
+                if k not in ignore and not any(k.startswith(p) for p in ignore_prefixes)
+            })
+    return merged
