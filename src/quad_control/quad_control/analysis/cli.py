@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -116,10 +117,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         from quad_control.analysis.plots import write_plots
 
         written += write_plots(reports, out)
-    if args.json:
-        print(text)
-    else:
-        print((out / "metrics.md").read_text(encoding="utf-8"))
+    try:
+        print(text if args.json else (out / "metrics.md").read_text(encoding="utf-8"))
+        sys.stdout.flush()
+    except BrokenPipeError:  # e.g. piped into head: the files are written, that is enough
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     print("quad-analyze: wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
     return 0
 

@@ -23,6 +23,7 @@ from quad_control.core.metrics import tracking_errors  # noqa: E402
 from quad_sim.core import layout  # noqa: E402
 
 ZOOM_S = 0.25  # length of the chattering zoom, s
+CLIP_PERCENT = 0.5  # the full-run input panels show this percentile range (each side)
 _ANGLES = (
     ("phi", layout.PHI, layout.CH_PHI),
     ("theta", layout.THETA, layout.CH_THETA),
@@ -90,6 +91,17 @@ def zoom_interval(t: np.ndarray, length: float = ZOOM_S) -> tuple[float, float]:
     return t0, min(t[-1], t0 + length)
 
 
+def _robust_limits(v: np.ndarray) -> tuple[float, float]:
+    """y limits that keep the percentiles [CLIP_PERCENT, 100 - CLIP_PERCENT] plus margin, so
+    a start-up peak (e.g. thousands of N in the ideal mode) does not flatten the rest."""
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return -1.0, 1.0
+    lo, hi = np.percentile(v, [CLIP_PERCENT, 100.0 - CLIP_PERCENT])
+    pad = 0.15 * (hi - lo) if hi > lo else max(abs(hi), 1e-9) * 0.1
+    return float(lo - pad), float(hi + pad)
+
+
 def plot_inputs(reports: Sequence[RunReport], path: Path) -> Path:
     """U1..U4: full run (left) and a short zoom (right) where chattering is visible."""
     fig, axes = plt.subplots(4, 2, figsize=(11, 9), gridspec_kw={"width_ratios": [2, 1]})
@@ -97,17 +109,24 @@ def plot_inputs(reports: Sequence[RunReport], path: Path) -> Path:
     z0, z1 = zoom_interval(reports[0].run.t)
     for j in range(4):
         full, zoom = axes[j]
+        values = []
         for r in reports:
             if r.run.u is None:
                 continue
             full.plot(r.run.t, r.run.u[:, j], lw=0.8, label=r.label)
             sel = (r.run.t >= z0) & (r.run.t <= z1)
             zoom.plot(r.run.t[sel], r.run.u[sel, j], lw=0.8, marker=".", ms=2)
+            values.append(r.run.u[:, j])
+        if values:
+            full.set_ylim(*_robust_limits(np.concatenate(values)))
         full.set_ylabel(f"U{j + 1} ({units[j]})")
         full.axvspan(z0, z1, color="grey", alpha=0.2)
         for a in (full, zoom):
             a.grid(True, alpha=0.3)
-    axes[0, 0].set_title("control inputs")
+    axes[0, 0].set_title(
+        f"control inputs (y range: {CLIP_PERCENT:g}-{100 - CLIP_PERCENT:g} "
+        "percentile, start-up peaks may be cut)"
+    )
     axes[0, 1].set_title(f"zoom t = [{z0:.2f}, {z1:.2f}] s")
     axes[0, 0].legend(loc="best", fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
