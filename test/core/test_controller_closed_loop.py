@@ -17,7 +17,7 @@ from numpy.testing import assert_allclose
 from quad_control.core.controllers import CONTROLLERS
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import load_run
-from quad_sim.core.layout import P, PHI, PSI, Q, R, THETA, W1, W4, Z
+from quad_sim.core.layout import PHI, PSI, THETA, W1, W4, P, Q, R, Z
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 NAMES = tuple(CONTROLLERS)
@@ -175,6 +175,7 @@ def test_sliding_mode_reaches_and_keeps_the_boundary_layer(tmp_path, name):
     assert np.abs(s[res.t >= 2.0]).max() <= 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_rotor_limited_climb_stays_in_control_with_anti_windup(tmp_path, name):
     """Case 1's 20 m step with rotor limits (T/W = 2): the request saturates U1 for the

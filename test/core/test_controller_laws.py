@@ -16,11 +16,8 @@ from numpy.testing import assert_allclose
 
 from quad_control.core.controllers import CONTROLLERS, load_controller, make_controller
 from quad_sim.core.layout import (
-    P,
     PHI,
     PSI,
-    Q,
-    R,
     STATE_SIZE,
     THETA,
     VZ,
@@ -28,10 +25,13 @@ from quad_sim.core.layout import (
     W2,
     W3,
     W4,
+    P,
+    Q,
+    R,
     Z,
     ref_index,
 )
-from quad_sim.core.vehicle import load_vehicle, make_vehicle
+from quad_sim.core.vehicle import load_vehicle
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 VEHICLE = load_vehicle([CONFIG / "vehicle.yaml"])

@@ -43,12 +43,8 @@ from numba import njit
 
 from quad_sim.core.actuators import allocate_row
 from quad_sim.core.layout import (
-    INPUT_SIZE,
-    P,
     PHI,
     PSI,
-    Q,
-    R,
     REF_SIZE,
     STATE_SIZE,
     THETA,
@@ -57,6 +53,9 @@ from quad_sim.core.layout import (
     W2,
     W3,
     W4,
+    P,
+    Q,
+    R,
     Z,
 )
 from quad_sim.core.plant import euler_rates_row

@@ -28,14 +28,14 @@ import numpy as np
 from numba import njit
 
 from quad_control.core.controllers.base import (
-    CHANNELS,
-    COMMON_SCHEMA,
     B_DI,
     B_DV,
     B_I,
     B_STATUS,
     B_UCMD,
     C_COS_MIN,
+    CHANNELS,
+    COMMON_SCHEMA,
     S_E,
     S_I,
     S_S,
