@@ -25,75 +25,23 @@ Fixtures
     create nodes with ``rclpy.create_node(name, context=rclpy_context)``; shut down at
     teardown.
 
-Helpers: :data:`REPO_ROOT`, :func:`wait_until` (bounded polling for graph conditions, e.g. a
+Helpers (``from ros_testing import ...``, see test/ros_testing.py): :data:`REPO_ROOT`,
+:func:`make_ros_env`, :func:`wait_until` (bounded polling for graph conditions, e.g. a
 publisher's match count), ``ManagedProcess.wait_for_line(pattern, timeout)`` and ``.wait``.
 Every wait is bounded and fails with the process's recent output.
 """
 
 from __future__ import annotations
 
-import fcntl
 import os
-import re
-import signal
-import subprocess
-import sys
-import tempfile
-import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO
 
 import pytest
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-DOMAIN_ID_MIN = 1  # 0 is everyone's default domain: keep tests off it
-DOMAIN_ID_MAX = 232  # highest id Fast DDS maps to valid UDP ports
-STOP_TIMEOUT_S = 5.0
-LOCK_DIR = Path(tempfile.gettempdir()) / "quad-bstc-ros-domains"
+from ros_testing import ALLOCATOR, ProcessGroup, make_ros_env
 
 # In-process rclpy contexts read this at init; the test process must not multicast either.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-
-class DomainIdAllocator:
-    """Hands out ROS_DOMAIN_IDs, each guarded by an exclusive flock on its own lock file."""
-
-    def __init__(self) -> None:
-        base = os.environ.get("QUAD_TEST_DOMAIN_BASE")
-        span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
-        start = int(base) if base else os.getpid()
-        self._next = (start - DOMAIN_ID_MIN) % span
-        self._held: dict[int, int] = {}  # domain id -> open lock-file descriptor
-
-    def acquire(self) -> int:
-        """Lock and return a free id; raises RuntimeError when all 232 are taken."""
-        LOCK_DIR.mkdir(parents=True, exist_ok=True)
-        span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
-        for _ in range(span):
-            domain_id = DOMAIN_ID_MIN + self._next
-            self._next = (self._next + 1) % span
-            if domain_id in self._held:
-                continue
-            fd = os.open(LOCK_DIR / f"{domain_id}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            self._held[domain_id] = fd
-            return domain_id
-        raise RuntimeError(f"all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are in use")
-
-    def release(self, domain_id: int) -> None:
-        """Unlock an id returned by :meth:`acquire`."""
-        fd = self._held.pop(domain_id)
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
-
-
-_ALLOCATOR = DomainIdAllocator()
 
 
 @pytest.fixture
@@ -102,12 +50,12 @@ def domain_id_factory() -> Iterator[Callable[[], int]]:
     taken: list[int] = []
 
     def allocate() -> int:
-        taken.append(_ALLOCATOR.acquire())
+        taken.append(ALLOCATOR.acquire())
         return taken[-1]
 
     yield allocate
     for domain_id in taken:
-        _ALLOCATOR.release(domain_id)
+        ALLOCATOR.release(domain_id)
 
 
 @pytest.fixture
@@ -116,180 +64,10 @@ def ros_domain_id(domain_id_factory: Callable[[], int]) -> int:
     return domain_id_factory()
 
 
-def make_ros_env(domain_id: int, log_dir: Path) -> dict[str, str]:
-    """Environment for a ROS child process on ``domain_id`` (logs under ``log_dir``)."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env["PYTHONUNBUFFERED"] = "1"
-    env["ROS_LOG_DIR"] = str(log_dir)
-    return env
-
-
 @pytest.fixture
 def ros_env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
     """Child-process environment on :func:`ros_domain_id` (see module docstring)."""
     return make_ros_env(ros_domain_id, tmp_path / "ros_log")
-
-
-def wait_until(
-    condition: Callable[[], bool], timeout: float, what: str, poll_s: float = 0.01
-) -> None:
-    """Poll ``condition`` until it is true; AssertionError naming ``what`` after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(poll_s)
-
-
-class ManagedProcess:
-    """A child process whose stdout and stderr lines are collected by reader threads."""
-
-    def __init__(self, args: Sequence[str], name: str, **popen_kwargs: object) -> None:
-        self.name = name
-        self.args = list(args)
-        self._cond = threading.Condition()
-        self._stdout: list[str] = []
-        self._stderr: list[str] = []
-        self.popen = subprocess.Popen(
-            self.args,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            start_new_session=True,  # own process group: signals reach its children too
-            **popen_kwargs,
-        )
-        self._readers = [
-            threading.Thread(target=self._read, args=(self.popen.stdout, self._stdout)),
-            threading.Thread(target=self._read, args=(self.popen.stderr, self._stderr)),
-        ]
-        for reader in self._readers:
-            reader.daemon = True
-            reader.start()
-
-    def _read(self, stream: IO[str], sink: list[str]) -> None:
-        for line in stream:
-            with self._cond:
-                sink.append(line.rstrip("\n"))
-                self._cond.notify_all()
-        with self._cond:
-            self._cond.notify_all()
-
-    @property
-    def stdout_lines(self) -> list[str]:
-        """Lines printed on stdout so far."""
-        with self._cond:
-            return list(self._stdout)
-
-    @property
-    def stderr_text(self) -> str:
-        """Everything printed on stderr so far."""
-        with self._cond:
-            return "\n".join(self._stderr)
-
-    def alive(self) -> bool:
-        """True while the process has not exited."""
-        return self.popen.poll() is None
-
-    def describe(self, tail: int = 20) -> str:
-        """Name, exit status and the last lines of output, for assertion messages."""
-        with self._cond:
-            out = "\n".join(self._stdout[-tail:])
-            err = "\n".join(self._stderr[-tail:])
-        return (
-            f"process {self.name!r} (exit code {self.popen.poll()}):\n"
-            f"--- stdout ---\n{out}\n--- stderr ---\n{err}"
-        )
-
-    def wait_for_line(self, pattern: str, timeout: float) -> re.Match[str]:
-        """First stdout line matching the regex ``pattern``; AssertionError after ``timeout``."""
-        regex = re.compile(pattern)
-        deadline = time.monotonic() + timeout
-        checked = 0
-        with self._cond:
-            while True:
-                for line in self._stdout[checked:]:
-                    match = regex.search(line)
-                    if match:
-                        return match
-                checked = len(self._stdout)
-                remaining = deadline - time.monotonic()
-                exited = self.popen.poll() is not None and not self._readers[0].is_alive()
-                if remaining <= 0 or exited:
-                    break
-                self._cond.wait(min(remaining, 0.1))
-        raise AssertionError(f"no stdout line matching {pattern!r}; {self.describe()}")
-
-    def wait(self, timeout: float) -> int:
-        """Exit code, after the process ends and its output is read; fails after ``timeout``."""
-        try:
-            code = self.popen.wait(timeout)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(f"still running after {timeout} s; {self.describe()}") from None
-        for reader in self._readers:
-            reader.join(timeout)
-        return code
-
-    def signal(self, sig: int) -> None:
-        """Send ``sig`` to the process group (no-op once it has exited)."""
-        if self.alive():
-            try:
-                os.killpg(self.popen.pid, sig)
-            except ProcessLookupError:
-                pass
-
-    def stop(self, timeout: float = STOP_TIMEOUT_S) -> int:
-        """SIGINT, wait up to ``timeout`` s, then SIGKILL; returns the exit code (reaped)."""
-        self.signal(signal.SIGINT)
-        return self.reap(timeout)
-
-    def reap(self, timeout: float) -> int:
-        """Wait up to ``timeout`` s for the exit, then SIGKILL; returns the exit code."""
-        try:
-            return self.popen.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.signal(signal.SIGKILL)
-            return self.popen.wait(STOP_TIMEOUT_S)
-        finally:
-            for reader in self._readers:
-                reader.join(STOP_TIMEOUT_S)
-            for stream in (self.popen.stdout, self.popen.stderr):
-                if stream is not None:
-                    stream.close()
-
-
-class ProcessGroup:
-    """Starts :class:`ManagedProcess` objects and stops every one of them at teardown."""
-
-    def __init__(self) -> None:
-        self.processes: list[ManagedProcess] = []
-
-    def start(
-        self,
-        args: Sequence[str],
-        *,
-        env: dict[str, str] | None = None,
-        name: str | None = None,
-        cwd: Path | str | None = None,
-    ) -> ManagedProcess:
-        """Start ``args`` (a list; no shell) with ``env``; ``name`` labels failure messages."""
-        proc = ManagedProcess(args, name or Path(args[0]).name, env=env, cwd=cwd)
-        self.processes.append(proc)
-        return proc
-
-    def python(self, script: Path | str, *args: str, **kwargs: object) -> ManagedProcess:
-        """Start ``script`` with this test run's interpreter."""
-        return self.start([sys.executable, str(script), *args], **kwargs)
-
-    def stop_all(self) -> None:
-        """SIGINT to all still running, shared deadline, then SIGKILL; reap everything."""
-        for proc in self.processes:
-            proc.signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_TIMEOUT_S
-        for proc in self.processes:
-            proc.reap(max(deadline - time.monotonic(), 0.1))
 
 
 @pytest.fixture

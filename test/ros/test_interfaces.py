@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 import ros_msg_peer
-from conftest import REPO_ROOT, make_ros_env
+from ros_testing import REPO_ROOT, make_ros_env
 
 pytestmark = pytest.mark.ros
 

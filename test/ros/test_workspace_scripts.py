@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO_ROOT, wait_until
+from ros_testing import REPO_ROOT, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -184,8 +184,8 @@ def test_setup_sh_rerun_is_a_noop() -> None:
     assert second.returncode == 0, second.stderr
     phases = [line.split()[1] for line in second.stdout.splitlines()]
     assert phases == ["checks", "venv", "pip", "build"]
-    assert "up to date" in second.stdout.splitlines()[2]
-    assert "up to date" in second.stdout.splitlines()[3]
+    assert "up to date" in second.stdout.splitlines()[2], second.stdout
+    assert "up to date" in second.stdout.splitlines()[3], second.stdout
     assert _tree_mtimes(REPO_ROOT / "build", REPO_ROOT / "install") == before
     assert elapsed < 15.0
 
