@@ -34,8 +34,8 @@ class SimResult:
 
     ``x`` [K,16] state at t_k (layout.py), ``ref`` [K,12], ``u`` [K,4] U applied over
     [t_k, t_k+1) after the plant's actuator model (N, N*m), ``u_cmd`` [K,4] the controller's
-    output, ``dist`` [K,7], ``saturated`` bool[K] (the controller's actuator model limited its
-    request; ControlInput.saturated),
+    request before its actuator model, ``dist`` [K,7], ``saturated`` bool[K] (the
+    controller's actuator model limited its request; ControlInput.saturated),
     ``status`` dict of [K,4] controller internals (channel order z, phi, theta, psi),
     ``euler_rates`` [K,3] rad/s, ``meta`` run description (JSON-able).
     """
@@ -137,7 +137,7 @@ def run(setup: RunSetup, duration: float | None = None, seed: int | None = None,
         if k % record_every == 0:
             x_rec[j] = plant.x
             rates_rec[j] = plant.euler_rates()
-            ucmd_rec[j] = u_k
+            ucmd_rec[j] = ctrl.u_cmd
             sat_rec[j] = ctrl.saturated
             for name in STATUS_NAMES:
                 status_rec[name][j] = ctrl.status[name]
