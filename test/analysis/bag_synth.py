@@ -1,4 +1,7 @@
-"""Synthetic runs with known closed forms, shared by the analysis tests (and a child process)."""
+"""Synthetic runs with known closed forms, shared by the analysis tests and a child process.
+
+A plain module, not a conftest.py: test/ros imports the top-level ``conftest`` by name.
+"""
 
 from __future__ import annotations
 
@@ -108,3 +111,10 @@ def write_stream(path, n, segment_seconds=1.0, storage="mcap", drop=None, roles=
                 ),
             )
     return rec
+
+
+def sim_bag(directory, name="run", namespace="", storage="mcap", **kw):
+    """Write :func:`first_order_run` (``kw``) to ``directory/name``; returns (path, result)."""
+    result = first_order_run(**kw)
+    path = bagio.write_sim_result(result, directory / name, namespace=namespace, storage=storage)
+    return path, result

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import os
 import signal
 import subprocess
@@ -16,7 +18,13 @@ from rosbags.highlevel import AnyReader
 
 from quad_control import bagio
 
-from synth import DT_NS, write_stream
+from bag_synth import DT_NS, sim_bag, write_stream
+
+
+@pytest.fixture
+def run_bag(tmp_path):
+    """``run_bag(name, namespace=, storage=, **first_order_run kw)`` -> (path, result)."""
+    return functools.partial(sim_bag, tmp_path)
 
 
 def _messages(ts, fid: str, ctl: str, rng):
@@ -184,7 +192,7 @@ def test_recorder_rotates_on_wall_time(tmp_path):
 CHILD = """
 import sys, time
 sys.path[:0] = {paths!r}
-from synth import write_stream
+from bag_synth import write_stream
 rec = write_stream({path!r}, 3500)
 print("written", flush=True)
 time.sleep(60)

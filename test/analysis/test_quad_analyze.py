@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import csv
 import json
 import math
@@ -11,9 +13,15 @@ import sys
 
 import pytest
 from numpy.testing import assert_allclose
-from synth import write_stream
+from bag_synth import sim_bag, write_stream
 
 from quad_control import bagio
+
+
+@pytest.fixture
+def run_bag(tmp_path):
+    """``run_bag(name, namespace=, storage=, **first_order_run kw)`` -> (path, result)."""
+    return functools.partial(sim_bag, tmp_path)
 
 
 def analyze(*args, timeout=120):
