@@ -97,13 +97,16 @@ def chattering_table(metrics: Metrics, case: str) -> str:
 
 
 def gust_table(metrics: Metrics, case: str = "case2_gust") -> str:
-    """Altitude tracking under the disturbances: max |z error| and IAE after the gust."""
+    """Altitude under the disturbances: max |z error| in the metrics' window and the final
+    error (use metrics computed with a window that starts at the gust)."""
     runs = metrics.get(case, {})
-    lines = ["| Controller | max abs z err (m) | z IAE (m·s) | z ITAE (m·s²) |", "|---|---|---|---|"]
+    lines = ["| Controller | window (s) | max abs z err (m) | final z err (m) |",
+             "|---|---|---|---|"]
     for ctrl in _ordered(runs):
         m = runs[ctrl]
+        window = f"{m.get('window_t0_s', 0.0):.1f}–{m.get('window_t1_s', 0.0):.1f}"
         lines.append(
-            f"| {LABELS.get(ctrl, ctrl)} | {_num(m.get('z_max_abs_error'), '.3e')} | "
-            f"{_num(m.get('z_iae'), '.3g')} | {_num(m.get('z_itae'), '.3g')} |"
+            f"| {LABELS.get(ctrl, ctrl)} | {window} | {_num(m.get('z_max_abs_error'), '.3e')} | "
+            f"{_num(m.get('z_final_error_m'), '.3e')} |"
         )
     return "\n".join(lines)

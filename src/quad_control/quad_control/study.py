@@ -26,6 +26,7 @@ from quad_sim.core.schema import ConfigError
 CASES = ("case1_climb", "case2_gust")
 CONTROLLERS = ("pid", "bsmc", "bstc")
 MODES = {"ideal": (), "rotor_limited": ("rotor_limited",)}
+AFTER_GUST = "/after_gust"  # metrics key suffix: max-error window from the gust to the end
 
 
 def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
@@ -45,6 +46,12 @@ def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
                 res = run_closed_loop(setup, duration=duration)
                 out[mode][case][ctrl] = compute_metrics(res.t, res.x, res.ref, res.u,
                                                         cutoff_hz=cutoff_hz)
+                gust = setup.disturbance.params
+                if gust.gust_enabled and gust.gust_start_time < res.t[-1]:
+                    key = f"{case}{AFTER_GUST}"
+                    out[mode].setdefault(key, {})[ctrl] = compute_metrics(
+                        res.t, res.x, res.ref, res.u, cutoff_hz=cutoff_hz,
+                        window=(gust.gust_start_time, float(res.t[-1])))
     return out
 
 
@@ -58,8 +65,9 @@ def render(study: dict[str, Any]) -> str:
                       "Chattering, case 1:\n", chattering_table(metrics, "case1_climb"), ""]
         if "case2_gust" in metrics:
             parts += ["Table 4 — case 2, gust + lumped disturbance (whole run):\n",
-                      table4(metrics), "", "Altitude under disturbance, case 2:\n",
-                      gust_table(metrics), "",
+                      table4(metrics), "",
+                      "Altitude from the gust (t = gust start) to the end, case 2:\n",
+                      gust_table(metrics, f"case2_gust{AFTER_GUST}"), "",
                       "Chattering, case 2:\n", chattering_table(metrics, "case2_gust"), ""]
     return "\n".join(parts)
 
