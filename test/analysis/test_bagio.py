@@ -396,3 +396,22 @@ def test_recorder_refuses_bad_use(tmp_path):
     with pytest.raises(bagio.BagError, match="unknown to the type store"):
         rec.add_topic("/x", "my_pkg/msg/Nope")
     rec.close()
+
+
+def test_standard_topics_are_recorded_and_ignored_by_the_analysis(tmp_path):
+    """odom (nav_msgs/Odometry) and /clock come from rosbags' Jazzy store; read_run skips
+    them, AnyReader sees them with their counts."""
+    rec = write_stream(tmp_path / "s", 20)
+    T = bagio.typestore().types
+    for k in range(20):
+        stamp = T["builtin_interfaces/msg/Time"](sec=0, nanosec=k * DT_NS)
+        rec.write("/clock", T[bagio.CLOCK_T](clock=stamp), k * DT_NS)
+    odom = T[bagio.ODOM_T]
+    rec.add_topic("/odom", bagio.ODOM_T)
+    assert odom.__msgtype__ == "nav_msgs/msg/Odometry"
+    rec.close()
+    assert rec.counts["/clock"] == 20 and rec.counts["/odom"] == 0
+    run = bagio.read_run(tmp_path / "s")
+    assert set(run.topics.values()) == {"/state", "/reference", "/control_input"}
+    with AnyReader([tmp_path / "s"]) as reader:
+        assert reader.topics["/clock"].msgcount == 20 and "/odom" in reader.topics
