@@ -43,7 +43,7 @@ setup(
     zip_safe=True,
     maintainer="Quad BSTC maintainers",
     maintainer_email="maintainers@quad-bstc.org",
-    description="Reference and controller nodes (BSTC, BSMC, PID), analysis (ROS 2 Jazzy).",
+    description="Reference, controller (BSTC, BSMC, PID) and recorder nodes (ROS 2 Jazzy).",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
@@ -51,6 +51,7 @@ setup(
             "bstc_node = quad_control.nodes.controller_node:main_bstc",
             "bsmc_node = quad_control.nodes.controller_node:main_bsmc",
             "pid_node = quad_control.nodes.controller_node:main_pid",
+            "recorder_node = quad_control.nodes.recorder_node:main",
             "quad-analyze = quad_control.analysis.cli:main",
             "quad-tune = quad_control.tuning.cli:main",
         ],

@@ -1,4 +1,4 @@
-"""ament_python package quad_sim: quadrotor plant, disturbances, recorder and debug nodes."""
+"""ament_python package quad_sim: quadrotor plant, disturbances and debug nodes."""
 
 import os
 
@@ -43,13 +43,12 @@ setup(
     zip_safe=True,
     maintainer="Quad BSTC maintainers",
     maintainer_email="maintainers@quad-bstc.org",
-    description="Quadrotor plant, disturbance and recorder nodes (ROS 2 Jazzy).",
+    description="Quadrotor plant and disturbance nodes (ROS 2 Jazzy).",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "plant_node = quad_sim.nodes.plant_node:main",
             "disturbance_node = quad_sim.nodes.disturbance_node:main",
-            "recorder_node = quad_sim.nodes.recorder_node:main",
             "echo_state = quad_sim.nodes.echo_node:main",
         ],
     },

@@ -1,0 +1,161 @@
+"""recorder_node: records topics of the graph to a rosbag2 directory (quad_control.bagio).
+
+Subscriptions are ``raw=True`` (CDR bytes straight into the bag, no deserialization); the
+bag time of every message is its own header stamp (bytes 4..12 of the CDR payload), so two
+runs of the same configuration give identical bags. Writing goes through
+:class:`quad_control.bagio.BagRecorder`: segments of ``segment_seconds`` (a SIGKILL loses
+at most the open segment; ``python -m quad_control.bagio recover BAG`` rebuilds the
+metadata), MCAP by default, sqlite3 as option.
+
+Stop: SIGINT/SIGTERM set a flag; the node keeps taking messages until none has arrived for
+``drain_time`` (wall s), then closes the bag normally and prints one line of per-topic
+counts. Lives in quad_control (not quad_sim as DESIGN.md first said) because the bag code
+does, and quad_sim must not depend on quad_control.
+
+Start-up: the recorder subscribes to ``state`` last, once every other recorded topic has a
+matched publisher (see ``quad_sim.nodes.common``), so a plant waiting for its state
+subscribers knows the recorder is connected to everything.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from nav_msgs.msg import Odometry
+from quad_interfaces.msg import (
+    AttitudeAltitudeReference,
+    ControlInput,
+    ControllerStatus,
+    Disturbance,
+    QuadState,
+)
+from rosgraph_msgs.msg import Clock
+
+from quad_control.bagio import (
+    CLOCK_T,
+    CONTROL_T,
+    DISTURBANCE_T,
+    ODOM_T,
+    REFERENCE_T,
+    STATE_T,
+    STATUS_T,
+    BagError,
+    BagRecorder,
+)
+from quad_sim.conversions import header_ns
+from quad_sim.core.schema import ConfigError, Field
+from quad_sim.nodes.common import GRAPH_SCHEMA, GraphNode, graph_group, main_for
+from quad_sim.qos import RECORDER_QOS
+from quad_sim.ros_params import NodeParameters, ParamGroup
+
+NODE_NAME = "recorder_node"
+
+#: Recordable topics (relative names) -> (rclpy type, bag type name).
+TOPIC_TYPES: dict[str, tuple[Any, str]] = {
+    "state": (QuadState, STATE_T),
+    "reference": (AttitudeAltitudeReference, REFERENCE_T),
+    "disturbance": (Disturbance, DISTURBANCE_T),
+    "control_input": (ControlInput, CONTROL_T),
+    "controller_status": (ControllerStatus, STATUS_T),
+    "odom": (Odometry, ODOM_T),
+    "/clock": (Clock, CLOCK_T),
+}
+DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status"
+
+RECORDER_SCHEMA: tuple[Field, ...] = (
+    Field("output", str, "", "bag directory to create (must not exist or be empty)",
+          read_only=True),
+    Field("topics", str, DEFAULT_TOPICS,
+          f"comma-separated topics to record, from {','.join(TOPIC_TYPES)}", read_only=True),
+    Field("storage", str, "mcap", "bag storage plugin", choices=("mcap", "sqlite3"),
+          read_only=True),
+    Field("segment_seconds", float, 1.0,
+          "length of one bag segment (message or wall time), s: the most a SIGKILL loses",
+          low=0.0, low_open=True, high=3600.0, read_only=True),
+    Field("drain_time", float, 0.5,
+          "after a stop signal, keep recording until no message arrived for this long, s",
+          low=0.0, high=60.0, read_only=True),
+)
+
+
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+    """Parameters of recorder_node, for docs/interfaces.md."""
+    return {NODE_NAME: [("recorder", RECORDER_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+
+
+def check_recorder(values: dict[str, Any]) -> dict[str, Any]:
+    """Cross-field checks: an output path, known topics (ConfigError otherwise)."""
+    if not values["output"]:
+        raise ConfigError("output: missing; allowed a bag directory path")
+    topics = [t.strip() for t in values["topics"].split(",") if t.strip()]
+    if not topics:
+        raise ConfigError(f"topics: empty; allowed a comma-separated subset of "
+                          f"{','.join(TOPIC_TYPES)}")
+    for t in topics:
+        if t not in TOPIC_TYPES:
+            raise ConfigError(f"topics: {t!r} is not allowed; allowed a comma-separated "
+                              f"subset of {','.join(TOPIC_TYPES)}")
+    return dict(values, topics=topics)
+
+
+class RecorderNode(GraphNode):
+    """Raw subscriptions -> BagRecorder."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.par = NodeParameters(self, [ParamGroup("recorder", RECORDER_SCHEMA,
+                                                    check_recorder), graph_group()])
+        cfg, graph = self.par.params["recorder"], self.par.params["graph"]
+        self.drain_time = cfg["drain_time"]
+        try:
+            self.bag = BagRecorder(cfg["output"], storage=cfg["storage"],
+                                   segment_seconds=cfg["segment_seconds"])
+        except BagError as exc:
+            raise ConfigError(f"output: {exc}") from None
+        self.subs: dict[str, Any] = {}
+        self._last_msg = time.monotonic()
+        for topic in cfg["topics"]:
+            if topic != "state":
+                self._subscribe(topic)
+        self.flush_timer = self.wall_timer(0.25, self.bag.flush_if_due)
+        if "state" in cfg["topics"]:
+            self.when_connected(
+                [(f"topic '{t}': no publisher matched", lambda s=s: s.get_publisher_count() >= 1)
+                 for t, s in self.subs.items()],
+                timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
+                on_ready=lambda: self._subscribe("state"))
+        self.get_logger().info(f"recording {', '.join(cfg['topics'])} to {cfg['output']}")
+
+    def _subscribe(self, topic: str) -> None:
+        msg_type, bag_type = TOPIC_TYPES[topic]
+        resolved = self.resolve_topic_name(topic)
+        self.bag.add_topic(resolved, bag_type)
+
+        def on_raw(data: bytes) -> None:
+            self.bag.write_raw(resolved, bag_type, header_ns(data), data)
+            self._last_msg = time.monotonic()
+
+        self.subs[topic] = self.create_subscription(msg_type, topic, on_raw, RECORDER_QOS,
+                                                    raw=True)
+
+    def drain(self, executor: Any) -> None:
+        """Keep taking queued messages until ``drain_time`` passes without one."""
+        self._last_msg = max(self._last_msg, time.monotonic())
+        while time.monotonic() - self._last_msg < self.drain_time:
+            executor.spin_once(timeout_sec=0.05)
+
+    def before_exit(self, ack_timeout: float) -> None:
+        path = self.bag.close()
+        counts = " ".join(f"{t}={n}" for t, n in self.bag.counts.items())
+        print(f"[{NODE_NAME}] bag {path}: {counts}", flush=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``quad_control recorder_node``; returns the exit code."""
+    return main_for(lambda _argv: RecorderNode(), NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,63 @@
+"""reference_node: publishes ``reference`` (quad_interfaces/AttitudeAltitudeReference) for the
+configured scenario (:class:`quad_control.core.reference.Reference`) on the control grid,
+driven by the plant's ``state`` and published ``lookahead`` steps ahead (``SchedulePublisher``)
+so the controller holds reference(t_k) before state(t_k) arrives.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from quad_interfaces.msg import AttitudeAltitudeReference
+
+from quad_control.core.reference import (
+    NODE_NAME,
+    REFERENCE_SCHEMA,
+    Reference,
+    make_reference_params,
+)
+from quad_sim.conversions import reference_to_msg, seconds
+from quad_sim.core.schema import Field
+from quad_sim.nodes.common import (
+    GRAPH_SCHEMA,
+    SCHEDULE_SCHEMA,
+    SchedulePublisher,
+    graph_group,
+    main_for,
+)
+from quad_sim.qos import LOOP_QOS
+from quad_sim.ros_params import NodeParameters, ParamGroup
+
+
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+    """Parameters of reference_node, for docs/interfaces.md."""
+    return {NODE_NAME: [("reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA),
+                        ("schedule", SCHEDULE_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+
+
+class ReferenceNode(SchedulePublisher):
+    """Scenario reference, one message per control step."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.par = NodeParameters(self, [
+            ParamGroup("reference", REFERENCE_SCHEMA, make_reference_params),
+            ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+            graph_group(),
+        ])
+        self.model = Reference(self.par.params["reference"])
+        self.publisher = self.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
+        self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
+
+    def message(self, j: int, t_ns: int) -> Any:
+        return reference_to_msg(self.model.sample(seconds(t_ns)), t_ns, j)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``quad_control reference_node``; returns the exit code."""
+    return main_for(lambda _argv: ReferenceNode(), NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

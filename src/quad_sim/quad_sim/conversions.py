@@ -1,0 +1,236 @@
+"""Messages <-> core arrays, for every node of both packages (the only place that knows both).
+
+Core layouts are those of :mod:`quad_sim.core.layout` (one vehicle: x[16], u[4], d[7],
+ref[12]). Simulation time is integer nanoseconds: a stamp is ``(t_ns // 1e9, t_ns % 1e9)``
+and back exactly, and every algorithm gets seconds as ``t_ns / 1e9``, so a ROS run and the
+in-process runner feed the core bit-identical inputs. float64 fields travel through CDR
+unchanged, so array -> message -> array is exact.
+
+Messages are built with ``check_fields=False`` (the arrays are produced here with the right
+dtype and size; the generated field checks cost more than the conversion itself).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from nav_msgs.msg import Odometry
+from quad_interfaces.msg import (
+    AttitudeAltitudeReference,
+    ControlInput,
+    ControllerStatus,
+    Disturbance,
+    QuadState,
+)
+from rosgraph_msgs.msg import Clock
+
+from quad_sim.core.layout import (
+    DIST_SIZE,
+    INPUT_SIZE,
+    P,
+    PHI,
+    REF_SIZE,
+    STATE_SIZE,
+    VX,
+    W1,
+    WIND_X,
+    X,
+)
+
+WORLD_FRAME = "world"
+BODY_FRAME = "base_link"
+_NS = 1_000_000_000
+
+#: ControllerStatus arrays, in message order (channel order z, phi, theta, psi in each).
+STATUS_FIELDS = ("tracking_error", "velocity_error", "sliding_surface", "surface_integral",
+                 "sta_state")
+
+#: ControllerStatus.mode values.
+MODE_NOMINAL = 0
+MODE_FALLBACK = 1
+
+# Reference message fields in layout order: ref[3 * channel + derivative].
+REFERENCE_FIELDS = ("z", "z_dot", "z_ddot", "phi", "phi_dot", "phi_ddot",
+                    "theta", "theta_dot", "theta_ddot", "psi", "psi_dot", "psi_ddot")
+
+
+# -- time ---------------------------------------------------------------------------------
+def to_stamp(t_ns: int) -> Time:
+    """builtin_interfaces/Time of ``t_ns`` (int ns >= 0)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a stamp."""
+    return stamp.sec * _NS + stamp.nanosec
+
+
+def seconds(t_ns: int) -> float:
+    """Seconds as every time-dependent algorithm receives them: ``t_ns / 1e9``."""
+    return t_ns / 1e9
+
+
+def header_ns(raw: bytes | memoryview) -> int:
+    """Header stamp (ns) of a serialized message whose first field is a std_msgs/Header.
+
+    CDR: 4-byte encapsulation header, then int32 sec and uint32 nanosec (little endian for
+    the 0x0001 encapsulation every ROS 2 writer on x86/ARM uses).
+    """
+    sec = int.from_bytes(raw[4:8], "little", signed=True)
+    nanosec = int.from_bytes(raw[8:12], "little")
+    return sec * _NS + nanosec
+
+
+# -- state --------------------------------------------------------------------------------
+def state_to_msg(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int
+                 ) -> QuadState:
+    """QuadState of one vehicle's x[16] (layout.py) and its Euler rates[3] (rad/s)."""
+    x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
+    msg = QuadState(check_fields=False)
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.sequence = sequence
+    msg.position = x[X:X + 3].copy()
+    msg.velocity = x[VX:VX + 3].copy()
+    msg.euler = x[PHI:PHI + 3].copy()
+    msg.euler_rates = np.array(euler_rates, dtype=np.float64).reshape(3)
+    msg.body_rates = x[P:P + 3].copy()
+    msg.rotor_speeds = x[W1:W1 + 4].copy()
+    return msg
+
+
+def msg_to_state(msg: QuadState) -> np.ndarray:
+    """x[16] of a QuadState (``euler_rates`` is derived data and not part of x)."""
+    return np.concatenate((msg.position, msg.velocity, msg.euler, msg.body_rates,
+                           msg.rotor_speeds)).astype(np.float64, copy=False)
+
+
+def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the ZYX Euler rotation R = Rz(psi) Ry(theta) Rx(phi), body -> world."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
+
+
+def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """3x3 body -> world rotation Rz(psi) Ry(theta) Rx(phi) (FLU body, ENU world)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cs, ss = math.cos(psi), math.sin(psi)
+    return np.array([
+        [ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
+        [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
+        [-st, sf * ct, cf * ct],
+    ])
+
+
+def state_to_odometry(x: np.ndarray, t_ns: int) -> Odometry:
+    """nav_msgs/Odometry (REP-105): pose of base_link in world (ENU); twist in base_link
+    (FLU), as nav_msgs defines it: linear = R^T v, angular = body rates (p, q, r)."""
+    x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
+    msg = Odometry()
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.child_frame_id = BODY_FRAME
+    pos = msg.pose.pose.position
+    pos.x, pos.y, pos.z = float(x[X]), float(x[X + 1]), float(x[X + 2])
+    q = msg.pose.pose.orientation
+    q.x, q.y, q.z, q.w = quaternion_zyx(float(x[PHI]), float(x[PHI + 1]), float(x[PHI + 2]))
+    v_body = rotation_zyx(float(x[PHI]), float(x[PHI + 1]), float(x[PHI + 2])).T @ x[VX:VX + 3]
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    lin.x, lin.y, lin.z = float(v_body[0]), float(v_body[1]), float(v_body[2])
+    ang.x, ang.y, ang.z = float(x[P]), float(x[P + 1]), float(x[P + 2])
+    return msg
+
+
+def clock_msg(t_ns: int) -> Clock:
+    """rosgraph_msgs/Clock at ``t_ns``."""
+    return Clock(clock=to_stamp(t_ns))
+
+
+# -- control input ------------------------------------------------------------------------
+def input_to_msg(u: np.ndarray, t_ns: int, sequence: int, controller: str,
+                 saturated: bool) -> ControlInput:
+    """ControlInput of U[4] (N, N*m x3) answering the state stamped ``t_ns``."""
+    u = np.asarray(u, dtype=np.float64).reshape(INPUT_SIZE)
+    msg = ControlInput(check_fields=False)
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = BODY_FRAME
+    msg.sequence = sequence
+    msg.u1, msg.u2, msg.u3, msg.u4 = float(u[0]), float(u[1]), float(u[2]), float(u[3])
+    msg.controller = controller
+    msg.saturated = bool(saturated)
+    return msg
+
+
+def msg_to_input(msg: ControlInput) -> np.ndarray:
+    """U[4] of a ControlInput."""
+    return np.array((msg.u1, msg.u2, msg.u3, msg.u4), dtype=np.float64)
+
+
+# -- reference ----------------------------------------------------------------------------
+def reference_to_msg(ref: np.ndarray, t_ns: int, sequence: int) -> AttitudeAltitudeReference:
+    """AttitudeAltitudeReference of ref[12] (channel-major, layout.ref_index)."""
+    ref = np.asarray(ref, dtype=np.float64).reshape(REF_SIZE)
+    msg = AttitudeAltitudeReference(check_fields=False)
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.sequence = sequence
+    for name, value in zip(REFERENCE_FIELDS, ref.tolist()):
+        setattr(msg, name, value)
+    return msg
+
+
+def msg_to_reference(msg: AttitudeAltitudeReference) -> np.ndarray:
+    """ref[12] of an AttitudeAltitudeReference."""
+    return np.array([getattr(msg, name) for name in REFERENCE_FIELDS], dtype=np.float64)
+
+
+# -- disturbance --------------------------------------------------------------------------
+def disturbance_to_msg(d: np.ndarray, t_ns: int, sequence: int) -> Disturbance:
+    """Disturbance of d[7]: lumped Delta (z, p, q, r) then wind velocity (world ENU)."""
+    d = np.asarray(d, dtype=np.float64).reshape(DIST_SIZE)
+    msg = Disturbance(check_fields=False)
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.sequence = sequence
+    msg.lumped = d[:WIND_X].copy()
+    msg.wind_velocity = d[WIND_X:].copy()
+    return msg
+
+
+def msg_to_disturbance(msg: Disturbance) -> np.ndarray:
+    """d[7] of a Disturbance."""
+    return np.concatenate((msg.lumped, msg.wind_velocity)).astype(np.float64, copy=False)
+
+
+# -- controller status --------------------------------------------------------------------
+def status_to_msg(controller: str, status: Mapping[str, np.ndarray], t_ns: int,
+                  sequence: int, compute_time_us: float, saturated: bool,
+                  mode: int = MODE_NOMINAL) -> ControllerStatus:
+    """ControllerStatus of one vehicle: ``status[name]`` is [4] or [1,4] for each of
+    :data:`STATUS_FIELDS` (the controller's ``status`` arrays)."""
+    msg = ControllerStatus(check_fields=False)
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = BODY_FRAME
+    msg.sequence = sequence
+    msg.controller = controller
+    for name in STATUS_FIELDS:
+        setattr(msg, name, np.array(status[name], dtype=np.float64).reshape(4))
+    msg.compute_time_us = float(compute_time_us)
+    msg.mode = int(mode)
+    msg.saturated = bool(saturated)
+    return msg
+
+
+def msg_to_status(msg: ControllerStatus) -> dict[str, np.ndarray]:
+    """The status arrays [4] of a ControllerStatus, keyed by :data:`STATUS_FIELDS`."""
+    return {name: np.array(getattr(msg, name), dtype=np.float64) for name in STATUS_FIELDS}

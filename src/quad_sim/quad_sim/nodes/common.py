@@ -1,0 +1,223 @@
+"""What every node of the graph shares: the main() idiom, start-up gating, wall timers.
+
+``main()`` follows the Jazzy idiom (init, spin in ``try``, ``except KeyboardInterrupt,
+ExternalShutdownException``, ``finally`` destroy + ``try_shutdown``) with one change: rclpy's
+own signal handlers are off and SIGINT/SIGTERM set a flag instead. rclpy's handler shuts the
+context down at once, so a node could no longer wait for its last messages to be
+acknowledged (the recorder would lose them) or close its bag normally. The executor is
+``rclpy.experimental.EventsExecutor`` (TOOLCHAIN.md: ~2x the default executor's rate),
+spun in slices of at most 0.1 s so the flag is seen promptly.
+
+Start-up (DESIGN.md "Time", lockstep): a node subscribes to ``state`` only after all its
+other endpoints are matched (plus a settle time: data can be lost right after matching), so
+the plant, which waits for its ``state`` publisher to have the expected number of matched
+subscriptions, knows the whole graph is connected before it publishes step 0.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from quad_sim.core.schema import ConfigError, Field
+from quad_sim.ros_params import ParamGroup, check_params_files
+
+#: Exit codes: 0 done, 1 runtime failure (timeout, lost peer), 2 bad configuration.
+EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
+
+GRAPH_SCHEMA: tuple[Field, ...] = (
+    Field("graph.match_timeout", float, 30.0,
+          "wall time allowed for the peers to connect at start-up, s", low=0.0,
+          low_open=True, high=3600.0, read_only=True),
+    Field("graph.settle_time", float, 0.2,
+          "wall time waited after all endpoints matched before relying on them, s "
+          "(DDS may drop samples right after matching)", low=0.0, high=10.0, read_only=True),
+    Field("graph.ack_timeout", float, 5.0,
+          "wall time allowed at exit for subscribers to acknowledge the last messages, s",
+          low=0.0, high=600.0, read_only=True),
+)
+
+
+def graph_group() -> ParamGroup:
+    """The ``graph.*`` parameters every node declares (read-only)."""
+    return ParamGroup("graph", GRAPH_SCHEMA, dict)
+
+
+class GraphNode(Node):
+    """Node base: ``finished`` future (result = exit code), wall timers, start-up gate."""
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.finished: Future = Future()
+        self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._flush_publishers: list[Any] = []
+
+    # -- lifecycle ------------------------------------------------------------------------
+    def finish(self, code: int, message: str = "") -> None:
+        """End the node's work with exit ``code`` (logs ``message``: info if 0, else error)."""
+        if self.finished.done():
+            return
+        if message:
+            (self.get_logger().info if code == EXIT_OK else self.get_logger().error)(message)
+        self.finished.set_result(code)
+
+    def flush_on_exit(self, *publishers: Any) -> None:
+        """Publishers whose last messages must be acknowledged before the process exits."""
+        self._flush_publishers.extend(publishers)
+
+    def before_exit(self, ack_timeout: float) -> None:
+        """Wait (bounded) until every subscriber acknowledged what we published."""
+        for pub in self._flush_publishers:
+            if not pub.wait_for_all_acked(Duration(seconds=ack_timeout)):
+                self.get_logger().warning(
+                    f"{pub.topic_name}: not every subscriber acknowledged the last messages "
+                    f"within {ack_timeout:g} s")
+
+    def drain(self, executor: Any) -> None:
+        """Called after a stop signal, before ``before_exit`` (the recorder drains here)."""
+
+    def wall_timer(self, period: float, callback: Callable[[], None]) -> Any:
+        """Timer on the steady (wall) clock, independent of /clock and use_sim_time."""
+        return self.create_timer(period, callback, clock=self.wall_clock)
+
+    # -- start-up gate --------------------------------------------------------------------
+    def when_connected(self, conditions: Sequence[tuple[str, Callable[[], bool]]],
+                       timeout: float, settle: float, on_ready: Callable[[], None],
+                       poll: float = 0.01) -> None:
+        """Call ``on_ready`` once every ``(description, check)`` holds and ``settle`` s more
+        have passed; after ``timeout`` s (wall) fail naming the first condition not met."""
+        start = time.monotonic()
+        state = {"since": None, "timer": None}
+
+        def poll_once() -> None:
+            now = time.monotonic()
+            missing = next((d for d, check in conditions if not check()), None)
+            if missing is None:
+                if state["since"] is None:
+                    state["since"] = now
+                if now - state["since"] >= settle:
+                    state["timer"].cancel()
+                    self.destroy_timer(state["timer"])
+                    on_ready()
+                return
+            state["since"] = None
+            if now - start > timeout:
+                state["timer"].cancel()
+                self.finish(EXIT_FAILURE,
+                            f"start-up timeout after {timeout:g} s: {missing}")
+
+        state["timer"] = self.wall_timer(poll, poll_once)
+
+
+def main_for(factory: Callable[[list[str]], GraphNode], name: str,
+             args: Sequence[str] | None = None) -> int:
+    """Run one node to completion; returns the process exit code (see EXIT_*)."""
+    argv = list(sys.argv if args is None else args)
+    try:
+        check_params_files(argv)
+    except ConfigError as exc:
+        print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+    stop = {"signal": None}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop["signal"] = signum
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node: GraphNode | None = None
+    code = EXIT_OK
+    try:
+        try:
+            node = factory(argv)
+        except ConfigError as exc:
+            print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while stop["signal"] is None and not node.finished.done():
+            executor.spin_until_future_complete(node.finished, timeout_sec=0.1)
+        if stop["signal"] is not None and not node.finished.done():
+            node.drain(executor)
+        if node.finished.done():
+            code = node.finished.result()
+        ack_timeout = node.get_parameter("graph.ack_timeout").value
+        node.before_exit(ack_timeout)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+SCHEDULE_SCHEMA: tuple[Field, ...] = (
+    Field("control_period", float, 0.001,
+          "step of the stamps published, s (must equal the plant's control_period)",
+          low=0.0, low_open=True, high=1.0, read_only=True),
+    Field("lookahead", int, 1,
+          "steps published ahead: on state(t_k) publish up to t_(k+lookahead), so the "
+          "message is already there when the controller or plant needs it", low=0, high=1000,
+          read_only=True),
+)
+
+
+class SchedulePublisher(GraphNode):
+    """Publishes a function of time on the control grid t_j = j * control_period, driven by
+    the plant's ``state``: on state(t_k) every t_j with j <= k + lookahead not yet published
+    goes out, in order, once (so seeded sequences come out as in the in-process runner).
+    Subclasses set ``self.publisher`` and implement :meth:`message` (``sequence`` = j)."""
+
+    def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
+        """Create the gated ``state`` subscription once ``self.publisher`` has a subscriber."""
+        from quad_interfaces.msg import QuadState
+
+        from quad_sim.qos import LOOP_QOS
+
+        self.period_ns = round(schedule["control_period"] * 1e9)
+        self.lookahead = schedule["lookahead"]
+        self.next_j = 0
+        self.flush_on_exit(self.publisher)
+        topic = self.publisher.topic_name
+
+        def subscribe() -> None:
+            self.state_sub = self.create_subscription(QuadState, "state", self._on_state,
+                                                      LOOP_QOS)
+            self.get_logger().info(f"{topic} matched; following state")
+
+        self.when_connected(
+            [(f"topic '{topic}': no subscriber matched",
+              lambda: self.publisher.get_subscription_count() >= 1)],
+            timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
+            on_ready=subscribe)
+
+    def _on_state(self, msg: Any) -> None:
+        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        k, off = divmod(t_ns, self.period_ns)
+        if off:
+            self.get_logger().error(
+                f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns: "
+                "control_period differs from the plant's", throttle_duration_sec=5.0)
+            return
+        while self.next_j <= k + self.lookahead:
+            j = self.next_j
+            self.publisher.publish(self.message(j, j * self.period_ns))
+            self.next_j += 1
+
+    def message(self, j: int, t_ns: int) -> Any:
+        """The message for grid step ``j`` at ``t_ns``."""
+        raise NotImplementedError

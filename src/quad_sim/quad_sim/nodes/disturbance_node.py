@@ -1,0 +1,64 @@
+"""disturbance_node: publishes ``disturbance`` (quad_interfaces/Disturbance) on the control
+grid, from :class:`quad_sim.core.disturbance.Disturbance` (gust, lumped Delta, seeded
+turbulence), driven by the plant's ``state`` (see ``SchedulePublisher``): each step's
+disturbance is sampled once, in step order, like the in-process runner's ``sample_many``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from quad_interfaces.msg import Disturbance as DisturbanceMsg
+
+from quad_sim.conversions import disturbance_to_msg, seconds
+from quad_sim.core.disturbance import (
+    DISTURBANCE_NODE,
+    DISTURBANCE_SCHEMA,
+    Disturbance,
+    make_disturbance_params,
+)
+from quad_sim.core.schema import Field
+from quad_sim.nodes.common import (
+    GRAPH_SCHEMA,
+    SCHEDULE_SCHEMA,
+    SchedulePublisher,
+    graph_group,
+    main_for,
+)
+from quad_sim.qos import LOOP_QOS
+from quad_sim.ros_params import NodeParameters, ParamGroup
+
+
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+    """Parameters of disturbance_node, for docs/interfaces.md."""
+    return {DISTURBANCE_NODE: [("disturbance (config/scenarios/<case>.yaml)",
+                                DISTURBANCE_SCHEMA),
+                               ("schedule", SCHEDULE_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+
+
+class DisturbanceNode(SchedulePublisher):
+    """Seeded disturbance samples, one per control step."""
+
+    def __init__(self) -> None:
+        super().__init__(DISTURBANCE_NODE)
+        self.par = NodeParameters(self, [
+            ParamGroup("disturbance", DISTURBANCE_SCHEMA, make_disturbance_params),
+            ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+            graph_group(),
+        ])
+        self.model = Disturbance(self.par.params["disturbance"])
+        self.publisher = self.create_publisher(DisturbanceMsg, "disturbance", LOOP_QOS)
+        self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
+
+    def message(self, j: int, t_ns: int) -> Any:
+        return disturbance_to_msg(self.model.sample(seconds(t_ns)), t_ns, j)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``quad_sim disturbance_node``; returns the exit code."""
+    return main_for(lambda _argv: DisturbanceNode(), DISTURBANCE_NODE, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

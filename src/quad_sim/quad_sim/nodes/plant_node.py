@@ -1,0 +1,261 @@
+"""plant_node: owns simulation time; integrates the quadrotor (quad_sim.core.plant.Plant).
+
+Publishes ``state`` (QuadState), ``odom`` (nav_msgs/Odometry, world -> base_link) and, in
+lockstep, ``/clock``; subscribes ``control_input`` and ``disturbance``.
+
+Lockstep (``mode: lockstep``, default), step k = 0 .. K-1, t_k = k * control_period:
+publish state(t_k); wait until control_input and disturbance stamped t_k are both held;
+integrate to t_{k+1} with them held (zero-order hold, control_period / dt RK4 substeps).
+This is the in-process runner's step order, so the trajectory is the same to the bit.
+No input within ``lockstep.step_timeout`` (wall s) -> one error naming the missing topic,
+exit 1. Step 0 waits until ``lockstep.state_subscribers`` subscriptions to ``state`` are
+matched (every peer subscribes to ``state`` last, once its own endpoints are matched).
+
+Real time (``mode: realtime``): a wall timer at the control period; each tick integrates the
+last period with the newest control input and disturbance held (zero-order hold), then
+publishes the state. Ticks that fire more than one period late and periods whose input did
+not answer the previous state are counted and logged (also in the final summary line).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from quad_interfaces.msg import ControlInput, Disturbance, QuadState
+from rosgraph_msgs.msg import Clock
+
+from quad_sim.conversions import (
+    clock_msg,
+    msg_to_disturbance,
+    msg_to_input,
+    stamp_ns,
+    state_to_msg,
+    state_to_odometry,
+)
+from quad_sim.core.layout import DIST_SIZE
+from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
+from quad_sim.core.schema import ConfigError, Field
+from quad_sim.core.vehicle import VEHICLE_SCHEMA, make_vehicle
+from quad_sim.nodes.common import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    GRAPH_SCHEMA,
+    GraphNode,
+    graph_group,
+    main_for,
+)
+from quad_sim.qos import CLOCK_QOS, LOOP_QOS
+from quad_sim.ros_params import NodeParameters, ParamGroup
+
+MODES = ("lockstep", "realtime")
+
+PLANT_NODE_SCHEMA: tuple[Field, ...] = (
+    Field("mode", str, "lockstep", "time mode: lockstep (deterministic) or realtime (wall timer)",
+          choices=MODES, read_only=True),
+    Field("control_period", float, 0.001,
+          "exchange period with the controller, s (a whole multiple of dt; must equal the "
+          "controller's control_period)", low=0.0, low_open=True, high=1.0, read_only=True),
+    Field("lockstep.state_subscribers", int, 3,
+          "matched subscriptions to state required before step 0 (controller, reference, "
+          "disturbance, + 1 per recorder)", low=0, high=1000, read_only=True),
+    Field("lockstep.step_timeout", float, 5.0,
+          "wall time to wait for one step's control_input and disturbance, s", low=0.0,
+          low_open=True, high=3600.0, read_only=True),
+)
+
+
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+    """Parameters of plant_node, for docs/interfaces.md."""
+    return {PLANT_NODE: [("vehicle (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA),
+                         ("plant (config/plant.yaml)", PLANT_SCHEMA),
+                         ("node", PLANT_NODE_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+
+
+def substeps_per_period(control_period: float, dt_ns: int) -> int:
+    """RK4 substeps of ``dt_ns`` per control period (ConfigError unless a whole multiple)."""
+    period_ns = round(control_period * 1e9)
+    if period_ns < dt_ns or period_ns % dt_ns:
+        raise ConfigError(f"control_period: {control_period!r} is not allowed; allowed a "
+                          f"whole multiple of dt ({dt_ns / 1e9:g} s)")
+    return period_ns // dt_ns
+
+
+class PlantNode(GraphNode):
+    """The plant in the node graph (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__(PLANT_NODE)
+        self.par = NodeParameters(self, [
+            ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
+            ParamGroup("plant", PLANT_SCHEMA, make_plant_params),
+            ParamGroup("node", PLANT_NODE_SCHEMA, dict),
+            graph_group(),
+        ])
+        vehicle, pparams = self.par.params["vehicle"], self.par.params["plant"]
+        node, graph = self.par.params["node"], self.par.params["graph"]
+        self.mode = node["mode"]
+        self.plant = Plant(vehicle, pparams)
+        self.substeps = substeps_per_period(node["control_period"], pparams.dt_ns)
+        self.period_ns = self.substeps * pparams.dt_ns
+        self.steps = round(pparams.duration * 1e9) // self.period_ns
+        self.step_timeout = node["lockstep.step_timeout"]
+
+        self.state_pub = self.create_publisher(QuadState, "state", LOOP_QOS)
+        self.odom_pub = self.create_publisher(Odometry, "odom", LOOP_QOS)
+        self.clock_pub = (self.create_publisher(Clock, "/clock", CLOCK_QOS)
+                          if self.mode == "lockstep" else None)
+        self.flush_on_exit(*(p for p in (self.state_pub, self.odom_pub, self.clock_pub) if p))
+        self.input_sub = self.create_subscription(ControlInput, "control_input",
+                                                  self._on_input, LOOP_QOS)
+        self.dist_sub = self.create_subscription(Disturbance, "disturbance", self._on_dist,
+                                                 LOOP_QOS)
+        self._inputs: dict[int, np.ndarray] = {}
+        self._dists: dict[int, np.ndarray] = {}
+        self._u = np.zeros((1, 4))
+        self._d = np.zeros((1, DIST_SIZE))
+        self.k = 0
+        self.running = False
+        self.late_ticks = 0
+        self.stale_inputs = 0
+        self._waiting_since = 0.0
+        self._wall_start = 0.0
+
+        need = node["lockstep.state_subscribers"]
+        self.when_connected(
+            [(f"topic 'state': fewer than {need} matched subscribers (controller, reference, "
+              "disturbance, recorder)",
+              lambda: self.state_pub.get_subscription_count() >= need),
+             ("topic 'control_input': no publisher matched (controller not running?)",
+              lambda: self.input_sub.get_publisher_count() >= 1),
+             ("topic 'disturbance': no publisher matched (disturbance_node not running?)",
+              lambda: self.dist_sub.get_publisher_count() >= 1)],
+            timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
+            on_ready=self._start)
+        self.get_logger().info(
+            f"{self.mode}: {self.steps} steps of {self.period_ns / 1e9:g} s "
+            f"({self.substeps} RK4 substeps), waiting for {need} state subscribers")
+
+    # -- common ---------------------------------------------------------------------------
+    def _t_ns(self, k: int) -> int:
+        return k * self.period_ns
+
+    def _publish_state(self) -> None:
+        t_ns = self._t_ns(self.k)
+        self.state_pub.publish(state_to_msg(self.plant.x[0], self.plant.euler_rates()[0],
+                                            t_ns, self.k))
+        if self.clock_pub is not None:
+            self.clock_pub.publish(clock_msg(t_ns))
+        if self.odom_pub.get_subscription_count():
+            self.odom_pub.publish(state_to_odometry(self.plant.x[0], t_ns))
+
+    def _start(self) -> None:
+        self.running = True
+        self._wall_start = time.monotonic()
+        if self.steps == 0:
+            self._done()
+            return
+        if self.mode == "lockstep":
+            self._waiting_since = time.monotonic()
+            self.watchdog = self.wall_timer(min(0.1, self.step_timeout / 4), self._watchdog)
+            self._publish_state()
+        else:
+            self._u[0] = self.plant.u_applied[0]  # hold the initial rotors until an input
+            self._publish_state()
+            self.tick_timer = self.wall_timer(self.period_ns / 1e9, self._tick)
+
+    def _done(self) -> None:
+        wall = time.monotonic() - self._wall_start
+        sim = self.steps * self.period_ns / 1e9
+        extra = (f", late ticks {self.late_ticks}, stale inputs {self.stale_inputs}"
+                 if self.mode == "realtime" else "")
+        self.finish(EXIT_OK, f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
+                             f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}")
+
+    # -- lockstep -------------------------------------------------------------------------
+    def _on_input(self, msg: ControlInput) -> None:
+        t_ns = stamp_ns(msg.header.stamp)
+        if self.mode == "realtime":
+            if t_ns <= self._t_ns(self.k):
+                self._u[0] = msg_to_input(msg)
+                self._u_stamp = t_ns
+            return
+        if self.running and t_ns >= self._t_ns(self.k):
+            self._inputs[t_ns] = msg_to_input(msg)
+            self._advance()
+
+    def _on_dist(self, msg: Disturbance) -> None:
+        t_ns = stamp_ns(msg.header.stamp)
+        if self.mode == "realtime":
+            self._dists[t_ns] = msg_to_disturbance(msg)
+            return
+        if t_ns >= self._t_ns(self.k):
+            self._dists[t_ns] = msg_to_disturbance(msg)
+            self._advance()
+
+    def _advance(self) -> None:
+        while self.running:
+            t_ns = self._t_ns(self.k)
+            if t_ns not in self._inputs or t_ns not in self._dists:
+                return
+            self._u[0] = self._inputs.pop(t_ns)
+            self._d[0] = self._dists.pop(t_ns)
+            self.plant.step(self._u, self._d, self.substeps)
+            self.k += 1
+            if self.k == self.steps:
+                self.running = False
+                self._done()
+                return
+            self._waiting_since = time.monotonic()
+            self._publish_state()
+
+    def _watchdog(self) -> None:
+        if not self.running or time.monotonic() - self._waiting_since <= self.step_timeout:
+            return
+        t_ns = self._t_ns(self.k)
+        missing = [topic for topic, held in (("control_input", self._inputs),
+                                             ("disturbance", self._dists)) if t_ns not in held]
+        peer = "controller" if "control_input" in missing else "disturbance_node"
+        self.running = False
+        self.finish(EXIT_FAILURE,
+                    f"lockstep timeout: no {' and no '.join(missing)} stamped "
+                    f"{t_ns / 1e9:.9f} s (step {self.k}) within {self.step_timeout:g} s "
+                    f"wall; is the {peer} still running?")
+
+    # -- real time ------------------------------------------------------------------------
+    def _tick(self) -> None:
+        if not self.running:
+            return
+        due = self._wall_start + (self.k + 1) * self.period_ns / 1e9
+        if time.monotonic() - due > self.period_ns / 1e9:
+            self.late_ticks += 1
+            self.get_logger().warning(f"late tick at step {self.k + 1} "
+                                      f"({self.late_ticks} so far)", throttle_duration_sec=1.0)
+        t_prev = self._t_ns(self.k)
+        if getattr(self, "_u_stamp", None) != t_prev:
+            self.stale_inputs += 1
+        ready = [t for t in self._dists if t <= t_prev]
+        if ready:
+            newest = max(ready)
+            self._d[0] = self._dists[newest]
+            for t in ready:
+                del self._dists[t]
+        self.plant.step(self._u, self._d, self.substeps)
+        self.k += 1
+        if self.k == self.steps:
+            self.running = False
+            self._done()
+            return
+        self._publish_state()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``quad_sim plant_node``; returns the exit code."""
+    return main_for(lambda _argv: PlantNode(), PLANT_NODE, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
