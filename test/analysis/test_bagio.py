@@ -123,6 +123,24 @@ def test_codec_matches_rosbags_serializer(fid, ctl):
         assert back.header.frame_id == fid and back.sequence == msg.sequence
 
 
+def test_codec_accepts_the_rmw_end_padding_only():
+    """Fast DDS pads every payload to a multiple of 4 bytes (encapsulation options left 0).
+
+    ControlInput with frame_id "base_link" (10 bytes with NUL) and controller "bstc" (5):
+    4 (encapsulation) + 8 (stamp) + 4+10 (frame_id) + 2 pad + 8 (sequence) + 32 (u1..u4) +
+    4+5 (controller) + 1 (saturated) = 78 bytes; rmw sends 80. 79, 81 or 84 bytes are refused.
+    """
+    c = bagio.codec(bagio.CONTROL_T)
+    fields = {"sec": 1, "nanosec": 2, "frame_id": "base_link", "sequence": 3,
+              "values": [1.0, 2.0, 3.0, 4.0], "controller": "bstc", "saturated": True}
+    raw = c.pack(fields)
+    assert len(raw) == 78
+    assert c.unpack(raw + b"\x00\x00") == c.unpack(raw)
+    for extra in (1, 3, 6):
+        with pytest.raises(bagio.struct.error):
+            c.unpack(raw + b"\x00" * extra)
+
+
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sim_result_round_trip(run_bag, storage):
     """write_sim_result -> read_run gives back every array exactly (float64 in CDR)."""

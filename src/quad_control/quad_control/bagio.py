@@ -215,8 +215,11 @@ class _Codec:
                 off = self._string_at[lens] = self._walk(lens)[1]
             lens += struct.unpack_from("<I", raw, 4 + off)
         st = self.struct_for(lens)
-        if len(raw) != st.size + 4:
-            raise struct.error(f"{self.msgtype}: {len(raw)} bytes, layout needs {st.size + 4}")
+        # rmw (Fast DDS) pads the serialized payload to a multiple of 4 bytes without setting
+        # the padding count in the encapsulation options: accept exactly that padding.
+        need = st.size + 4
+        if len(raw) != need and len(raw) != need + (-need) % 4:
+            raise struct.error(f"{self.msgtype}: {len(raw)} bytes, layout needs {need}")
         return st.unpack_from(raw, 4)
 
     def pack(self, fields: Mapping[str, Any]) -> bytes:
