@@ -4,6 +4,7 @@
 # Safe under `set -u`. Never builds: run scripts/setup.sh first. Exports
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless it is already set, so nodes do not multicast
 # onto the network. With a system ROS 2 Jazzy, source its setup.bash before this file.
+# Puts quad-analyze and quad-tune (install/quad_control/lib/quad_control) on PATH.
 
 _quad_env() {
     local root venv mode had_u=0
@@ -42,6 +43,12 @@ _quad_env() {
         # colcon leaves an empty entry (= the current directory) at the end: drop it.
         LD_LIBRARY_PATH="${LD_LIBRARY_PATH%:}"
         export LD_LIBRARY_PATH="${LD_LIBRARY_PATH#:}"
+        # The command-line tools (quad-analyze, quad-tune) install next to the nodes in
+        # lib/quad_control (where `ros2 run` looks): put that folder on PATH as well.
+        case ":$PATH:" in
+            *":$root/install/quad_control/lib/quad_control:"*) ;;
+            *) export PATH="$root/install/quad_control/lib/quad_control:$PATH" ;;
+        esac
     else
         echo "env.sh: no install/ overlay yet; run scripts/setup.sh to build src/" >&2
     fi
