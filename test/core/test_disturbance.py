@@ -48,8 +48,7 @@ def test_lumped_delta_values():
 
 
 def test_channel_multipliers():
-    p = make_disturbance_params({"lumped_enabled": True,
-                                 "lumped_channels": [1.0, 0.0, -2.0, 0.5]})
+    p = make_disturbance_params({"lumped_enabled": True, "lumped_channels": [1.0, 0.0, -2.0, 0.5]})
     d = Disturbance(p).sample(0.0)
     base = 1.5 / math.sqrt(2.0)
     assert_allclose(d[:4], [base, 0.0, -2 * base, 0.5 * base], rtol=1e-15)
@@ -62,8 +61,8 @@ def test_gust_is_a_step_at_start_time():
     d = dist.sample_many(t)
     before = t < 8.0
     assert before.sum() == 10
-    assert_array_equal(d[before, L.WIND_X:], 0.0)
-    assert_array_equal(d[~before, L.WIND_X:], np.tile([0.0, 0.0, -2.0], (10, 1)))
+    assert_array_equal(d[before, L.WIND_X :], 0.0)
+    assert_array_equal(d[~before, L.WIND_X :], np.tile([0.0, 0.0, -2.0], (10, 1)))
 
 
 def test_sample_many_equals_consecutive_samples_with_turbulence():
@@ -79,8 +78,8 @@ def test_sample_many_equals_consecutive_samples_with_turbulence():
     one_by_one = np.stack([dist.sample(ti) for ti in t])
     assert_allclose(one_by_one, many, rtol=0, atol=1e-15)
     other = Disturbance(make_disturbance_params({"turbulence_std": 0.5, "seed": 12}))
-    assert not np.allclose(other.sample_many(t)[:, L.WIND_X:], many[:, L.WIND_X:])
-    wind = many[t < 8.0, L.WIND_X:]
+    assert not np.allclose(other.sample_many(t)[:, L.WIND_X :], many[:, L.WIND_X :])
+    wind = many[t < 8.0, L.WIND_X :]
     assert abs(np.std(wind) - 0.5) < 0.02 and abs(np.mean(wind)) < 0.02
 
 
@@ -130,10 +129,16 @@ def test_load_from_file(tmp_path):
         ("lumped_omega: 1.0", "lumped_omega: -1.0", r"lumped_omega: -1\.0 is out of range"),
         ("seed: 0", "seed: 0.5", r"seed: expected an integer"),
         ("turbulence_std: 0.0", "turbulence_std: .inf", r"turbulence_std: inf is not finite"),
-        ("lumped_channels: [1.0, 1.0, 1.0, 1.0]", "lumped_channels: [1.0, 1.0]",
-         r"lumped_channels: expected 4 values, got 2"),
-        ("gust_start_time: 8.0", "gust_start: 8.0",
-         r"gust_start: unknown parameter \(did you mean 'gust_start_time'\?\)"),
+        (
+            "lumped_channels: [1.0, 1.0, 1.0, 1.0]",
+            "lumped_channels: [1.0, 1.0]",
+            r"lumped_channels: expected 4 values, got 2",
+        ),
+        (
+            "gust_start_time: 8.0",
+            "gust_start: 8.0",
+            r"gust_start: unknown parameter \(did you mean 'gust_start_time'\?\)",
+        ),
         ("seed: 0\n", "", r"seed: missing parameter"),
     ],
 )

@@ -25,9 +25,13 @@ def test_default_is_an_exact_copy():
 
 
 def test_bias_is_added_exactly_and_rotors_untouched():
-    p = make_noise_params({"noise.position_bias": [0.1, 0.0, -0.2],
-                           "noise.euler_bias": [0.0, 0.01, 0.0],
-                           "noise.rate_bias": [0.0, 0.0, 0.5]})
+    p = make_noise_params(
+        {
+            "noise.position_bias": [0.1, 0.0, -0.2],
+            "noise.euler_bias": [0.0, 0.01, 0.0],
+            "noise.rate_bias": [0.0, 0.0, 0.5],
+        }
+    )
     y = SensorNoise(p).apply(_state())
     expected = _state()
     expected[0, L.X] += 0.1
@@ -45,9 +49,9 @@ def test_gaussian_noise_statistics_and_seed():
     noise = SensorNoise(p)
     x = _state(20000)
     y = noise.apply(x, noise.make_rng())
-    e = y[:, L.X:L.Z + 1] - x[:, L.X:L.Z + 1]
+    e = y[:, L.X : L.Z + 1] - x[:, L.X : L.Z + 1]
     assert abs(e.std() - 0.02) < 0.02 * 0.02 and abs(e.mean()) < 1e-3
-    assert_array_equal(y[:, L.VX:], x[:, L.VX:])
+    assert_array_equal(y[:, L.VX :], x[:, L.VX :])
     assert_array_equal(noise.apply(x, noise.make_rng()), y)
     assert not np.array_equal(noise.apply(x, noise.make_rng(6)), y)
     with pytest.raises(ValueError, match="rng"):
@@ -56,13 +60,19 @@ def test_gaussian_noise_statistics_and_seed():
 
 def test_load_from_files(tmp_path):
     path = tmp_path / "n.yaml"
-    path.write_text("bstc_node:\n  ros__parameters:\n    control_period: 0.001\n"
-                    "    noise:\n      rate_std: 0.01\n", encoding="utf-8")
+    path.write_text(
+        "bstc_node:\n  ros__parameters:\n    control_period: 0.001\n"
+        "    noise:\n      rate_std: 0.01\n",
+        encoding="utf-8",
+    )
     p = load_noise_params([path], node_name="bstc_node")
     assert p.rate_std == 0.01 and p.position_std == 0.0
     path.write_text("bstc_node:\n  ros__parameters:\n    noise:\n      rate_sd: 0.01\n")
-    with pytest.raises(ConfigError, match=r"noise\.rate_sd: unknown parameter \(did you mean "
-                                          r"'noise\.rate_std'\?\)"):
+    with pytest.raises(
+        ConfigError,
+        match=r"noise\.rate_sd: unknown parameter \(did you mean "
+        r"'noise\.rate_std'\?\)",
+    ):
         load_noise_params([path], node_name="bstc_node")
     path.write_text("bstc_node:\n  ros__parameters:\n    noise:\n      euler_std: -0.1\n")
     with pytest.raises(ConfigError, match=r"noise\.euler_std: -0\.1 is out of range"):

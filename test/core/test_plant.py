@@ -33,7 +33,7 @@ CALM = np.zeros((1, L.DIST_SIZE))
 
 def _hover_state() -> np.ndarray:
     x = np.zeros(L.STATE_SIZE)
-    x[L.W1:L.W1 + 4] = VEH.hover_rotor_speed
+    x[L.W1 : L.W1 + 4] = VEH.hover_rotor_speed
     return x
 
 
@@ -61,7 +61,7 @@ def test_hover_equilibrium(vehicle):
     assert_allclose(plant.x[0], x, rtol=1e-15)
     _run(plant, HOVER_U, CALM, 2.0)
     assert_allclose(plant.x[0], x, rtol=1e-15, atol=1e-12)
-    assert_allclose(plant.x[0, L.W1:], 225.6779, rtol=1e-6)
+    assert_allclose(plant.x[0, L.W1 :], 225.6779, rtol=1e-6)
     assert not plant.saturated[0]
     assert plant.t_ns == 2_000_000_000 and plant.t == 2.0
 
@@ -73,7 +73,7 @@ def test_free_fall_from_rest():
     _run(plant, np.zeros((1, 4)), CALM, 1.5)
     assert_allclose(plant.x[0, L.Z], -0.5 * G * 1.5**2, rtol=1e-12)
     assert_allclose(plant.x[0, L.VZ], -G * 1.5, rtol=1e-12)
-    assert_allclose(plant.x[0, L.W1:], 0.0, atol=0.0)
+    assert_allclose(plant.x[0, L.W1 :], 0.0, atol=0.0)
     assert_allclose(plant.x[0, [L.X, L.Y, L.PHI, L.THETA, L.PSI]], 0.0, atol=0.0)
 
 
@@ -95,7 +95,7 @@ def test_gyroscopic_coupling_sign_and_size():
     q = 0.5 rad/s alone gives p_dot = Jr/Ixx q Omega = 6.5e-5/7.5e-3 * 0.5 * 20 = +0.086667;
     p = 0.5 alone gives q_dot = -Jr/Iyy p Omega = -0.086667; r_dot has no rotor term."""
     x = np.zeros(L.STATE_SIZE)
-    x[L.W1:] = [200.0, 210.0, 200.0, 210.0]
+    x[L.W1 :] = [200.0, 210.0, 200.0, 210.0]
     u = np.array([VEH.weight, 0.0, 0.0, 0.0])
     x[L.Q] = 0.5
     dx = derivative(0.0, x, u, CALM[0], VEH, NO_DRAG)
@@ -160,8 +160,26 @@ def _manual_rk4(x, u, d, vehicle, params, h):
 
 
 def _busy_state() -> np.ndarray:
-    x = np.array([1.0, -2.0, 5.0, 0.5, -0.3, 0.8, 0.25, -0.15, 0.7, 1.5, -2.0, 0.8,
-                  230.0, 221.0, 226.0, 219.0])
+    x = np.array(
+        [
+            1.0,
+            -2.0,
+            5.0,
+            0.5,
+            -0.3,
+            0.8,
+            0.25,
+            -0.15,
+            0.7,
+            1.5,
+            -2.0,
+            0.8,
+            230.0,
+            221.0,
+            226.0,
+            219.0,
+        ]
+    )
     return x
 
 
@@ -177,7 +195,7 @@ def test_kernel_step_equals_rk4_of_derivative(tau):
     plant.reset(x0)
     plant.step(u[None, :], d[None, :])
     if tau == 0.0:  # rotors jump to the command before the step
-        x0[L.W1:] = np.sign(plant.w_sq[0]) * np.sqrt(np.abs(plant.w_sq[0]))
+        x0[L.W1 :] = np.sign(plant.w_sq[0]) * np.sqrt(np.abs(plant.w_sq[0]))
     expected = _manual_rk4(x0, u, d, VEH, params, 0.001)
     assert_allclose(plant.x[0], expected, rtol=1e-13, atol=1e-13)
 
@@ -214,7 +232,7 @@ def test_motor_lag_first_order_response():
     w_c = 1.1 * w_h
     u = np.array([[4.0 * VEH.thrust_coeff * w_c**2, 0.0, 0.0, 0.0]])
     _run(plant, u, CALM, 0.05)
-    assert_allclose(plant.x[0, L.W1:], w_c + (w_h - w_c) * math.exp(-1.0), rtol=1e-10)
+    assert_allclose(plant.x[0, L.W1 :], w_c + (w_h - w_c) * math.exp(-1.0), rtol=1e-10)
     assert_allclose(plant.u_applied, u, rtol=1e-14)
 
 
@@ -264,7 +282,7 @@ def test_rotor_limited_plant_saturates_and_keeps_torque():
     plant.step(np.array([[100.0, 0.05, 0.0, 0.0]]), CALM)
     assert plant.saturated[0]
     assert_allclose(plant.u_applied[0], [12.753 - 2 * 0.05 / 0.23, 0.05, 0.0, 0.0], rtol=1e-12)
-    assert np.all(plant.x[0, L.W1:] <= LIMITED.max_rotor_speed * (1 + 1e-15))
+    assert np.all(plant.x[0, L.W1 :] <= LIMITED.max_rotor_speed * (1 + 1e-15))
 
 
 def test_batch_rows_match_single_vehicles_and_masses_differ():
@@ -284,9 +302,9 @@ def test_batch_rows_match_single_vehicles_and_masses_differ():
         batch.step(u, d)
     for i, v in enumerate(vehicles):
         single = Plant(v, make_plant_params())
-        _run(single, u[i:i + 1] * 0 + [[v.weight, 0.0, 0.0, 0.0]], CALM, 0.5)
+        _run(single, u[i : i + 1] * 0 + [[v.weight, 0.0, 0.0, 0.0]], CALM, 0.5)
         for _ in range(50):
-            single.step(u[i:i + 1], d[i:i + 1])
+            single.step(u[i : i + 1], d[i : i + 1])
         assert_array_equal(single.x[0], batch.x[i])
     assert vp[1, V_MASS] == 0.8
 
@@ -326,14 +344,22 @@ def _plant_yaml(tmp_path: Path, **overrides: str | None) -> Path:
         ("dt", "0.0", r"dt: 0\.0 is out of range; allowed \(0, 0\.1\]"),
         ("dt", "1", r"dt: expected a float \(write e\.g\. 1\.0, not 1\)"),
         ("dt", "1.0000005e-3", r"dt: 0\.0010000005 is not a whole number of nanoseconds"),
-        ("motor_time_constant", "0.0005", r"motor_time_constant: 0\.0005 is out of range; "
-                                          r"allowed 0 \(no lag\) or \[dt=0\.001, 1\]"),
+        (
+            "motor_time_constant",
+            "0.0005",
+            r"motor_time_constant: 0\.0005 is out of range; "
+            r"allowed 0 \(no lag\) or \[dt=0\.001, 1\]",
+        ),
         ("motor_time_constant", ".nan", r"motor_time_constant: nan is not finite"),
         ("drag_linear", "[0.1, 0.1]", r"drag_linear: expected 3 values, got 2"),
         ("drag_quadratic", "[0.1, -0.1, 0.1]", r"drag_quadratic\[1\]: -0\.1 is out of range"),
         ("initial_position", "[0.0, 0.0, 1]", r"initial_position\[2\]: expected a float"),
-        ("initial_euler", "[0.0, 1.6, 0.0]", r"initial_euler\[1\]: 1\.6 is out of range; "
-                                             r"allowed \(-pi/2, pi/2\)"),
+        (
+            "initial_euler",
+            "[0.0, 1.6, 0.0]",
+            r"initial_euler\[1\]: 1\.6 is out of range; "
+            r"allowed \(-pi/2, pi/2\)",
+        ),
         ("duration", None, r"duration: missing parameter; allowed \(0, 1e\+06\]"),
     ],
 )
@@ -347,8 +373,11 @@ def test_bad_plant_params_name_the_field(tmp_path, key, value, message):
 def test_unknown_plant_key_and_broken_files(tmp_path):
     path = _plant_yaml(tmp_path)
     path.write_text(path.read_text() + "    drag_lin: [0.1, 0.1, 0.1]\n")
-    with pytest.raises(Exception, match=r"drag_lin: unknown parameter \(did you mean "
-                                        r"'drag_linear'\?\)"):
+    with pytest.raises(
+        Exception,
+        match=r"drag_lin: unknown parameter \(did you mean "
+        r"'drag_linear'\?\)",
+    ):
         load_plant([path])
     path.write_text("plant_node:\n  ros__parameters:\n    dt: [0.001\n")
     with pytest.raises(Exception, match="broken YAML"):

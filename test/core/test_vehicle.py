@@ -30,8 +30,15 @@ REPO = Path(__file__).resolve().parents[2]
 VEHICLE_YAML = REPO / "config" / "vehicle.yaml"
 
 TABLE_1 = {
-    "mass": 0.65, "gravity": 9.81, "arm_length": 0.23, "thrust_coeff": 3.13e-5,
-    "drag_coeff": 7.5e-7, "ixx": 7.5e-3, "iyy": 7.5e-3, "izz": 1.3e-2, "rotor_inertia": 6.5e-5,
+    "mass": 0.65,
+    "gravity": 9.81,
+    "arm_length": 0.23,
+    "thrust_coeff": 3.13e-5,
+    "drag_coeff": 7.5e-7,
+    "ixx": 7.5e-3,
+    "iyy": 7.5e-3,
+    "izz": 1.3e-2,
+    "rotor_inertia": 6.5e-5,
 }
 
 
@@ -105,12 +112,24 @@ def test_vehicle_array_and_batch():
         ("mass", "0.0", r"vehicle\.mass: 0\.0 is out of range"),
         ("mass", ".nan", r"vehicle\.mass: nan is not finite"),
         ("ixx", "1", r"vehicle\.ixx: expected a float \(write e\.g\. 1\.0, not 1\)"),
-        ("thrust_to_weight", "1.0", r"vehicle\.thrust_to_weight: 1\.0 is out of range; "
-                                    r"allowed \(1, 20\]"),
-        ("actuator_mode", "clamped", r"vehicle\.actuator_mode: 'clamped' is not allowed; "
-                                     r"allowed one of ideal\|rotor_limited"),
-        ("min_rotor_speed", "300.0", r"vehicle\.min_rotor_speed: 300\.0 is out of range; "
-                                     r"allowed \[0, 225\.678\)"),
+        (
+            "thrust_to_weight",
+            "1.0",
+            r"vehicle\.thrust_to_weight: 1\.0 is out of range; "
+            r"allowed \(1, 20\]",
+        ),
+        (
+            "actuator_mode",
+            "clamped",
+            r"vehicle\.actuator_mode: 'clamped' is not allowed; "
+            r"allowed one of ideal\|rotor_limited",
+        ),
+        (
+            "min_rotor_speed",
+            "300.0",
+            r"vehicle\.min_rotor_speed: 300\.0 is out of range; "
+            r"allowed \[0, 225\.678\)",
+        ),
         ("izz", None, r"vehicle\.izz: missing parameter; allowed \(0, 1000\]"),
     ],
 )
@@ -122,10 +141,14 @@ def test_bad_values_name_the_field(tmp_path, key, value, message):
 
 
 def test_unknown_key_suggests_the_right_one(tmp_path):
-    text = VEHICLE_YAML.read_text(encoding="utf-8").replace("      mass:", "      mas: 0.65\n"
-                                                               "      mass:")
-    with pytest.raises(ConfigError, match=r"vehicle\.mas: unknown parameter "
-                                          r"\(did you mean 'vehicle\.mass'\?\)"):
+    text = VEHICLE_YAML.read_text(encoding="utf-8").replace(
+        "      mass:", "      mas: 0.65\n      mass:"
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"vehicle\.mas: unknown parameter "
+        r"\(did you mean 'vehicle\.mass'\?\)",
+    ):
         load_vehicle([_write(tmp_path, text)])
 
 
@@ -139,8 +162,10 @@ def test_broken_and_missing_files(tmp_path):
 def test_node_section_overrides_shared_section(tmp_path):
     """A plant_node section may give the plant another mass than the controllers' model."""
     extra = tmp_path / "mass_error.yaml"
-    extra.write_text("plant_node:\n  ros__parameters:\n    vehicle:\n      mass: 0.8\n"
-                     "    dt: 0.001\n", encoding="utf-8")
+    extra.write_text(
+        "plant_node:\n  ros__parameters:\n    vehicle:\n      mass: 0.8\n    dt: 0.001\n",
+        encoding="utf-8",
+    )
     assert load_vehicle([VEHICLE_YAML, extra]).mass == 0.65
     assert load_vehicle([VEHICLE_YAML, extra], node_name="plant_node").mass == 0.8
 

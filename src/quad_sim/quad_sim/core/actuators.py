@@ -40,29 +40,34 @@ from quad_sim.core.vehicle import (
 
 
 @njit(cache=True)
-def mix_row(s1: float, s2: float, s3: float, s4: float, l: float, ct: float, cd: float):
+def mix_row(s1: float, s2: float, s3: float, s4: float, arm: float, ct: float, cd: float):
     """U1..U4 (N, N*m) from the four w_i^2 (rad^2/s^2) of one vehicle."""
     return (
         ct * (s1 + s2 + s3 + s4),
-        l * ct * (s4 - s2),
-        l * ct * (s3 - s1),
+        arm * ct * (s4 - s2),
+        arm * ct * (s3 - s1),
         cd * (s2 + s4 - s1 - s3),
     )
 
 
 @njit(cache=True)
-def torque_offsets(u2: float, u3: float, u4: float, l: float, ct: float, cd: float):
+def torque_offsets(u2: float, u3: float, u4: float, arm: float, ct: float, cd: float):
     """Per-rotor w_i^2 offsets produced by the torques: w_i^2 = U1/(4 C_T) + k_i."""
-    b = u2 / (l * ct)
-    c = u3 / (l * ct)
+    b = u2 / (arm * ct)
+    c = u3 / (arm * ct)
     d = u4 / cd
     return (-0.25 * d - 0.5 * c, 0.25 * d - 0.5 * b, -0.25 * d + 0.5 * c, 0.25 * d + 0.5 * b)
 
 
 @njit(cache=True)
 def allocate_row(
-    u1: float, u2: float, u3: float, u4: float, vp: np.ndarray, out_u: np.ndarray,
-    out_wsq: np.ndarray
+    u1: float,
+    u2: float,
+    u3: float,
+    u4: float,
+    vp: np.ndarray,
+    out_u: np.ndarray,
+    out_wsq: np.ndarray,
 ) -> bool:
     """Allocate one vehicle's request (see module docstring); returns ``saturated``.
 
@@ -70,10 +75,8 @@ def allocate_row(
     the rotor w_i^2 (rad^2/s^2). Rounding can put w_i^2 a few ulps outside the limits; they are
     clipped so the rotor speeds are always inside [w_min, w_max].
     """
-    l = vp[V_L]
     ct = vp[V_CT]
-    cd = vp[V_CD]
-    k1, k2, k3, k4 = torque_offsets(u2, u3, u4, l, ct, cd)
+    k1, k2, k3, k4 = torque_offsets(u2, u3, u4, vp[V_L], ct, vp[V_CD])
     a = u1 / (4.0 * ct)
     if vp[V_MODE] != MODE_ROTOR_LIMITED:
         out_u[0] = u1
@@ -129,8 +132,7 @@ def allocate_row(
 
 @njit(cache=True)
 def allocate_kernel(
-    u_des: np.ndarray, vp: np.ndarray, u_out: np.ndarray, w_sq: np.ndarray,
-    saturated: np.ndarray
+    u_des: np.ndarray, vp: np.ndarray, u_out: np.ndarray, w_sq: np.ndarray, saturated: np.ndarray
 ) -> None:
     """Batch allocation: u_des [N,4], vp [1 or N, NV] -> u_out [N,4], w_sq [N,4], saturated [N]."""
     n = u_des.shape[0]

@@ -31,22 +31,58 @@ DISTURBANCE_NODE = "disturbance_node"
 DISTURBANCE_SCHEMA: tuple[Field, ...] = (
     Field("gust_enabled", bool, False, "apply the step wind gust"),
     Field("gust_start_time", float, 8.0, "time the gust starts, s", low=0.0, high=1.0e6),
-    Field("gust_velocity", list, [0.0, 0.0, -2.0],
-          "gust air velocity x, y, z, world ENU, m/s (negative z = downdraft)", low=-100.0,
-          high=100.0, length=3),
+    Field(
+        "gust_velocity",
+        list,
+        [0.0, 0.0, -2.0],
+        "gust air velocity x, y, z, world ENU, m/s (negative z = downdraft)",
+        low=-100.0,
+        high=100.0,
+        length=3,
+    ),
     Field("lumped_enabled", bool, False, "add the lumped Delta(t) to the four channels"),
-    Field("lumped_a", float, 1.0, "sine amplitude a of Delta, m/s^2 or rad/s^2", low=-1.0e3,
-          high=1.0e3),
-    Field("lumped_b", float, 1.5, "cosine amplitude b of Delta, m/s^2 or rad/s^2", low=-1.0e3,
-          high=1.0e3),
-    Field("lumped_omega", float, 1.0, "angular frequency w of Delta, rad/s", low=0.0,
-          high=1.0e4),
-    Field("lumped_phase", float, math.pi / 4.0, "phase of the cosine term, rad",
-          low=-2.0 * math.pi, high=2.0 * math.pi),
-    Field("lumped_channels", list, [1.0, 1.0, 1.0, 1.0],
-          "multipliers of Delta for z, phi, theta, psi, 1", low=-100.0, high=100.0, length=4),
-    Field("turbulence_std", float, 0.0, "white turbulence std added to the wind per axis, m/s",
-          low=0.0, high=100.0),
+    Field(
+        "lumped_a",
+        float,
+        1.0,
+        "sine amplitude a of Delta, m/s^2 or rad/s^2",
+        low=-1.0e3,
+        high=1.0e3,
+    ),
+    Field(
+        "lumped_b",
+        float,
+        1.5,
+        "cosine amplitude b of Delta, m/s^2 or rad/s^2",
+        low=-1.0e3,
+        high=1.0e3,
+    ),
+    Field("lumped_omega", float, 1.0, "angular frequency w of Delta, rad/s", low=0.0, high=1.0e4),
+    Field(
+        "lumped_phase",
+        float,
+        math.pi / 4.0,
+        "phase of the cosine term, rad",
+        low=-2.0 * math.pi,
+        high=2.0 * math.pi,
+    ),
+    Field(
+        "lumped_channels",
+        list,
+        [1.0, 1.0, 1.0, 1.0],
+        "multipliers of Delta for z, phi, theta, psi, 1",
+        low=-100.0,
+        high=100.0,
+        length=4,
+    ),
+    Field(
+        "turbulence_std",
+        float,
+        0.0,
+        "white turbulence std added to the wind per axis, m/s",
+        low=0.0,
+        high=100.0,
+    ),
     Field("seed", int, 0, "seed of the turbulence generator", low=0, high=2**31 - 1),
 )
 
@@ -76,8 +112,10 @@ def make_disturbance_params(values: dict | None = None, where: str = "") -> Dist
 
 
 def load_disturbance_params(
-    files: Sequence[str | os.PathLike[str]], node_name: str = DISTURBANCE_NODE,
-    ignore_prefixes: Sequence[str] = (), ignore: Sequence[str] = ("use_sim_time",),
+    files: Sequence[str | os.PathLike[str]],
+    node_name: str = DISTURBANCE_NODE,
+    ignore_prefixes: Sequence[str] = (),
+    ignore: Sequence[str] = ("use_sim_time",),
 ) -> DisturbanceParams:
     """Read the ``disturbance_node`` group of ROS params files (every key required; unknown
     keys in the node's own section refused, ``/**`` keys of other groups skipped)."""
@@ -107,8 +145,9 @@ class Disturbance:
     def sample(self, t: float, rng: np.random.Generator | None = None) -> np.ndarray:
         """d [7] at time t (s). Turbulence draws from ``rng`` or, by default, the internal
         generator (so consecutive calls continue one seeded sequence)."""
-        return self.sample_many(np.array([t], dtype=np.float64), self._rng if rng is None
-                                else rng)[0]
+        return self.sample_many(
+            np.array([t], dtype=np.float64), self._rng if rng is None else rng
+        )[0]
 
     def sample_many(self, t: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """d [K,7] at times t [K] (s). Without ``rng`` the turbulence comes from a fresh
@@ -118,10 +157,10 @@ class Disturbance:
         p = self.params
         d = np.zeros((t.shape[0], DIST_SIZE))
         if p.lumped_enabled:
-            d[:, DZ:DZ + 4] = np.asarray(self.lumped(t))[:, None] * self._channels
+            d[:, DZ : DZ + 4] = np.asarray(self.lumped(t))[:, None] * self._channels
         if p.gust_enabled:
-            d[t >= p.gust_start_time, WIND_X:WIND_X + 3] = self._gust
+            d[t >= p.gust_start_time, WIND_X : WIND_X + 3] = self._gust
         if p.turbulence_std > 0.0:
             gen = np.random.default_rng(p.seed) if rng is None else rng
-            d[:, WIND_X:WIND_X + 3] += gen.normal(0.0, p.turbulence_std, size=(t.shape[0], 3))
+            d[:, WIND_X : WIND_X + 3] += gen.normal(0.0, p.turbulence_std, size=(t.shape[0], 3))
         return d

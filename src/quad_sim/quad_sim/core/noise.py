@@ -15,28 +15,56 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_sim.core.layout import PHI, STATE_SIZE, VX, W1, X, P
+from quad_sim.core.layout import PHI, STATE_SIZE, VX, W1, P, X
 from quad_sim.core.schema import Field, build_params, params_for_node
 
 PREFIX = "noise."
 
 NOISE_SCHEMA: tuple[Field, ...] = (
-    Field("noise.position_std", float, 0.0, "position noise std per axis, m", low=0.0,
-          high=100.0),
-    Field("noise.velocity_std", float, 0.0, "velocity noise std per axis, m/s", low=0.0,
-          high=100.0),
-    Field("noise.euler_std", float, 0.0, "Euler angle noise std per axis, rad", low=0.0,
-          high=1.0),
-    Field("noise.rate_std", float, 0.0, "body rate noise std per axis, rad/s", low=0.0,
-          high=100.0),
-    Field("noise.position_bias", list, [0.0, 0.0, 0.0], "constant position bias x, y, z, m",
-          low=-100.0, high=100.0, length=3),
-    Field("noise.velocity_bias", list, [0.0, 0.0, 0.0], "constant velocity bias, m/s",
-          low=-100.0, high=100.0, length=3),
-    Field("noise.euler_bias", list, [0.0, 0.0, 0.0], "constant roll, pitch, yaw bias, rad",
-          low=-1.0, high=1.0, length=3),
-    Field("noise.rate_bias", list, [0.0, 0.0, 0.0], "constant body rate bias p, q, r, rad/s",
-          low=-100.0, high=100.0, length=3),
+    Field("noise.position_std", float, 0.0, "position noise std per axis, m", low=0.0, high=100.0),
+    Field(
+        "noise.velocity_std", float, 0.0, "velocity noise std per axis, m/s", low=0.0, high=100.0
+    ),
+    Field("noise.euler_std", float, 0.0, "Euler angle noise std per axis, rad", low=0.0, high=1.0),
+    Field(
+        "noise.rate_std", float, 0.0, "body rate noise std per axis, rad/s", low=0.0, high=100.0
+    ),
+    Field(
+        "noise.position_bias",
+        list,
+        [0.0, 0.0, 0.0],
+        "constant position bias x, y, z, m",
+        low=-100.0,
+        high=100.0,
+        length=3,
+    ),
+    Field(
+        "noise.velocity_bias",
+        list,
+        [0.0, 0.0, 0.0],
+        "constant velocity bias, m/s",
+        low=-100.0,
+        high=100.0,
+        length=3,
+    ),
+    Field(
+        "noise.euler_bias",
+        list,
+        [0.0, 0.0, 0.0],
+        "constant roll, pitch, yaw bias, rad",
+        low=-1.0,
+        high=1.0,
+        length=3,
+    ),
+    Field(
+        "noise.rate_bias",
+        list,
+        [0.0, 0.0, 0.0],
+        "constant body rate bias p, q, r, rad/s",
+        low=-100.0,
+        high=100.0,
+        length=3,
+    ),
     Field("noise.seed", int, 0, "seed of the noise generator", low=0, high=2**31 - 1),
 )
 
@@ -79,11 +107,14 @@ class SensorNoise:
         p = params
         std = np.zeros(STATE_SIZE)
         bias = np.zeros(STATE_SIZE)
-        for start, s, b in ((X, p.position_std, p.position_bias),
-                            (VX, p.velocity_std, p.velocity_bias),
-                            (PHI, p.euler_std, p.euler_bias), (P, p.rate_std, p.rate_bias)):
-            std[start:start + 3] = s
-            bias[start:start + 3] = b
+        for start, s, b in (
+            (X, p.position_std, p.position_bias),
+            (VX, p.velocity_std, p.velocity_bias),
+            (PHI, p.euler_std, p.euler_bias),
+            (P, p.rate_std, p.rate_bias),
+        ):
+            std[start : start + 3] = s
+            bias[start : start + 3] = b
         self._std = std[:W1]
         self._bias = bias[:W1]
         self.noisy = bool(np.any(self._std > 0.0))
@@ -108,7 +139,9 @@ class SensorNoise:
             view[:, :W1] += self._bias
         if self.noisy:
             if rng is None:
-                raise ValueError("rng: None not allowed when noise std > 0; allowed a "
-                                 "numpy.random.Generator (see make_rng)")
+                raise ValueError(
+                    "rng: None not allowed when noise std > 0; allowed a "
+                    "numpy.random.Generator (see make_rng)"
+                )
             view[:, :W1] += rng.standard_normal(size=(view.shape[0], W1)) * self._std
         return out

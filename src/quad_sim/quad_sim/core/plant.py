@@ -40,6 +40,9 @@ from quad_sim.core.layout import (
     PSI,
     STATE_SIZE,
     THETA,
+    VX,
+    VY,
+    VZ,
     W1,
     WIND_X,
     WIND_Y,
@@ -47,9 +50,6 @@ from quad_sim.core.layout import (
     P,
     Q,
     R,
-    VX,
-    VY,
-    VZ,
     X,
 )
 from quad_sim.core.schema import ConfigError, Field, build_params, group_values
@@ -71,24 +71,69 @@ from quad_sim.core.vehicle import (
 PLANT_NODE = "plant_node"
 
 PLANT_SCHEMA: tuple[Field, ...] = (
-    Field("dt", float, 0.001, "RK4 integration step, s (a whole number of nanoseconds)",
-          low=0.0, low_open=True, high=0.1, read_only=True),
-    Field("motor_time_constant", float, 0.0,
-          "first-order lag of each rotor speed toward its command, s (0 = no lag; else >= dt)",
-          low=0.0, high=1.0),
-    Field("drag_linear", list, [0.22, 0.22, 0.47],
-          "linear air drag k_lin per world axis x, y, z on v - wind, N*s/m", low=0.0,
-          high=100.0, length=3),
-    Field("drag_quadratic", list, [0.009, 0.009, 0.037],
-          "quadratic air drag k_quad per world axis x, y, z on |v - wind|(v - wind), N*s^2/m^2",
-          low=0.0, high=100.0, length=3),
-    Field("duration", float, 20.0, "simulated duration of a run, s", low=0.0, low_open=True,
-          high=1.0e6),
-    Field("initial_position", list, [0.0, 0.0, 0.0], "initial position x, y, z, world ENU, m",
-          low=-1.0e6, high=1.0e6, length=3),
-    Field("initial_euler", list, [0.0, 0.0, 0.0],
-          "initial roll, pitch, yaw, rad (|pitch| < pi/2)", low=-math.pi, high=math.pi,
-          length=3),
+    Field(
+        "dt",
+        float,
+        0.001,
+        "RK4 integration step, s (a whole number of nanoseconds)",
+        low=0.0,
+        low_open=True,
+        high=0.1,
+        read_only=True,
+    ),
+    Field(
+        "motor_time_constant",
+        float,
+        0.0,
+        "first-order lag of each rotor speed toward its command, s (0 = no lag; else >= dt)",
+        low=0.0,
+        high=1.0,
+    ),
+    Field(
+        "drag_linear",
+        list,
+        [0.22, 0.22, 0.47],
+        "linear air drag k_lin per world axis x, y, z on v - wind, N*s/m",
+        low=0.0,
+        high=100.0,
+        length=3,
+    ),
+    Field(
+        "drag_quadratic",
+        list,
+        [0.009, 0.009, 0.037],
+        "quadratic air drag k_quad per world axis x, y, z on |v - wind|(v - wind), N*s^2/m^2",
+        low=0.0,
+        high=100.0,
+        length=3,
+    ),
+    Field(
+        "duration",
+        float,
+        20.0,
+        "simulated duration of a run, s",
+        low=0.0,
+        low_open=True,
+        high=1.0e6,
+    ),
+    Field(
+        "initial_position",
+        list,
+        [0.0, 0.0, 0.0],
+        "initial position x, y, z, world ENU, m",
+        low=-1.0e6,
+        high=1.0e6,
+        length=3,
+    ),
+    Field(
+        "initial_euler",
+        list,
+        [0.0, 0.0, 0.0],
+        "initial roll, pitch, yaw, rad (|pitch| < pi/2)",
+        low=-math.pi,
+        high=math.pi,
+        length=3,
+    ),
 )
 
 
@@ -152,8 +197,9 @@ def load_plant(
     values = group_values(files, node_name, PLANT_SCHEMA, ignore_prefixes, ignore)
     missing = [f for f in PLANT_SCHEMA if f.name not in values]
     if missing:
-        raise ConfigError(f"{missing[0].name}: missing parameter; allowed "
-                          f"{missing[0].range_text()}")
+        raise ConfigError(
+            f"{missing[0].name}: missing parameter; allowed {missing[0].range_text()}"
+        )
     return make_plant_params(values)
 
 
@@ -170,8 +216,8 @@ def plant_array(p: PlantParams) -> np.ndarray:
     a = np.empty(NP, dtype=np.float64)
     a[P_DT] = p.dt_ns / 1e9
     a[P_TAU] = p.motor_time_constant
-    a[P_KLIN:P_KLIN + 3] = p.drag_linear
-    a[P_KQUAD:P_KQUAD + 3] = p.drag_quadratic
+    a[P_KLIN : P_KLIN + 3] = p.drag_linear
+    a[P_KQUAD : P_KQUAD + 3] = p.drag_quadratic
     return a
 
 
@@ -224,8 +270,7 @@ def coefficients(vp: np.ndarray, pp: np.ndarray, c: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def euler_rates_sc(sphi: float, cphi: float, sth: float, cth: float, p: float, q: float,
-                   r: float):
+def euler_rates_sc(sphi: float, cphi: float, sth: float, cth: float, p: float, q: float, r: float):
     """Exact ZYX kinematics [[1, s_phi t_theta, c_phi t_theta], [0, c_phi, -s_phi],
     [0, s_phi/c_theta, c_phi/c_theta]] @ (p, q, r), from the sines and cosines."""
     a = (sphi * q + cphi * r) / cth
@@ -235,15 +280,30 @@ def euler_rates_sc(sphi: float, cphi: float, sth: float, cth: float, p: float, q
 @njit(cache=True)
 def euler_rates_row(phi: float, theta: float, p: float, q: float, r: float):
     """(phi_dot, theta_dot, psi_dot), rad/s, from body rates p, q, r (exact matrix)."""
-    return euler_rates_sc(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta),
-                          p, q, r)
+    return euler_rates_sc(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), p, q, r)
 
 
 @njit(cache=True)
 def accelerations(
-    vx: float, vy: float, vz: float, sphi: float, cphi: float, sth: float, cth: float,
-    sps: float, cps: float, p: float, q: float, r: float, u1: float, u2: float, u3: float,
-    u4: float, omega: float, d: np.ndarray, c: np.ndarray
+    vx: float,
+    vy: float,
+    vz: float,
+    sphi: float,
+    cphi: float,
+    sth: float,
+    cth: float,
+    sps: float,
+    cps: float,
+    p: float,
+    q: float,
+    r: float,
+    u1: float,
+    u2: float,
+    u3: float,
+    u4: float,
+    omega: float,
+    d: np.ndarray,
+    c: np.ndarray,
 ):
     """(vx_dot, vy_dot, vz_dot, phi_dot, theta_dot, psi_dot, p_dot, q_dot, r_dot) of one
     vehicle (module docstring equations), given the attitude's sines and cosines."""
@@ -265,8 +325,9 @@ def accelerations(
 @njit(cache=True)
 def rotor_forces(w1: float, w2: float, w3: float, w4: float, c: np.ndarray):
     """(U1..U4, Omega) produced by signed rotor speeds w1..w4 (w^2 taken as w|w|)."""
-    u1, u2, u3, u4 = mix_row(w1 * abs(w1), w2 * abs(w2), w3 * abs(w3), w4 * abs(w4), c[C_L],
-                             c[C_CT], c[C_CD])
+    u1, u2, u3, u4 = mix_row(
+        w1 * abs(w1), w2 * abs(w2), w3 * abs(w3), w4 * abs(w4), c[C_L], c[C_CT], c[C_CD]
+    )
     return u1, u2, u3, u4, w2 + w4 - w1 - w3
 
 
@@ -283,8 +344,13 @@ def shifted_sincos(s0: float, c0: float, a0: float, delta: float):
 
 @njit(cache=True)
 def rhs(
-    x: np.ndarray, u: np.ndarray, d: np.ndarray, c: np.ndarray, w_cmd: np.ndarray, lag: bool,
-    out: np.ndarray
+    x: np.ndarray,
+    u: np.ndarray,
+    d: np.ndarray,
+    c: np.ndarray,
+    w_cmd: np.ndarray,
+    lag: bool,
+    out: np.ndarray,
 ) -> None:
     """State derivative of one vehicle into ``out`` [16] (c from :func:`coefficients`).
 
@@ -307,9 +373,25 @@ def rhs(
     for j in range(3):
         out[X + j] = x[VX + j]
     acc = accelerations(
-        x[VX], x[VY], x[VZ], math.sin(x[PHI]), math.cos(x[PHI]), math.sin(x[THETA]),
-        math.cos(x[THETA]), math.sin(x[PSI]), math.cos(x[PSI]), x[P], x[Q], x[R], u1, u2, u3,
-        u4, omega, d, c
+        x[VX],
+        x[VY],
+        x[VZ],
+        math.sin(x[PHI]),
+        math.cos(x[PHI]),
+        math.sin(x[THETA]),
+        math.cos(x[THETA]),
+        math.sin(x[PSI]),
+        math.cos(x[PSI]),
+        x[P],
+        x[Q],
+        x[R],
+        u1,
+        u2,
+        u3,
+        u4,
+        omega,
+        d,
+        c,
     )
     for j in range(9):
         out[VX + j] = acc[j]
@@ -317,8 +399,14 @@ def rhs(
 
 @njit(cache=True, inline="always")
 def rk4_vehicle(
-    xi: np.ndarray, u: np.ndarray, w_cmd: np.ndarray, d: np.ndarray, c: np.ndarray, h: float,
-    n_substeps: int, lag: bool
+    xi: np.ndarray,
+    u: np.ndarray,
+    w_cmd: np.ndarray,
+    d: np.ndarray,
+    c: np.ndarray,
+    h: float,
+    n_substeps: int,
+    lag: bool,
 ) -> None:
     """Advance one state row xi [16] in place by n_substeps classical RK4 steps of h (s).
 
@@ -356,8 +444,27 @@ def rk4_vehicle(
             s1, s2, s3, s4 = w1 + h2 * e1, w2 + h2 * e2, w3 + h2 * e3, w4 + h2 * e4
             u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
             f1, f2, f3, f4 = (wc1 - s1) * it, (wc2 - s2) * it, (wc3 - s3) * it, (wc4 - s4) * it
-        b = accelerations(vx2, vy2, vz2, sf2, cf2, st2, ct2, sp2, cp2, p + h2 * a[6],
-                          q + h2 * a[7], r + h2 * a[8], u1, u2, u3, u4, om, d, c)
+        b = accelerations(
+            vx2,
+            vy2,
+            vz2,
+            sf2,
+            cf2,
+            st2,
+            ct2,
+            sp2,
+            cp2,
+            p + h2 * a[6],
+            q + h2 * a[7],
+            r + h2 * a[8],
+            u1,
+            u2,
+            u3,
+            u4,
+            om,
+            d,
+            c,
+        )
         # stage 3 at x + h/2 * k2
         vx3, vy3, vz3 = vx + h2 * b[0], vy + h2 * b[1], vz + h2 * b[2]
         sf3, cf3 = shifted_sincos(sf, cf, phi, h2 * b[3])
@@ -367,8 +474,27 @@ def rk4_vehicle(
             s1, s2, s3, s4 = w1 + h2 * f1, w2 + h2 * f2, w3 + h2 * f3, w4 + h2 * f4
             u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
             g1, g2, g3, g4 = (wc1 - s1) * it, (wc2 - s2) * it, (wc3 - s3) * it, (wc4 - s4) * it
-        g = accelerations(vx3, vy3, vz3, sf3, cf3, st3, ct3, sp3, cp3, p + h2 * b[6],
-                          q + h2 * b[7], r + h2 * b[8], u1, u2, u3, u4, om, d, c)
+        g = accelerations(
+            vx3,
+            vy3,
+            vz3,
+            sf3,
+            cf3,
+            st3,
+            ct3,
+            sp3,
+            cp3,
+            p + h2 * b[6],
+            q + h2 * b[7],
+            r + h2 * b[8],
+            u1,
+            u2,
+            u3,
+            u4,
+            om,
+            d,
+            c,
+        )
         # stage 4 at x + h * k3
         vx4, vy4, vz4 = vx + h * g[0], vy + h * g[1], vz + h * g[2]
         sf4, cf4 = shifted_sincos(sf, cf, phi, h * g[3])
@@ -378,8 +504,27 @@ def rk4_vehicle(
             s1, s2, s3, s4 = w1 + h * g1, w2 + h * g2, w3 + h * g3, w4 + h * g4
             u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
             k1, k2, k3, k4 = (wc1 - s1) * it, (wc2 - s2) * it, (wc3 - s3) * it, (wc4 - s4) * it
-        k = accelerations(vx4, vy4, vz4, sf4, cf4, st4, ct4, sp4, cp4, p + h * g[6],
-                          q + h * g[7], r + h * g[8], u1, u2, u3, u4, om, d, c)
+        k = accelerations(
+            vx4,
+            vy4,
+            vz4,
+            sf4,
+            cf4,
+            st4,
+            ct4,
+            sp4,
+            cp4,
+            p + h * g[6],
+            q + h * g[7],
+            r + h * g[8],
+            u1,
+            u2,
+            u3,
+            u4,
+            om,
+            d,
+            c,
+        )
         px += h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
         py += h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
         pz += h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4)
@@ -406,9 +551,16 @@ def rk4_vehicle(
 
 @njit(cache=True)
 def step_kernel(
-    x: np.ndarray, u_des: np.ndarray, d: np.ndarray, vp: np.ndarray, pp: np.ndarray,
-    n_substeps: int, u_applied: np.ndarray, w_sq: np.ndarray, saturated: np.ndarray,
-    work: np.ndarray
+    x: np.ndarray,
+    u_des: np.ndarray,
+    d: np.ndarray,
+    vp: np.ndarray,
+    pp: np.ndarray,
+    n_substeps: int,
+    u_applied: np.ndarray,
+    w_sq: np.ndarray,
+    saturated: np.ndarray,
+    work: np.ndarray,
 ) -> None:
     """Allocate once, then advance every x[i] in place by n_substeps RK4 steps of pp[P_DT].
 
@@ -420,7 +572,7 @@ def step_kernel(
     shared = vp.shape[0] == 1
     lag = pp[P_TAU] > 0.0
     c = work[:NC]
-    w_cmd = work[NC:NC + 4]
+    w_cmd = work[NC : NC + 4]
     if shared:
         coefficients(vp[0], pp, c)
     for i in range(n):
@@ -475,8 +627,12 @@ def _plant_packed(pparams: PlantParams | np.ndarray) -> np.ndarray:
 
 
 def derivative(
-    t: float, x: np.ndarray, u_applied: np.ndarray, d: np.ndarray,
-    vparams: VehicleParams | np.ndarray, pparams: PlantParams | np.ndarray
+    t: float,
+    x: np.ndarray,
+    u_applied: np.ndarray,
+    d: np.ndarray,
+    vparams: VehicleParams | np.ndarray,
+    pparams: PlantParams | np.ndarray,
 ) -> np.ndarray:
     """dx/dt [16] of one vehicle at state x [16] under applied U [4] and disturbance d [7].
 
@@ -505,9 +661,9 @@ def initial_state(vp: np.ndarray, pparams: PlantParams) -> np.ndarray:
     at rest, every rotor at its hover speed sqrt(m g / (4 C_T))."""
     n = vp.shape[0]
     x0 = np.zeros((n, STATE_SIZE))
-    x0[:, X:X + 3] = pparams.initial_position
-    x0[:, PHI:PSI + 1] = pparams.initial_euler
-    x0[:, W1:W1 + 4] = np.sqrt(vp[:, V_MASS] * vp[:, V_G] / (4.0 * vp[:, V_CT]))[:, None]
+    x0[:, X : X + 3] = pparams.initial_position
+    x0[:, PHI : PSI + 1] = pparams.initial_euler
+    x0[:, W1 : W1 + 4] = np.sqrt(vp[:, V_MASS] * vp[:, V_G] / (4.0 * vp[:, V_CT]))[:, None]
     return x0
 
 
@@ -520,8 +676,11 @@ class Plant:
     """
 
     def __init__(
-        self, vehicle: VehicleParams, plant_params: PlantParams, n: int = 1,
-        vparams_batch: np.ndarray | None = None
+        self,
+        vehicle: VehicleParams,
+        plant_params: PlantParams,
+        n: int = 1,
+        vparams_batch: np.ndarray | None = None,
     ) -> None:
         if n < 1:
             raise ConfigError(f"n: {n!r} is out of range; allowed [1, inf)")
@@ -553,12 +712,14 @@ class Plant:
             x0 = initial_state(vp_n, self.params)
         x0 = np.asarray(x0, dtype=np.float64)
         if x0.shape not in ((STATE_SIZE,), (self.n, STATE_SIZE)):
-            raise ValueError(f"x0: shape {x0.shape} not allowed; allowed ({STATE_SIZE},) or "
-                             f"({self.n}, {STATE_SIZE})")
+            raise ValueError(
+                f"x0: shape {x0.shape} not allowed; allowed ({STATE_SIZE},) or "
+                f"({self.n}, {STATE_SIZE})"
+            )
         if not np.all(np.isfinite(x0)):
             raise ValueError("x0: non-finite entry; allowed finite values")
         self.x[...] = x0
-        w = self.x[:, W1:W1 + 4]
+        w = self.x[:, W1 : W1 + 4]
         self.w_sq[...] = w * np.abs(w)
         mix_kernel(self.w_sq, self.vparams, self.u_applied)
         self.saturated[...] = False
@@ -572,8 +733,18 @@ class Plant:
             u_des = self._coerce(u_des, INPUT_SIZE, "u_des")
         if d.shape != (self.n, DIST_SIZE) or d.dtype != np.float64:
             d = self._coerce(d, DIST_SIZE, "d")
-        step_kernel(self.x, u_des, d, self.vparams, self.pparams, n_substeps, self.u_applied,
-                    self.w_sq, self.saturated, self._work)
+        step_kernel(
+            self.x,
+            u_des,
+            d,
+            self.vparams,
+            self.pparams,
+            n_substeps,
+            self.u_applied,
+            self.w_sq,
+            self.saturated,
+            self._work,
+        )
         self.t_ns += n_substeps * self.dt_ns
         return self.x
 

@@ -96,7 +96,9 @@ class Field:
                     f"allowed {self.range_text()}"
                 )
             if self.choices is not None and value not in self.choices:
-                raise ConfigError(f"{label}: {value!r} is not allowed; allowed {self.range_text()}")
+                raise ConfigError(
+                    f"{label}: {value!r} is not allowed; allowed {self.range_text()}"
+                )
             return value
         if self.kind is list:
             if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):

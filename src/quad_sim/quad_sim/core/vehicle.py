@@ -21,33 +21,104 @@ PREFIX = "vehicle."
 ACTUATOR_MODES = ("ideal", "rotor_limited")
 
 VEHICLE_SCHEMA: tuple[Field, ...] = (
-    Field("vehicle.mass", float, 0.65, "vehicle mass m, kg", low=0.0, low_open=True,
-          high=1000.0),
-    Field("vehicle.gravity", float, 9.81, "gravitational acceleration g, m/s^2", low=0.0,
-          low_open=True, high=100.0),
-    Field("vehicle.arm_length", float, 0.23, "arm length l, centre to rotor axis, m", low=0.0,
-          low_open=True, high=10.0),
-    Field("vehicle.thrust_coeff", float, 3.13e-5, "thrust coefficient C_T, N*s^2/rad^2",
-          low=0.0, low_open=True, high=1.0),
-    Field("vehicle.drag_coeff", float, 7.5e-7, "rotor drag-torque coefficient C_D, N*m*s^2/rad^2",
-          low=0.0, low_open=True, high=1.0),
-    Field("vehicle.ixx", float, 7.5e-3, "moment of inertia about body x, kg*m^2", low=0.0,
-          low_open=True, high=1000.0),
-    Field("vehicle.iyy", float, 7.5e-3, "moment of inertia about body y, kg*m^2", low=0.0,
-          low_open=True, high=1000.0),
-    Field("vehicle.izz", float, 1.3e-2, "moment of inertia about body z, kg*m^2", low=0.0,
-          low_open=True, high=1000.0),
-    Field("vehicle.rotor_inertia", float, 6.5e-5, "rotor inertia J_r (gyroscopic term), kg*m^2",
-          low=0.0, high=10.0),
-    Field("vehicle.thrust_to_weight", float, 2.0,
-          "max total thrust / weight at max rotor speed (sets the rotor limit), 1", low=1.0,
-          low_open=True, high=20.0),
-    Field("vehicle.min_rotor_speed", float, 0.0, "lowest rotor speed the motors hold, rad/s",
-          low=0.0, high=1.0e5),
-    Field("vehicle.actuator_mode", str, "ideal",
-          "ideal: apply U1..U4 as commanded (even negative thrust); rotor_limited: rotor speeds "
-          "clamped to [min_rotor_speed, max_rotor_speed] with attitude-priority allocation",
-          choices=ACTUATOR_MODES, read_only=True),
+    Field("vehicle.mass", float, 0.65, "vehicle mass m, kg", low=0.0, low_open=True, high=1000.0),
+    Field(
+        "vehicle.gravity",
+        float,
+        9.81,
+        "gravitational acceleration g, m/s^2",
+        low=0.0,
+        low_open=True,
+        high=100.0,
+    ),
+    Field(
+        "vehicle.arm_length",
+        float,
+        0.23,
+        "arm length l, centre to rotor axis, m",
+        low=0.0,
+        low_open=True,
+        high=10.0,
+    ),
+    Field(
+        "vehicle.thrust_coeff",
+        float,
+        3.13e-5,
+        "thrust coefficient C_T, N*s^2/rad^2",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+    ),
+    Field(
+        "vehicle.drag_coeff",
+        float,
+        7.5e-7,
+        "rotor drag-torque coefficient C_D, N*m*s^2/rad^2",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+    ),
+    Field(
+        "vehicle.ixx",
+        float,
+        7.5e-3,
+        "moment of inertia about body x, kg*m^2",
+        low=0.0,
+        low_open=True,
+        high=1000.0,
+    ),
+    Field(
+        "vehicle.iyy",
+        float,
+        7.5e-3,
+        "moment of inertia about body y, kg*m^2",
+        low=0.0,
+        low_open=True,
+        high=1000.0,
+    ),
+    Field(
+        "vehicle.izz",
+        float,
+        1.3e-2,
+        "moment of inertia about body z, kg*m^2",
+        low=0.0,
+        low_open=True,
+        high=1000.0,
+    ),
+    Field(
+        "vehicle.rotor_inertia",
+        float,
+        6.5e-5,
+        "rotor inertia J_r (gyroscopic term), kg*m^2",
+        low=0.0,
+        high=10.0,
+    ),
+    Field(
+        "vehicle.thrust_to_weight",
+        float,
+        2.0,
+        "max total thrust / weight at max rotor speed (sets the rotor limit), 1",
+        low=1.0,
+        low_open=True,
+        high=20.0,
+    ),
+    Field(
+        "vehicle.min_rotor_speed",
+        float,
+        0.0,
+        "lowest rotor speed the motors hold, rad/s",
+        low=0.0,
+        high=1.0e5,
+    ),
+    Field(
+        "vehicle.actuator_mode",
+        str,
+        "ideal",
+        "ideal: apply U1..U4 as commanded (even negative thrust); rotor_limited: rotor speeds "
+        "clamped to [min_rotor_speed, max_rotor_speed] with attitude-priority allocation",
+        choices=ACTUATOR_MODES,
+        read_only=True,
+    ),
 )
 
 
@@ -111,9 +182,7 @@ def make_vehicle(values: dict | None = None, where: str = "") -> VehicleParams:
     return params
 
 
-def load_vehicle(
-    files: Sequence[str | os.PathLike[str]], node_name: str = "**"
-) -> VehicleParams:
+def load_vehicle(files: Sequence[str | os.PathLike[str]], node_name: str = "**") -> VehicleParams:
     """Read ``vehicle.*`` from ROS params files (``/**`` sections, then ``node_name``'s own).
 
     Every schema key must be present in the files (a missing key is an error, as for every
