@@ -128,7 +128,7 @@ def main_for(factory: Callable[[list[str]], GraphNode], name: str,
     try:
         check_params_files(argv)
     except ConfigError as exc:
-        print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
+        print(f"error: {exc}", file=sys.stderr, flush=True)
         return EXIT_CONFIG
     stop = {"signal": None}
 
@@ -144,7 +144,7 @@ def main_for(factory: Callable[[list[str]], GraphNode], name: str,
         try:
             node = factory(argv)
         except ConfigError as exc:
-            print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
+            print(f"error: {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
         executor = EventsExecutor()
         executor.add_node(node)
@@ -162,6 +162,10 @@ def main_for(factory: Callable[[list[str]], GraphNode], name: str,
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # The work is done: a repeated stop signal during interpreter teardown (which
+        # restores the default handlers) must not turn a clean exit into a signal death.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return code
 
 

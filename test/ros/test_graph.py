@@ -1,0 +1,146 @@
+"""The node graph over real DDS: scripts/run_case.sh runs of case 1 against the in-process runner.
+
+Each run is plant + reference + disturbance + controller + recorder as separate processes
+on its own ROS_DOMAIN_ID, recorded to a bag in tmp. The three controllers run at the same
+time (the "three runs at once" use of run_case.sh); bstc runs a second time for the
+determinism check.
+
+Why the expected values are exact: the lockstep protocol feeds every node the same float64
+values, in the same order, as ``quad_control.core.runner.run`` (state x_k, reference and
+disturbance sampled at t_k = k * period_ns / 1e9, ``update`` then ``step``); CDR carries
+float64 unchanged; so the trajectories must agree to the last bit (the issue's bound is
+1e-9), and two runs must give identical bags except ``controller_status.compute_time_us``
+(wall time, measured, by definition not reproducible).
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ros_testing import ALLOCATOR, REPO_ROOT, make_ros_env
+
+pytestmark = pytest.mark.ros
+
+CASE = "case1_climb"
+DURATION = 0.5  # s of simulated time per run (500 lockstep steps at 1 kHz)
+STEPS = 500
+LAWS = ("bstc", "bsmc", "pid")
+RUN_TIMEOUT_S = 120.0
+TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status")
+
+
+def _start_run(law: str, out: Path, domain_id: int, log_dir: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(REPO_ROOT / "scripts" / "run_case.sh"), CASE, law, "--duration", str(DURATION),
+         "--domain-id", str(domain_id), "--out", str(out)],
+        env=make_ros_env(domain_id, log_dir), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, start_new_session=True)
+
+
+def _finish(proc: subprocess.Popen, what: str) -> str:
+    try:
+        out, _ = proc.communicate(timeout=RUN_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=30)
+        raise AssertionError(f"{what}: run_case.sh did not finish:\n{out}") from None
+    assert proc.returncode == 0, f"{what}: run_case.sh exited {proc.returncode}:\n{out}"
+    return out
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Bags of bstc, bsmc, pid (run concurrently) and of a second bstc run."""
+    root = tmp_path_factory.mktemp("graph")
+    ids = [ALLOCATOR.acquire() for _ in LAWS]
+    try:
+        procs = {law: _start_run(law, root / law, d, root / f"log_{law}")
+                 for law, d in zip(LAWS, ids)}
+        outputs = {law: _finish(p, law) for law, p in procs.items()}
+        again = _start_run("bstc", root / "bstc_again", ids[0], root / "log_again")
+        outputs["bstc_again"] = _finish(again, "bstc again")
+    finally:
+        for d in ids:
+            ALLOCATOR.release(d)
+    for name, text in outputs.items():
+        assert f"bag: {root / name}" in text, text
+    return {name: root / name for name in outputs}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", LAWS)
+def test_lockstep_run_equals_in_process_runner(bags: dict[str, Path], law: str) -> None:
+    """Every state, input, reference, disturbance and controller-status value of the ROS run
+    equals the in-process runner's for the same config files (max abs difference 0 <= 1e-9)."""
+    from quad_control.bagio import read_run
+    from quad_control.core.runner import run_closed_loop
+    from quad_control.core.scenario import load_run
+
+    sim = run_closed_loop(load_run(CASE, law), duration=DURATION)
+    ros = read_run(bags[law])
+    assert ros.controller == law
+    np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
+    for name, got, want in (("x", ros.x, sim.x), ("ref", ros.ref, sim.ref),
+                            ("u", ros.u, sim.u_cmd), ("dist", ros.dist, sim.dist),
+                            ("euler_rates", ros.euler_rates, sim.euler_rates),
+                            *((f"status.{k}", ros.status[k], sim.status[k])
+                              for k in sim.status)):
+        assert got.shape == want.shape, name
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=name)
+    # The climb really happened: 0.5 s into a 20 m step the vehicle is well off the ground.
+    assert ros.x[-1, 2] > 0.1
+
+
+def _messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
+    from rosbags.highlevel import AnyReader
+
+    from quad_control.bagio import typestore
+
+    out: dict[str, list[tuple[int, object]]] = {}
+    with AnyReader([bag], default_typestore=typestore()) as reader:
+        for conn, t_ns, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append((t_ns, msg, bytes(raw)))
+    return out
+
+
+@pytest.mark.slow
+def test_two_identical_runs_give_identical_bags(bags: dict[str, Path]) -> None:
+    """Same config twice -> the same messages, byte for byte, on every topic, except the
+    measured wall time ``compute_time_us`` of controller_status (zeroed before comparing)."""
+    first, second = _messages(bags["bstc"]), _messages(bags["bstc_again"])
+    assert sorted(first) == sorted(second) == sorted(TOPICS)
+    for topic in TOPICS:
+        a, b = first[topic], second[topic]
+        assert len(a) == len(b), topic
+        if topic == "controller_status":
+            for (ta, ma, _), (tb, mb, _) in zip(a, b):
+                ma.compute_time_us = mb.compute_time_us = 0.0
+                assert ta == tb and repr(ma) == repr(mb), f"{topic} at {ta}"
+        else:
+            assert [(t, raw) for t, _, raw in a] == [(t, raw) for t, _, raw in b], topic
+    status_times = [m.compute_time_us for _, m, _ in _messages(bags["bstc"])["controller_status"]]
+    assert all(t > 0.0 for t in status_times)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", LAWS)
+def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> None:
+    """Every topic present; sequence = 0, 1, 2, ... with no gap (nothing lost, also with three
+    runs at once); header stamps strictly increasing and equal to the bag times; the plant's
+    500 steps give 500 states, inputs and statuses, and reference/disturbance, published one
+    step ahead, one more (t_500)."""
+    msgs = _messages(bags[law])
+    assert sorted(msgs) == sorted(TOPICS)
+    for topic, items in msgs.items():
+        expected = STEPS + 1 if topic in ("reference", "disturbance") else STEPS
+        assert len(items) == expected, topic
+        seqs = [m.sequence for _, m, _ in items]
+        assert seqs == list(range(expected)), topic
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m, _ in items]
+        assert all(b > a for a, b in zip(stamps, stamps[1:])), topic
+        assert stamps == [t for t, _, _ in items], topic
+        assert stamps == [k * 1_000_000 for k in range(expected)], topic

@@ -1,0 +1,234 @@
+"""Single nodes over real DDS: bad parameters, live gain changes, a controller lost mid-run.
+
+Every node is a real process started through scripts/ros2run on the test's own
+ROS_DOMAIN_ID; the test process plays the missing peers with an rclpy node where needed.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ros_testing import REPO_ROOT, wait_until
+
+pytestmark = pytest.mark.ros
+
+ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+CONFIG = REPO_ROOT / "config"
+CASE = "case1_climb"
+WAIT_S = 30.0
+
+
+def _write(path: Path, doc: dict) -> Path:
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def _bstc_with(tmp_path: Path, channel: str, key: str, value: object) -> Path:
+    doc = yaml.safe_load((CONFIG / "bstc.yaml").read_text())
+    doc["bstc_node"]["ros__parameters"][channel][key] = value
+    return _write(tmp_path / "bad.yaml", doc)
+
+
+def _plant_with(tmp_path: Path, key: str, value: object) -> Path:
+    doc = yaml.safe_load((CONFIG / "plant.yaml").read_text())
+    doc["plant_node"]["ros__parameters"][key] = value
+    return _write(tmp_path / "bad.yaml", doc)
+
+
+BAD_PARAMS = {
+    # case: (package, executable, file maker, words the one error line must contain)
+    "gain out of range": ("quad_control", "bstc_node",
+                          lambda p: _bstc_with(p, "z", "k1", -33.0),
+                          ("z.k1", "out of range", "(0, 1e+06]")),
+    "gain of wrong type": ("quad_control", "bstc_node",
+                           lambda p: _bstc_with(p, "phi", "c", 5),
+                           ("phi.c", "expected a float")),
+    "unknown gain": ("quad_control", "bstc_node", lambda p: _bstc_with(p, "z", "k3", 1.0),
+                     ("z.k3", "unknown parameter")),
+    "missing file": ("quad_control", "bstc_node", lambda p: p / "no_such.yaml",
+                     ("no_such.yaml", "not found")),
+    "plant duration not a float": ("quad_sim", "plant_node",
+                                   lambda p: _plant_with(p, "duration", "long"),
+                                   ("duration", "expected a float")),
+    "plant dt not on the nanosecond grid": ("quad_sim", "plant_node",
+                                            lambda p: _plant_with(p, "dt", 1.5e-10),
+                                            ("dt", "allowed")),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_PARAMS))
+def test_invalid_parameters_file_exits_2_with_one_line(tmp_path: Path, ros_env: dict,
+                                                       case: str) -> None:
+    """A bad params file -> exit code 2 and exactly one stderr line, naming the parameter
+    (or the file) and, for values, the allowed range; no traceback."""
+    pkg, exe, make, words = BAD_PARAMS[case]
+    bad = make(tmp_path)
+    proc = subprocess.run(
+        [ROS2RUN, pkg, exe, "--ros-args", "--params-file", str(CONFIG / "vehicle.yaml"),
+         "--params-file", str(bad)],
+        env=ros_env, capture_output=True, text=True, timeout=WAIT_S, check=False)
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+class FakePlant:
+    """The test's side of a controller node: publishes reference + state, takes the answer."""
+
+    def __init__(self, context: object) -> None:
+        import rclpy
+        from quad_interfaces.msg import AttitudeAltitudeReference, ControlInput, QuadState
+        from rclpy.executors import SingleThreadedExecutor
+
+        from quad_sim.qos import LOOP_QOS
+
+        self.node = rclpy.create_node("fake_plant", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.state_pub = self.node.create_publisher(QuadState, "state", LOOP_QOS)
+        self.ref_pub = self.node.create_publisher(AttitudeAltitudeReference, "reference",
+                                                  LOOP_QOS)
+        self.inputs: dict[int, object] = {}
+        self.node.create_subscription(ControlInput, "control_input", self._on_input, LOOP_QOS)
+
+    def _on_input(self, msg: object) -> None:
+        self.inputs[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = msg
+
+    def spin_until(self, condition, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def exchange(self, x: np.ndarray, ref: np.ndarray, t_ns: int, k: int) -> np.ndarray:
+        """Send ref(t) and state(t); return the controller's U. Resends (same stamp, so the
+        controller answers once) if the first samples fell into the just-matched window."""
+        from quad_sim.conversions import msg_to_input, reference_to_msg, state_to_msg
+
+        deadline = time.monotonic() + WAIT_S
+        while t_ns not in self.inputs:
+            assert time.monotonic() < deadline, f"no control_input for t = {t_ns} ns"
+            self.ref_pub.publish(reference_to_msg(ref, t_ns, k))
+            self.state_pub.publish(state_to_msg(x, np.zeros(3), t_ns, k))
+            resend = time.monotonic() + 0.5
+            while t_ns not in self.inputs and time.monotonic() < resend:
+                self.executor.spin_once(timeout_sec=0.01)
+        return msg_to_input(self.inputs[t_ns])
+
+    def set_gain(self, name: str, value: object):
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, "bstc_node")
+        self.spin_until(lambda: client.services_are_ready(), WAIT_S, "parameter services")
+        future = client.set_parameters([Parameter(name, value=value)])
+        self.spin_until(future.done, WAIT_S, f"set_parameters {name}")
+        return future.result().results[0]
+
+
+def test_rejected_live_gain_change_keeps_the_old_gain(processes, ros_env: dict,
+                                                      rclpy_context: object) -> None:
+    """Live tuning of bstc_node through its parameter service, checked on its outputs.
+
+    The node and an in-process BSTC built from the same files get the same inputs (states
+    and references of the first steps of case 1). A negative ``z.k1`` and an integer one are
+    rejected, and the next output is still the old-gain law's, to the bit; a valid
+    ``z.k1 = 50`` is accepted and the next output is the new-gain law's, which differs from
+    the old-gain one (far from the 20 m reference the surface s_z is large, so k1 matters).
+    """
+    from quad_control.core.controllers.base import make_params
+    from quad_control.core.runner import run_closed_loop
+    from quad_control.core.scenario import load_run, node_param_files
+
+    files = node_param_files(CASE, "bstc", "controller")
+    args = [ROS2RUN, "quad_control", "bstc_node", "--ros-args"]
+    for f in files:
+        args += ["--params-file", str(f)]
+    sim = run_closed_loop(load_run(CASE, "bstc"), duration=0.003)
+    ref_ctrl = load_run(CASE, "bstc").controller
+    plant = FakePlant(rclpy_context)
+    node = processes.start(args, env=ros_env, name="bstc_node")
+    plant.spin_until(lambda: plant.state_pub.get_subscription_count() >= 1, WAIT_S,
+                     f"bstc_node's state subscription; {node.describe()}")
+
+    def step(k: int, ctrl) -> np.ndarray:
+        return ctrl.update(sim.t_ns[k] / 1e9, sim.x[k][None], sim.ref[k][None])[0]
+
+    got = plant.exchange(sim.x[0], sim.ref[0], int(sim.t_ns[0]), 0)
+    np.testing.assert_array_equal(got, step(0, ref_ctrl))
+
+    for bad in (-1.0, 50):
+        result = plant.set_gain("z.k1", bad)
+        assert not result.successful, bad
+    got = plant.exchange(sim.x[1], sim.ref[1], int(sim.t_ns[1]), 1)
+    np.testing.assert_array_equal(got, step(1, ref_ctrl))
+
+    result = plant.set_gain("z.k1", 50.0)
+    assert result.successful, result.reason
+    old = copy.deepcopy(ref_ctrl)
+    values = {f.name: getattr(ref_ctrl.params, f.name.replace(".", "_"))
+              for f in ref_ctrl.schema}
+    ref_ctrl.set_gains(make_params(type(ref_ctrl), dict(values, **{"z.k1": 50.0})))
+    got = plant.exchange(sim.x[2], sim.ref[2], int(sim.t_ns[2]), 2)
+    np.testing.assert_array_equal(got, step(2, ref_ctrl))
+    assert abs(got[0] - step(2, old)[0]) > 1e-3
+    plant.node.destroy_node()
+
+
+def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
+        processes, ros_env: dict, tmp_path: Path) -> None:
+    """SIGKILL the controller mid-run: the plant names the missing topic and exits 1 after
+    its step timeout (1 s here); the recorder, stopped with SIGINT, leaves a readable bag
+    with every state the plant published (it logs the step it waited for: states 0..k)."""
+    from quad_control.bagio import read_run
+    from quad_control.core.scenario import node_param_files
+
+    bag = tmp_path / "bag"
+    run = _write(tmp_path / "run.yaml", {
+        "plant_node": {"ros__parameters": {
+            "duration": 60.0, "lockstep": {"state_subscribers": 4, "step_timeout": 1.0}}},
+        "recorder_node": {"ros__parameters": {"output": str(bag)}},
+    })
+
+    def start(pkg: str, exe: str, node: str) -> object:
+        files = node_param_files(CASE, "bstc", node) if node != "recorder_node" else []
+        args = [ROS2RUN, pkg, exe, "--ros-args"]
+        for f in [*files, run]:
+            args += ["--params-file", str(f)]
+        return processes.start(args, env=ros_env, name=exe)
+
+    recorder = start("quad_control", "recorder_node", "recorder_node")
+    start("quad_control", "reference_node", "reference_node")
+    start("quad_sim", "disturbance_node", "disturbance_node")
+    controller = start("quad_control", "bstc_node", "controller")
+    plant = start("quad_sim", "plant_node", "plant_node")
+    wait_until(lambda: "following state" in controller.stderr_text, WAIT_S,
+               f"the controller to follow state; {controller.describe()}")
+    # Let the loop run: wait until the recorder has closed a segment (>= 1 s of data).
+    wait_until(lambda: any(bag.glob("bag_*.mcap")) or not plant.alive(), WAIT_S,
+               "a closed bag segment")
+    assert plant.alive(), plant.describe()
+    controller.signal(signal.SIGKILL)
+    assert plant.wait(WAIT_S) == 1
+    match = re.search(r"lockstep timeout: no control_input stamped [0-9.]+ s \(step (\d+)\)",
+                      plant.stderr_text)
+    assert match, plant.describe()
+    published = int(match.group(1)) + 1
+    assert recorder.stop(WAIT_S) == 0, recorder.describe()
+    counts = recorder.stdout_lines[-1]
+    assert f"/state={published}" in counts, counts
+    data = read_run(bag)
+    assert data.x.shape == (published, 16)
+    assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
+        ("state", "reference", "disturbance", "control_input", "controller_status"))
+    assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
