@@ -1,6 +1,254 @@
 #!/usr/bin/env bash
-# The main job: BSTC vs BSMC vs PID on the paper's scenarios, recorded and analysed.
-# Lands with the analysis issue (#5); until then it says so and fails.
+# The main job: BSTC vs BSMC vs PID on the paper's scenarios, through the ROS 2 node graph,
+# recorded to rosbag2 and analysed from the bags alone.
+#
+#   scripts/run_comparison.sh [--case case1_climb|case2_gust|all] [--out DIR]
+#                             [--mode lockstep|realtime] [--duration S]
+#                             [--actuators ideal|rotor_limited|both] [--domain-ids A,B,C]
+#
+# Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
+# (20 s), --actuators ideal. Bootstraps the workspace (scripts/setup.sh, a no-op when up to
+# date), then per actuator mode and case runs the three controllers at once with
+# scripts/run_case.sh, each on its own ROS_DOMAIN_ID (three ids locked like the test
+# fixtures do, or the --domain-ids given), one bag each in DIR/<case>/<controller>/ (with
+# --actuators both: DIR/<actuators>/<case>/<controller>/), the run's output in
+# <controller>.log and its node logs in <controller>.logs/ beside it. Shows the simulated
+# time recorded so far of every run. Then writes DIR/report.md (and report.json, per-case
+# metrics and plots in <case>/analysis/) from the bags only:
+# python -m quad_control.analysis.comparison report DIR.
+# Exit code: 0 all runs ok, 1 a run failed (named on stderr; the report is still written
+# from the bags there are), 2 bad arguments, 130/143 interrupted. A trap stops every run
+# still going (SIGTERM, then SIGKILL of its process group): no process is left behind.
 set -euo pipefail
-echo "run_comparison.sh: not implemented yet (issue #5)" >&2
-exit 1
+set -m  # every run in its own process group: signals reach it, its nodes can be stopped
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+controllers=(pid bsmc bstc)
+all_cases=(case1_climb case2_gust)
+
+usage() {
+    sed -n '5,7p' "$0" | sed 's/^# \{0,1\}//' >&2
+    exit 2
+}
+die() {
+    echo "run_comparison.sh: $*" >&2
+    exit 2
+}
+
+command_line="scripts/run_comparison.sh$(printf ' %q' "$@")"
+case_arg=all
+out=""
+mode=lockstep
+duration=""
+actuators=ideal
+domain_ids=""
+while (($#)); do
+    case "$1" in
+        --case) case_arg="${2:?--case needs case1_climb|case2_gust|all}"; shift 2 ;;
+        --out) out="${2:?--out needs a directory}"; shift 2 ;;
+        --mode) mode="${2:?--mode needs lockstep|realtime}"; shift 2 ;;
+        --duration) duration="${2:?--duration needs seconds}"; shift 2 ;;
+        --actuators) actuators="${2:?--actuators needs ideal|rotor_limited|both}"; shift 2 ;;
+        --domain-ids) domain_ids="${2:?--domain-ids needs three ids A,B,C}"; shift 2 ;;
+        -h | --help) usage ;;
+        *) die "unknown option '$1' (see --help)" ;;
+    esac
+done
+case "$case_arg" in
+    all) cases=("${all_cases[@]}") ;;
+    case1_climb | case2_gust) cases=("$case_arg") ;;
+    *) die "--case: '$case_arg' is not allowed; allowed case1_climb|case2_gust|all" ;;
+esac
+case "$mode" in lockstep | realtime) ;; *)
+    die "--mode: '$mode' is not allowed; allowed lockstep|realtime" ;;
+esac
+case "$actuators" in
+    ideal | rotor_limited) modes=("$actuators") ;;
+    both) modes=(ideal rotor_limited) ;;
+    *) die "--actuators: '$actuators' is not allowed; allowed ideal|rotor_limited|both" ;;
+esac
+if [[ -n "$duration" ]]; then
+    [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] && [[ ! "$duration" =~ ^0*\.?0*$ ]] ||
+        die "--duration: '$duration' is not allowed; allowed a number of seconds > 0"
+fi
+ids=()
+if [[ -n "$domain_ids" ]]; then
+    IFS=, read -r -a ids <<<"$domain_ids"
+    ((${#ids[@]} == 3)) || die "--domain-ids: '$domain_ids' is not allowed; allowed A,B,C"
+    for id in "${ids[@]}"; do
+        [[ "$id" =~ ^[0-9]+$ ]] && ((id >= 1 && id <= 232)) ||
+            die "--domain-ids: '$id' is out of range; allowed 1..232"
+    done
+fi
+
+"$root/scripts/setup.sh" >&2
+# shellcheck source=env.sh
+. "$root/scripts/env.sh"
+
+stamp="$(date +%Y%m%d-%H%M%S)"
+out="${out:-$root/runs/$stamp}"
+mkdir -p "$out"
+out="$(cd "$out" && pwd)"
+for act in "${modes[@]}"; do
+    for c in "${cases[@]}"; do
+        for law in "${controllers[@]}"; do
+            d="$out/$c/$law"
+            ((${#modes[@]} > 1)) && d="$out/$act/$c/$law"
+            [[ -e "$d" ]] && die "--out: $out already holds $d; choose a new folder"
+        done
+    done
+done
+
+# Three ROS_DOMAIN_IDs, each an exclusive flock on <temp dir>/quad-bstc-ros-domains/<id>.lock,
+# the scheme of test/ros_testing.py, so concurrent comparisons and test runs never share one.
+if ((${#ids[@]} == 0)); then
+    lock_dir="$(python -c 'import tempfile; print(tempfile.gettempdir())')/quad-bstc-ros-domains"
+    mkdir -p "$lock_dir"
+    next=$(($$ % 232))
+    for ((tries = 0; tries < 232 && ${#ids[@]} < 3; tries++)); do
+        id=$((next + 1))
+        next=$(((next + 1) % 232))
+        exec {fd}>>"$lock_dir/$id.lock"
+        if flock -n "$fd"; then
+            ids+=("$id")
+        else
+            exec {fd}>&-
+        fi
+    done
+    ((${#ids[@]} == 3)) || { echo "run_comparison.sh: no free ROS domain id" >&2; exit 1; }
+fi
+
+run_pids=()
+cleanup() {
+    local pid t
+    for pid in "${run_pids[@]}"; do
+        kill -0 "$pid" 2>/dev/null && kill -TERM "$pid" 2>/dev/null || true
+    done
+    for pid in "${run_pids[@]}"; do
+        # run_case.sh stops its nodes on SIGTERM (bounded); give it 30 s, then kill its group.
+        for ((t = 0; t < 300; t++)); do
+            kill -0 "$pid" 2>/dev/null || break
+            sleep 0.1
+        done
+        if kill -0 "$pid" 2>/dev/null; then
+            echo "run_comparison.sh: run $pid did not stop; killing its process group" >&2
+            kill -KILL -- "-$pid" 2>/dev/null || true
+        fi
+        wait "$pid" 2>/dev/null || true
+    done
+    run_pids=()
+}
+trap cleanup EXIT
+trap 'echo "run_comparison.sh: interrupted; stopping the runs" >&2; exit 130' INT
+trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TERM
+
+# sim_seconds BAG: simulated time recorded so far (bag time = header stamps = sim time):
+# starting_time + duration of the bag's metadata.yaml (rewritten after every segment).
+sim_seconds() {
+    local meta="$1/metadata.yaml"
+    [[ -f "$meta" ]] || { echo 0.0; return; }
+    awk '/^  duration:$/ {d = 1; next} /^  starting_time:$/ {s = 1; next}
+        d && /nanoseconds:/ {dur = $2; d = 0} s && /nanoseconds_since_epoch:/ {st = $2; s = 0}
+        END {printf "%.1f\n", (dur + st) / 1e9}' "$meta" 2>/dev/null || echo 0.0
+}
+
+manifest="$out/runs.tsv"
+printf '%s\n' "$command_line" >"$out/command.txt"
+printf '# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\tcommand\n' >"$manifest"
+failed=()
+t_start=$EPOCHREALTIME
+tty=0
+[[ -t 2 ]] && tty=1
+echo "run_comparison.sh: output in $out (domains ${ids[*]}, mode $mode)" >&2
+
+for act in "${modes[@]}"; do
+    overlay=()
+    [[ "$act" == rotor_limited ]] && overlay=(--overlay rotor_limited)
+    for c in "${cases[@]}"; do
+        base="$out/$c"
+        ((${#modes[@]} > 1)) && base="$out/$act/$c"
+        mkdir -p "$base"
+        total="$duration"
+        [[ -z "$total" ]] && total="$(python -m quad_control.analysis.comparison total "$c" \
+            ${overlay[@]+"${overlay[@]}"})"
+        run_pids=()
+        starts=()
+        cmds=()
+        for i in "${!controllers[@]}"; do
+            law="${controllers[$i]}"
+            cmd=(scripts/run_case.sh "$c" "$law" --out "$base/$law" --mode "$mode"
+                --domain-id "${ids[$i]}" ${overlay[@]+"${overlay[@]}"})
+            [[ -n "$duration" ]] && cmd+=(--duration "$duration")
+            cmds+=("$(printf '%q ' "${cmd[@]}")")
+            (cd "$root" && exec "${cmd[@]}") >"$base/$law.log" 2>&1 </dev/null &
+            run_pids+=($!)
+            starts+=("$EPOCHREALTIME")
+        done
+        echo "run_comparison.sh: [$act $c] started ${controllers[*]} (${total} s simulated" \
+            "each)" >&2
+        rcs=("" "" "")
+        walls=("" "" "")
+        last_print=0
+        while :; do
+            running=0
+            line=""
+            for i in "${!controllers[@]}"; do
+                law="${controllers[$i]}"
+                if [[ -z "${rcs[$i]}" ]] && ! kill -0 "${run_pids[$i]}" 2>/dev/null; then
+                    rc=0
+                    wait "${run_pids[$i]}" 2>/dev/null || rc=$?
+                    rcs[i]=$rc
+                    walls[i]="$(awk -v a="${starts[$i]}" -v b="$EPOCHREALTIME" \
+                        'BEGIN {printf "%.1f", b - a}')"
+                    printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$act" "$c" "$law" "${ids[$i]}" \
+                        "$rc" "${walls[$i]}" "${cmds[$i]% }" >>"$manifest"
+                    if ((rc != 0)); then
+                        failed+=("$act/$c/$law (exit $rc, log: $base/$law.log)")
+                    fi
+                fi
+                if [[ -z "${rcs[$i]}" ]]; then
+                    running=$((running + 1))
+                    line+=" $law $(sim_seconds "$base/$law")/$total s |"
+                elif ((rcs[i] == 0)); then
+                    line+=" $law done $(sim_seconds "$base/$law")/$total s in ${walls[$i]} s |"
+                else
+                    line+=" $law FAILED (exit ${rcs[$i]}) |"
+                fi
+            done
+            now=${EPOCHREALTIME%[.,]*}
+            elapsed=$((now - ${t_start%[.,]*}))
+            line="[$act $c]${line%|}| wall ${elapsed} s"
+            if ((running == 0)); then
+                ((tty)) && printf '\r\033[K' >&2
+                echo "$line" >&2
+                break
+            fi
+            if ((tty)); then
+                printf '\r\033[K%s' "$line" >&2
+            elif ((now - last_print >= 5)); then
+                echo "$line" >&2
+                last_print=$now
+            fi
+            sleep 1
+        done
+        run_pids=()
+    done
+done
+
+echo "run_comparison.sh: analysing the bags" >&2
+report_rc=0
+python -m quad_control.analysis.comparison report "$out" --actuators "${modes[0]}" \
+    --started "$t_start" || report_rc=$?
+t_end=$EPOCHREALTIME
+wall="$(awk -v a="$t_start" -v b="$t_end" 'BEGIN {printf "%.1f", b - a}')"
+if ((report_rc == 2)); then
+    echo "run_comparison.sh: the report could not be written (see above)" >&2
+    failed+=("report")
+fi
+echo "run_comparison.sh: total wall time ${wall} s"
+[[ -f "$out/report.md" ]] && echo "report: $out/report.md"
+if ((${#failed[@]})); then
+    echo "run_comparison.sh: failed: ${failed[*]}" >&2
+    exit 1
+fi
+exit 0

@@ -47,7 +47,8 @@ def table3(metrics: Metrics, case: str = "case1_climb") -> str:
         stay = m.get("z_band_entry_s")
         improve = "–"
         if ctrl != "pid" and pid_stay and stay is not None:
-            improve = f"{100.0 * (1.0 - stay / pid_stay):.1f} % faster"
+            gain = 100.0 * (1.0 - stay / pid_stay)
+            improve = f"{abs(gain):.1f} % {'faster' if gain >= 0 else 'slower'}"
         paper = PAPER_RISE_TIME_S.get(ctrl)
         paper_improve = "–"
         if ctrl != "pid" and paper is not None:

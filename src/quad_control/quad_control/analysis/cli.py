@@ -13,7 +13,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from quad_control.bagio import BagError
 from quad_sim.core.schema import ConfigError
@@ -73,11 +73,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def write_outputs(
+    reports: Sequence[Any], out: Path, options: dict[str, Any], plots: bool = True
+) -> tuple[str, list[Path]]:
+    """Write metrics.json/.md/.csv (and the PNGs) of ``reports`` into the existing ``out``.
+
+    Returns the JSON text (what ``--json`` prints) and the paths written. Shared by
+    ``quad-analyze`` and the comparison report, so both produce the same files.
+    """
+    from quad_control.analysis.report import to_json, write_csv, write_markdown
+
+    text = json.dumps(to_json(reports, options), indent=2, allow_nan=False)
+    (out / "metrics.json").write_text(text + "\n", encoding="utf-8")
+    written = [
+        write_markdown(reports, out / "metrics.md"),
+        write_csv(reports, out / "metrics.csv"),
+        out / "metrics.json",
+    ]
+    if plots:
+        from quad_control.analysis.plots import write_plots
+
+        written += write_plots(reports, out)
+    return text, written
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quad-analyze`` and ``python -m quad_control.analysis``."""
     args = build_parser().parse_args(argv)
     # Imported here so that --help and argument errors stay fast.
-    from quad_control.analysis.report import analyze, to_json, write_csv, write_markdown
+    from quad_control.analysis.report import analyze
 
     try:
         reports = analyze(
@@ -105,18 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "window_s": args.window,
         "bags": list(args.bags),
     }
-    doc = to_json(reports, options)
-    text = json.dumps(doc, indent=2, allow_nan=False)
-    (out / "metrics.json").write_text(text + "\n", encoding="utf-8")
-    written = [
-        write_markdown(reports, out / "metrics.md"),
-        write_csv(reports, out / "metrics.csv"),
-        out / "metrics.json",
-    ]
-    if not args.no_plots:
-        from quad_control.analysis.plots import write_plots
-
-        written += write_plots(reports, out)
+    text, written = write_outputs(reports, out, options, plots=not args.no_plots)
     try:
         print(text if args.json else (out / "metrics.md").read_text(encoding="utf-8"))
         sys.stdout.flush()

@@ -1,0 +1,545 @@
+"""The main job's report: the paper's comparison built from the recorded bags only.
+
+    python -m quad_control.analysis.comparison report DIR [--actuators NAME] [--cutoff HZ]
+                                                   [--band M] [--started EPOCH_S]
+    python -m quad_control.analysis.comparison total CASE [--overlay NAME]
+
+``report`` finds every bag under ``DIR`` laid out as ``DIR/<case>/<controller>/`` (one
+actuator mode, named by ``--actuators``) or ``DIR/<actuators>/<case>/<controller>/``, and
+writes
+
+- per case, ``<case>/analysis/``: exactly what ``quad-analyze --out <that dir> <the case's
+  bags>`` writes (metrics.md/.csv/.json and the PNGs; the same code);
+- ``DIR/report.json``: every metric of every run (whole run, and for a run with a gust the
+  metrics windowed from the gust to the end, as ``quad-analyze --window T0 T1``);
+- ``DIR/report.md``: Tables 3 and 4 beside the paper's values, chattering, altitude after
+  the gust (:mod:`quad_control.study`'s rendering), message loss per topic, the plots, the run
+  status and the exact commands (``DIR/runs.tsv`` and ``DIR/command.txt``, written by
+  ``scripts/run_comparison.sh``).
+
+Every number comes from the bags; the config files are not read. The gust start is the first
+state sample at which the recorded wind velocity (Disturbance topic) is non-zero.
+``total`` prints a scenario's simulated duration, s (for the progress display).
+Exit codes: 0 ok, 1 some expected run has no readable bag, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quad_control.analysis.cli import write_outputs
+from quad_control.analysis.report import RunReport, analyze
+from quad_control.bagio import ROLES, BagError
+from quad_control.paper_tables import CONTROLLER_ORDER, LABELS
+from quad_control.study import AFTER_GUST, render
+from quad_sim.core import layout
+from quad_sim.core.schema import ConfigError
+
+MANIFEST = "runs.tsv"  # actuators, case, controller, domain id, exit code, wall s, command
+COMMAND = "command.txt"  # the run_comparison.sh command line
+ANALYSIS_DIR = "analysis"
+PNG_NAMES = ("altitude.png", "attitude.png", "inputs.png", "errors.png")
+PAPER_DURATION_S = 20.0  # the paper's horizon of both cases
+_WIND = slice(layout.DIST_SIZE - 3, layout.DIST_SIZE)  # wind velocity x, y, z in d[., 7]
+
+
+@dataclass
+class ManifestRow:
+    """One run as ``scripts/run_comparison.sh`` started it."""
+
+    actuators: str
+    case: str
+    controller: str
+    domain_id: str
+    exit_code: int | None  # None: not finished (the script was interrupted)
+    wall_s: float | None
+    command: str
+
+
+@dataclass
+class CaseResult:
+    """The analysed runs of one (actuators, case): reports keyed by controller."""
+
+    actuators: str
+    case: str
+    folder: Path
+    reports: dict[str, RunReport] = field(default_factory=dict)
+    after_gust: dict[str, RunReport] = field(default_factory=dict)
+    gust_start_s: dict[str, float | None] = field(default_factory=dict)
+    bad: dict[str, str] = field(default_factory=dict)  # controller -> why it has no report
+
+
+def _is_bag(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def find_runs(root: Path, actuators: str = "ideal") -> dict[tuple[str, str], dict[str, Path]]:
+    """``{(actuators, case): {controller: run dir}}`` of the layouts in the module docstring.
+
+    A run directory counts when it is a controller directory (a bag, or the place of one
+    that a failed run did not write: those are listed in the manifest).
+    """
+    found: dict[tuple[str, str], dict[str, Path]] = {}
+    for meta in sorted(root.glob("*/*/metadata.yaml")):
+        bag = meta.parent
+        found.setdefault((actuators, bag.parent.name), {})[bag.name] = bag
+    for meta in sorted(root.glob("*/*/*/metadata.yaml")):
+        bag = meta.parent
+        found.setdefault((bag.parent.parent.name, bag.parent.name), {})[bag.name] = bag
+    return found
+
+
+def read_manifest(root: Path) -> list[ManifestRow]:
+    """Rows of ``DIR/runs.tsv`` (tab-separated; empty exit code/wall = unfinished)."""
+    path = root / MANIFEST
+    if not path.is_file():
+        return []
+    rows = []
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        cells = line.split("\t")
+        if len(cells) != 7:
+            raise ConfigError(
+                f"{path}: line {n}: expected 7 tab-separated fields, got {len(cells)}"
+            )
+        act, case, ctrl, dom, rc, wall, cmd = cells
+        rows.append(
+            ManifestRow(
+                act, case, ctrl, dom, int(rc) if rc else None, float(wall) if wall else None, cmd
+            )
+        )
+    return rows
+
+
+def gust_start(report: RunReport) -> float | None:
+    """First state time (s) at which the recorded wind velocity is non-zero, else None."""
+    dist = report.run.dist
+    if dist is None:
+        return None
+    wind = dist[:, _WIND]
+    hit = np.flatnonzero(np.any(np.isfinite(wind) & (wind != 0.0), axis=1))
+    return float(report.run.t[hit[0]]) if hit.size else None
+
+
+def _ordered(names: Sequence[str]) -> list[str]:
+    known = [c for c in CONTROLLER_ORDER if c in names]
+    return known + sorted(c for c in names if c not in CONTROLLER_ORDER)
+
+
+def analyze_case(
+    actuators: str,
+    case: str,
+    bags: dict[str, Path],
+    folder: Path,
+    *,
+    band: float,
+    cutoff_hz: float,
+    plots: bool = True,
+) -> CaseResult:
+    """Analyse the bags of one case as ``quad-analyze`` does and write its outputs.
+
+    The bags are analysed together (one figure per quantity, all controllers overlaid) into
+    ``folder/analysis``; a bag that cannot be read is reported in ``bad`` instead.
+    """
+    res = CaseResult(actuators, case, folder)
+    good: list[tuple[str, Path]] = []
+    reports: list[RunReport] = []
+    for ctrl in _ordered(list(bags)):
+        try:  # one bag at a time, so one bad bag does not hide the others
+            # (labels are the controller names: the same as analyze() of all bags at once)
+            reports += analyze([bags[ctrl]], band=band, cutoff_hz=cutoff_hz)
+            good.append((ctrl, bags[ctrl]))
+        except (BagError, ConfigError) as exc:
+            res.bad[ctrl] = " ".join(str(exc).split())
+    if not good:
+        return res
+    paths = [str(p) for _, p in good]
+    out = folder / ANALYSIS_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    options = {"band_m": band, "cutoff_hz": cutoff_hz, "window_s": None, "bags": paths}
+    write_outputs(reports, out, options, plots=plots)
+    for (ctrl, path), rep in zip(good, reports, strict=True):
+        res.reports[ctrl] = rep
+        t0 = gust_start(rep)
+        res.gust_start_s[ctrl] = t0
+        t_end = float(rep.run.t[-1])
+        if t0 is not None and t0 < t_end:
+            (windowed,) = analyze([path], band=band, cutoff_hz=cutoff_hz, window=(t0, t_end))
+            res.after_gust[ctrl] = windowed
+    return res
+
+
+def _study_dict(results: Sequence[CaseResult]) -> dict[str, Any]:
+    """``{actuators: {case: {ctrl: metrics}, case/after_gust: {...}}}`` for study.render."""
+    out: dict[str, Any] = {}
+    for r in results:
+        mode = out.setdefault(r.actuators, {})
+        mode[r.case] = {c: rep.metrics for c, rep in r.reports.items()}
+        if r.after_gust:
+            mode[f"{r.case}{AFTER_GUST}"] = {c: rep.metrics for c, rep in r.after_gust.items()}
+    return out
+
+
+def _rel(path: Path, root: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(root.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _loss_table(results: Sequence[CaseResult]) -> list[str]:
+    """One row per run: per role, messages received and lost (from the sequence numbers);
+    the missing sequence numbers of any topic that lost messages in a list below."""
+    roles = list(ROLES)
+    lines = [
+        "| actuators | case | controller | " + " | ".join(roles) + " |",
+        "|---|---|---|" + "---|" * len(roles),
+    ]
+    gaps_lines = []
+    for r in results:
+        for ctrl, rep in r.reports.items():
+            cells = []
+            for role in roles:
+                topic = rep.run.topics.get(role)
+                lo = rep.run.loss.get(topic) if topic else None
+                if lo is None:
+                    cells.append("not in bag")
+                    continue
+                dup = f", {lo.duplicates} dup" if lo.duplicates else ""
+                cells.append(f"{lo.count} ({lo.lost} lost{dup})")
+                if lo.lost:
+                    gaps = ", ".join(f"{a}-{b}" if a != b else str(a) for a, b in lo.gaps())
+                    gaps_lines.append(
+                        f"- {r.actuators}/{r.case}/{ctrl} {lo.topic}: missing "
+                        f"sequence numbers {gaps}"
+                    )
+            lines.append(
+                f"| {r.actuators} | {r.case} | {LABELS.get(ctrl, ctrl)} | "
+                + " | ".join(cells)
+                + " |"
+            )
+    return lines + ([""] + gaps_lines if gaps_lines else [])
+
+
+def _runs_table(
+    results: Sequence[CaseResult], manifest: Sequence[ManifestRow], root: Path
+) -> list[str]:
+    lines = [
+        "| actuators | case | controller | status | sim time in bag (s) | state samples | "
+        "wall (s) | bag |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    by_key = {(m.actuators, m.case, m.controller): m for m in manifest}
+    seen = set()
+    for r in results:
+        for ctrl in _ordered(list(r.reports) + list(r.bad)):
+            m = by_key.get((r.actuators, r.case, ctrl))
+            seen.add((r.actuators, r.case, ctrl))
+            rep = r.reports.get(ctrl)
+            status = _status(m, ctrl in r.reports)
+            sim = f"{rep.metrics['duration_s']:.3f}" if rep else "–"
+            samples = str(rep.metrics["samples"]) if rep else "–"
+            wall = f"{m.wall_s:.1f}" if m and m.wall_s is not None else "–"
+            bag = _rel(r.folder / ctrl, root)
+            if ctrl in r.bad:
+                bag += f" ({r.bad[ctrl]})"
+            if m is not None and m.exit_code != 0:
+                status += "".join(f"<br>{why}" for why in _run_errors(r.folder / f"{ctrl}.log"))
+            lines.append(
+                f"| {r.actuators} | {r.case} | {LABELS.get(ctrl, ctrl)} | {status} | "
+                f"{sim} | {samples} | {wall} | {bag} |"
+            )
+    for m in manifest:
+        if (m.actuators, m.case, m.controller) not in seen:
+            wall = f"{m.wall_s:.1f}" if m.wall_s is not None else "–"
+            lines.append(
+                f"| {m.actuators} | {m.case} | {LABELS.get(m.controller, m.controller)}"
+                f" | {_status(m, False)} | – | – | {wall} | no bag |"
+            )
+    return lines
+
+
+def _run_errors(log: Path, limit: int = 3) -> list[str]:
+    """The ``run_case.sh: ...`` lines of a run's output (why it failed), at most ``limit``."""
+    try:
+        lines = log.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return []
+    found = [line.strip().replace("|", "/") for line in lines if line.startswith("run_case.sh:")]
+    return found[:limit]
+
+
+def _status(m: ManifestRow | None, has_bag: bool) -> str:
+    if m is None:
+        return "ok (bag only)" if has_bag else "no bag"
+    if m.exit_code is None:
+        return "FAILED (interrupted)"
+    if m.exit_code != 0:
+        return f"FAILED (exit {m.exit_code})"
+    return "ok" if has_bag else "FAILED (no readable bag)"
+
+
+def failed_runs(results: Sequence[CaseResult], manifest: Sequence[ManifestRow]) -> list[str]:
+    """``actuators/case/controller`` of every run that failed or left no readable bag."""
+    bad = {f"{r.actuators}/{r.case}/{c}" for r in results for c in r.bad}
+    have = {(r.actuators, r.case, c) for r in results for c in r.reports}
+    for m in manifest:
+        if m.exit_code != 0 or (m.actuators, m.case, m.controller) not in have:
+            bad.add(f"{m.actuators}/{m.case}/{m.controller}")
+    return sorted(bad)
+
+
+def render_report(
+    results: Sequence[CaseResult],
+    root: Path,
+    manifest: Sequence[ManifestRow],
+    command: str | None,
+    elapsed_s: float | None,
+    band: float,
+    cutoff_hz: float,
+) -> str:
+    """The markdown of ``DIR/report.md``."""
+    lines = ["# BSTC vs BSMC vs PID: the paper's comparison, recorded through the ROS graph", ""]
+    when = time.strftime("%Y-%m-%d %H:%M:%S %Z")
+    lines.append(
+        f"Report written {when} from the bags under this folder only "
+        f"({sum(len(r.reports) for r in results)} runs). Metric definitions: "
+        f"docs/analysis.md (altitude band ±{band:g} m, chattering cut-off "
+        f"{cutoff_hz:g} Hz)."
+    )
+    if elapsed_s is not None:
+        lines.append(f"Wall time from the start of the runs to this report: {elapsed_s:.1f} s.")
+    durations = [rep.metrics["duration_s"] for r in results for rep in r.reports.values()]
+    if durations and max(durations) < PAPER_DURATION_S - 0.01:
+        lines += [
+            "",
+            f"**Note:** the runs cover {max(durations):.3f} s of simulated time, "
+            f"shorter than the paper's {PAPER_DURATION_S:g} s: the rise times and the "
+            "gust figures may be undefined (n/a) and are not comparable to the paper.",
+        ]
+    failed = failed_runs(results, manifest)
+    if failed:
+        lines += [
+            "",
+            f"**Failed runs:** {', '.join(failed)} (see the run table and their "
+            "logs next to the bag folders).",
+        ]
+    lines += ["", "## Runs", ""] + _runs_table(results, manifest, root)
+    lines += [
+        "",
+        "## Results",
+        "",
+        "Tables 3 and 4 with the paper's values beside the measured ones (whole run); "
+        "the altitude table of case 2 is windowed from the gust start (read from the "
+        "recorded wind velocity) to the end.",
+        "",
+    ]
+    lines.append(render(_study_dict(results)))
+    lines += [
+        "## Message loss per topic",
+        "",
+        "Messages in the bag per topic and how many of them are missing from the "
+        "`sequence` numbers 0..last (a loss after the last received message of a topic "
+        "cannot be seen).",
+        "",
+    ]
+    lines += _loss_table(results)
+    lines += ["", "## Plots", ""]
+    for r in results:
+        if not r.reports:
+            continue
+        out = r.folder / ANALYSIS_DIR
+        lines.append(f"### {r.actuators}, {r.case}")
+        lines.append("")
+        for name in PNG_NAMES:
+            if (out / name).is_file():
+                rel = _rel(out / name, root)
+                lines.append(f"![{r.case} {name[:-4]}]({rel})")
+        lines.append("")
+    lines += ["## Commands", "", "This report was produced by:", "", "```bash"]
+    if command:
+        lines.append(command)
+    lines.append("```")
+    if manifest:
+        lines += (
+            [
+                "",
+                "which ran, per case, the three runs concurrently (isolated ROS domains):",
+                "",
+                "```bash",
+            ]
+            + [m.command for m in manifest]
+            + ["```"]
+        )
+    lines += [
+        "",
+        "and analysed the bags with (numbers identical to this report's):",
+        "",
+        "```bash",
+    ]
+    for r in results:
+        if r.reports:
+            bags = " ".join(shlex.quote(_rel(r.folder / c, root)) for c in r.reports)
+            out = shlex.quote(_rel(r.folder / ANALYSIS_DIR, root))
+            lines.append(f"quad-analyze --band {band:g} --cutoff {cutoff_hz:g} --out {out} {bags}")
+            for c, rep in r.after_gust.items():
+                w = rep.metrics
+                lines.append(
+                    f"quad-analyze --band {band:g} --cutoff {cutoff_hz:g} --window "
+                    f"{w['window_t0_s']!r} {w['window_t1_s']!r} --no-plots --out "
+                    f"{shlex.quote(_rel(r.folder / ANALYSIS_DIR / c, root))}_after_gust "
+                    f"{shlex.quote(_rel(r.folder / c, root))}"
+                )
+    lines += [
+        f"python -m quad_control.analysis.comparison report {shlex.quote(str(root))}",
+        "```",
+        "",
+        "(paths relative to this folder)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def report_json(
+    results: Sequence[CaseResult], manifest: Sequence[ManifestRow], band: float, cutoff_hz: float
+) -> dict[str, Any]:
+    """Machine-readable twin of the report (no NaN; undefined values are null)."""
+    runs = []
+    for r in results:
+        for ctrl, rep in r.reports.items():
+            after = r.after_gust.get(ctrl)
+            runs.append(
+                {
+                    "actuators": r.actuators,
+                    "case": r.case,
+                    "controller": ctrl,
+                    "bag": rep.run.path,
+                    "metrics": rep.metrics,
+                    "gust_start_s": r.gust_start_s.get(ctrl),
+                    "after_gust_metrics": after.metrics if after else None,
+                    "loss": {t: lo.as_dict() for t, lo in rep.run.loss.items()},
+                    "warnings": list(rep.run.warnings),
+                }
+            )
+    return {
+        "options": {"band_m": band, "cutoff_hz": cutoff_hz},
+        "runs": runs,
+        "failed": failed_runs(results, manifest),
+    }
+
+
+def build_report(
+    root: Path,
+    *,
+    actuators: str = "ideal",
+    band: float = 0.05,
+    cutoff_hz: float = 20.0,
+    started: float | None = None,
+    plots: bool = True,
+) -> tuple[Path, list[str]]:
+    """Analyse every bag under ``root``, write report.md/report.json; (path, failed runs)."""
+    if not root.is_dir():
+        raise ConfigError(f"DIR: {root} is not a directory")
+    manifest = read_manifest(root)
+    runs = find_runs(root, actuators)
+    for m in manifest:  # runs that left no bag at all still get their row
+        runs.setdefault((m.actuators, m.case), {})
+    results = []
+    for (act, case), bags in sorted(runs.items()):
+        folder = root / act / case if (root / act / case).is_dir() else root / case
+        expected = {m.controller for m in manifest if (m.actuators, m.case) == (act, case)}
+        res = analyze_case(act, case, bags, folder, band=band, cutoff_hz=cutoff_hz, plots=plots)
+        for ctrl in expected - set(bags):
+            res.bad[ctrl] = "no bag written"
+        results.append(res)
+    if not any(r.reports for r in results) and not manifest:
+        raise ConfigError(
+            f"DIR: no bags under {root} (expected <case>/<controller>/ or "
+            "<actuators>/<case>/<controller>/)"
+        )
+    cmd_file = root / COMMAND
+    command = cmd_file.read_text(encoding="utf-8").strip() if cmd_file.is_file() else None
+    elapsed = None if started is None else time.time() - started
+    text = render_report(results, root, manifest, command, elapsed, band, cutoff_hz)
+    (root / "report.md").write_text(text, encoding="utf-8")
+    doc = report_json(results, manifest, band, cutoff_hz)
+    (root / "report.json").write_text(
+        json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8"
+    )
+    return root / "report.md", doc["failed"]
+
+
+def scenario_duration(case: str, overlays: Sequence[str] = ()) -> float:
+    """Simulated duration of a scenario, s, as the plant reads it from the config files."""
+    from quad_control.core.scenario import node_param_files
+    from quad_sim.core.plant import load_plant
+
+    return float(
+        load_plant(node_param_files(case, "pid", "plant_node", overlays=overlays)).duration
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry (see the module docstring)."""
+    p = argparse.ArgumentParser(
+        prog="python -m quad_control.analysis.comparison", description=__doc__.splitlines()[0]
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    rep = sub.add_parser("report", help="write DIR/report.md and DIR/report.json from the bags")
+    rep.add_argument("dir", type=Path, metavar="DIR")
+    rep.add_argument(
+        "--actuators",
+        default="ideal",
+        help="actuator-mode name of a DIR/<case>/<controller>/ layout",
+    )
+    rep.add_argument("--band", type=float, default=0.05, help="altitude band, m")
+    rep.add_argument("--cutoff", type=float, default=20.0, help="chattering cut-off, Hz")
+    rep.add_argument(
+        "--started",
+        type=float,
+        default=None,
+        help="epoch seconds at which the runs started (for the wall time)",
+    )
+    rep.add_argument("--no-plots", action="store_true")
+    tot = sub.add_parser("total", help="print a scenario's simulated duration, s")
+    tot.add_argument("case")
+    tot.add_argument("--overlay", action="append", default=[])
+    args = p.parse_args(argv)
+    try:
+        if args.command == "total":
+            print(repr(scenario_duration(args.case, args.overlay)))
+            return 0
+        if not (math.isfinite(args.band) and args.band > 0):
+            raise ConfigError(f"--band: {args.band!r} is not allowed; allowed > 0 (m)")
+        path, failed = build_report(
+            args.dir,
+            actuators=args.actuators,
+            band=args.band,
+            cutoff_hz=args.cutoff,
+            started=args.started,
+            plots=not args.no_plots,
+        )
+    except (BagError, ConfigError) as exc:
+        print(f"comparison: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    print(f"comparison: wrote {path}", file=sys.stderr)
+    if failed:
+        print(f"comparison: failed runs: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

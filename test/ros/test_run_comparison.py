@@ -1,0 +1,237 @@
+"""scripts/run_comparison.sh end to end: three ROS graphs at once, bags, report, plots.
+
+The short horizon (0.5 s of case 1) keeps the run well under a minute; the full comparison is
+what the README shows. The report's numbers are checked against ``quad-analyze --json`` on
+the same bags: report.json metric by metric (exact: same code, no rounding), and the
+printed tables of report.md cell by cell at their printed precision.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from ros_testing import REPO_ROOT, wait_until
+
+SCRIPT = REPO_ROOT / "scripts" / "run_comparison.sh"
+ROS2RUN = REPO_ROOT / "scripts" / "ros2run"
+CONTROLLERS = ("pid", "bsmc", "bstc")
+LABEL = {"pid": "PID", "bsmc": "BSMC", "bstc": "BSTC"}
+DURATION_S = 0.5
+CONTROL_PERIOD_S = 0.001  # config/{pid,bsmc,bstc}.yaml control_period
+RUN_TIMEOUT_S = 240.0
+
+
+def _processes_mentioning(text: str) -> list[str]:
+    """Command lines of live processes whose arguments contain ``text`` (none may be left)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            found.append(f"{proc.name}: {cmd}")
+    return found
+
+
+def _num(value, spec: str) -> str:
+    """A metric as quad_control.paper_tables prints it (None -> n/a)."""
+    return "n/a" if value is None else format(value, spec)
+
+
+def _row(text: str, after: str, first_cell: str) -> list[str]:
+    """Cells of the first table row starting with ``first_cell`` after the line ``after``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(after))
+    for line in lines[start:]:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] == first_cell:
+            return cells
+    raise AssertionError(f"no row {first_cell!r} after {after!r}")
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (
+            ["--case", "case3"],
+            "--case: 'case3' is not allowed; allowed case1_climb|case2_gust|all",
+        ),
+        (["--actuators", "fast"], "--actuators: 'fast' is not allowed"),
+        (["--mode", "turbo"], "--mode: 'turbo' is not allowed; allowed lockstep|realtime"),
+        (["--duration", "0"], "--duration: '0' is not allowed"),
+        (["--domain-ids", "1,2"], "--domain-ids: '1,2' is not allowed; allowed A,B,C"),
+        (["--bogus"], "unknown option '--bogus'"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(bad, message):
+    """Arguments are checked before anything is set up or started."""
+    proc = subprocess.run([str(SCRIPT), *bad], capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == f"run_comparison.sh: {message}" or (
+        proc.stderr.startswith(f"run_comparison.sh: {message}") and proc.stderr.count("\n") == 1
+    ), proc.stderr
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory):
+    """case1_climb, 0.5 s, three controllers concurrently on three locked domain ids.
+
+    Lockstep: the plant steps round(0.5 / 0.001) = 500 times and waits for every
+    subscriber, so each bag holds 500 states (t = 0 .. 0.499 s) and no topic loses a message.
+    """
+    ids = [domain_id_factory() for _ in range(3)]
+    out = tmp_path / "cmp"
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [
+            str(SCRIPT),
+            "--case",
+            "case1_climb",
+            "--duration",
+            str(DURATION_S),
+            "--out",
+            str(out),
+            "--domain-ids",
+            ",".join(map(str, ids)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        cwd=tmp_path,
+    )
+    wall = time.monotonic() - t0
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"report: {out}/report.md" in proc.stdout.splitlines()
+    assert not _processes_mentioning(str(out)), _processes_mentioning(str(out))
+    # Progress: which run, sim time / total; the final line has every run done at 0.5 s.
+    assert re.search(
+        r"^\[ideal case1_climb\] pid done 0\.5/0\.5 s in [0-9.]+ s \| bsmc done "
+        r"0\.5/0\.5 s in [0-9.]+ s \| bstc done 0\.5/0\.5 s in [0-9.]+ s \| wall",
+        proc.stderr,
+        re.M,
+    ), proc.stderr
+    assert wall < RUN_TIMEOUT_S
+
+    case_dir = out / "case1_climb"
+    bags = [case_dir / c for c in CONTROLLERS]
+    for bag in bags:
+        assert (bag / "metadata.yaml").is_file()
+    manifest = [
+        line.split("\t")
+        for line in (out / "runs.tsv").read_text().splitlines()
+        if not line.startswith("#")
+    ]
+    assert [(r[2], r[3], r[4]) for r in manifest] == [
+        (c, str(i), "0") for c, i in zip(CONTROLLERS, ids, strict=True)
+    ]
+
+    qa = subprocess.run(
+        [
+            str(ROS2RUN),
+            "quad_control",
+            "quad-analyze",
+            "--json",
+            "--out",
+            str(tmp_path / "qa"),
+            *map(str, bags),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    expected = {r["controller"]: r for r in json.loads(qa.stdout)["runs"]}
+    doc = json.loads((out / "report.json").read_text())
+    got = {r["controller"]: r for r in doc["runs"]}
+    assert sorted(got) == sorted(CONTROLLERS) and doc["failed"] == []
+    for ctrl in CONTROLLERS:
+        assert got[ctrl]["metrics"] == expected[ctrl]["metrics"], ctrl  # every metric
+        assert got[ctrl]["loss"] == expected[ctrl]["loss"], ctrl
+        m = expected[ctrl]["metrics"]
+        assert m["samples"] == round(DURATION_S / CONTROL_PERIOD_S)
+        assert m["duration_s"] == pytest.approx(DURATION_S - CONTROL_PERIOD_S, abs=1e-12)
+        assert all(
+            lo["lost"] == 0 and lo["duplicates"] == 0 for lo in expected[ctrl]["loss"].values()
+        ), expected[ctrl]["loss"]
+        assert got[ctrl]["after_gust_metrics"] is None  # case 1 has no gust
+
+    text = (out / "report.md").read_text()
+    for ctrl in CONTROLLERS:
+        m, label = expected[ctrl]["metrics"], LABEL[ctrl]
+        t3 = _row(text, "Table 3", label)
+        assert t3[2:6] == [
+            _num(m["z_band_first_entry_s"], ".3f"),
+            _num(m["z_band_entry_s"], ".3f"),
+            _num(m["z_rise_10_90_s"], ".3f"),
+            _num(m["z_overshoot_pct"], ".2f"),
+        ], (ctrl, t3)
+        chat = _row(text, "Chattering, case 1", label)
+        assert chat[1:] == [_num(m[f"{u}_tv_per_s"], ".3g") for u in ("u1", "u2", "u3", "u4")] + [
+            _num(m[f"{u}_hf_fraction"], ".2e") for u in ("u1", "u2", "u3", "u4")
+        ], (ctrl, chat)
+        row = next(
+            line
+            for line in text.splitlines()
+            if line.startswith(f"| ideal | case1_climb | {label} | ") and "lost" in line
+        )
+        counts = [int(n) for n in re.findall(r"(\d+) \(0 lost\)", row)]
+        topics = expected[ctrl]["topics"]
+        assert counts == [
+            expected[ctrl]["loss"][topics[role]]["count"]
+            for role in ("state", "reference", "control_input", "controller_status", "disturbance")
+        ], row
+        assert counts[0] == m["samples"]
+    # The plots, each a PNG linked from the report.
+    for name in ("altitude", "attitude", "inputs", "errors"):
+        png = case_dir / "analysis" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"(case1_climb/analysis/{name}.png)" in text
+    assert "scripts/run_comparison.sh --case case1_climb --duration 0.5" in text
+    assert "**Note:** the runs cover 0.499 s of simulated time" in text
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_interrupt_stops_every_process(tmp_path, domain_id_factory, processes):
+    """SIGINT mid-run: exit 130, and no process of the three graphs is left behind."""
+    ids = [domain_id_factory() for _ in range(3)]
+    out = tmp_path / "cmp"
+    run = processes.start(
+        [
+            str(SCRIPT),
+            "--case",
+            "case2_gust",
+            "--out",
+            str(out),
+            "--domain-ids",
+            ",".join(map(str, ids)),
+        ],
+        env=dict(os.environ),
+        name="run_comparison",
+    )
+    # Wait until the three plants run (each prints its lockstep line into its log).
+    logs = [out / "case2_gust" / f"{c}.log" for c in CONTROLLERS]
+    wait_until(
+        lambda: all(f.is_file() and "lockstep:" in f.read_text() for f in logs),
+        timeout=120.0,
+        what="three plants to start",
+        poll_s=0.5,
+    )
+    assert _processes_mentioning(str(out))  # the graphs are running
+    os.kill(run.popen.pid, signal.SIGINT)
+    assert run.wait(90.0) == 130, run.describe()
+    assert "interrupted; stopping the runs" in run.stderr_text
+    wait_until(
+        lambda: not _processes_mentioning(str(out)), timeout=5.0, what="no process left behind"
+    )
