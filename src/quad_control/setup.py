@@ -52,6 +52,7 @@ setup(
             "bsmc_node = quad_control.nodes.controller_node:main_bsmc",
             "pid_node = quad_control.nodes.controller_node:main_pid",
             "recorder_node = quad_control.nodes.recorder_node:main",
+            "composed_run = quad_control.composed:main",
             "quad-analyze = quad_control.analysis.cli:main",
             "quad-tune = quad_control.tuning.cli:main",
         ],

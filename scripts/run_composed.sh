@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Run one scenario with one controller as the ROS 2 node graph composed in ONE process
+# (plant, reference, disturbance, controller and recorder on one EventsExecutor) and record
+# it to a rosbag2 -- the same node classes, parameters and lockstep protocol as
+# scripts/run_case.sh, which runs each node as its own process.
+#
+#   scripts/run_composed.sh CASE CONTROLLER [--out DIR] [--mode lockstep|realtime]
+#                           [--duration S] [--domain-id N] [--storage mcap|sqlite3]
+#                           [--overlay NAME]... [--no-record] [--nodes LIST] [--timing FILE]
+#
+# --nodes runs a subset in this process (e.g. plant,recorder here and
+# reference,disturbance,controller on another host; docs/deployment.md). A process without
+# the plant runs until SIGINT/SIGTERM. Exit code: 0 ok, 1 runtime failure, 2 bad
+# configuration. Prints "bag: DIR" when it recorded.
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+usage() {
+    sed -n '6,8p' "$0" | sed 's/^# \{0,1\}//' >&2
+    exit 2
+}
+(($# >= 2)) || usage
+case_name="$1"
+law="$2"
+shift 2
+domain_id="${ROS_DOMAIN_ID:-0}"
+out=""
+mode="lockstep"
+pass=()
+while (($#)); do
+    case "$1" in
+        --domain-id) domain_id="${2:?--domain-id needs a number}"; shift 2 ;;
+        --out) out="${2:?--out needs a directory}"; shift 2 ;;
+        --mode) mode="${2:?--mode needs lockstep|realtime}"; pass+=("$1" "$2"); shift 2 ;;
+        --duration | --storage | --overlay | --nodes | --timing)
+            pass+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
+        --no-record) pass+=("$1"); shift ;;
+        -h | --help) usage ;;
+        *) echo "run_composed.sh: unknown option '$1'" >&2; exit 2 ;;
+    esac
+done
+[[ "$domain_id" =~ ^[0-9]+$ ]] && ((domain_id <= 232)) || {
+    echo "run_composed.sh: --domain-id: '$domain_id' is out of range; allowed 0..232" >&2
+    exit 2
+}
+if [[ -z "${AMENT_PREFIX_PATH:-}" || -z "${VIRTUAL_ENV:-}${ROS_DISTRO:-}" ]]; then
+    # shellcheck source=env.sh
+    . "$root/scripts/env.sh"
+fi
+export ROS_DOMAIN_ID="$domain_id"
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export PYTHONUNBUFFERED=1
+out="${out:-$root/runs/${case_name}_${law}_${mode}_composed_$(date +%Y%m%d-%H%M%S)}"
+export ROS_LOG_DIR="${ROS_LOG_DIR:-$(realpath -m "$out").logs/ros}"
+exec "$root/scripts/ros2run" quad_control composed_run "$case_name" "$law" --out "$out" \
+    ${pass[@]+"${pass[@]}"}
