@@ -81,6 +81,7 @@ if [[ -n "$domain_ids" ]]; then
     done
 fi
 
+t_script=$EPOCHREALTIME
 "$root/scripts/setup.sh" >&2
 # shellcheck source=env.sh
 . "$root/scripts/env.sh"
@@ -236,16 +237,17 @@ for act in "${modes[@]}"; do
 done
 
 echo "run_comparison.sh: analysing the bags" >&2
+t_report=$EPOCHREALTIME
 report_rc=0
 python -m quad_control.analysis.comparison report "$out" --actuators "${modes[0]}" \
     --started "$t_start" || report_rc=$?
-t_end=$EPOCHREALTIME
-wall="$(awk -v a="$t_start" -v b="$t_end" 'BEGIN {printf "%.1f", b - a}')"
+wall="$(awk -v s="$t_script" -v a="$t_start" -v r="$t_report" -v b="$EPOCHREALTIME" \
+    'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s)", b - s, a - s, r - a, b - r}')"
 if ((report_rc == 2)); then
     echo "run_comparison.sh: the report could not be written (see above)" >&2
     failed+=("report")
 fi
-echo "run_comparison.sh: total wall time ${wall} s"
+echo "run_comparison.sh: total wall time ${wall}"
 [[ -f "$out/report.md" ]] && echo "report: $out/report.md"
 if ((${#failed[@]})); then
     echo "run_comparison.sh: failed: ${failed[*]}" >&2

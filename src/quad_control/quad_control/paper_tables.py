@@ -82,11 +82,12 @@ def table4(metrics: Metrics, case: str = "case2_gust") -> str:
 
 
 def chattering_table(metrics: Metrics, case: str) -> str:
-    """Total variation per second and high-frequency power fraction of U1..U4."""
+    """Total variation per second and high-frequency power fraction of U1..U4 (the share of
+    the detrended mean square above the cut-off, docs/analysis.md)."""
     runs = metrics.get(case, {})
     lines = [
         "| Controller | TV/s U1 (N/s) | TV/s U2 (N·m/s) | TV/s U3 | TV/s U4 | "
-        "HF power U1 | HF U2 | HF U3 | HF U4 |",
+        "HF fraction U1 | HF fraction U2 | HF fraction U3 | HF fraction U4 |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for ctrl in _ordered(runs):
