@@ -11,22 +11,49 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import load_run
-from quad_control.paper_tables import chattering_table, gust_table, table3, table4
+from quad_control.paper_tables import LABELS, chattering_table, gust_table, table3, table4
 from quad_sim.core.schema import ConfigError
+from quad_sim.core.vehicle import VehicleParams
 
 CASES = ("case1_climb", "case2_gust")
 CONTROLLERS = ("pid", "bsmc", "bstc")
 MODES = {"ideal": (), "rotor_limited": ("rotor_limited",)}
 AFTER_GUST = "/after_gust"  # metrics key suffix: max-error window from the gust to the end
+
+
+def actuator_demand(u: np.ndarray, vehicle: VehicleParams) -> dict[str, float]:
+    """What the applied U asked of the rotors: extreme thrusts (N), the peak thrust as a
+    multiple of the weight, and the rotor speed it needs (rad/s, equal rotors)."""
+    u1_max = float(np.max(u[:, 0]))
+    return {
+        "u1_max_N": u1_max,
+        "u1_min_N": float(np.min(u[:, 0])),
+        "u1_max_over_weight": u1_max / vehicle.weight,
+        "rotor_speed_for_u1_max": math.sqrt(max(u1_max, 0.0) / (4.0 * vehicle.thrust_coeff)),
+    }
+
+
+def demand_table(metrics: dict[str, Any], case: str) -> str:
+    """Peak and lowest thrust of every controller against the vehicle's limits."""
+    lines = ["| Controller | max U1 (N) | max U1 / weight | rotor speed for it (rad/s) | "
+             "min U1 (N) |", "|---|---|---|---|---|"]
+    for ctrl, m in metrics.get(case, {}).items():
+        lines.append(f"| {LABELS.get(ctrl, ctrl)} | {m['u1_max_N']:.1f} | "
+                     f"{m['u1_max_over_weight']:.1f} | {m['rotor_speed_for_u1_max']:.0f} | "
+                     f"{m['u1_min_N']:.1f} |")
+    return "\n".join(lines)
 
 
 def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
@@ -44,8 +71,9 @@ def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
             for ctrl in controllers:
                 setup = load_run(case, ctrl, overlays=MODES[mode])
                 res = run_closed_loop(setup, duration=duration)
-                out[mode][case][ctrl] = compute_metrics(res.t, res.x, res.ref, res.u,
-                                                        cutoff_hz=cutoff_hz)
+                metrics = compute_metrics(res.t, res.x, res.ref, res.u, cutoff_hz=cutoff_hz)
+                metrics.update(actuator_demand(res.u, setup.vehicle))
+                out[mode][case][ctrl] = metrics
                 gust = setup.disturbance.params
                 if gust.gust_enabled and gust.gust_start_time < res.t[-1]:
                     key = f"{case}{AFTER_GUST}"
@@ -62,6 +90,8 @@ def render(study: dict[str, Any]) -> str:
         parts.append(f"### Actuator mode: {mode}\n")
         if "case1_climb" in metrics:
             parts += ["Table 3 — case 1, altitude 0 -> 20 m:\n", table3(metrics), "",
+                      "Thrust demanded in case 1 (compare max U1 / weight with vehicle."
+                      "thrust_to_weight in config/vehicle.yaml):\n", demand_table(metrics, "case1_climb"), "",
                       "Chattering, case 1:\n", chattering_table(metrics, "case1_climb"), ""]
         if "case2_gust" in metrics:
             parts += ["Table 4 — case 2, gust + lumped disturbance (whole run):\n",
