@@ -41,6 +41,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
+from quad_control.core.observer import OBSERVER_SCHEMA, dob_advance, dob_estimate
 from quad_sim.core.actuators import allocate_row
 from quad_sim.core.layout import (
     PHI,
@@ -192,9 +193,30 @@ def model_row(vp: np.ndarray, phi_dot: float, theta_dot: float, psi_dot: float, 
 B_UCMD, B_U, B_WSQ = 0, 1, 2  # requested U, applied U, rotor w^2
 B_I, B_V, B_DI, B_DV = 3, 4, 5, 6  # integrators I (or PID int e), STA v, their derivatives
 B_STATUS = 7  # + S_E .. S_V: the status arrays
-NB = B_STATUS + len(STATUS_NAMES)
-# Scalar configuration cfg[3]
-C_COS_MIN, C_DT, C_ANTI_WINDUP = 0, 1, 2
+# Disturbance observer (core/observer.py): state p, estimate d_hat, and this step's rate,
+# drift f and 1/b_x, kept for the update after the allocation.
+B_P = B_STATUS + len(STATUS_NAMES)
+B_DHAT, B_RATE, B_F, B_SCALE = B_P + 1, B_P + 2, B_P + 3, B_P + 4
+NB = B_P + 5
+# Scalar configuration cfg[NCFG]: cos_min, dt, anti-windup flag, observer flag, 4 bandwidths
+C_COS_MIN, C_DT, C_ANTI_WINDUP, C_DOB, C_DOB_L = 0, 1, 2, 3, 4
+NCFG = C_DOB_L + 4
+
+
+@njit(cache=True)
+def observer_feedforward(cfg: np.ndarray, b: np.ndarray, ch: int, rate: float, f: float,
+                         scale: float) -> float:
+    """Disturbance estimate d_hat of channel ``ch`` to subtract from its acc (0 when the
+    observer is off); stores rate, f and 1/b_x for :func:`finish_row`'s observer update."""
+    b[B_RATE, ch] = rate
+    b[B_F, ch] = f
+    b[B_SCALE, ch] = scale
+    if cfg[C_DOB] == 0.0:
+        b[B_DHAT, ch] = 0.0
+        return 0.0
+    d_hat = dob_estimate(b[B_P, ch], cfg[C_DOB_L + ch], rate)
+    b[B_DHAT, ch] = d_hat
+    return d_hat
 
 
 @njit(cache=True)
@@ -215,6 +237,10 @@ def finish_row(vp: np.ndarray, cfg: np.ndarray, b: np.ndarray, integ_sign: float
             return False
     saturated = allocate_row(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], vp, u, b[B_WSQ])
     dt = cfg[C_DT]
+    if cfg[C_DOB] != 0.0:
+        for ch in range(4):
+            b[B_P, ch] = dob_advance(b[B_P, ch], cfg[C_DOB_L + ch], b[B_RATE, ch], b[B_F, ch],
+                                     u[ch] / b[B_SCALE, ch], dt)
     anti_windup = cfg[C_ANTI_WINDUP] != 0.0
     for ch in range(4):
         excess = u_cmd[ch] - u[ch]
@@ -284,6 +310,7 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
                 r_term = -gains[i, ch, 2] * s - gains[i, ch, 3] * sg
                 b[B_DV, ch] = 0.0
             acc = ref[ir, 3 * ch + 2] + c * e_dot - lam * zj + r_term
+            acc -= observer_feedforward(cfg, b, ch, vel, f, scale)
             b[B_UCMD, ch] = (acc - f) * scale
             b[B_DI, ch] = zj
             b[B_STATUS + S_E, ch] = e
@@ -330,7 +357,7 @@ class Controller:
         self.vehicle = vehicle
         self._vp = _model_batch(vehicle, n)
         self._gains = np.zeros((n, 4, MAX_GAINS), dtype=np.float64)
-        self._cfg = np.zeros(3, dtype=np.float64)
+        self._cfg = np.zeros(NCFG, dtype=np.float64)
         self._buf = np.zeros((n, NB, 4), dtype=np.float64)
         self.saturated = np.zeros(n, dtype=np.bool_)
         self.u = self._buf[:, B_U, :]
@@ -359,6 +386,15 @@ class Controller:
         self._cfg[C_COS_MIN] = self.cos_min
         self._cfg[C_DT] = self.control_period
         self._cfg[C_ANTI_WINDUP] = 1.0 if self.anti_windup else 0.0
+        self.observer_enabled = bool(gains.observer_enabled)
+        bandwidth = np.asarray(gains.observer_bandwidth, dtype=np.float64)
+        worst = int(np.argmax(bandwidth))
+        if bandwidth[worst] * self.control_period > 1.0:
+            raise ConfigError(
+                f"observer.bandwidth[{worst}]: {bandwidth[worst]!r} is out of range; allowed "
+                f"(0, {1.0 / self.control_period:g}] 1/s (bandwidth * control_period <= 1)")
+        self._cfg[C_DOB] = 1.0 if self.observer_enabled else 0.0
+        self._cfg[C_DOB_L:C_DOB_L + 4] = bandwidth
         row = np.array([getattr(gains, n.replace(".", "_")) for n in self.gain_vector_names()],
                        dtype=np.float64)
         self._gains[:, :, :len(self.gain_names)] = row.reshape(4, len(self.gain_names))
@@ -410,6 +446,12 @@ class Controller:
     def integrator_state(self) -> np.ndarray:
         """Surface integral I (BSTC/BSMC) or integral of e (PID), [N,4]: m, rad x3."""
         return self._buf[:, B_I, :]
+
+    @property
+    def disturbance_estimate(self) -> np.ndarray:
+        """Observer estimate d_hat [N,4] used by the last update (zero when the observer is
+        off): m/s^2 (z), rad/s^2 (phi, theta, psi)."""
+        return self._buf[:, B_DHAT, :]
 
     @property
     def sta_state(self) -> np.ndarray:
@@ -479,7 +521,8 @@ def load_params(cls: type[Controller], files: Sequence[str | os.PathLike[str]],
                 node_name: str | None = None) -> Any:
     """Read controller ``cls``'s parameters from ROS params files (node ``<name>_node``).
 
-    Every schema key is required. Keys of the groups in ``FOREIGN_GROUPS`` (read by their own
+    Every schema key is required except the optional ``observer.*`` group (missing keys take
+    their defaults: observer off). Keys of the groups in ``FOREIGN_GROUPS`` (read by their own
     loaders from the same files) and ROS's ``use_sim_time`` are skipped; any other unknown key
     is refused.
     """
@@ -487,4 +530,7 @@ def load_params(cls: type[Controller], files: Sequence[str | os.PathLike[str]],
     merged = params_for_node(files, node)
     values = {k: v for k, v in merged.items()
               if not k.startswith(FOREIGN_GROUPS) and k != "use_sim_time"}
+    for f in OBSERVER_SCHEMA:
+        if f in cls.schema:
+            values.setdefault(f.name, f.default)
     return build_params(cls.params_type, cls.schema, values, where=f"{node}: ")

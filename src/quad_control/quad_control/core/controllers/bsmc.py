@@ -30,6 +30,7 @@ from quad_control.core.controllers.base import (
     params_class,
 )
 from quad_control.core.controllers.bstc import BSTC_SCHEMA
+from quad_control.core.observer import OBSERVER_SCHEMA
 
 _POS = {"low": 0.0, "low_open": True, "high": 1.0e6}
 _NONNEG = {"low": 0.0, "high": 1.0e6}
@@ -63,7 +64,7 @@ BSMC_SCHEMA = channel_schema((
     ("k_s", "linear reaching gain k_s of -k_s s, 1/s", _defaults("k_s"), _NONNEG),
     ("eta", "switching gain eta of -eta sat(s/Phi), {a}", _defaults("eta"), _POS),
     ("boundary", "boundary layer Phi of sat(s/Phi), {v}", _defaults("boundary"), _POS),
-)) + COMMON_SCHEMA
+)) + COMMON_SCHEMA + OBSERVER_SCHEMA
 
 BsmcParams = params_class("BsmcParams", BSMC_SCHEMA,
                           "BSMC gains (derived from Table 2) and common controller parameters.")

@@ -22,6 +22,7 @@ from quad_control.core.controllers.base import (
     channel_schema,
     params_class,
 )
+from quad_control.core.observer import OBSERVER_SCHEMA
 
 _POS = {"low": 0.0, "low_open": True, "high": 1.0e6}
 
@@ -35,7 +36,7 @@ BSTC_SCHEMA = channel_schema((
     ("k2", "super-twisting gain k2 of v_dot = -k2 sat(s/Phi), {a}/s",
      (5.0, 5.0, 18.0, 18.0), _POS),
     ("boundary", "boundary layer Phi of sat(s/Phi), {v}", (0.01, 0.01, 0.01, 0.01), _POS),
-)) + COMMON_SCHEMA
+)) + COMMON_SCHEMA + OBSERVER_SCHEMA
 
 BstcParams = params_class("BstcParams", BSTC_SCHEMA,
                           "BSTC gains (Table 2) and common controller parameters.")

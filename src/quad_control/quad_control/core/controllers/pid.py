@@ -46,10 +46,12 @@ from quad_control.core.controllers.base import (
     finish_row,
     measure_row,
     model_row,
+    observer_feedforward,
     param_getter,
     params_class,
 )
 from quad_control.core.controllers.bstc import BSTC_SCHEMA
+from quad_control.core.observer import OBSERVER_SCHEMA
 
 
 def derive_pid_gains(bstc: Any) -> dict[str, float]:
@@ -76,7 +78,7 @@ PID_SCHEMA = channel_schema((
      tuple(_D[f"{ch}.ki"] for ch in CHANNELS), _NONNEG),
     ("kd", "derivative gain on xd_dot - x_dot (output {a}), 1/s",
      tuple(_D[f"{ch}.kd"] for ch in CHANNELS), _NONNEG),
-)) + COMMON_SCHEMA
+)) + COMMON_SCHEMA + OBSERVER_SCHEMA
 
 PidParams = params_class("PidParams", PID_SCHEMA,
                          "PID gains (pole placement, docs/gains.md) and common parameters.")
@@ -111,6 +113,7 @@ def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray
             e_dot = ref[ir, 3 * ch + 1] - vel
             integ = b[B_I, ch]
             acc = gains[i, ch, 0] * e + gains[i, ch, 1] * integ + gains[i, ch, 2] * e_dot
+            acc -= observer_feedforward(cfg, b, ch, vel, f, scale)
             b[B_UCMD, ch] = (acc - f) * scale
             b[B_DI, ch] = e
             b[B_DV, ch] = 0.0
