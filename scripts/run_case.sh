@@ -179,11 +179,13 @@ trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-# start NAME PKG EXE ARGS...: background process, output to the log dir.
+# start NAME NICENESS PKG EXE ARGS...: background process, output to the log dir. Nodes off
+# the critical path (recorder; reference and disturbance, which publish ahead) run at a
+# lower CPU priority so that on 2 cores the plant <-> controller round trip goes first.
 start() {
-    local name="$1"
-    shift
-    "$root/scripts/ros2run" "$@" >"$log_dir/$name.log" 2>&1 &
+    local name="$1" niceness="$2"
+    shift 2
+    nice -n "$niceness" "$root/scripts/ros2run" "$@" >"$log_dir/$name.log" 2>&1 &
     pids+=($!)
     names+=("$name")
 }
@@ -195,14 +197,14 @@ mapfile -t dist_files < <(ros_args disturbance)
 mapfile -t rec_files < <(ros_args recorder)
 
 if ((record)); then
-    start recorder quad_control recorder_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
+    start recorder 10 quad_control recorder_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
         "${rec_files[@]}"
 fi
-start reference quad_control reference_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
+start reference 5 quad_control reference_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${ref_files[@]}"
-start disturbance quad_sim disturbance_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
+start disturbance 5 quad_sim disturbance_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${dist_files[@]}"
-start controller quad_control "${law}_node" --ros-args ${ns_args[@]+"${ns_args[@]}"} \
+start controller 0 quad_control "${law}_node" --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${ctrl_files[@]}"
 "$root/scripts/ros2run" quad_sim plant_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${plant_files[@]}" > >(tee "$log_dir/plant.log") 2>&1 &

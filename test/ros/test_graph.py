@@ -131,12 +131,15 @@ def test_two_identical_runs_give_identical_bags(bags: dict[str, Path]) -> None:
 def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> None:
     """Every topic present; sequence = 0, 1, 2, ... with no gap (nothing lost, also with three
     runs at once); header stamps strictly increasing and equal to the bag times; the plant's
-    500 steps give 500 states, inputs and statuses, and reference/disturbance, published one
-    step ahead, one more (t_500)."""
+    500 steps give 500 states, inputs and statuses, and reference/disturbance, published
+    ``lookahead`` steps ahead, that many more (up to t_(499 + lookahead))."""
+    from quad_sim.nodes.common import SCHEDULE_SCHEMA
+
+    lookahead = next(f.default for f in SCHEDULE_SCHEMA if f.name == "lookahead")
     msgs = _messages(bags[law])
     assert sorted(msgs) == sorted(TOPICS)
     for topic, items in msgs.items():
-        expected = STEPS + 1 if topic in ("reference", "disturbance") else STEPS
+        expected = STEPS + lookahead if topic in ("reference", "disturbance") else STEPS
         assert len(items) == expected, topic
         seqs = [m.sequence for _, m, _ in items]
         assert seqs == list(range(expected)), topic

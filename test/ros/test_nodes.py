@@ -23,7 +23,7 @@ pytestmark = pytest.mark.ros
 ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 CONFIG = REPO_ROOT / "config"
 CASE = "case1_climb"
-WAIT_S = 30.0
+WAIT_S = 60.0  # generous: CI and the dev machine are 2 cores, often shared
 
 
 def _write(path: Path, doc: dict) -> Path:

@@ -73,6 +73,9 @@ class ControllerNode(GraphNode):
         ])
         self.controller = cls(self.par.params["gains"], self.par.params["vehicle"])
         self.noise = SensorNoise(self.par.params["noise"])
+        # Compile the numba kernels now, not inside the plant's step timeout at step 0.
+        self.controller.update(0.0, np.zeros((1, 16)), np.zeros((1, 12)))
+        self.controller.reset()
         self.rng = self.noise.make_rng()
         graph = self.par.params["graph"]
 

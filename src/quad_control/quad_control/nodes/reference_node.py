@@ -47,6 +47,7 @@ class ReferenceNode(SchedulePublisher):
             graph_group(),
         ])
         self.model = Reference(self.par.params["reference"])
+        self.model.sample(0.0)  # compile the numba kernel before the run starts
         self.publisher = self.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
 

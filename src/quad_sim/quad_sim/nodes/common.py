@@ -148,10 +148,14 @@ def main_for(factory: Callable[[list[str]], GraphNode], name: str,
             return EXIT_CONFIG
         executor = EventsExecutor()
         executor.add_node(node)
+        cpu0, wall0 = time.process_time(), time.monotonic()
         while stop["signal"] is None and not node.finished.done():
             executor.spin_until_future_complete(node.finished, timeout_sec=0.1)
         if stop["signal"] is not None and not node.finished.done():
             node.drain(executor)
+        # One line for bench/graph_speed.py: CPU the node used while running (not import).
+        node.get_logger().info(f"cpu {time.process_time() - cpu0:.3f} s in "
+                               f"{time.monotonic() - wall0:.3f} s wall")
         if node.finished.done():
             code = node.finished.result()
         ack_timeout = node.get_parameter("graph.ack_timeout").value
@@ -173,7 +177,7 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
     Field("control_period", float, 0.001,
           "step of the stamps published, s (must equal the plant's control_period)",
           low=0.0, low_open=True, high=1.0, read_only=True),
-    Field("lookahead", int, 1,
+    Field("lookahead", int, 10,
           "steps published ahead: on state(t_k) publish up to t_(k+lookahead), so the "
           "message is already there when the controller or plant needs it", low=0, high=1000,
           read_only=True),

@@ -48,6 +48,8 @@ class DisturbanceNode(SchedulePublisher):
             graph_group(),
         ])
         self.model = Disturbance(self.par.params["disturbance"])
+        self.model.sample(0.0)  # compile/warm up now; reset() restarts the seeded sequence
+        self.model.reset()
         self.publisher = self.create_publisher(DisturbanceMsg, "disturbance", LOOP_QOS)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
 

@@ -11,10 +11,12 @@ No input within ``lockstep.step_timeout`` (wall s) -> one error naming the missi
 exit 1. Step 0 waits until ``lockstep.state_subscribers`` subscriptions to ``state`` are
 matched (every peer subscribes to ``state`` last, once its own endpoints are matched).
 
-Real time (``mode: realtime``): a wall timer at the control period; each tick integrates the
-last period with the newest control input and disturbance held (zero-order hold), then
-publishes the state. Ticks that fire more than one period late and periods whose input did
-not answer the previous state are counted and logged (also in the final summary line).
+Real time (``mode: realtime``): a wall timer at the control period; simulated time follows
+the wall clock from the first step on. Each tick integrates the elapsed period(s) with the
+newest control input and disturbance held (zero-order hold), then publishes the state.
+Counted and logged (also in the final summary line): late steps (periods integrated
+without a state published in between, because a tick came late) and stale inputs (ticks
+whose held input did not answer the last published state).
 """
 
 from __future__ import annotations
@@ -98,6 +100,8 @@ class PlantNode(GraphNode):
         vehicle, pparams = self.par.params["vehicle"], self.par.params["plant"]
         node, graph = self.par.params["node"], self.par.params["graph"]
         self.mode = node["mode"]
+        # Compile the numba kernels on a throwaway plant, before the run starts.
+        Plant(vehicle, pparams).step(np.zeros((1, 4)), np.zeros((1, DIST_SIZE)))
         self.plant = Plant(vehicle, pparams)
         self.substeps = substeps_per_period(node["control_period"], pparams.dt_ns)
         self.period_ns = self.substeps * pparams.dt_ns
@@ -118,9 +122,13 @@ class PlantNode(GraphNode):
         self._u = np.zeros((1, 4))
         self._d = np.zeros((1, DIST_SIZE))
         self.k = 0
+        self.round_trip = np.full(self.steps, np.nan)  # wall s, state(t_k) out -> input(t_k) in
+        self._published_at = 0.0
         self.running = False
-        self.late_ticks = 0
+        self.late_steps = 0
         self.stale_inputs = 0
+        self._u_stamp = -1
+        self.published = 0  # state messages sent: their sequence numbers
         self._waiting_since = 0.0
         self._wall_start = 0.0
 
@@ -145,9 +153,11 @@ class PlantNode(GraphNode):
 
     def _publish_state(self) -> None:
         t_ns = self._t_ns(self.k)
-        self.state_pub.publish(state_to_msg(self.plant.x[0], self.plant.euler_rates()[0],
-                                            t_ns, self.k))
-        if self.clock_pub is not None:
+        msg = state_to_msg(self.plant.x[0], self.plant.euler_rates()[0], t_ns, self.published)
+        self.published += 1
+        self._published_at = time.perf_counter()
+        self.state_pub.publish(msg)
+        if self.clock_pub is not None and self.clock_pub.get_subscription_count():
             self.clock_pub.publish(clock_msg(t_ns))
         if self.odom_pub.get_subscription_count():
             self.odom_pub.publish(state_to_odometry(self.plant.x[0], t_ns))
@@ -170,8 +180,12 @@ class PlantNode(GraphNode):
     def _done(self) -> None:
         wall = time.monotonic() - self._wall_start
         sim = self.steps * self.period_ns / 1e9
-        extra = (f", late ticks {self.late_ticks}, stale inputs {self.stale_inputs}"
-                 if self.mode == "realtime" else "")
+        if self.mode == "realtime":
+            extra = f", late steps {self.late_steps}, stale inputs {self.stale_inputs}"
+        else:
+            p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
+            extra = (f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, "
+                     f"max {top:.0f} us")
         self.finish(EXIT_OK, f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
                              f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}")
 
@@ -184,6 +198,8 @@ class PlantNode(GraphNode):
                 self._u_stamp = t_ns
             return
         if self.running and t_ns >= self._t_ns(self.k):
+            if t_ns == self._t_ns(self.k):
+                self.round_trip[self.k] = time.perf_counter() - self._published_at
             self._inputs[t_ns] = msg_to_input(msg)
             self._advance()
 
@@ -227,24 +243,32 @@ class PlantNode(GraphNode):
 
     # -- real time ------------------------------------------------------------------------
     def _tick(self) -> None:
+        """Integrate up to the wall clock (sim time t = wall time since start), then publish.
+
+        Normally one period per tick; a tick that comes late integrates every missed period
+        with the inputs held (those periods are counted as late steps: no state was published
+        for them, so the controller could not react)."""
         if not self.running:
             return
-        due = self._wall_start + (self.k + 1) * self.period_ns / 1e9
-        if time.monotonic() - due > self.period_ns / 1e9:
-            self.late_ticks += 1
-            self.get_logger().warning(f"late tick at step {self.k + 1} "
-                                      f"({self.late_ticks} so far)", throttle_duration_sec=1.0)
-        t_prev = self._t_ns(self.k)
-        if getattr(self, "_u_stamp", None) != t_prev:
+        period = self.period_ns / 1e9
+        target = min(int((time.monotonic() - self._wall_start) / period), self.steps)
+        if target <= self.k:
+            return
+        if target - self.k > 1:
+            self.late_steps += target - self.k - 1
+            self.get_logger().warning(f"{target - self.k - 1} late steps at step {self.k} "
+                                      f"({self.late_steps} so far)", throttle_duration_sec=1.0)
+        if self._u_stamp != self._t_ns(self.k):
             self.stale_inputs += 1
-        ready = [t for t in self._dists if t <= t_prev]
-        if ready:
-            newest = max(ready)
-            self._d[0] = self._dists[newest]
-            for t in ready:
-                del self._dists[t]
-        self.plant.step(self._u, self._d, self.substeps)
-        self.k += 1
+        while self.k < target:
+            t_prev = self._t_ns(self.k)
+            ready = [t for t in self._dists if t <= t_prev]
+            if ready:
+                self._d[0] = self._dists[max(ready)]
+                for t in ready:
+                    del self._dists[t]
+            self.plant.step(self._u, self._d, self.substeps)
+            self.k += 1
         if self.k == self.steps:
             self.running = False
             self._done()
