@@ -238,24 +238,29 @@ def check_params_files(args: Sequence[str]) -> None:
 
 
 # -- docs ---------------------------------------------------------------------------------
-def markdown(node_schemas: Mapping[str, Sequence[tuple[str, Sequence[Field]]]]) -> str:
-    """Markdown tables, one per node: name, type, default, allowed, read-only, description."""
+def markdown(node_schemas: Mapping[str, Sequence[tuple[str, Sequence[Field], bool]]]) -> str:
+    """Markdown tables, one per group of each node: name, type, default, allowed, whether it
+    can change while the node runs (``live``: the group applies changes), description."""
     kinds = {float: "double", int: "integer", bool: "bool", str: "string",
              list: "double[]"}
+
+    def cell(text: object) -> str:
+        return str(text).replace("|", "\\|")
+
     lines: list[str] = []
     for node, groups in node_schemas.items():
         lines += [f"### `{node}`", ""]
-        for title, schema in groups:
+        for title, schema, live in groups:
             lines += [f"{title}:", "",
-                      "| parameter | type | default | allowed | read-only | description |",
+                      "| parameter | type | default | allowed | live change | description |",
                       "|---|---|---|---|---|---|"]
             for f in schema:
                 default = ros_default(f)
                 if isinstance(default, bool):
                     default = str(default).lower()
                 lines.append(
-                    f"| `{f.name}` | {kinds[f.kind]} | `{default}` | {f.range_text()} | "
-                    f"{'yes' if f.read_only else ''} | {f.description} |"
+                    f"| `{f.name}` | {kinds[f.kind]} | `{default}` | {cell(f.range_text())} | "
+                    f"{'yes' if live and not f.read_only else 'no'} | {cell(f.description)} |"
                 )
             lines.append("")
     return "\n".join(lines)
@@ -267,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--markdown", nargs="+", metavar="MODULE", required=True,
                         help="node modules exposing parameter_schemas()")
     args = parser.parse_args(argv)
-    merged: dict[str, Sequence[tuple[str, Sequence[Field]]]] = {}
+    merged: dict[str, Sequence[tuple[str, Sequence[Field], bool]]] = {}
     for name in args.markdown:
         merged.update(importlib.import_module(name).parameter_schemas())
     print(markdown(merged))

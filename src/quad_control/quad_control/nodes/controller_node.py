@@ -49,11 +49,13 @@ from quad_sim.qos import LOOP_QOS
 from quad_sim.ros_params import NodeParameters, ParamGroup
 
 
-def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of the three controller nodes, for docs/interfaces.md."""
-    return {f"{name}_node": [(f"{name} gains (config/{name}.yaml; live-tunable)", cls.schema),
-                             ("vehicle model (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA),
-                             ("sensor noise", NOISE_SCHEMA), ("graph", GRAPH_SCHEMA)]
+    return {f"{name}_node": [(f"{name} gains (config/{name}.yaml)", cls.schema, True),
+                             ("vehicle model (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA,
+                              False),
+                             ("sensor noise", NOISE_SCHEMA, False),
+                             ("graph", GRAPH_SCHEMA, False)]
             for name, cls in CONTROLLERS.items()}
 
 

@@ -80,9 +80,9 @@ RECORDER_SCHEMA: tuple[Field, ...] = (
 )
 
 
-def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of recorder_node, for docs/interfaces.md."""
-    return {NODE_NAME: [("recorder", RECORDER_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+    return {NODE_NAME: [("recorder", RECORDER_SCHEMA, False), ("graph", GRAPH_SCHEMA, False)]}
 
 
 def check_recorder(values: dict[str, Any]) -> dict[str, Any]:

@@ -30,10 +30,10 @@ from quad_sim.qos import LOOP_QOS
 from quad_sim.ros_params import NodeParameters, ParamGroup
 
 
-def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of reference_node, for docs/interfaces.md."""
-    return {NODE_NAME: [("reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA),
-                        ("schedule", SCHEDULE_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+    return {NODE_NAME: [("reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA, False),
+                        ("schedule", SCHEDULE_SCHEMA, False), ("graph", GRAPH_SCHEMA, False)]}
 
 
 class ReferenceNode(SchedulePublisher):

@@ -30,11 +30,12 @@ from quad_sim.qos import LOOP_QOS
 from quad_sim.ros_params import NodeParameters, ParamGroup
 
 
-def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of disturbance_node, for docs/interfaces.md."""
     return {DISTURBANCE_NODE: [("disturbance (config/scenarios/<case>.yaml)",
-                                DISTURBANCE_SCHEMA),
-                               ("schedule", SCHEDULE_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+                                DISTURBANCE_SCHEMA, False),
+                               ("schedule", SCHEDULE_SCHEMA, False),
+                               ("graph", GRAPH_SCHEMA, False)]}
 
 
 class DisturbanceNode(SchedulePublisher):

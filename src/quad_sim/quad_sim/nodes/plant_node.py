@@ -70,11 +70,11 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
 )
 
 
-def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field]]]]:
+def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of plant_node, for docs/interfaces.md."""
-    return {PLANT_NODE: [("vehicle (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA),
-                         ("plant (config/plant.yaml)", PLANT_SCHEMA),
-                         ("node", PLANT_NODE_SCHEMA), ("graph", GRAPH_SCHEMA)]}
+    return {PLANT_NODE: [("vehicle (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA, False),
+                         ("plant (config/plant.yaml)", PLANT_SCHEMA, False),
+                         ("node", PLANT_NODE_SCHEMA, False), ("graph", GRAPH_SCHEMA, False)]}
 
 
 def substeps_per_period(control_period: float, dt_ns: int) -> int:
