@@ -13,9 +13,9 @@ writes
 - ``DIR/report.json``: every metric of every run (whole run, and for a run with a gust the
   metrics windowed from the gust to the end, as ``quad-analyze --window T0 T1``);
 - ``DIR/report.md``: Tables 3 and 4 beside the paper's values, chattering, altitude after
-  the gust (:mod:`quad_control.study`'s rendering), message loss per topic, the plots, the run
-  status and the exact commands (``DIR/runs.tsv`` and ``DIR/command.txt``, written by
-  ``scripts/run_comparison.sh``).
+  the gust (the tables of :mod:`quad_control.paper_tables`), message loss per topic, the
+  plots, the run status and the exact commands (``DIR/runs.tsv`` and ``DIR/command.txt``,
+  written by ``scripts/run_comparison.sh``).
 
 Every number comes from the bags; the config files are not read. The gust start is the first
 state sample at which the recorded wind velocity (Disturbance topic) is non-zero.
@@ -41,8 +41,15 @@ import numpy as np
 from quad_control.analysis.cli import write_outputs
 from quad_control.analysis.report import RunReport, analyze
 from quad_control.bagio import ROLES, BagError
-from quad_control.paper_tables import CONTROLLER_ORDER, LABELS
-from quad_control.study import AFTER_GUST, render
+from quad_control.paper_tables import (
+    CONTROLLER_ORDER,
+    LABELS,
+    chattering_table,
+    gust_table,
+    table3,
+    table4,
+)
+from quad_control.study import AFTER_GUST
 from quad_sim.core import layout
 from quad_sim.core.schema import ConfigError
 
@@ -182,7 +189,7 @@ def analyze_case(
 
 
 def _study_dict(results: Sequence[CaseResult]) -> dict[str, Any]:
-    """``{actuators: {case: {ctrl: metrics}, case/after_gust: {...}}}`` for study.render."""
+    """``{actuators: {case: {ctrl: metrics}, case/after_gust: {...}}}`` (study.py's keys)."""
     out: dict[str, Any] = {}
     for r in results:
         mode = out.setdefault(r.actuators, {})
@@ -190,6 +197,39 @@ def _study_dict(results: Sequence[CaseResult]) -> dict[str, Any]:
         if r.after_gust:
             mode[f"{r.case}{AFTER_GUST}"] = {c: rep.metrics for c, rep in r.after_gust.items()}
     return out
+
+
+def render_results(study: dict[str, Any]) -> str:
+    """Per actuator mode: Table 3 and chattering of case 1, Table 4, the altitude after the
+    gust and chattering of case 2 (the tables of :mod:`quad_control.paper_tables`)."""
+    parts = []
+    for mode, metrics in study.items():
+        parts.append(f"### Actuator mode: {mode}\n")
+        if "case1_climb" in metrics:
+            parts += [
+                "Table 3 — case 1, altitude 0 -> 20 m:\n",
+                table3(metrics),
+                "",
+                "Chattering, case 1:\n",
+                chattering_table(metrics, "case1_climb"),
+                "",
+            ]
+        if "case2_gust" in metrics:
+            after = f"case2_gust{AFTER_GUST}"
+            parts += [
+                "Table 4 — case 2, gust + lumped disturbance (whole run):\n",
+                table4(metrics),
+                "",
+                "Altitude from the gust (t = gust start) to the end, case 2:\n",
+                gust_table(metrics, after)
+                if after in metrics
+                else "(the gust is not within the recorded horizon)",
+                "",
+                "Chattering, case 2:\n",
+                chattering_table(metrics, "case2_gust"),
+                "",
+            ]
+    return "\n".join(parts)
 
 
 def _rel(path: Path, root: Path) -> str:
@@ -346,7 +386,7 @@ def render_report(
         "recorded wind velocity) to the end.",
         "",
     ]
-    lines.append(render(_study_dict(results)))
+    lines.append(render_results(_study_dict(results)))
     lines += [
         "## Message loss per topic",
         "",
