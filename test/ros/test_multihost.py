@@ -1,0 +1,179 @@
+"""The node graph split across two network namespaces joined by a veth pair
+(scripts/netns_lockstep.sh): plant + recorder on "host A", reference + disturbance +
+controller on "host B", DDS confined to the link by a Fast DDS profile (UDP only, static
+peer, no multicast).
+
+Expected values:
+- Trajectory: the lockstep protocol is the same as on one host and UDP carries the CDR
+  float64 bytes unchanged, so the recorded run equals the in-process runner on the same files
+  to <= 1e-9 (the issue's bound; test_graph/test_composed show the same on one host).
+- Link traffic: every step B sends reference, disturbance, control_input and
+  controller_status to A (the recorder and plant are on A), A sends state to B, so A's veth
+  receives >= 4 packets per step and B's >= 1; with unicast-only discovery no multicast
+  packet arrives.
+- Isolation: the namespaces have no route to the machine's interfaces, so the real
+  interfaces' packet counters move by (almost) nothing while thousands of DDS packets cross
+  the link; the allowance of 1 % of the link's packets is for unrelated traffic of the
+  machine, a leak of DDS traffic would exceed it many times over.
+- Teardown: the namespaces are gone after a run, also after a failing one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ros_testing import REPO_ROOT, make_ros_env
+
+pytestmark = pytest.mark.ros
+
+CASE = "case2_gust"
+LAW = "bstc"
+DURATION = 1.0  # s: 1000 lockstep steps at 1 kHz
+STEPS = 1000
+SCRIPT = REPO_ROOT / "scripts" / "netns_lockstep.sh"
+TIMEOUT_S = 120.0
+
+
+def _namespaces_refused() -> str | None:
+    """Why this machine cannot create network namespaces, or None when it can."""
+    if os.geteuid() != 0:
+        return "network namespaces need root (CAP_NET_ADMIN)"
+    name = f"quad-probe-{os.getpid()}"
+    probe = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
+    if probe.returncode != 0:
+        return f"'ip netns add' refused: {probe.stderr.strip()}"
+    subprocess.run(["ip", "netns", "del", name], check=True)
+    return None
+
+
+REFUSED = _namespaces_refused() if Path("/usr/sbin/ip").exists() or Path("/sbin/ip").exists() \
+    else "iproute2 ('ip') is not installed"
+needs_netns = pytest.mark.skipif(REFUSED is not None, reason=str(REFUSED))
+
+
+def _host_counters() -> dict[str, tuple[int, int]]:
+    """(rx_packets, tx_packets) of every interface of the machine except loopback."""
+    out = {}
+    for dev in Path("/sys/class/net").iterdir():
+        if dev.name == "lo":
+            continue
+        stats = dev / "statistics"
+        out[dev.name] = (int((stats / "rx_packets").read_text()),
+                         int((stats / "tx_packets").read_text()))
+    return out
+
+
+def _our_namespaces(pid: int) -> list[str]:
+    listing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    return [line.split()[0] for line in listing.splitlines()
+            if line.split() and line.split()[0] in (f"quadA-{pid}", f"quadB-{pid}")]
+
+
+def _processes_naming(text: str) -> list[int]:
+    """Pids whose command line contains ``text``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if text in cmdline:
+                pids.append(int(entry.name))
+    return pids
+
+
+def _run(args: list[str], domain_id: int, tmp: Path) -> tuple[subprocess.CompletedProcess, int]:
+    proc = subprocess.Popen([str(SCRIPT), CASE, LAW, "--domain-id", str(domain_id), *args],
+                            env=make_ros_env(domain_id, tmp / "ros_log"),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=60)
+        raise AssertionError(f"netns_lockstep.sh did not finish:\n{out}") from None
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, ""), proc.pid
+
+
+@needs_netns
+@pytest.mark.slow
+def test_split_graph_over_veth_equals_runner_and_stays_on_the_link(
+        tmp_path: Path, ros_domain_id: int) -> None:
+    """Completes; bag equals the in-process runner; link carried the traffic, the real
+    interfaces did not; namespaces removed afterwards."""
+    from quad_control.bagio import read_run
+    from quad_control.core.runner import run_closed_loop
+    from quad_control.core.scenario import load_run
+
+    bag = tmp_path / "bag"
+    before = _host_counters()
+    done, pid = _run(["--out", str(bag), "--duration", str(DURATION)], ros_domain_id, tmp_path)
+    after = _host_counters()
+    assert done.returncode == 0, done.stdout
+    assert _our_namespaces(pid) == [], "namespaces left behind"
+    assert f"bag: {bag}" in done.stdout, done.stdout
+    m = re.search(r"veth: a_tx=(\d+) a_rx=(\d+) b_tx=(\d+) b_rx=(\d+) a_rx_multicast=(\d+)",
+                  done.stdout)
+    assert m, done.stdout
+    a_tx, a_rx, b_tx, b_rx, multicast = map(int, m.groups())
+    assert a_rx >= 4 * STEPS and b_rx >= STEPS, done.stdout
+    assert (a_tx, a_rx) == (b_rx, b_tx), "a veth pair delivers what the other end sends"
+    assert multicast == 0
+    link = a_rx + b_rx
+    for dev, (rx, tx) in after.items():
+        rx0, tx0 = before.get(dev, (rx, tx))
+        assert rx - rx0 <= link // 100 and tx - tx0 <= link // 100, \
+            f"{dev}: {rx - rx0} rx / {tx - tx0} tx packets during the run ({link} on the link)"
+
+    sim = run_closed_loop(load_run(CASE, LAW), duration=DURATION)
+    ros = read_run(bag)
+    np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
+    for name, got, want in (("x", ros.x, sim.x), ("u", ros.u, sim.u_cmd),
+                            ("dist", ros.dist, sim.dist), ("ref", ros.ref, sim.ref)):
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=name)
+    assert ros.x[-1, 2] > 0.5  # 1 s into the 20 m climb
+
+
+@needs_netns
+def test_namespaces_torn_down_when_the_run_fails(tmp_path: Path, ros_domain_id: int) -> None:
+    """A bad overlay: both sides refuse the configuration (exit 2), the namespaces go."""
+    done, pid = _run(["--out", str(tmp_path / "bag"), "--overlay", "no_such_overlay"],
+                     ros_domain_id, tmp_path)
+    assert done.returncode == 2, done.stdout
+    assert "overlay" in done.stdout
+    assert _our_namespaces(pid) == []
+
+
+@needs_netns
+def test_namespaces_torn_down_when_the_run_is_terminated(tmp_path: Path,
+                                                         ros_domain_id: int) -> None:
+    """SIGTERM to the script while the graph runs (a 60 s scenario): exit 143, both node
+    processes stopped, the namespaces gone."""
+    from ros_testing import wait_until
+
+    proc = subprocess.Popen([str(SCRIPT), CASE, LAW, "--domain-id", str(ros_domain_id),
+                             "--out", str(tmp_path / "bag"), "--duration", "60.0"],
+                            env=make_ros_env(ros_domain_id, tmp_path / "ros_log"),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        wait_until(lambda: len(_our_namespaces(proc.pid)) == 2, 30.0, "both namespaces")
+        log = tmp_path / "bag.logs" / "host_a.log"
+        wait_until(lambda: log.exists() and "waiting for" in log.read_text(), 60.0,
+                   "the plant to start")
+        assert len(_processes_naming(str(tmp_path / "bag"))) >= 2  # both sides running
+        proc.terminate()
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 143, out
+    assert _our_namespaces(proc.pid) == []
+    assert _processes_naming(str(tmp_path / "bag")) == [], "node processes left behind"
