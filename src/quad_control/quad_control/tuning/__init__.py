@@ -1,0 +1,1 @@
+"""Gain tuning by particle swarm optimisation on the batch simulator (``quad-tune``)."""

@@ -1,0 +1,201 @@
+"""The quad-tune cost: ITAE + effort + chattering, relative to the hand gains, rotor limits on.
+
+For a gain vector and a scenario ``s`` (run on the batch simulator, one particle per
+vehicle, ``rotor_limited`` overlay, ``duration`` s, states recorded every ``record_every``
+control steps)::
+
+    J_s = 1/4 sum_ch ITAE_ch / ITAE_ch^0
+        + w_effort   * 1/4 sum_j  int u_j^2 dt   / (same)^0
+        + w_chatter  * 1/4 sum_j  TV(u_j) per s  / (same)^0
+
+with ch over (z, phi, theta, psi) (ITAE = int t |e| dt, metrics.itae), j over U1..U4
+(metrics.effort, metrics.total_variation_rate), and ^0 the value of the hand gains
+(config/<law>.yaml: Table 2 for the BSTC) on the same scenario. J = mean over the
+scenarios + the constraint penalty; the hand gains score exactly 1 + w_effort + w_chatter.
+A run that leaves the finite numbers or the 100 m / 1.2 rad envelope costs +inf.
+
+Constraint (as a penalty 10 * sum_ch max(0, 1 - margin_ch)): BSTC: the STA condition
+k2 > L, k1^2 >= 4 L (k2 + L)/(k2 - L) with L = 1.0624 (the amplitude of the lumped
+Delta_dot of case 2, docs/derivation.md section 6), margin = L_max(k1, k2) / L; BSMC:
+eta > L, margin = eta / L; PID: none. The search box is [g0 / 4, 4 g0] per gain (log10
+coordinates), the boundary layer Phi fixed at its hand value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from quad_control.core import metrics
+from quad_control.core.controllers import controller_class
+from quad_control.core.controllers.base import CHANNELS, sta_max_disturbance
+from quad_control.core.runner import run
+from quad_control.core.scenario import RunSetup, load_run
+from quad_sim.core.disturbance import Disturbance
+from quad_sim.core.layout import PHI, THETA, Z
+
+TRAIN = ("case1_climb", "case2_gust")
+# Held-out checks: (scenario file, disturbance overrides, duration s)
+HELD_OUT: dict[str, tuple[str, dict, float]] = {
+    "case1_shaped": ("case1_shaped", {}, 20.0),
+    "case2_gust_20s": ("case2_gust", {}, 20.0),
+    "case2_updraft": ("case2_gust", {"gust_start_time": 5.0, "gust_velocity": (0.0, 0.0, 1.5),
+                                     "lumped_a": 0.6, "lumped_b": 0.9, "lumped_omega": 2.0,
+                                     "lumped_phase": 0.3}, 20.0),
+}
+DELTA_DOT_BOUND = 1.0624  # case-2 lumped Delta_dot amplitude, rad/s^3 (m/s^3 on z)
+FIXED = {"boundary"}  # gains not searched
+OVERLAYS = ("rotor_limited",)
+
+
+def searched_columns(law: str) -> list[int]:
+    """Indices into ``gain_vector_names()`` of the searched gains."""
+    names = controller_class(law).gain_vector_names()
+    return [i for i, n in enumerate(names) if n.split(".")[1] not in FIXED]
+
+
+def hand_gains(setup: RunSetup) -> np.ndarray:
+    """The loaded file's gain vector [G] (columns ``gain_vector_names()``)."""
+    p = setup.controller.params
+    return np.array([getattr(p, n.replace(".", "_"))
+                     for n in setup.controller.gain_vector_names()])
+
+
+def constraint_margins(law: str, gains: np.ndarray) -> np.ndarray:
+    """[P, 4] margin per channel (>= 1 satisfied), see the module docstring; ones for PID."""
+    names = controller_class(law).gain_vector_names()
+    gains = np.atleast_2d(gains)
+    col = {n: i for i, n in enumerate(names)}
+    out = np.ones((gains.shape[0], 4))
+    for c, ch in enumerate(CHANNELS):
+        if law == "bstc":
+            k1, k2 = gains[:, col[f"{ch}.k1"]], gains[:, col[f"{ch}.k2"]]
+            out[:, c] = [sta_max_disturbance(a, b) / DELTA_DOT_BOUND for a, b in zip(k1, k2)]
+        elif law == "bsmc":
+            out[:, c] = gains[:, col[f"{ch}.eta"]] / DELTA_DOT_BOUND
+    return out
+
+
+def make_setup(case: str, law: str, n: int, overrides: dict | None = None,
+               overlays: Sequence[str] = OVERLAYS) -> RunSetup:
+    """load_run plus optional disturbance overrides (held-out variants)."""
+    setup = load_run(case, law, n=n, overlays=overlays)
+    if overrides:
+        setup.disturbance = Disturbance(dataclasses.replace(setup.disturbance.params,
+                                                            **overrides))
+    return setup
+
+
+@dataclass
+class RunTerms:
+    """Per-vehicle raw terms of one scenario: ITAE [P,4], effort [P,4], TV [P,4], ok [P]."""
+
+    itae: np.ndarray
+    effort: np.ndarray
+    tv: np.ndarray
+    ok: np.ndarray
+
+
+def run_terms(setup: RunSetup, gains: np.ndarray, duration: float,
+              record_every: int) -> RunTerms:
+    """Run ``setup`` (n = P vehicles) with per-vehicle gains [P, G]; raw cost terms."""
+    setup.controller.set_gains_batch(gains)
+    res = run(setup, duration=duration, record_every=record_every)
+    t = res.t_ns / 1e9
+    p = gains.shape[0]
+    itae = np.full((p, 4), np.inf)
+    eff = np.full((p, 4), np.inf)
+    tv = np.full((p, 4), np.inf)
+    ok = np.zeros(p, dtype=bool)
+    for i in range(p):
+        x, u = res.x[:, i], res.u[:, i]
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+            continue
+        if np.max(np.abs(x[:, Z])) > 100.0 or np.max(np.abs(x[:, [PHI, THETA]])) > 1.2:
+            continue
+        e = metrics.tracking_errors(x, res.ref[:, i])
+        for c in range(4):
+            itae[i, c] = metrics.itae(t, e[:, c])
+            eff[i, c] = metrics.effort(t, u[:, c])[1]
+            tv[i, c] = metrics.total_variation_rate(t, u[:, c])
+        ok[i] = True
+    return RunTerms(itae, eff, tv, ok)
+
+
+def combine(terms: RunTerms, base: RunTerms, w_effort: float, w_chatter: float) -> np.ndarray:
+    """J_s [P] of the module docstring (inf where a run failed)."""
+    j = (np.mean(terms.itae / base.itae[0], axis=1)
+         + w_effort * np.mean(terms.effort / base.effort[0], axis=1)
+         + w_chatter * np.mean(terms.tv / base.tv[0], axis=1))
+    return np.where(terms.ok, j, np.inf)
+
+
+class TuneProblem:
+    """Batch objective over the training scenarios for ``particles`` gain vectors."""
+
+    def __init__(self, law: str, particles: int, cases: Sequence[str] = TRAIN,
+                 duration: float = 12.0, record_every: int = 5, w_effort: float = 0.1,
+                 w_chatter: float = 0.1) -> None:
+        self.law = law
+        self.duration = duration
+        self.record_every = record_every
+        self.w_effort = w_effort
+        self.w_chatter = w_chatter
+        self.cases = tuple(cases)
+        self.setups = [make_setup(c, law, particles) for c in self.cases]
+        self.g0 = hand_gains(self.setups[0])
+        self.columns = searched_columns(law)
+        self.names = [controller_class(law).gain_vector_names()[i] for i in self.columns]
+        x0 = np.log10(self.g0[self.columns])
+        self.x0 = x0
+        self.low = x0 - math.log10(4.0)
+        self.high = x0 + math.log10(4.0)
+        one = [make_setup(c, law, 1) for c in self.cases]
+        self.base = [run_terms(s, self.g0[None, :], duration, record_every) for s in one]
+
+    def gains(self, x: np.ndarray) -> np.ndarray:
+        """Full gain matrix [P, G] of log10 positions x [P, D]."""
+        x = np.atleast_2d(x)
+        g = np.tile(self.g0, (x.shape[0], 1))
+        g[:, self.columns] = 10.0 ** x
+        return g
+
+    def penalty(self, gains: np.ndarray) -> np.ndarray:
+        """Constraint penalty [P]: 10 * sum_ch max(0, 1 - margin)."""
+        return 10.0 * np.sum(np.maximum(0.0, 1.0 - constraint_margins(self.law, gains)),
+                             axis=1)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        g = self.gains(x)
+        total = np.zeros(g.shape[0])
+        for setup, base in zip(self.setups, self.base):
+            total += combine(run_terms(setup, g, self.duration, self.record_every), base,
+                             self.w_effort, self.w_chatter)
+        return total / len(self.setups) + self.penalty(g)
+
+
+def held_out_table(law: str, tuned: np.ndarray, hand: np.ndarray,
+                   names: Sequence[str] = tuple(HELD_OUT)) -> list[dict]:
+    """Metrics of the tuned and the hand gains [G] on the held-out scenarios (N = 2 batch)."""
+    rows = []
+    for name in names:
+        case, overrides, duration = HELD_OUT[name]
+        setup = make_setup(case, law, 2, overrides)
+        setup.controller.set_gains_batch(np.stack([hand, tuned]))
+        res = run(setup, duration=duration)
+        for i, label in enumerate(("hand", "tuned")):
+            v = res.vehicle(i)
+            m = metrics.compute_metrics(v.t, v.x, v.ref, v.u)
+            rows.append({"scenario": name, "gains": label,
+                         "z_band_entry_s": m["z_band_entry_s"],
+                         "z_overshoot_m": m["z_overshoot_m"],
+                         **{f"{ch}_itae": m[f"{ch}_itae"] for ch in CHANNELS},
+                         "max_att_err_rad": max(m[f"{ch}_max_abs_error"]
+                                                for ch in CHANNELS[1:]),
+                         "tv_u2_u4": sum(m[f"u{j}_tv_per_s"] for j in (2, 3, 4)),
+                         "saturated": float(v.saturated.mean())})
+    return rows
