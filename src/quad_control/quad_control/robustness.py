@@ -1,0 +1,217 @@
+"""Monte Carlo robustness on the batch simulator: parameter mismatch + sensor noise.
+
+    python -m quad_control.robustness montecarlo [--n 200 --seed 0 --case case1_climb]
+                                     [--overlay rotor_limited --overlay sensor_noise]
+                                     [--plot docs/img/robustness.png]
+    python -m quad_control.robustness tolerance [--case case1_climb]
+
+``montecarlo``: N vehicles in one batch per controller. Each plant vehicle draws (seeded,
+``numpy.random.default_rng(seed)``, the same draws for every controller) mass, Ixx, Iyy,
+Izz factors ~ U(1 - spread, 1 + spread) and a thrust-coefficient factor ~ U(0.9, 1.1); the
+rotor speed limits stay those of the nominal motors (so a heavier draw has less thrust
+margin); the controllers keep the nominal model (config/vehicle.yaml). The sensor noise of the
+overlays is drawn independently per vehicle from the same seed. Reported per controller:
+median and p95 of the 10-90 % rise time of z and of the max |attitude error| (phi, theta,
+psi, whole run), and the fraction of vehicles settled in the 5 cm band at the end.
+
+``tolerance``: one-parameter sweeps (mass factor, inertia factor), no noise; a vehicle passes
+when it ends settled in the 5 cm band and its max attitude error stays below 0.02 rad. Prints
+the passing range of each factor per controller (docs/robustness.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from quad_control.core.metrics import compute_metrics
+from quad_control.core.runner import run
+from quad_control.core.scenario import RunSetup, load_run
+from quad_sim.core.plant import Plant
+from quad_sim.core.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
+
+CONTROLLERS = ("pid", "bsmc", "bstc")
+ATTITUDE_LIMIT = 0.02  # rad, tolerance criterion
+FACTORS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
+
+
+def draw_factors(n: int, seed: int, spread: float = 0.2) -> np.ndarray:
+    """[n, 5] factors on mass, Ixx, Iyy, Izz (U(1 -+ spread)) and C_T (U(0.9, 1.1))."""
+    rng = np.random.default_rng(seed)
+    f = 1.0 + spread * (2.0 * rng.random((n, 5)) - 1.0)
+    f[:, 4] = 1.0 + 0.1 * (2.0 * rng.random(n) - 1.0)
+    return f
+
+
+def with_plant_factors(setup: RunSetup, factors: np.ndarray) -> RunSetup:
+    """Replace the setup's plant by one whose vehicle i has its parameters scaled by
+    factors[i] (mass, Ixx, Iyy, Izz, C_T); rotor speed limits unchanged."""
+    n = factors.shape[0]
+    vp = vehicle_batch(setup.vehicle, n)
+    for j, col in enumerate((V_MASS, V_IXX, V_IYY, V_IZZ, V_CT)):
+        vp[:, col] *= factors[:, j]
+    setup.plant = Plant(setup.vehicle, setup.plant_params, n=n, vparams_batch=vp)
+    return setup
+
+
+def vehicle_metrics(setup: RunSetup, duration: float, seed: int,
+                    record_every: int = 10) -> list[dict]:
+    """compute_metrics of every vehicle of one batch run."""
+    res = run(setup, duration=duration, seed=seed, record_every=record_every)
+    out = []
+    for i in range(setup.plant.n):
+        v = res.vehicle(i)
+        if not np.all(np.isfinite(v.x)):
+            out.append({"finite": False})
+            continue
+        m = compute_metrics(v.t, v.x, v.ref, None)
+        m["finite"] = True
+        m["max_att_err_rad"] = max(m[f"{c}_max_abs_error"] for c in ("phi", "theta", "psi"))
+        out.append(m)
+    return out
+
+
+def _stat(values: Sequence[float | None], q: float) -> float:
+    arr = np.array([np.inf if v is None else v for v in values], dtype=float)
+    # inverted_cdf picks a sample: a run that never rose counts as inf, not as nan
+    return float(np.quantile(arr, q, method="inverted_cdf")) if arr.size else float("nan")
+
+
+def montecarlo(n: int = 200, seed: int = 0, case: str = "case1_climb",
+               overlays: Sequence[str] = ("rotor_limited", "sensor_noise"),
+               duration: float = 10.0, spread: float = 0.2,
+               controllers: Sequence[str] = CONTROLLERS) -> dict[str, list[dict]]:
+    """Per-controller list of vehicle metrics (module docstring)."""
+    factors = draw_factors(n, seed, spread)
+    out = {}
+    for ctrl in controllers:
+        setup = with_plant_factors(load_run(case, ctrl, n=n, overlays=overlays), factors)
+        out[ctrl] = vehicle_metrics(setup, duration, seed)
+    return out
+
+
+def summary_rows(results: dict[str, list[dict]]) -> list[dict]:
+    """Median / p95 of rise time and max attitude error (inf for non-finite runs)."""
+    rows = []
+    for ctrl, ms in results.items():
+        rise = [m.get("z_rise_10_90_s") if m["finite"] else None for m in ms]
+        att = [m.get("max_att_err_rad") if m["finite"] else None for m in ms]
+        settled = np.mean([m["finite"] and m["z_settled_in_band"] for m in ms])
+        rows.append({"controller": ctrl, "n": len(ms), "rise_median": _stat(rise, 0.5),
+                     "rise_p95": _stat(rise, 0.95), "att_median": _stat(att, 0.5),
+                     "att_p95": _stat(att, 0.95), "settled": float(settled),
+                     "finite": float(np.mean([m["finite"] for m in ms]))})
+    return rows
+
+
+def plot_results(results: dict[str, list[dict]], path: Path, title: str) -> None:
+    """Box plots of rise time and max attitude error per controller (PNG, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
+    names = list(results)
+    for ax, key, label in ((axes[0], "z_rise_10_90_s", "z rise time 10-90 % (s)"),
+                           (axes[1], "max_att_err_rad", "max |attitude error| (rad)")):
+        data = [[m[key] for m in results[c] if m["finite"] and m.get(key) is not None]
+                for c in names]
+        ax.boxplot(data, whis=(5, 95))
+        ax.set_xticks(range(1, len(names) + 1), names)
+        ax.set_ylabel(label)
+        if key == "max_att_err_rad":
+            ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def tolerance(case: str = "case1_climb", overlays: Sequence[str] = ("rotor_limited",),
+              duration: float = 20.0, factors: Sequence[float] = FACTORS,
+              controllers: Sequence[str] = CONTROLLERS) -> dict[str, dict[str, list[bool]]]:
+    """{controller: {"mass": [pass per factor], "inertia": [...]}} (module docstring)."""
+    out: dict[str, dict[str, list[bool]]] = {}
+    f = np.asarray(factors, dtype=float)
+    for ctrl in controllers:
+        out[ctrl] = {}
+        for which in ("mass", "inertia"):
+            fac = np.ones((f.size, 5))
+            if which == "mass":
+                fac[:, 0] = f
+            else:
+                fac[:, 1:4] = f[:, None]
+            setup = with_plant_factors(load_run(case, ctrl, n=f.size, overlays=overlays), fac)
+            ms = vehicle_metrics(setup, duration, seed=0)
+            out[ctrl][which] = [bool(m["finite"] and m["z_settled_in_band"]
+                                     and m["max_att_err_rad"] < ATTITUDE_LIMIT) for m in ms]
+    return out
+
+
+def passing_range(flags: Sequence[bool], factors: Sequence[float]) -> str:
+    """Contiguous passing interval around factor 1.0, e.g. '0.6 - 1.4' (or 'none')."""
+    i1 = list(factors).index(1.0)
+    if not flags[i1]:
+        return "none (fails nominal)"
+    lo = hi = i1
+    while lo > 0 and flags[lo - 1]:
+        lo -= 1
+    while hi < len(flags) - 1 and flags[hi + 1]:
+        hi += 1
+    return f"{factors[lo]:g} - {factors[hi]:g}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI, see the module docstring."""
+    ap = argparse.ArgumentParser(prog="python -m quad_control.robustness",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("command", choices=("montecarlo", "tolerance"))
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--case", default="case1_climb")
+    ap.add_argument("--overlay", action="append", default=None)
+    ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--spread", type=float, default=0.2)
+    ap.add_argument("--plot", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if args.command == "montecarlo":
+        overlays = args.overlay or ["rotor_limited", "sensor_noise"]
+        duration = args.duration or 10.0
+        res = montecarlo(args.n, args.seed, args.case, overlays, duration, args.spread)
+        print(f"{args.case}, overlays {'+'.join(overlays)}, N = {args.n}, seed {args.seed}, "
+              f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(0.9, 1.1) on C_T, "
+              f"{duration:g} s")
+        print("| controller | rise 10-90 % median (s) | p95 (s) | max attitude error median "
+              "(rad) | p95 (rad) | settled in 5 cm band at end | finite runs |")
+        print("|---|---|---|---|---|---|---|")
+        for r in summary_rows(res):
+            print(f"| {r['controller']} | {r['rise_median']:.3f} | {r['rise_p95']:.3f} | "
+                  f"{r['att_median']:.3e} | {r['att_p95']:.3e} | {100 * r['settled']:.1f} % | "
+                  f"{100 * r['finite']:.1f} % |")
+        if args.plot is not None:
+            plot_results(res, args.plot, f"Monte Carlo {args.case} "
+                         f"{'+'.join(overlays)}, N = {args.n}, seed {args.seed}")
+            print(f"wrote {args.plot}")
+        return 0
+    overlays = args.overlay or ["rotor_limited"]
+    tol = tolerance(args.case, overlays, args.duration or 20.0)
+    print(f"{args.case}, overlays {'+'.join(overlays)}: pass = settled in the 5 cm band at the "
+          f"end and max attitude error < {ATTITUDE_LIMIT:g} rad; factors "
+          f"{', '.join(f'{f:g}' for f in FACTORS)}")
+    print("| controller | plant mass / model mass | plant inertia / model inertia |")
+    print("|---|---|---|")
+    for ctrl, d in tol.items():
+        print(f"| {ctrl} | {passing_range(d['mass'], FACTORS)} | "
+              f"{passing_range(d['inertia'], FACTORS)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
