@@ -1,0 +1,171 @@
+"""Recorder reliability over real DDS (issue 6, item 6): clean stop, SIGKILL, recover.
+
+Clean stop: ``scripts/run_case.sh`` (lockstep, 1.5 s = 1500 steps) in MCAP and sqlite3 at
+once; the recorder's own per-topic counts (its last stdout line) must equal the counts
+read back from the bag, every topic gap-free, and the state count must be the plant's step
+count: 0 messages lost.
+
+SIGKILL: a lockstep graph of 60 s simulated is started by hand (recorder, reference,
+disturbance, controller, plant) plus a state subscriber in the test process (the witness).
+Once the recorder has closed 3 segments the plant is frozen (SIGSTOP) and the recorder gets
+SIGKILL at once, mid-stream; the witness then takes what was in flight, so its newest stamp
+is the last state published before the kill. ``python -m quad_control.bagio recover BAG``
+(the documented command) must rebuild a readable bag whose states are gap-free from
+sequence 0, and the stamps lost = (test's newest stamp) - (bag's newest stamp) must be at
+most one segment (segment_seconds = 1 s of message time): a segment closes after 1 s of
+message time or wall time, whichever comes first, so only the open one can be lost.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from ros_testing import ALLOCATOR, REPO_ROOT, make_ros_env, wait_until
+
+pytestmark = pytest.mark.ros
+
+ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+WAIT_S = 120.0
+TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status")
+
+
+def test_clean_stop_loses_no_message(tmp_path):
+    """Recorder counts == bag counts (1500 states; reference and disturbance a few more, as
+    they are published ahead of the state), gap-free, for mcap and sqlite3."""
+    from quad_control.bagio import read_run
+
+    ids = [ALLOCATOR.acquire() for _ in range(2)]
+    try:
+        procs = {}
+        for storage, domain in zip(("mcap", "sqlite3"), ids):
+            procs[storage] = subprocess.Popen(
+                [str(REPO_ROOT / "scripts" / "run_case.sh"), "case1_climb", "bstc",
+                 "--duration", "1.5", "--domain-id", str(domain), "--storage", storage,
+                 "--out", str(tmp_path / storage)],
+                env=make_ros_env(domain, tmp_path / f"log_{storage}"),
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                start_new_session=True)
+        outs = {}
+        for storage, proc in procs.items():
+            try:
+                outs[storage], _ = proc.communicate(timeout=WAIT_S)
+            except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGINT)
+                outs[storage], _ = proc.communicate(timeout=30)
+                raise AssertionError(f"{storage}: run did not finish:\n{outs[storage]}") \
+                    from None
+            assert proc.returncode == 0, outs[storage]
+    finally:
+        for d in ids:
+            ALLOCATOR.release(d)
+    for storage, out in outs.items():
+        line = next(ln for ln in out.splitlines() if "[recorder_node] bag" in ln)
+        counted = {k.rsplit("/", 1)[-1]: int(v) for k, v in re.findall(r"(\S+)=(\d+)", line)}
+        run = read_run(tmp_path / storage)
+        in_bag = {t.rsplit("/", 1)[-1]: lo.count for t, lo in run.loss.items()}
+        lost = {t.rsplit("/", 1)[-1]: lo.lost for t, lo in run.loss.items()}
+        print(f"\n{storage}: recorder counted {counted}; bag holds {in_bag}; "
+              f"sequence gaps {lost}")
+        assert counted["state"] == 1500
+        for topic in TOPICS:  # reference and disturbance are published a few steps ahead
+            assert counted[topic] == in_bag[topic] >= 1500, (storage, topic)
+            assert lost[topic] == 0
+
+
+def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_the_rest(
+        processes, ros_env, rclpy_context, tmp_path):
+    """See the module docstring; prints the lost time and the recovered counts."""
+    import rclpy
+    from quad_interfaces.msg import QuadState
+    from rclpy.executors import SingleThreadedExecutor
+
+    from quad_control.bagio import BagError, read_run
+    from quad_control.core.scenario import node_param_files
+    from quad_sim.qos import LOOP_QOS
+
+    bag = tmp_path / "bag"
+    run = tmp_path / "run.yaml"
+    run.write_text(yaml.safe_dump({
+        "plant_node": {"ros__parameters": {
+            "duration": 60.0, "lockstep": {"state_subscribers": 5, "step_timeout": 5.0}}},
+        "recorder_node": {"ros__parameters": {"output": str(bag), "segment_seconds": 1.0}},
+    }))
+
+    newest = {"t_ns": -1, "n": 0}
+    node = rclpy.create_node("state_witness", context=rclpy_context)
+
+    def on_state(msg):
+        newest["t_ns"] = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        newest["n"] += 1
+
+    node.create_subscription(QuadState, "state", on_state, LOOP_QOS)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+
+    def start(pkg, exe, node_name):
+        files = node_param_files("case1_climb", "bstc", node_name) \
+            if node_name != "recorder_node" else []
+        args = [ROS2RUN, pkg, exe, "--ros-args"]
+        for f in [*files, run]:
+            args += ["--params-file", str(f)]
+        return processes.start(args, env=ros_env, name=exe)
+
+    try:
+        recorder = start("quad_control", "recorder_node", "recorder_node")
+        start("quad_control", "reference_node", "reference_node")
+        start("quad_sim", "disturbance_node", "disturbance_node")
+        start("quad_control", "bstc_node", "controller")
+        plant = start("quad_sim", "plant_node", "plant_node")
+        wait_until(lambda: len(list(bag.glob("bag_*.mcap"))) >= 3 or not plant.alive(),
+                   WAIT_S, f"3 closed segments; {recorder.describe()}")
+        assert plant.alive(), plant.describe()
+        plant.signal(signal.SIGSTOP)  # freeze the publisher: the reference count is exact
+        recorder.signal(signal.SIGKILL)
+        recorder.reap(10.0)
+        count = -1
+        while newest["n"] != count:  # the witness takes what was in flight
+            count = newest["n"]
+            time.sleep(1.0)
+        t_kill = newest["t_ns"]
+        plant.signal(signal.SIGCONT)
+    finally:
+        stop.set()
+        spinner.join(5.0)
+    for proc in processes.processes:
+        proc.stop(10.0)
+    node.destroy_node()
+
+    try:
+        before = read_run(bag)
+        readable_before = f"readable before recover ({before.t_ns.size} states)"
+    except BagError as exc:
+        readable_before = f"not readable before recover: {exc}"
+    rec = subprocess.run([sys.executable, "-m", "quad_control.bagio", "recover", str(bag)],
+                         capture_output=True, text=True, timeout=60, check=False)
+    assert rec.returncode == 0, rec.stderr
+    data = read_run(bag)
+    state = next(lo for t, lo in data.loss.items() if t.endswith("/state"))
+    lost_s = (t_kill - int(data.t_ns[-1])) / 1e9
+    print(f"\nSIGKILL at state stamp {t_kill / 1e9:.3f} s; {readable_before}; after "
+          f"`python -m quad_control.bagio recover`: {data.t_ns.size} states "
+          f"0..{data.t_ns[-1] / 1e9:.3f} s, gaps {state.lost}; lost the last {lost_s:.3f} s "
+          f"(bound: one segment, 1 s); recover said: {rec.stdout.strip()}")
+    assert state.first_sequence == 0 and state.lost == 0
+    assert len(list(bag.glob("bag_*.mcap"))) >= 3 and data.t_ns.size > 0
+    assert 0.0 <= lost_s <= 1.0
