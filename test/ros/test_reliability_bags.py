@@ -24,7 +24,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 import yaml
@@ -84,11 +83,11 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
         processes, ros_env, rclpy_context, tmp_path):
     """See the module docstring; prints the lost time and the recovered counts."""
     import rclpy
-    from quad_interfaces.msg import QuadState
     from rclpy.executors import SingleThreadedExecutor
 
     from quad_control.bagio import BagError, read_run
     from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import QuadState
     from quad_sim.qos import LOOP_QOS
 
     bag = tmp_path / "bag"
