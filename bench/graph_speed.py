@@ -29,8 +29,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("plant", "controller", "reference", "disturbance", "recorder")
-_DONE = re.compile(r"done: (\d+) steps, ([0-9.]+) s simulated in ([0-9.]+) s wall .*"
-                   r"round trip p50 (\d+) us, p99 (\d+) us, max (\d+) us")
+_DONE = re.compile(
+    r"done: (\d+) steps, ([0-9.]+) s simulated in ([0-9.]+) s wall .*"
+    r"round trip p50 (\d+) us, p99 (\d+) us, max (\d+) us"
+)
 _CPU = re.compile(r"cpu ([0-9.]+) s in ([0-9.]+) s wall")
 
 
@@ -46,25 +48,39 @@ def in_process(case: str, law: str, duration: float) -> float:
     return duration / (time.perf_counter() - start)
 
 
-def graph(case: str, law: str, duration: float, domain_id: int, out: Path,
-          record: bool) -> dict[str, object]:
+def graph(
+    case: str, law: str, duration: float, domain_id: int, out: Path, record: bool
+) -> dict[str, object]:
     """One run_case.sh run; the numbers parsed from its logs (and bag)."""
-    args = [str(ROOT / "scripts" / "run_case.sh"), case, law, "--duration", str(duration),
-            "--domain-id", str(domain_id), "--out", str(out)]
+    args = [
+        str(ROOT / "scripts" / "run_case.sh"),
+        case,
+        law,
+        "--duration",
+        str(duration),
+        "--domain-id",
+        str(domain_id),
+        "--out",
+        str(out),
+    ]
     if not record:
         args.append("--no-record")
     proc = subprocess.run(args, capture_output=True, text=True, timeout=600, check=False)
     if proc.returncode != 0:
-        raise SystemExit(f"run_case.sh failed ({proc.returncode}):\n{proc.stdout}\n"
-                         f"{proc.stderr}")
+        raise SystemExit(f"run_case.sh failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     logs = Path(f"{out}.logs")
     done = _DONE.search((logs / "plant.log").read_text())
     if done is None:
         raise SystemExit(f"no summary line in {logs / 'plant.log'}")
     steps, sim, wall, p50, p99, top = done.groups()
     result: dict[str, object] = {
-        "steps": int(steps), "rtf": float(sim) / float(wall), "wall": float(wall),
-        "p50": int(p50), "p99": int(p99), "max": int(top), "cpu": {},
+        "steps": int(steps),
+        "rtf": float(sim) / float(wall),
+        "wall": float(wall),
+        "p50": int(p50),
+        "p99": int(p99),
+        "max": int(top),
+        "cpu": {},
     }
     for name in NODES:
         path = logs / f"{name}.log"
@@ -91,27 +107,43 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=5.0, help="simulated s per run")
     parser.add_argument("--domain-id", type=int, default=42)
     parser.add_argument("--repeat", type=int, default=1)
-    parser.add_argument("--no-recorder-run", action="store_true",
-                        help="skip the run without recorder")
+    parser.add_argument(
+        "--no-recorder-run", action="store_true", help="skip the run without recorder"
+    )
     args = parser.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="graph_speed_"))
     rows = []
     for i in range(args.repeat):
-        rows.append(("in-process runner", {"rtf": in_process(args.case, args.law,
-                                                                args.duration)}))
-        rows.append(("graph + recorder", graph(args.case, args.law, args.duration,
-                                               args.domain_id, tmp / f"rec{i}", True)))
+        rows.append(("in-process runner", {"rtf": in_process(args.case, args.law, args.duration)}))
+        rows.append(
+            (
+                "graph + recorder",
+                graph(args.case, args.law, args.duration, args.domain_id, tmp / f"rec{i}", True),
+            )
+        )
         if not args.no_recorder_run:
-            rows.append(("graph, no recorder", graph(args.case, args.law, args.duration,
-                                                     args.domain_id, tmp / f"norec{i}",
-                                                     False)))
+            rows.append(
+                (
+                    "graph, no recorder",
+                    graph(
+                        args.case,
+                        args.law,
+                        args.duration,
+                        args.domain_id,
+                        tmp / f"norec{i}",
+                        False,
+                    ),
+                )
+            )
     print(f"{args.case} / {args.law}, {args.duration:g} s simulated, 1 kHz plant, lockstep\n")
-    print("| run | real-time factor | round trip p50 / p99 / max (us) | recorder msg/s "
-          "(lost) | CPU s: plant / controller / reference / disturbance / recorder |")
+    print(
+        "| run | real-time factor | round trip p50 / p99 / max (us) | recorder msg/s "
+        "(lost) | CPU s: plant / controller / reference / disturbance / recorder |"
+    )
     print("|---|---|---|---|---|")
     for name, r in rows:
-        rt = (f"{r['p50']} / {r['p99']} / {r['max']}" if "p50" in r else "")
-        rec = (f"{r['throughput']:.0f} ({r['lost']})" if "throughput" in r else "")
+        rt = f"{r['p50']} / {r['p99']} / {r['max']}" if "p50" in r else ""
+        rec = f"{r['throughput']:.0f} ({r['lost']})" if "throughput" in r else ""
         cpu = " / ".join(f"{r['cpu'].get(n, 0.0):.2f}" for n in NODES) if "cpu" in r else ""
         print(f"| {name} | {r['rtf']:.2f} | {rt} | {rec} | {cpu} |")
     return 0

@@ -34,10 +34,23 @@ TOPICS = ("state", "reference", "disturbance", "control_input", "controller_stat
 
 def _start_run(law: str, out: Path, domain_id: int, log_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [str(REPO_ROOT / "scripts" / "run_case.sh"), CASE, law, "--duration", str(DURATION),
-         "--domain-id", str(domain_id), "--out", str(out)],
-        env=make_ros_env(domain_id, log_dir), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True, start_new_session=True)
+        [
+            str(REPO_ROOT / "scripts" / "run_case.sh"),
+            CASE,
+            law,
+            "--duration",
+            str(DURATION),
+            "--domain-id",
+            str(domain_id),
+            "--out",
+            str(out),
+        ],
+        env=make_ros_env(domain_id, log_dir),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _finish(proc: subprocess.Popen, what: str) -> str:
@@ -57,8 +70,9 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("graph")
     ids = [ALLOCATOR.acquire() for _ in LAWS]
     try:
-        procs = {law: _start_run(law, root / law, d, root / f"log_{law}")
-                 for law, d in zip(LAWS, ids)}
+        procs = {
+            law: _start_run(law, root / law, d, root / f"log_{law}") for law, d in zip(LAWS, ids)
+        }
         outputs = {law: _finish(p, law) for law, p in procs.items()}
         again = _start_run("bstc", root / "bstc_again", ids[0], root / "log_again")
         outputs["bstc_again"] = _finish(again, "bstc again")
@@ -83,11 +97,14 @@ def test_lockstep_run_equals_in_process_runner(bags: dict[str, Path], law: str) 
     ros = read_run(bags[law])
     assert ros.controller == law
     np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
-    for name, got, want in (("x", ros.x, sim.x), ("ref", ros.ref, sim.ref),
-                            ("u", ros.u, sim.u_cmd), ("dist", ros.dist, sim.dist),
-                            ("euler_rates", ros.euler_rates, sim.euler_rates),
-                            *((f"status.{k}", ros.status[k], sim.status[k])
-                              for k in sim.status)):
+    for name, got, want in (
+        ("x", ros.x, sim.x),
+        ("ref", ros.ref, sim.ref),
+        ("u", ros.u, sim.u_cmd),
+        ("dist", ros.dist, sim.dist),
+        ("euler_rates", ros.euler_rates, sim.euler_rates),
+        *((f"status.{k}", ros.status[k], sim.status[k]) for k in sim.status),
+    ):
         assert got.shape == want.shape, name
         np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=name)
     # The climb really happened: 0.5 s into a 20 m step the vehicle is well off the ground.

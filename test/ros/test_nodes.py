@@ -45,36 +45,70 @@ def _plant_with(tmp_path: Path, key: str, value: object) -> Path:
 
 BAD_PARAMS = {
     # case: (package, executable, file maker, words the one error line must contain)
-    "gain out of range": ("quad_control", "bstc_node",
-                          lambda p: _bstc_with(p, "z", "k1", -33.0),
-                          ("z.k1", "out of range", "(0, 1e+06]")),
-    "gain of wrong type": ("quad_control", "bstc_node",
-                           lambda p: _bstc_with(p, "phi", "c", 5),
-                           ("phi.c", "expected a float")),
-    "unknown gain": ("quad_control", "bstc_node", lambda p: _bstc_with(p, "z", "k3", 1.0),
-                     ("z.k3", "unknown parameter")),
-    "missing file": ("quad_control", "bstc_node", lambda p: p / "no_such.yaml",
-                     ("no_such.yaml", "not found")),
-    "plant duration not a float": ("quad_sim", "plant_node",
-                                   lambda p: _plant_with(p, "duration", "long"),
-                                   ("duration", "expected a float")),
-    "plant dt not on the nanosecond grid": ("quad_sim", "plant_node",
-                                            lambda p: _plant_with(p, "dt", 1.5e-10),
-                                            ("dt", "allowed")),
+    "gain out of range": (
+        "quad_control",
+        "bstc_node",
+        lambda p: _bstc_with(p, "z", "k1", -33.0),
+        ("z.k1", "out of range", "(0, 1e+06]"),
+    ),
+    "gain of wrong type": (
+        "quad_control",
+        "bstc_node",
+        lambda p: _bstc_with(p, "phi", "c", 5),
+        ("phi.c", "expected a float"),
+    ),
+    "unknown gain": (
+        "quad_control",
+        "bstc_node",
+        lambda p: _bstc_with(p, "z", "k3", 1.0),
+        ("z.k3", "unknown parameter"),
+    ),
+    "missing file": (
+        "quad_control",
+        "bstc_node",
+        lambda p: p / "no_such.yaml",
+        ("no_such.yaml", "not found"),
+    ),
+    "plant duration not a float": (
+        "quad_sim",
+        "plant_node",
+        lambda p: _plant_with(p, "duration", "long"),
+        ("duration", "expected a float"),
+    ),
+    "plant dt not on the nanosecond grid": (
+        "quad_sim",
+        "plant_node",
+        lambda p: _plant_with(p, "dt", 1.5e-10),
+        ("dt", "allowed"),
+    ),
 }
 
 
 @pytest.mark.parametrize("case", list(BAD_PARAMS))
-def test_invalid_parameters_file_exits_2_with_one_line(tmp_path: Path, ros_env: dict,
-                                                       case: str) -> None:
+def test_invalid_parameters_file_exits_2_with_one_line(
+    tmp_path: Path, ros_env: dict, case: str
+) -> None:
     """A bad params file -> exit code 2 and exactly one stderr line, naming the parameter
     (or the file) and, for values, the allowed range; no traceback."""
     pkg, exe, make, words = BAD_PARAMS[case]
     bad = make(tmp_path)
     proc = subprocess.run(
-        [ROS2RUN, pkg, exe, "--ros-args", "--params-file", str(CONFIG / "vehicle.yaml"),
-         "--params-file", str(bad)],
-        env=ros_env, capture_output=True, text=True, timeout=WAIT_S, check=False)
+        [
+            ROS2RUN,
+            pkg,
+            exe,
+            "--ros-args",
+            "--params-file",
+            str(CONFIG / "vehicle.yaml"),
+            "--params-file",
+            str(bad),
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+        check=False,
+    )
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1, proc.stderr
@@ -87,17 +121,16 @@ class FakePlant:
 
     def __init__(self, context: object) -> None:
         import rclpy
-        from quad_interfaces.msg import AttitudeAltitudeReference, ControlInput, QuadState
         from rclpy.executors import SingleThreadedExecutor
 
+        from quad_interfaces.msg import AttitudeAltitudeReference, ControlInput, QuadState
         from quad_sim.qos import LOOP_QOS
 
         self.node = rclpy.create_node("fake_plant", context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.state_pub = self.node.create_publisher(QuadState, "state", LOOP_QOS)
-        self.ref_pub = self.node.create_publisher(AttitudeAltitudeReference, "reference",
-                                                  LOOP_QOS)
+        self.ref_pub = self.node.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
         self.inputs: dict[int, object] = {}
         self.node.create_subscription(ControlInput, "control_input", self._on_input, LOOP_QOS)
 
@@ -136,8 +169,9 @@ class FakePlant:
         return future.result().results[0]
 
 
-def test_rejected_live_gain_change_keeps_the_old_gain(processes, ros_env: dict,
-                                                      rclpy_context: object) -> None:
+def test_rejected_live_gain_change_keeps_the_old_gain(
+    processes, ros_env: dict, rclpy_context: object
+) -> None:
     """Live tuning of bstc_node through its parameter service, checked on its outputs.
 
     The node and an in-process BSTC built from the same files get the same inputs (states
@@ -158,8 +192,11 @@ def test_rejected_live_gain_change_keeps_the_old_gain(processes, ros_env: dict,
     ref_ctrl = load_run(CASE, "bstc").controller
     plant = FakePlant(rclpy_context)
     node = processes.start(args, env=ros_env, name="bstc_node")
-    plant.spin_until(lambda: plant.state_pub.get_subscription_count() >= 1, WAIT_S,
-                     f"bstc_node's state subscription; {node.describe()}")
+    plant.spin_until(
+        lambda: plant.state_pub.get_subscription_count() >= 1,
+        WAIT_S,
+        f"bstc_node's state subscription; {node.describe()}",
+    )
 
     def step(k: int, ctrl) -> np.ndarray:
         return ctrl.update(sim.t_ns[k] / 1e9, sim.x[k][None], sim.ref[k][None])[0]
@@ -176,8 +213,7 @@ def test_rejected_live_gain_change_keeps_the_old_gain(processes, ros_env: dict,
     result = plant.set_gain("z.k1", 50.0)
     assert result.successful, result.reason
     old = copy.deepcopy(ref_ctrl)
-    values = {f.name: getattr(ref_ctrl.params, f.name.replace(".", "_"))
-              for f in ref_ctrl.schema}
+    values = {f.name: getattr(ref_ctrl.params, f.name.replace(".", "_")) for f in ref_ctrl.schema}
     ref_ctrl.set_gains(make_params(type(ref_ctrl), dict(values, **{"z.k1": 50.0})))
     got = plant.exchange(sim.x[2], sim.ref[2], int(sim.t_ns[2]), 2)
     np.testing.assert_array_equal(got, step(2, ref_ctrl))
@@ -186,7 +222,8 @@ def test_rejected_live_gain_change_keeps_the_old_gain(processes, ros_env: dict,
 
 
 def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
-        processes, ros_env: dict, tmp_path: Path) -> None:
+    processes, ros_env: dict, tmp_path: Path
+) -> None:
     """SIGKILL the controller mid-run: the plant names the missing topic and exits 1 after
     its step timeout (1 s here); the recorder, stopped with SIGINT, leaves a readable bag
     with every state the plant published (it logs the step it waited for: states 0..k)."""
@@ -194,11 +231,18 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     from quad_control.core.scenario import node_param_files
 
     bag = tmp_path / "bag"
-    run = _write(tmp_path / "run.yaml", {
-        "plant_node": {"ros__parameters": {
-            "duration": 60.0, "lockstep": {"state_subscribers": 4, "step_timeout": 1.0}}},
-        "recorder_node": {"ros__parameters": {"output": str(bag)}},
-    })
+    run = _write(
+        tmp_path / "run.yaml",
+        {
+            "plant_node": {
+                "ros__parameters": {
+                    "duration": 60.0,
+                    "lockstep": {"state_subscribers": 4, "step_timeout": 1.0},
+                }
+            },
+            "recorder_node": {"ros__parameters": {"output": str(bag)}},
+        },
+    )
 
     def start(pkg: str, exe: str, node: str) -> object:
         files = node_param_files(CASE, "bstc", node) if node != "recorder_node" else []
@@ -212,16 +256,21 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     start("quad_sim", "disturbance_node", "disturbance_node")
     controller = start("quad_control", "bstc_node", "controller")
     plant = start("quad_sim", "plant_node", "plant_node")
-    wait_until(lambda: "following state" in controller.stderr_text, WAIT_S,
-               f"the controller to follow state; {controller.describe()}")
+    wait_until(
+        lambda: "following state" in controller.stderr_text,
+        WAIT_S,
+        f"the controller to follow state; {controller.describe()}",
+    )
     # Let the loop run: wait until the recorder has closed a segment (>= 1 s of data).
-    wait_until(lambda: any(bag.glob("bag_*.mcap")) or not plant.alive(), WAIT_S,
-               "a closed bag segment")
+    wait_until(
+        lambda: any(bag.glob("bag_*.mcap")) or not plant.alive(), WAIT_S, "a closed bag segment"
+    )
     assert plant.alive(), plant.describe()
     controller.signal(signal.SIGKILL)
     assert plant.wait(WAIT_S) == 1
-    match = re.search(r"lockstep timeout: no control_input stamped [0-9.]+ s \(step (\d+)\)",
-                      plant.stderr_text)
+    match = re.search(
+        r"lockstep timeout: no control_input stamped [0-9.]+ s \(step (\d+)\)", plant.stderr_text
+    )
     assert match, plant.describe()
     published = int(match.group(1)) + 1
     assert recorder.stop(WAIT_S) == 0, recorder.describe()
@@ -230,5 +279,6 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     data = read_run(bag)
     assert data.x.shape == (published, 16)
     assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
-        ("state", "reference", "disturbance", "control_input", "controller_status"))
+        ("state", "reference", "disturbance", "control_input", "controller_status")
+    )
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss

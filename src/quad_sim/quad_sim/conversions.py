@@ -12,12 +12,16 @@ dtype and size; the generated field checks cost more than the conversion itself)
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 from collections.abc import Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+
 from quad_interfaces.msg import (
     AttitudeAltitudeReference,
     ControlInput,
@@ -25,18 +29,16 @@ from quad_interfaces.msg import (
     Disturbance,
     QuadState,
 )
-from rosgraph_msgs.msg import Clock
-
 from quad_sim.core.layout import (
     DIST_SIZE,
     INPUT_SIZE,
-    P,
     PHI,
     REF_SIZE,
     STATE_SIZE,
     VX,
     W1,
     WIND_X,
+    P,
     X,
 )
 
@@ -45,16 +47,33 @@ BODY_FRAME = "base_link"
 _NS = 1_000_000_000
 
 #: ControllerStatus arrays, in message order (channel order z, phi, theta, psi in each).
-STATUS_FIELDS = ("tracking_error", "velocity_error", "sliding_surface", "surface_integral",
-                 "sta_state")
+STATUS_FIELDS = (
+    "tracking_error",
+    "velocity_error",
+    "sliding_surface",
+    "surface_integral",
+    "sta_state",
+)
 
 #: ControllerStatus.mode values.
 MODE_NOMINAL = 0
 MODE_FALLBACK = 1
 
 # Reference message fields in layout order: ref[3 * channel + derivative].
-REFERENCE_FIELDS = ("z", "z_dot", "z_ddot", "phi", "phi_dot", "phi_ddot",
-                    "theta", "theta_dot", "theta_ddot", "psi", "psi_dot", "psi_ddot")
+REFERENCE_FIELDS = (
+    "z",
+    "z_dot",
+    "z_ddot",
+    "phi",
+    "phi_dot",
+    "phi_ddot",
+    "theta",
+    "theta_dot",
+    "theta_ddot",
+    "psi",
+    "psi_dot",
+    "psi_ddot",
+)
 
 
 # -- time ---------------------------------------------------------------------------------
@@ -86,27 +105,27 @@ def header_ns(raw: bytes | memoryview) -> int:
 
 
 # -- state --------------------------------------------------------------------------------
-def state_to_msg(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int
-                 ) -> QuadState:
+def state_to_msg(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int) -> QuadState:
     """QuadState of one vehicle's x[16] (layout.py) and its Euler rates[3] (rad/s)."""
     x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
     msg = QuadState(check_fields=False)
     msg.header.stamp = to_stamp(t_ns)
     msg.header.frame_id = WORLD_FRAME
     msg.sequence = sequence
-    msg.position = x[X:X + 3].copy()
-    msg.velocity = x[VX:VX + 3].copy()
-    msg.euler = x[PHI:PHI + 3].copy()
+    msg.position = x[X : X + 3].copy()
+    msg.velocity = x[VX : VX + 3].copy()
+    msg.euler = x[PHI : PHI + 3].copy()
     msg.euler_rates = np.array(euler_rates, dtype=np.float64).reshape(3)
-    msg.body_rates = x[P:P + 3].copy()
-    msg.rotor_speeds = x[W1:W1 + 4].copy()
+    msg.body_rates = x[P : P + 3].copy()
+    msg.rotor_speeds = x[W1 : W1 + 4].copy()
     return msg
 
 
 def msg_to_state(msg: QuadState) -> np.ndarray:
     """x[16] of a QuadState (``euler_rates`` is derived data and not part of x)."""
-    return np.concatenate((msg.position, msg.velocity, msg.euler, msg.body_rates,
-                           msg.rotor_speeds)).astype(np.float64, copy=False)
+    return np.concatenate(
+        (msg.position, msg.velocity, msg.euler, msg.body_rates, msg.rotor_speeds)
+    ).astype(np.float64, copy=False)
 
 
 def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
@@ -114,10 +133,12 @@ def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, 
     cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
     cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
     cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
 
 
 def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -125,11 +146,13 @@ def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cs, ss = math.cos(psi), math.sin(psi)
-    return np.array([
-        [ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
-        [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
-        [-st, sf * ct, cf * ct],
-    ])
+    return np.array(
+        [
+            [ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
+            [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
+            [-st, sf * ct, cf * ct],
+        ]
+    )
 
 
 def state_to_odometry(x: np.ndarray, t_ns: int) -> Odometry:
@@ -144,7 +167,7 @@ def state_to_odometry(x: np.ndarray, t_ns: int) -> Odometry:
     pos.x, pos.y, pos.z = float(x[X]), float(x[X + 1]), float(x[X + 2])
     q = msg.pose.pose.orientation
     q.x, q.y, q.z, q.w = quaternion_zyx(float(x[PHI]), float(x[PHI + 1]), float(x[PHI + 2]))
-    v_body = rotation_zyx(float(x[PHI]), float(x[PHI + 1]), float(x[PHI + 2])).T @ x[VX:VX + 3]
+    v_body = rotation_zyx(float(x[PHI]), float(x[PHI + 1]), float(x[PHI + 2])).T @ x[VX : VX + 3]
     lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
     lin.x, lin.y, lin.z = float(v_body[0]), float(v_body[1]), float(v_body[2])
     ang.x, ang.y, ang.z = float(x[P]), float(x[P + 1]), float(x[P + 2])
@@ -157,8 +180,9 @@ def clock_msg(t_ns: int) -> Clock:
 
 
 # -- control input ------------------------------------------------------------------------
-def input_to_msg(u: np.ndarray, t_ns: int, sequence: int, controller: str,
-                 saturated: bool) -> ControlInput:
+def input_to_msg(
+    u: np.ndarray, t_ns: int, sequence: int, controller: str, saturated: bool
+) -> ControlInput:
     """ControlInput of U[4] (N, N*m x3) answering the state stamped ``t_ns``."""
     u = np.asarray(u, dtype=np.float64).reshape(INPUT_SIZE)
     msg = ControlInput(check_fields=False)
@@ -213,9 +237,15 @@ def msg_to_disturbance(msg: Disturbance) -> np.ndarray:
 
 
 # -- controller status --------------------------------------------------------------------
-def status_to_msg(controller: str, status: Mapping[str, np.ndarray], t_ns: int,
-                  sequence: int, compute_time_us: float, saturated: bool,
-                  mode: int = MODE_NOMINAL) -> ControllerStatus:
+def status_to_msg(
+    controller: str,
+    status: Mapping[str, np.ndarray],
+    t_ns: int,
+    sequence: int,
+    compute_time_us: float,
+    saturated: bool,
+    mode: int = MODE_NOMINAL,
+) -> ControllerStatus:
     """ControllerStatus of one vehicle: ``status[name]`` is [4] or [1,4] for each of
     :data:`STATUS_FIELDS` (the controller's ``status`` arrays)."""
     msg = ControllerStatus(check_fields=False)
@@ -234,3 +264,177 @@ def status_to_msg(controller: str, status: Mapping[str, np.ndarray], t_ns: int,
 def msg_to_status(msg: ControllerStatus) -> dict[str, np.ndarray]:
     """The status arrays [4] of a ControllerStatus, keyed by :data:`STATUS_FIELDS`."""
     return {name: np.array(getattr(msg, name), dtype=np.float64) for name in STATUS_FIELDS}
+
+
+# -- raw CDR (hot path) -------------------------------------------------------------------
+# The nodes on the lockstep path publish and take serialized bytes (rclpy ``raw=True`` and
+# ``publish(bytes)``): that halves rclpy's per-message CPU (TOOLCHAIN.md, docs/performance.md).
+# Layout: XCDR1 little endian as rmw_fastrtps writes it: a 4-byte encapsulation header, then
+# the fields, each aligned to its size relative to the end of that header; a string is a
+# uint32 length (with the NUL) and the bytes plus NUL. Padding is written as zeros (rmw
+# leaves whatever was in memory), so payloads are reproducible byte for byte.
+_ENCAPSULATION = b"\x00\x01\x00\x00"
+_SIZES = {"i": 4, "I": 4, "Q": 8, "d": 8, "?": 1, "B": 1}
+
+
+def _format(items: tuple[tuple[str, int], ...]) -> struct.Struct:
+    """struct for ``items`` = (code, count); code 's' is a string of count bytes incl. NUL."""
+    fmt, off = ["<4s"], 0
+    for code, count in items:
+        align = 4 if code == "s" else _SIZES[code]
+        pad = -off % align
+        if pad:
+            fmt.append(f"{pad}x")
+            off += pad
+        if code == "s":
+            fmt.append(f"I{count}s")
+            off += 4 + count
+        else:
+            fmt.append(f"{count}{code}")
+            off += _SIZES[code] * count
+    return struct.Struct("".join(fmt))
+
+
+@functools.cache
+def _layout(kind: str, frame_len: int, name_len: int = 0) -> struct.Struct:
+    head = (("i", 1), ("I", 1), ("s", frame_len), ("Q", 1))
+    body = {
+        "state": (("d", 19),),
+        "reference": (("d", REF_SIZE),),
+        "disturbance": (("d", DIST_SIZE),),
+        "input": (("d", INPUT_SIZE), ("s", name_len), ("?", 1)),
+        "status": (("s", name_len), ("d", 4 * len(STATUS_FIELDS) + 1), ("B", 1), ("?", 1)),
+    }[kind]
+    return _format(head + body)
+
+
+def _frame(raw: bytes | memoryview) -> int:
+    return int.from_bytes(raw[12:16], "little")
+
+
+def _string_at(raw: bytes | memoryview, off: int) -> tuple[int, int]:
+    """(byte length incl. NUL, offset after the string) of the CDR string at body ``off``."""
+    n = int.from_bytes(raw[4 + off : 8 + off], "little")
+    return n, off + 4 + n
+
+
+def pack_state(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized QuadState (same content as :func:`state_to_msg`)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
+    values = np.concatenate(
+        (
+            x[X : X + 3],
+            x[VX : VX + 3],
+            x[PHI : PHI + 3],
+            np.asarray(euler_rates, dtype=np.float64).reshape(3),
+            x[P : P + 3],
+            x[W1 : W1 + 4],
+        )
+    ).tolist()
+    frame = WORLD_FRAME.encode() + b"\0"
+    return _layout("state", len(frame)).pack(
+        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *values
+    )
+
+
+def unpack_state(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, x[16]) of a serialized QuadState (euler_rates is derived data, skipped)."""
+    v = _layout("state", _frame(raw)).unpack_from(raw)
+    d = np.array(v[6:], dtype=np.float64)
+    x = np.concatenate((d[0:9], d[12:19]))
+    return v[1] * _NS + v[2], x
+
+
+def pack_reference(ref: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized AttitudeAltitudeReference (same content as :func:`reference_to_msg`)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    frame = WORLD_FRAME.encode() + b"\0"
+    values = np.asarray(ref, dtype=np.float64).reshape(REF_SIZE).tolist()
+    return _layout("reference", len(frame)).pack(
+        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *values
+    )
+
+
+def unpack_reference(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, ref[12]) of a serialized AttitudeAltitudeReference."""
+    v = _layout("reference", _frame(raw)).unpack_from(raw)
+    return v[1] * _NS + v[2], np.array(v[6:], dtype=np.float64)
+
+
+def pack_disturbance(d: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized Disturbance (same content as :func:`disturbance_to_msg`)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    frame = WORLD_FRAME.encode() + b"\0"
+    values = np.asarray(d, dtype=np.float64).reshape(DIST_SIZE).tolist()
+    return _layout("disturbance", len(frame)).pack(
+        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *values
+    )
+
+
+def unpack_disturbance(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, d[7]) of a serialized Disturbance."""
+    v = _layout("disturbance", _frame(raw)).unpack_from(raw)
+    return v[1] * _NS + v[2], np.array(v[6:], dtype=np.float64)
+
+
+def pack_input(u: np.ndarray, t_ns: int, sequence: int, controller: str, saturated: bool) -> bytes:
+    """Serialized ControlInput (same content as :func:`input_to_msg`)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    frame = BODY_FRAME.encode() + b"\0"
+    name = controller.encode() + b"\0"
+    u = np.asarray(u, dtype=np.float64).reshape(INPUT_SIZE).tolist()
+    return _layout("input", len(frame), len(name)).pack(
+        _ENCAPSULATION,
+        sec,
+        nanosec,
+        len(frame),
+        frame,
+        sequence,
+        *u,
+        len(name),
+        name,
+        bool(saturated),
+    )
+
+
+def unpack_input(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, U[4]) of a serialized ControlInput."""
+    frame_len = _frame(raw)
+    name_off = 12 + frame_len
+    name_off += -name_off % 8 + 8 + 8 * INPUT_SIZE  # sequence, then u1..u4
+    name_len, _ = _string_at(raw, name_off)
+    v = _layout("input", frame_len, name_len).unpack_from(raw)
+    return v[1] * _NS + v[2], np.array(v[6 : 6 + INPUT_SIZE], dtype=np.float64)
+
+
+def pack_status(
+    controller: str,
+    status: Mapping[str, np.ndarray],
+    t_ns: int,
+    sequence: int,
+    compute_time_us: float,
+    saturated: bool,
+    mode: int = MODE_NOMINAL,
+) -> bytes:
+    """Serialized ControllerStatus (same content as :func:`status_to_msg`)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    frame = BODY_FRAME.encode() + b"\0"
+    name = controller.encode() + b"\0"
+    values = np.concatenate(
+        [np.asarray(status[k], dtype=np.float64).reshape(4) for k in STATUS_FIELDS]
+    ).tolist()
+    return _layout("status", len(frame), len(name)).pack(
+        _ENCAPSULATION,
+        sec,
+        nanosec,
+        len(frame),
+        frame,
+        sequence,
+        len(name),
+        name,
+        *values,
+        float(compute_time_us),
+        int(mode),
+        bool(saturated),
+    )

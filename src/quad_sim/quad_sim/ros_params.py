@@ -68,7 +68,7 @@ def ros_default(field: Field) -> Any:
 
 
 def descriptor(field: Field, read_only: bool | None = None):
-    """``ParameterDescriptor`` of ``field``: type, description + allowed range, range, read_only."""
+    """``ParameterDescriptor`` of ``field``: type, description with range, range, read_only."""
     from rcl_interfaces.msg import (
         FloatingPointRange,
         IntegerRange,
@@ -90,17 +90,21 @@ def descriptor(field: Field, read_only: bool | None = None):
         read_only=field.read_only if read_only is None else read_only,
     )
     if field.kind is float:
-        desc.floating_point_range = [FloatingPointRange(
-            from_value=-math.inf if field.low is None else float(field.low),
-            to_value=math.inf if field.high is None else float(field.high),
-            step=0.0,
-        )]
+        desc.floating_point_range = [
+            FloatingPointRange(
+                from_value=-math.inf if field.low is None else float(field.low),
+                to_value=math.inf if field.high is None else float(field.high),
+                step=0.0,
+            )
+        ]
     elif field.kind is int:
-        desc.integer_range = [IntegerRange(
-            from_value=_INT64_MIN if field.low is None else int(math.ceil(field.low)),
-            to_value=_INT64_MAX if field.high is None else int(math.floor(field.high)),
-            step=1,
-        )]
+        desc.integer_range = [
+            IntegerRange(
+                from_value=_INT64_MIN if field.low is None else int(math.ceil(field.low)),
+                to_value=_INT64_MAX if field.high is None else int(math.floor(field.high)),
+                step=1,
+            )
+        ]
     elif field.choices is not None:
         desc.additional_constraints = f"one of {'|'.join(field.choices)}"
     return desc
@@ -132,8 +136,10 @@ class NodeParameters:
                 if f.name in self._owner:
                     raise ValueError(f"parameter {f.name} declared by two groups")
                 self._owner[f.name] = group
-        overrides = {name: python_value(p.value)
-                     for name, p in getattr(node, "_parameter_overrides", {}).items()}
+        overrides = {
+            name: python_value(p.value)
+            for name, p in getattr(node, "_parameter_overrides", {}).items()
+        }
         where = f"{node.get_name()}: "
         unknown = unknown_override(list(overrides), list(self._owner))
         if unknown is not None:
@@ -159,8 +165,9 @@ class NodeParameters:
         return self._current(group)
 
     def _current(self, group: ParamGroup) -> dict[str, Any]:
-        values = {f.name: python_value(self._node.get_parameter(f.name).value)
-                  for f in group.schema}
+        values = {
+            f.name: python_value(self._node.get_parameter(f.name).value) for f in group.schema
+        }
         return _as_core(group.schema, values)
 
     def _changed_groups(self, parameters: Sequence[Any]) -> dict[str, dict[str, Any]]:
@@ -200,12 +207,12 @@ class NodeParameters:
                 self.params[group.title] = built
                 group.apply(built)
                 self._node.get_logger().info(
-                    f"applied parameter change: {', '.join(p.name for p in parameters)}")
+                    f"applied parameter change: {', '.join(p.name for p in parameters)}"
+                )
 
 
 def _as_core(schema: Sequence[Field], values: Mapping[str, Any]) -> dict[str, Any]:
-    return {f.name: (list(values[f.name]) if f.kind is list else values[f.name])
-            for f in schema}
+    return {f.name: (list(values[f.name]) if f.kind is list else values[f.name]) for f in schema}
 
 
 def params_file_args(args: Sequence[str]) -> list[str]:
@@ -241,8 +248,7 @@ def check_params_files(args: Sequence[str]) -> None:
 def markdown(node_schemas: Mapping[str, Sequence[tuple[str, Sequence[Field], bool]]]) -> str:
     """Markdown tables, one per group of each node: name, type, default, allowed, whether it
     can change while the node runs (``live``: the group applies changes), description."""
-    kinds = {float: "double", int: "integer", bool: "bool", str: "string",
-             list: "double[]"}
+    kinds = {float: "double", int: "integer", bool: "bool", str: "string", list: "double[]"}
 
     def cell(text: object) -> str:
         return str(text).replace("|", "\\|")
@@ -251,9 +257,12 @@ def markdown(node_schemas: Mapping[str, Sequence[tuple[str, Sequence[Field], boo
     for node, groups in node_schemas.items():
         lines += [f"### `{node}`", ""]
         for title, schema, live in groups:
-            lines += [f"{title}:", "",
-                      "| parameter | type | default | allowed | live change | description |",
-                      "|---|---|---|---|---|---|"]
+            lines += [
+                f"{title}:",
+                "",
+                "| parameter | type | default | allowed | live change | description |",
+                "|---|---|---|---|---|---|",
+            ]
             for f in schema:
                 default = ros_default(f)
                 if isinstance(default, bool):
@@ -269,8 +278,13 @@ def markdown(node_schemas: Mapping[str, Sequence[tuple[str, Sequence[Field], boo
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: ``--markdown MODULE ...`` prints the parameter tables of those node modules."""
     parser = argparse.ArgumentParser(prog="python -m quad_sim.ros_params")
-    parser.add_argument("--markdown", nargs="+", metavar="MODULE", required=True,
-                        help="node modules exposing parameter_schemas()")
+    parser.add_argument(
+        "--markdown",
+        nargs="+",
+        metavar="MODULE",
+        required=True,
+        help="node modules exposing parameter_schemas()",
+    )
     args = parser.parse_args(argv)
     merged: dict[str, Sequence[tuple[str, Sequence[Field], bool]]] = {}
     for name in args.markdown:

@@ -22,24 +22,23 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from quad_control.core.controllers import CONTROLLERS, controller_class
+from quad_control.core.controllers.base import make_params
 from quad_interfaces.msg import (
     AttitudeAltitudeReference,
     ControlInput,
     ControllerStatus,
     QuadState,
 )
-
-from quad_control.core.controllers import CONTROLLERS, controller_class
-from quad_control.core.controllers.base import make_params
 from quad_sim.conversions import (
     MODE_FALLBACK,
     MODE_NOMINAL,
-    input_to_msg,
-    msg_to_reference,
-    msg_to_state,
+    pack_input,
+    pack_status,
     seconds,
-    stamp_ns,
-    status_to_msg,
+    unpack_reference,
+    unpack_state,
 )
 from quad_sim.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
 from quad_sim.core.schema import Field
@@ -51,12 +50,15 @@ from quad_sim.ros_params import NodeParameters, ParamGroup
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of the three controller nodes, for docs/interfaces.md."""
-    return {f"{name}_node": [(f"{name} gains (config/{name}.yaml)", cls.schema, True),
-                             ("vehicle model (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA,
-                              False),
-                             ("sensor noise", NOISE_SCHEMA, False),
-                             ("graph", GRAPH_SCHEMA, False)]
-            for name, cls in CONTROLLERS.items()}
+    return {
+        f"{name}_node": [
+            (f"{name} gains (config/{name}.yaml)", cls.schema, True),
+            ("vehicle model (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA, False),
+            ("sensor noise", NOISE_SCHEMA, False),
+            ("graph", GRAPH_SCHEMA, False),
+        ]
+        for name, cls in CONTROLLERS.items()
+    }
 
 
 class ControllerNode(GraphNode):
@@ -66,13 +68,17 @@ class ControllerNode(GraphNode):
         cls = controller_class(law)
         super().__init__(f"{law}_node")
         self.law = law
-        self.par = NodeParameters(self, [
-            ParamGroup("gains", cls.schema, lambda v: make_params(cls, v),
-                       apply=self._set_gains),
-            ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
-            ParamGroup("noise", NOISE_SCHEMA, make_noise_params),
-            graph_group(),
-        ])
+        self.par = NodeParameters(
+            self,
+            [
+                ParamGroup(
+                    "gains", cls.schema, lambda v: make_params(cls, v), apply=self._set_gains
+                ),
+                ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
+                ParamGroup("noise", NOISE_SCHEMA, make_noise_params),
+                graph_group(),
+            ],
+        )
         self.controller = cls(self.par.params["gains"], self.par.params["vehicle"])
         self.noise = SensorNoise(self.par.params["noise"])
         # Compile the numba kernels now, not inside the plant's step timeout at step 0.
@@ -84,8 +90,10 @@ class ControllerNode(GraphNode):
         self.input_pub = self.create_publisher(ControlInput, "control_input", LOOP_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "controller_status", LOOP_QOS)
         self.flush_on_exit(self.input_pub, self.status_pub)
-        self.ref_sub = self.create_subscription(AttitudeAltitudeReference, "reference",
-                                                self._on_reference, LOOP_QOS)
+        # raw: the hot path takes and sends CDR bytes (quad_sim.conversions.pack_*/unpack_*)
+        self.ref_sub = self.create_subscription(
+            AttitudeAltitudeReference, "reference", self._on_reference, LOOP_QOS, raw=True
+        )
         self.state_sub = None
         self._refs: dict[int, np.ndarray] = {}
         self._states: dict[int, np.ndarray] = {}
@@ -94,30 +102,40 @@ class ControllerNode(GraphNode):
         self.skipped = 0
         self._ref_row = np.empty((1, 12))
         self.when_connected(
-            [("topic 'reference': no publisher matched (reference_node not running?)",
-              lambda: self.ref_sub.get_publisher_count() >= 1),
-             ("topic 'control_input': no subscriber matched (plant_node not running?)",
-              lambda: self.input_pub.get_subscription_count() >= 1)],
-            timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
-            on_ready=self._subscribe_state)
+            [
+                (
+                    "topic 'reference': no publisher matched (reference_node not running?)",
+                    lambda: self.ref_sub.get_publisher_count() >= 1,
+                ),
+                (
+                    "topic 'control_input': no subscriber matched (plant_node not running?)",
+                    lambda: self.input_pub.get_subscription_count() >= 1,
+                ),
+            ],
+            timeout=graph["graph.match_timeout"],
+            settle=graph["graph.settle_time"],
+            on_ready=self._subscribe_state,
+        )
 
     def _set_gains(self, params: Any) -> None:
         self.controller.set_gains(params)
 
     def _subscribe_state(self) -> None:
-        self.state_sub = self.create_subscription(QuadState, "state", self._on_state, LOOP_QOS)
+        self.state_sub = self.create_subscription(
+            QuadState, "state", self._on_state, LOOP_QOS, raw=True
+        )
         self.get_logger().info("reference and control_input matched; following state")
 
-    def _on_reference(self, msg: AttitudeAltitudeReference) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
+    def _on_reference(self, raw: bytes) -> None:
+        t_ns, ref = unpack_reference(raw)
         if t_ns > self._last_ns:
-            self._refs[t_ns] = msg_to_reference(msg)
+            self._refs[t_ns] = ref
             self._answer()
 
-    def _on_state(self, msg: QuadState) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
+    def _on_state(self, raw: bytes) -> None:
+        t_ns, x = unpack_state(raw)
         if t_ns > self._last_ns:
-            self._states[t_ns] = msg_to_state(msg)
+            self._states[t_ns] = x
             self._answer()
 
     def _answer(self) -> None:
@@ -147,15 +165,26 @@ class ControllerNode(GraphNode):
             # A non-finite measurement would poison the integrators: hold the last output.
             u = ctrl.u[0].copy()
             mode = MODE_FALLBACK
-            self.get_logger().error(f"non-finite state stamped {t_ns} ns: holding the last "
-                                    "input", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"non-finite state stamped {t_ns} ns: holding the last input",
+                throttle_duration_sec=1.0,
+            )
         compute_us = (time.perf_counter() - start) * 1e6
         saturated = bool(ctrl.saturated[0])
         seq = self.sequence
         self.sequence += 1
-        self.input_pub.publish(input_to_msg(u, t_ns, seq, self.law, saturated))
-        self.status_pub.publish(status_to_msg(self.law, {k: v[0] for k, v in ctrl.status.items()},
-                                              t_ns, seq, compute_us, saturated, mode))
+        self.input_pub.publish(pack_input(u, t_ns, seq, self.law, saturated))
+        self.status_pub.publish(
+            pack_status(
+                self.law,
+                {k: v[0] for k, v in ctrl.status.items()},
+                t_ns,
+                seq,
+                compute_us,
+                saturated,
+                mode,
+            )
+        )
 
 
 def main(args: list[str] | None = None, law: str = "bstc") -> int:

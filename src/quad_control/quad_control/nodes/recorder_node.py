@@ -24,13 +24,6 @@ from collections.abc import Sequence
 from typing import Any
 
 from nav_msgs.msg import Odometry
-from quad_interfaces.msg import (
-    AttitudeAltitudeReference,
-    ControlInput,
-    ControllerStatus,
-    Disturbance,
-    QuadState,
-)
 from rosgraph_msgs.msg import Clock
 
 from quad_control.bagio import (
@@ -43,6 +36,13 @@ from quad_control.bagio import (
     STATUS_T,
     BagError,
     BagRecorder,
+)
+from quad_interfaces.msg import (
+    AttitudeAltitudeReference,
+    ControlInput,
+    ControllerStatus,
+    Disturbance,
+    QuadState,
 )
 from quad_sim.conversions import header_ns
 from quad_sim.core.schema import ConfigError, Field
@@ -65,18 +65,38 @@ TOPIC_TYPES: dict[str, tuple[Any, str]] = {
 DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status"
 
 RECORDER_SCHEMA: tuple[Field, ...] = (
-    Field("output", str, "", "bag directory to create (must not exist or be empty)",
-          read_only=True),
-    Field("topics", str, DEFAULT_TOPICS,
-          f"comma-separated topics to record, from {','.join(TOPIC_TYPES)}", read_only=True),
-    Field("storage", str, "mcap", "bag storage plugin", choices=("mcap", "sqlite3"),
-          read_only=True),
-    Field("segment_seconds", float, 1.0,
-          "length of one bag segment (message or wall time), s: the most a SIGKILL loses",
-          low=0.0, low_open=True, high=3600.0, read_only=True),
-    Field("drain_time", float, 0.5,
-          "after a stop signal, keep recording until no message arrived for this long, s",
-          low=0.0, high=60.0, read_only=True),
+    Field(
+        "output", str, "", "bag directory to create (must not exist or be empty)", read_only=True
+    ),
+    Field(
+        "topics",
+        str,
+        DEFAULT_TOPICS,
+        f"comma-separated topics to record, from {','.join(TOPIC_TYPES)}",
+        read_only=True,
+    ),
+    Field(
+        "storage", str, "mcap", "bag storage plugin", choices=("mcap", "sqlite3"), read_only=True
+    ),
+    Field(
+        "segment_seconds",
+        float,
+        1.0,
+        "length of one bag segment (message or wall time), s: the most a SIGKILL loses",
+        low=0.0,
+        low_open=True,
+        high=3600.0,
+        read_only=True,
+    ),
+    Field(
+        "drain_time",
+        float,
+        0.5,
+        "after a stop signal, keep recording until no message arrived for this long, s",
+        low=0.0,
+        high=60.0,
+        read_only=True,
+    ),
 )
 
 
@@ -91,12 +111,15 @@ def check_recorder(values: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError("output: missing; allowed a bag directory path")
     topics = [t.strip() for t in values["topics"].split(",") if t.strip()]
     if not topics:
-        raise ConfigError(f"topics: empty; allowed a comma-separated subset of "
-                          f"{','.join(TOPIC_TYPES)}")
+        raise ConfigError(
+            f"topics: empty; allowed a comma-separated subset of {','.join(TOPIC_TYPES)}"
+        )
     for t in topics:
         if t not in TOPIC_TYPES:
-            raise ConfigError(f"topics: {t!r} is not allowed; allowed a comma-separated "
-                              f"subset of {','.join(TOPIC_TYPES)}")
+            raise ConfigError(
+                f"topics: {t!r} is not allowed; allowed a comma-separated "
+                f"subset of {','.join(TOPIC_TYPES)}"
+            )
     return dict(values, topics=topics)
 
 
@@ -105,13 +128,15 @@ class RecorderNode(GraphNode):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self.par = NodeParameters(self, [ParamGroup("recorder", RECORDER_SCHEMA,
-                                                    check_recorder), graph_group()])
+        self.par = NodeParameters(
+            self, [ParamGroup("recorder", RECORDER_SCHEMA, check_recorder), graph_group()]
+        )
         cfg, graph = self.par.params["recorder"], self.par.params["graph"]
         self.drain_time = cfg["drain_time"]
         try:
-            self.bag = BagRecorder(cfg["output"], storage=cfg["storage"],
-                                   segment_seconds=cfg["segment_seconds"])
+            self.bag = BagRecorder(
+                cfg["output"], storage=cfg["storage"], segment_seconds=cfg["segment_seconds"]
+            )
         except BagError as exc:
             raise ConfigError(f"output: {exc}") from None
         self.subs: dict[str, Any] = {}
@@ -122,10 +147,17 @@ class RecorderNode(GraphNode):
         self.flush_timer = self.wall_timer(0.25, self.bag.flush_if_due)
         if "state" in cfg["topics"]:
             self.when_connected(
-                [(f"topic '{t}': no publisher matched", lambda s=s: s.get_publisher_count() >= 1)
-                 for t, s in self.subs.items()],
-                timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
-                on_ready=lambda: self._subscribe("state"))
+                [
+                    (
+                        f"topic '{t}': no publisher matched",
+                        lambda s=s: s.get_publisher_count() >= 1,
+                    )
+                    for t, s in self.subs.items()
+                ],
+                timeout=graph["graph.match_timeout"],
+                settle=graph["graph.settle_time"],
+                on_ready=lambda: self._subscribe("state"),
+            )
         self.get_logger().info(f"recording {', '.join(cfg['topics'])} to {cfg['output']}")
 
     def _subscribe(self, topic: str) -> None:
@@ -137,8 +169,9 @@ class RecorderNode(GraphNode):
             self.bag.write_raw(resolved, bag_type, header_ns(data), data)
             self._last_msg = time.monotonic()
 
-        self.subs[topic] = self.create_subscription(msg_type, topic, on_raw, RECORDER_QOS,
-                                                    raw=True)
+        self.subs[topic] = self.create_subscription(
+            msg_type, topic, on_raw, RECORDER_QOS, raw=True
+        )
 
     def drain(self, executor: Any) -> None:
         """Keep taking queued messages until ``drain_time`` passes without one."""

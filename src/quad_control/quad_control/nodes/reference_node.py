@@ -7,9 +7,6 @@ so the controller holds reference(t_k) before state(t_k) arrives.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
-
-from quad_interfaces.msg import AttitudeAltitudeReference
 
 from quad_control.core.reference import (
     NODE_NAME,
@@ -17,7 +14,8 @@ from quad_control.core.reference import (
     Reference,
     make_reference_params,
 )
-from quad_sim.conversions import reference_to_msg, seconds
+from quad_interfaces.msg import AttitudeAltitudeReference
+from quad_sim.conversions import pack_reference, seconds
 from quad_sim.core.schema import Field
 from quad_sim.nodes.common import (
     GRAPH_SCHEMA,
@@ -32,8 +30,13 @@ from quad_sim.ros_params import NodeParameters, ParamGroup
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of reference_node, for docs/interfaces.md."""
-    return {NODE_NAME: [("reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA, False),
-                        ("schedule", SCHEDULE_SCHEMA, False), ("graph", GRAPH_SCHEMA, False)]}
+    return {
+        NODE_NAME: [
+            ("reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA, False),
+            ("schedule", SCHEDULE_SCHEMA, False),
+            ("graph", GRAPH_SCHEMA, False),
+        ]
+    }
 
 
 class ReferenceNode(SchedulePublisher):
@@ -41,18 +44,21 @@ class ReferenceNode(SchedulePublisher):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self.par = NodeParameters(self, [
-            ParamGroup("reference", REFERENCE_SCHEMA, make_reference_params),
-            ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
-            graph_group(),
-        ])
+        self.par = NodeParameters(
+            self,
+            [
+                ParamGroup("reference", REFERENCE_SCHEMA, make_reference_params),
+                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+                graph_group(),
+            ],
+        )
         self.model = Reference(self.par.params["reference"])
         self.model.sample(0.0)  # compile the numba kernel before the run starts
         self.publisher = self.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
 
-    def message(self, j: int, t_ns: int) -> Any:
-        return reference_to_msg(self.model.sample(seconds(t_ns)), t_ns, j)
+    def message(self, j: int, t_ns: int) -> bytes:
+        return pack_reference(self.model.sample(seconds(t_ns)), t_ns, j)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -31,6 +31,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from quad_sim.conversions import header_ns
 from quad_sim.core.schema import ConfigError, Field
 from quad_sim.ros_params import ParamGroup, check_params_files
 
@@ -38,15 +39,35 @@ from quad_sim.ros_params import ParamGroup, check_params_files
 EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
 
 GRAPH_SCHEMA: tuple[Field, ...] = (
-    Field("graph.match_timeout", float, 30.0,
-          "wall time allowed for the peers to connect at start-up, s", low=0.0,
-          low_open=True, high=3600.0, read_only=True),
-    Field("graph.settle_time", float, 0.2,
-          "wall time waited after all endpoints matched before relying on them, s "
-          "(DDS may drop samples right after matching)", low=0.0, high=10.0, read_only=True),
-    Field("graph.ack_timeout", float, 5.0,
-          "wall time allowed at exit for subscribers to acknowledge the last messages, s",
-          low=0.0, high=600.0, read_only=True),
+    Field(
+        "graph.match_timeout",
+        float,
+        30.0,
+        "wall time allowed for the peers to connect at start-up, s",
+        low=0.0,
+        low_open=True,
+        high=3600.0,
+        read_only=True,
+    ),
+    Field(
+        "graph.settle_time",
+        float,
+        0.2,
+        "wall time waited after all endpoints matched before relying on them, s "
+        "(DDS may drop samples right after matching)",
+        low=0.0,
+        high=10.0,
+        read_only=True,
+    ),
+    Field(
+        "graph.ack_timeout",
+        float,
+        5.0,
+        "wall time allowed at exit for subscribers to acknowledge the last messages, s",
+        low=0.0,
+        high=600.0,
+        read_only=True,
+    ),
 )
 
 
@@ -83,7 +104,8 @@ class GraphNode(Node):
             if not pub.wait_for_all_acked(Duration(seconds=ack_timeout)):
                 self.get_logger().warning(
                     f"{pub.topic_name}: not every subscriber acknowledged the last messages "
-                    f"within {ack_timeout:g} s")
+                    f"within {ack_timeout:g} s"
+                )
 
     def drain(self, executor: Any) -> None:
         """Called after a stop signal, before ``before_exit`` (the recorder drains here)."""
@@ -93,9 +115,14 @@ class GraphNode(Node):
         return self.create_timer(period, callback, clock=self.wall_clock)
 
     # -- start-up gate --------------------------------------------------------------------
-    def when_connected(self, conditions: Sequence[tuple[str, Callable[[], bool]]],
-                       timeout: float, settle: float, on_ready: Callable[[], None],
-                       poll: float = 0.01) -> None:
+    def when_connected(
+        self,
+        conditions: Sequence[tuple[str, Callable[[], bool]]],
+        timeout: float,
+        settle: float,
+        on_ready: Callable[[], None],
+        poll: float = 0.01,
+    ) -> None:
         """Call ``on_ready`` once every ``(description, check)`` holds and ``settle`` s more
         have passed; after ``timeout`` s (wall) fail naming the first condition not met."""
         start = time.monotonic()
@@ -115,14 +142,14 @@ class GraphNode(Node):
             state["since"] = None
             if now - start > timeout:
                 state["timer"].cancel()
-                self.finish(EXIT_FAILURE,
-                            f"start-up timeout after {timeout:g} s: {missing}")
+                self.finish(EXIT_FAILURE, f"start-up timeout after {timeout:g} s: {missing}")
 
         state["timer"] = self.wall_timer(poll, poll_once)
 
 
-def main_for(factory: Callable[[list[str]], GraphNode], name: str,
-             args: Sequence[str] | None = None) -> int:
+def main_for(
+    factory: Callable[[list[str]], GraphNode], name: str, args: Sequence[str] | None = None
+) -> int:
     """Run one node to completion; returns the process exit code (see EXIT_*)."""
     argv = list(sys.argv if args is None else args)
     try:
@@ -154,8 +181,9 @@ def main_for(factory: Callable[[list[str]], GraphNode], name: str,
         if stop["signal"] is not None and not node.finished.done():
             node.drain(executor)
         # One line for bench/graph_speed.py: CPU the node used while running (not import).
-        node.get_logger().info(f"cpu {time.process_time() - cpu0:.3f} s in "
-                               f"{time.monotonic() - wall0:.3f} s wall")
+        node.get_logger().info(
+            f"cpu {time.process_time() - cpu0:.3f} s in {time.monotonic() - wall0:.3f} s wall"
+        )
         if node.finished.done():
             code = node.finished.result()
         ack_timeout = node.get_parameter("graph.ack_timeout").value
@@ -174,58 +202,132 @@ def main_for(factory: Callable[[list[str]], GraphNode], name: str,
 
 
 SCHEDULE_SCHEMA: tuple[Field, ...] = (
-    Field("control_period", float, 0.001,
-          "step of the stamps published, s (must equal the plant's control_period)",
-          low=0.0, low_open=True, high=1.0, read_only=True),
-    Field("lookahead", int, 10,
-          "steps published ahead: on state(t_k) publish up to t_(k+lookahead), so the "
-          "message is already there when the controller or plant needs it", low=0, high=1000,
-          read_only=True),
+    Field(
+        "control_period",
+        float,
+        0.001,
+        "step of the stamps published, s (must equal the plant's control_period)",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        read_only=True,
+    ),
+    Field(
+        "lookahead",
+        int,
+        100,
+        "steps published ahead of the newest state seen, so the message is there before "
+        "the controller or the plant needs it",
+        low=0,
+        high=100000,
+        read_only=True,
+    ),
+    Field(
+        "poll_period",
+        float,
+        0.002,
+        "wall period of looking at the newest state, s (lookahead / poll_period bounds the "
+        "steps per wall second this node can keep ahead of)",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        read_only=True,
+    ),
 )
 
 
 class SchedulePublisher(GraphNode):
-    """Publishes a function of time on the control grid t_j = j * control_period, driven by
-    the plant's ``state``: on state(t_k) every t_j with j <= k + lookahead not yet published
-    goes out, in order, once (so seeded sequences come out as in the in-process runner).
-    Subclasses set ``self.publisher`` and implement :meth:`message` (``sequence`` = j)."""
+    """Publishes a function of time on the control grid t_j = j * control_period, paced by
+    the plant's ``state``: every t_j with j <= k + lookahead goes out once, in order, where
+    k is the newest state seen (so seeded sequences come out as in the in-process runner).
+
+    The state is *polled* (a depth-1 subscription on a helper node outside the executor,
+    looked at every ``poll_period``) instead of taken per message: the node needs only the
+    plant's progress, and a Python wake-up per state costs this 2-core machine ~0.2 ms of
+    CPU per step and process (docs/performance.md). Once the plant has published its last
+    state t_(K-1) this node ends at t_(K-1+lookahead), whatever the timing, because the last
+    state stays in the depth-1 history until it is polled (also at exit).
+    Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
+    """
 
     def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
-        """Create the gated ``state`` subscription once ``self.publisher`` has a subscriber."""
-        from quad_interfaces.msg import QuadState
+        """Create the gated ``state`` probe once ``self.publisher`` has a subscriber."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from quad_sim.qos import LOOP_QOS
+        from quad_interfaces.msg import QuadState
 
         self.period_ns = round(schedule["control_period"] * 1e9)
         self.lookahead = schedule["lookahead"]
         self.next_j = 0
+        self.newest_k = -1
         self.flush_on_exit(self.publisher)
         topic = self.publisher.topic_name
+        self._probe_node = None
+        self._probe = None
 
         def subscribe() -> None:
-            self.state_sub = self.create_subscription(QuadState, "state", self._on_state,
-                                                      LOOP_QOS)
+            # Same name, namespace and remaps as this node (the probe is part of it), but not
+            # in the executor: nothing wakes up per state message.
+            self._probe_node = rclpy.create_node(
+                f"{self.get_name()}_state_probe",
+                namespace=self.get_namespace(),
+                context=self.context,
+                start_parameter_services=False,
+            )
+            self._probe = self._probe_node.create_subscription(
+                QuadState,
+                self.resolve_topic_name("state"),
+                lambda _msg: None,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+                raw=True,
+            )
+            self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
             self.get_logger().info(f"{topic} matched; following state")
 
         self.when_connected(
-            [(f"topic '{topic}': no subscriber matched",
-              lambda: self.publisher.get_subscription_count() >= 1)],
-            timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
-            on_ready=subscribe)
+            [
+                (
+                    f"topic '{topic}': no subscriber matched",
+                    lambda: self.publisher.get_subscription_count() >= 1,
+                )
+            ],
+            timeout=graph["graph.match_timeout"],
+            settle=graph["graph.settle_time"],
+            on_ready=subscribe,
+        )
 
-    def _on_state(self, msg: Any) -> None:
-        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    def poll(self) -> None:
+        """Take the newest state (if any) and publish up to its step + lookahead."""
+        if self._probe is None:
+            return
+        with self._probe.handle:
+            taken = self._probe.handle.take_message(self._probe.msg_type, True)
+        if taken is None:
+            return
+        t_ns = header_ns(taken[0])
         k, off = divmod(t_ns, self.period_ns)
         if off:
             self.get_logger().error(
                 f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns: "
-                "control_period differs from the plant's", throttle_duration_sec=5.0)
+                "control_period differs from the plant's",
+                throttle_duration_sec=5.0,
+            )
             return
-        while self.next_j <= k + self.lookahead:
+        self.newest_k = max(self.newest_k, k)
+        while self.next_j <= self.newest_k + self.lookahead:
             j = self.next_j
             self.publisher.publish(self.message(j, j * self.period_ns))
             self.next_j += 1
 
-    def message(self, j: int, t_ns: int) -> Any:
-        """The message for grid step ``j`` at ``t_ns``."""
+    def drain(self, executor: Any) -> None:
+        """At a stop signal: one last look, so the tail does not depend on timing."""
+        self.poll()
+
+    def destroy_node(self) -> None:
+        if getattr(self, "_probe_node", None) is not None:
+            self._probe_node.destroy_node()
+        super().destroy_node()
+
+    def message(self, j: int, t_ns: int) -> bytes:
+        """The serialized message for grid step ``j`` at ``t_ns``."""
         raise NotImplementedError

@@ -7,11 +7,9 @@ disturbance is sampled once, in step order, like the in-process runner's ``sampl
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 from quad_interfaces.msg import Disturbance as DisturbanceMsg
-
-from quad_sim.conversions import disturbance_to_msg, seconds
+from quad_sim.conversions import pack_disturbance, seconds
 from quad_sim.core.disturbance import (
     DISTURBANCE_NODE,
     DISTURBANCE_SCHEMA,
@@ -32,10 +30,13 @@ from quad_sim.ros_params import NodeParameters, ParamGroup
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of disturbance_node, for docs/interfaces.md."""
-    return {DISTURBANCE_NODE: [("disturbance (config/scenarios/<case>.yaml)",
-                                DISTURBANCE_SCHEMA, False),
-                               ("schedule", SCHEDULE_SCHEMA, False),
-                               ("graph", GRAPH_SCHEMA, False)]}
+    return {
+        DISTURBANCE_NODE: [
+            ("disturbance (config/scenarios/<case>.yaml)", DISTURBANCE_SCHEMA, False),
+            ("schedule", SCHEDULE_SCHEMA, False),
+            ("graph", GRAPH_SCHEMA, False),
+        ]
+    }
 
 
 class DisturbanceNode(SchedulePublisher):
@@ -43,19 +44,22 @@ class DisturbanceNode(SchedulePublisher):
 
     def __init__(self) -> None:
         super().__init__(DISTURBANCE_NODE)
-        self.par = NodeParameters(self, [
-            ParamGroup("disturbance", DISTURBANCE_SCHEMA, make_disturbance_params),
-            ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
-            graph_group(),
-        ])
+        self.par = NodeParameters(
+            self,
+            [
+                ParamGroup("disturbance", DISTURBANCE_SCHEMA, make_disturbance_params),
+                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+                graph_group(),
+            ],
+        )
         self.model = Disturbance(self.par.params["disturbance"])
         self.model.sample(0.0)  # compile/warm up now; reset() restarts the seeded sequence
         self.model.reset()
         self.publisher = self.create_publisher(DisturbanceMsg, "disturbance", LOOP_QOS)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
 
-    def message(self, j: int, t_ns: int) -> Any:
-        return disturbance_to_msg(self.model.sample(seconds(t_ns)), t_ns, j)
+    def message(self, j: int, t_ns: int) -> bytes:
+        return pack_disturbance(self.model.sample(seconds(t_ns)), t_ns, j)
 
 
 def main(args: list[str] | None = None) -> int:

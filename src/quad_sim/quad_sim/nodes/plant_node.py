@@ -23,20 +23,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
-from quad_interfaces.msg import ControlInput, Disturbance, QuadState
 from rosgraph_msgs.msg import Clock
 
+from quad_interfaces.msg import ControlInput, Disturbance, QuadState
 from quad_sim.conversions import (
     clock_msg,
-    msg_to_disturbance,
-    msg_to_input,
-    stamp_ns,
-    state_to_msg,
+    pack_state,
     state_to_odometry,
+    unpack_disturbance,
+    unpack_input,
 )
 from quad_sim.core.layout import DIST_SIZE
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
@@ -56,33 +54,68 @@ from quad_sim.ros_params import NodeParameters, ParamGroup
 MODES = ("lockstep", "realtime")
 
 PLANT_NODE_SCHEMA: tuple[Field, ...] = (
-    Field("mode", str, "lockstep", "time mode: lockstep (deterministic) or realtime (wall timer)",
-          choices=MODES, read_only=True),
-    Field("control_period", float, 0.001,
-          "exchange period with the controller, s (a whole multiple of dt; must equal the "
-          "controller's control_period)", low=0.0, low_open=True, high=1.0, read_only=True),
-    Field("lockstep.state_subscribers", int, 3,
-          "matched subscriptions to state required before step 0 (controller, reference, "
-          "disturbance, + 1 per recorder)", low=0, high=1000, read_only=True),
-    Field("lockstep.step_timeout", float, 5.0,
-          "wall time to wait for one step's control_input and disturbance, s", low=0.0,
-          low_open=True, high=3600.0, read_only=True),
+    Field(
+        "mode",
+        str,
+        "lockstep",
+        "time mode: lockstep (deterministic) or realtime (wall timer)",
+        choices=MODES,
+        read_only=True,
+    ),
+    Field(
+        "control_period",
+        float,
+        0.001,
+        "exchange period with the controller, s (a whole multiple of dt; must equal the "
+        "controller's control_period)",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        read_only=True,
+    ),
+    Field(
+        "lockstep.state_subscribers",
+        int,
+        3,
+        "matched subscriptions to state required before step 0 (controller, reference, "
+        "disturbance, + 1 per recorder)",
+        low=0,
+        high=1000,
+        read_only=True,
+    ),
+    Field(
+        "lockstep.step_timeout",
+        float,
+        5.0,
+        "wall time to wait for one step's control_input and disturbance, s",
+        low=0.0,
+        low_open=True,
+        high=3600.0,
+        read_only=True,
+    ),
 )
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of plant_node, for docs/interfaces.md."""
-    return {PLANT_NODE: [("vehicle (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA, False),
-                         ("plant (config/plant.yaml)", PLANT_SCHEMA, False),
-                         ("node", PLANT_NODE_SCHEMA, False), ("graph", GRAPH_SCHEMA, False)]}
+    return {
+        PLANT_NODE: [
+            ("vehicle (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA, False),
+            ("plant (config/plant.yaml)", PLANT_SCHEMA, False),
+            ("node", PLANT_NODE_SCHEMA, False),
+            ("graph", GRAPH_SCHEMA, False),
+        ]
+    }
 
 
 def substeps_per_period(control_period: float, dt_ns: int) -> int:
     """RK4 substeps of ``dt_ns`` per control period (ConfigError unless a whole multiple)."""
     period_ns = round(control_period * 1e9)
     if period_ns < dt_ns or period_ns % dt_ns:
-        raise ConfigError(f"control_period: {control_period!r} is not allowed; allowed a "
-                          f"whole multiple of dt ({dt_ns / 1e9:g} s)")
+        raise ConfigError(
+            f"control_period: {control_period!r} is not allowed; allowed a "
+            f"whole multiple of dt ({dt_ns / 1e9:g} s)"
+        )
     return period_ns // dt_ns
 
 
@@ -91,12 +124,15 @@ class PlantNode(GraphNode):
 
     def __init__(self) -> None:
         super().__init__(PLANT_NODE)
-        self.par = NodeParameters(self, [
-            ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
-            ParamGroup("plant", PLANT_SCHEMA, make_plant_params),
-            ParamGroup("node", PLANT_NODE_SCHEMA, dict),
-            graph_group(),
-        ])
+        self.par = NodeParameters(
+            self,
+            [
+                ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
+                ParamGroup("plant", PLANT_SCHEMA, make_plant_params),
+                ParamGroup("node", PLANT_NODE_SCHEMA, dict),
+                graph_group(),
+            ],
+        )
         vehicle, pparams = self.par.params["vehicle"], self.par.params["plant"]
         node, graph = self.par.params["node"], self.par.params["graph"]
         self.mode = node["mode"]
@@ -110,13 +146,17 @@ class PlantNode(GraphNode):
 
         self.state_pub = self.create_publisher(QuadState, "state", LOOP_QOS)
         self.odom_pub = self.create_publisher(Odometry, "odom", LOOP_QOS)
-        self.clock_pub = (self.create_publisher(Clock, "/clock", CLOCK_QOS)
-                          if self.mode == "lockstep" else None)
+        self.clock_pub = (
+            self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
+        )
         self.flush_on_exit(*(p for p in (self.state_pub, self.odom_pub, self.clock_pub) if p))
-        self.input_sub = self.create_subscription(ControlInput, "control_input",
-                                                  self._on_input, LOOP_QOS)
-        self.dist_sub = self.create_subscription(Disturbance, "disturbance", self._on_dist,
-                                                 LOOP_QOS)
+        # raw: the hot path takes and sends CDR bytes (quad_sim.conversions.pack_*/unpack_*)
+        self.input_sub = self.create_subscription(
+            ControlInput, "control_input", self._on_input, LOOP_QOS, raw=True
+        )
+        self.dist_sub = self.create_subscription(
+            Disturbance, "disturbance", self._on_dist, LOOP_QOS, raw=True
+        )
         self._inputs: dict[int, np.ndarray] = {}
         self._dists: dict[int, np.ndarray] = {}
         self._u = np.zeros((1, 4))
@@ -134,18 +174,29 @@ class PlantNode(GraphNode):
 
         need = node["lockstep.state_subscribers"]
         self.when_connected(
-            [(f"topic 'state': fewer than {need} matched subscribers (controller, reference, "
-              "disturbance, recorder)",
-              lambda: self.state_pub.get_subscription_count() >= need),
-             ("topic 'control_input': no publisher matched (controller not running?)",
-              lambda: self.input_sub.get_publisher_count() >= 1),
-             ("topic 'disturbance': no publisher matched (disturbance_node not running?)",
-              lambda: self.dist_sub.get_publisher_count() >= 1)],
-            timeout=graph["graph.match_timeout"], settle=graph["graph.settle_time"],
-            on_ready=self._start)
+            [
+                (
+                    f"topic 'state': fewer than {need} matched subscribers "
+                    "(controller, reference, disturbance, recorder)",
+                    lambda: self.state_pub.get_subscription_count() >= need,
+                ),
+                (
+                    "topic 'control_input': no publisher matched (controller not running?)",
+                    lambda: self.input_sub.get_publisher_count() >= 1,
+                ),
+                (
+                    "topic 'disturbance': no publisher matched (disturbance_node not running?)",
+                    lambda: self.dist_sub.get_publisher_count() >= 1,
+                ),
+            ],
+            timeout=graph["graph.match_timeout"],
+            settle=graph["graph.settle_time"],
+            on_ready=self._start,
+        )
         self.get_logger().info(
             f"{self.mode}: {self.steps} steps of {self.period_ns / 1e9:g} s "
-            f"({self.substeps} RK4 substeps), waiting for {need} state subscribers")
+            f"({self.substeps} RK4 substeps), waiting for {need} state subscribers"
+        )
 
     # -- common ---------------------------------------------------------------------------
     def _t_ns(self, k: int) -> int:
@@ -153,7 +204,7 @@ class PlantNode(GraphNode):
 
     def _publish_state(self) -> None:
         t_ns = self._t_ns(self.k)
-        msg = state_to_msg(self.plant.x[0], self.plant.euler_rates()[0], t_ns, self.published)
+        msg = pack_state(self.plant.x[0], self.plant.euler_rates()[0], t_ns, self.published)
         self.published += 1
         self._published_at = time.perf_counter()
         self.state_pub.publish(msg)
@@ -184,32 +235,34 @@ class PlantNode(GraphNode):
             extra = f", late steps {self.late_steps}, stale inputs {self.stale_inputs}"
         else:
             p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
-            extra = (f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, "
-                     f"max {top:.0f} us")
-        self.finish(EXIT_OK, f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
-                             f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}")
+            extra = f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us"
+        self.finish(
+            EXIT_OK,
+            f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
+            f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}",
+        )
 
     # -- lockstep -------------------------------------------------------------------------
-    def _on_input(self, msg: ControlInput) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
+    def _on_input(self, raw: bytes) -> None:
+        t_ns, u = unpack_input(raw)
         if self.mode == "realtime":
             if t_ns <= self._t_ns(self.k):
-                self._u[0] = msg_to_input(msg)
+                self._u[0] = u
                 self._u_stamp = t_ns
             return
         if self.running and t_ns >= self._t_ns(self.k):
             if t_ns == self._t_ns(self.k):
                 self.round_trip[self.k] = time.perf_counter() - self._published_at
-            self._inputs[t_ns] = msg_to_input(msg)
+            self._inputs[t_ns] = u
             self._advance()
 
-    def _on_dist(self, msg: Disturbance) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
+    def _on_dist(self, raw: bytes) -> None:
+        t_ns, d = unpack_disturbance(raw)
         if self.mode == "realtime":
-            self._dists[t_ns] = msg_to_disturbance(msg)
+            self._dists[t_ns] = d
             return
         if t_ns >= self._t_ns(self.k):
-            self._dists[t_ns] = msg_to_disturbance(msg)
+            self._dists[t_ns] = d
             self._advance()
 
     def _advance(self) -> None:
@@ -232,14 +285,19 @@ class PlantNode(GraphNode):
         if not self.running or time.monotonic() - self._waiting_since <= self.step_timeout:
             return
         t_ns = self._t_ns(self.k)
-        missing = [topic for topic, held in (("control_input", self._inputs),
-                                             ("disturbance", self._dists)) if t_ns not in held]
+        missing = [
+            topic
+            for topic, held in (("control_input", self._inputs), ("disturbance", self._dists))
+            if t_ns not in held
+        ]
         peer = "controller" if "control_input" in missing else "disturbance_node"
         self.running = False
-        self.finish(EXIT_FAILURE,
-                    f"lockstep timeout: no {' and no '.join(missing)} stamped "
-                    f"{t_ns / 1e9:.9f} s (step {self.k}) within {self.step_timeout:g} s "
-                    f"wall; is the {peer} still running?")
+        self.finish(
+            EXIT_FAILURE,
+            f"lockstep timeout: no {' and no '.join(missing)} stamped "
+            f"{t_ns / 1e9:.9f} s (step {self.k}) within {self.step_timeout:g} s "
+            f"wall; is the {peer} still running?",
+        )
 
     # -- real time ------------------------------------------------------------------------
     def _tick(self) -> None:
@@ -256,8 +314,10 @@ class PlantNode(GraphNode):
             return
         if target - self.k > 1:
             self.late_steps += target - self.k - 1
-            self.get_logger().warning(f"{target - self.k - 1} late steps at step {self.k} "
-                                      f"({self.late_steps} so far)", throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                f"{target - self.k - 1} late steps at step {self.k} ({self.late_steps} so far)",
+                throttle_duration_sec=1.0,
+            )
         if self._u_stamp != self._t_ns(self.k):
             self.stale_inputs += 1
         while self.k < target:

@@ -1,0 +1,172 @@
+"""quad_sim.conversions: arrays <-> messages <-> raw CDR, checked against rclpy's own serializer.
+
+The hot-path nodes publish bytes packed by ``pack_*`` and read peers' bytes with
+``unpack_*``; these must be exactly what rmw_fastrtps writes and reads. Expected values:
+every float64 survives CDR unchanged, so each round trip is exact (assert_array_equal).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+RNG = np.random.default_rng(7)
+T_NS = 12_345_678_901  # 12.345678901 s: both stamp fields non-trivial
+
+
+def _values(n: int) -> np.ndarray:
+    # Awkward doubles on purpose: subnormal, huge, negative zero, many digits.
+    v = RNG.normal(size=n) * 10.0 ** RNG.integers(-300, 300, size=n)
+    v[0] = -0.0
+    return v
+
+
+def test_stamp_round_trip() -> None:
+    """t_ns -> (sec, nanosec) -> t_ns is exact; seconds are t_ns / 1e9."""
+    from quad_sim.conversions import seconds, stamp_ns, to_stamp
+
+    stamp = to_stamp(T_NS)
+    assert (stamp.sec, stamp.nanosec) == (12, 345_678_901)
+    assert stamp_ns(stamp) == T_NS
+    assert seconds(T_NS) == T_NS / 1e9
+
+
+def test_state_bytes_match_rclpy() -> None:
+    """pack_state == QuadState as rclpy serializes it (same length, same fields when rclpy
+    reads it back); unpack_state of rclpy's bytes gives x back exactly."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from quad_interfaces.msg import QuadState
+    from quad_sim.conversions import msg_to_state, pack_state, state_to_msg, unpack_state
+
+    x, rates = _values(16), _values(3)
+    msg = state_to_msg(x, rates, T_NS, 42)
+    ours = pack_state(x, rates, T_NS, 42)
+    theirs = serialize_message(msg)
+    assert len(ours) == len(theirs)
+    back = deserialize_message(ours, QuadState)
+    assert back.sequence == 42 and back.header.frame_id == "world"
+    np.testing.assert_array_equal(msg_to_state(back), x)
+    np.testing.assert_array_equal(back.euler_rates, rates)
+    t_ns, x2 = unpack_state(theirs)
+    assert t_ns == T_NS
+    np.testing.assert_array_equal(x2, x)
+    assert math.copysign(1.0, x2[0]) == -1.0  # -0.0 kept
+
+
+@pytest.mark.parametrize("kind", ["reference", "disturbance"])
+def test_reference_and_disturbance_bytes_match_rclpy(kind: str) -> None:
+    """Same check for the two schedule messages (12 and 7 doubles)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from quad_interfaces.msg import AttitudeAltitudeReference, Disturbance
+    from quad_sim import conversions as cv
+
+    n, cls, to_msg, from_msg, pack, unpack = {
+        "reference": (
+            12,
+            AttitudeAltitudeReference,
+            cv.reference_to_msg,
+            cv.msg_to_reference,
+            cv.pack_reference,
+            cv.unpack_reference,
+        ),
+        "disturbance": (
+            7,
+            Disturbance,
+            cv.disturbance_to_msg,
+            cv.msg_to_disturbance,
+            cv.pack_disturbance,
+            cv.unpack_disturbance,
+        ),
+    }[kind]
+    v = _values(n)
+    ours, theirs = pack(v, T_NS, 3), serialize_message(to_msg(v, T_NS, 3))
+    assert len(ours) == len(theirs)
+    back = deserialize_message(ours, cls)
+    assert back.sequence == 3
+    np.testing.assert_array_equal(from_msg(back), v)
+    t_ns, v2 = unpack(theirs)
+    assert t_ns == T_NS
+    np.testing.assert_array_equal(v2, v)
+
+
+@pytest.mark.parametrize("name", ["bstc", "pid", "my_own_law"])
+def test_input_and_status_bytes_match_rclpy(name: str) -> None:
+    """ControlInput and ControllerStatus carry a string (the law's name) between doubles;
+    its length shifts the later fields, so several lengths are checked."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from quad_interfaces.msg import ControlInput, ControllerStatus
+    from quad_sim import conversions as cv
+
+    u = _values(4)
+    ours, theirs = (
+        cv.pack_input(u, T_NS, 9, name, True),
+        serialize_message(cv.input_to_msg(u, T_NS, 9, name, True)),
+    )
+    assert len(ours) == len(theirs)
+    back = deserialize_message(ours, ControlInput)
+    assert (back.controller, back.saturated, back.sequence) == (name, True, 9)
+    np.testing.assert_array_equal(cv.msg_to_input(back), u)
+    t_ns, u2 = cv.unpack_input(theirs)
+    assert t_ns == T_NS
+    np.testing.assert_array_equal(u2, u)
+
+    status = {k: _values(4) for k in cv.STATUS_FIELDS}
+    ours = cv.pack_status(name, status, T_NS, 9, 12.5, False, cv.MODE_FALLBACK)
+    theirs = serialize_message(
+        cv.status_to_msg(name, status, T_NS, 9, 12.5, False, cv.MODE_FALLBACK)
+    )
+    assert len(ours) == len(theirs)
+    back = deserialize_message(ours, ControllerStatus)
+    assert (back.controller, back.mode, back.saturated, back.compute_time_us) == (
+        name,
+        cv.MODE_FALLBACK,
+        False,
+        12.5,
+    )
+    for k, v in cv.msg_to_status(back).items():
+        np.testing.assert_array_equal(v, status[k])
+
+
+def test_header_ns_reads_the_stamp_of_any_stamped_message() -> None:
+    """The recorder's bag time: bytes 4..12 of the payload are the header stamp (and the
+    Clock's time, its only field)."""
+    from rclpy.serialization import serialize_message
+
+    from quad_sim import conversions as cv
+
+    for raw in (
+        cv.pack_state(np.zeros(16), np.zeros(3), T_NS, 0),
+        serialize_message(cv.state_to_odometry(np.zeros(16), T_NS)),
+        serialize_message(cv.clock_msg(T_NS)),
+    ):
+        assert cv.header_ns(raw) == T_NS
+
+
+def test_odometry_is_the_state_in_rep105_frames() -> None:
+    """Odometry of a state yawed by 90 deg moving along world +x: the quaternion is
+    (0, 0, sin 45deg, cos 45deg) and the body-frame velocity is (0, -v, 0) (world +x is the
+    body's -y after a +90 deg yaw); angular = body rates."""
+    from quad_sim.conversions import state_to_odometry
+
+    x = np.zeros(16)
+    x[0:3] = (1.0, 2.0, 3.0)
+    x[3] = 2.0  # vx world
+    x[8] = math.pi / 2  # psi
+    x[9:12] = (0.1, 0.2, 0.3)
+    odom = state_to_odometry(x, T_NS)
+    assert (odom.header.frame_id, odom.child_frame_id) == ("world", "base_link")
+    q = odom.pose.pose.orientation
+    np.testing.assert_allclose(
+        (q.x, q.y, q.z, q.w), (0, 0, math.sqrt(0.5), math.sqrt(0.5)), atol=1e-15
+    )
+    lin = odom.twist.twist.linear
+    np.testing.assert_allclose((lin.x, lin.y, lin.z), (0.0, -2.0, 0.0), atol=1e-15)
+    ang = odom.twist.twist.angular
+    assert (ang.x, ang.y, ang.z) == (0.1, 0.2, 0.3)
