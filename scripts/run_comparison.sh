@@ -143,14 +143,15 @@ trap cleanup EXIT
 trap 'echo "run_comparison.sh: interrupted; stopping the runs" >&2; exit 130' INT
 trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TERM
 
-# sim_seconds BAG: simulated time recorded so far (bag time = header stamps = sim time):
-# starting_time + duration of the bag's metadata.yaml (rewritten after every segment).
+# sim_seconds BAG PERIOD: simulated time recorded so far = QuadState messages in the bag's
+# metadata.yaml (rewritten after every closed segment, so it lags by at most one segment)
+# times the control period (one state per period, the first at t = 0).
 sim_seconds() {
     local meta="$1/metadata.yaml"
     [[ -f "$meta" ]] || { echo 0.0; return; }
-    awk '/^  duration:$/ {d = 1; next} /^  starting_time:$/ {s = 1; next}
-        d && /nanoseconds:/ {dur = $2; d = 0} s && /nanoseconds_since_epoch:/ {st = $2; s = 0}
-        END {printf "%.1f\n", (dur + st) / 1e9}' "$meta" 2>/dev/null || echo 0.0
+    awk -v p="$2" '/^  - message_count:/ {n = $3}
+        /^      type: quad_interfaces\/msg\/QuadState$/ {s = n}
+        END {printf "%.1f\n", s * p}' "$meta" 2>/dev/null || echo 0.0
 }
 
 manifest="$out/runs.tsv"
@@ -169,9 +170,12 @@ for act in "${modes[@]}"; do
         base="$out/$c"
         ((${#modes[@]} > 1)) && base="$out/$act/$c"
         mkdir -p "$base"
-        total="$duration"
-        [[ -z "$total" ]] && total="$(python -m quad_control.analysis.comparison total "$c" \
-            ${overlay[@]+"${overlay[@]}"})"
+        plan="$(python -m quad_control.analysis.comparison plan "$c" "${controllers[@]}" \
+            ${overlay[@]+"${overlay[@]}"})" || { echo "run_comparison.sh: $c: bad" \
+            "configuration (see above)" >&2; exit 2; }
+        read -r total periods <<<"$plan"
+        read -r -a periods <<<"$periods"
+        [[ -n "$duration" ]] && total="$duration"
         run_pids=()
         starts=()
         cmds=()
@@ -209,9 +213,10 @@ for act in "${modes[@]}"; do
                 fi
                 if [[ -z "${rcs[$i]}" ]]; then
                     running=$((running + 1))
-                    line+=" $law $(sim_seconds "$base/$law")/$total s |"
+                    line+=" $law $(sim_seconds "$base/$law" "${periods[$i]}")/$total s |"
                 elif ((rcs[i] == 0)); then
-                    line+=" $law done $(sim_seconds "$base/$law")/$total s in ${walls[$i]} s |"
+                    line+=" $law done $(sim_seconds "$base/$law" "${periods[$i]}")/$total s"
+                    line+=" in ${walls[$i]} s |"
                 else
                     line+=" $law FAILED (exit ${rcs[$i]}) |"
                 fi

@@ -160,8 +160,9 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, setup):
     assert err.startswith("comparison: error:") and "\n" not in err
 
 
-def test_scenario_total_is_the_plant_duration(capsys):
-    """Both scenarios simulate 20 s (config/scenarios/*.yaml, plant_node.duration)."""
+def test_plan_prints_duration_and_control_periods(capsys):
+    """Both scenarios simulate 20 s (config/scenarios/*.yaml, plant_node.duration) and every
+    controller runs at 1 kHz (control_period 0.001 s in config/{pid,bsmc,bstc}.yaml)."""
     for case in ("case1_climb", "case2_gust"):
-        assert comparison.main(["total", case]) == 0
-        assert float(capsys.readouterr().out) == 20.0
+        assert comparison.main(["plan", case, "pid", "bsmc", "bstc"]) == 0
+        assert [float(v) for v in capsys.readouterr().out.split()] == [20.0, 0.001, 0.001, 0.001]

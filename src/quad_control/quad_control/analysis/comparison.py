@@ -2,7 +2,7 @@
 
     python -m quad_control.analysis.comparison report DIR [--actuators NAME] [--cutoff HZ]
                                                    [--band M] [--started EPOCH_S]
-    python -m quad_control.analysis.comparison total CASE [--overlay NAME]
+    python -m quad_control.analysis.comparison plan CASE CONTROLLER... [--overlay NAME]
 
 ``report`` finds every bag under ``DIR`` laid out as ``DIR/<case>/<controller>/`` (one
 actuator mode, named by ``--actuators``) or ``DIR/<actuators>/<case>/<controller>/``, and
@@ -19,7 +19,8 @@ writes
 
 Every number comes from the bags; the config files are not read. The gust start is the first
 state sample at which the recorded wind velocity (Disturbance topic) is non-zero.
-``total`` prints a scenario's simulated duration, s (for the progress display).
+``plan`` prints the scenario's simulated duration and each controller's control period, s,
+on one line (for the progress display: simulated time = state messages x control period).
 Exit codes: 0 ok, 1 some expected run has no readable bag, 2 bad input.
 """
 
@@ -521,14 +522,27 @@ def build_report(
     return root / "report.md", doc["failed"]
 
 
-def scenario_duration(case: str, overlays: Sequence[str] = ()) -> float:
-    """Simulated duration of a scenario, s, as the plant reads it from the config files."""
+def run_plan(
+    case: str, controllers: Sequence[str], overlays: Sequence[str] = ()
+) -> tuple[float, list[float]]:
+    """(simulated duration of ``case``, s; control period of each controller, s), as the
+    plant and controller nodes read them from the config files (for the progress display)."""
+    from quad_control.core.controllers import controller_class
+    from quad_control.core.controllers.base import load_params
     from quad_control.core.scenario import node_param_files
     from quad_sim.core.plant import load_plant
 
-    return float(
-        load_plant(node_param_files(case, "pid", "plant_node", overlays=overlays)).duration
-    )
+    duration = load_plant(node_param_files(case, "pid", "plant_node", overlays=overlays))
+    periods = [
+        float(
+            load_params(
+                controller_class(law),
+                node_param_files(case, law, "controller", overlays=overlays),
+            ).control_period
+        )
+        for law in controllers
+    ]
+    return float(duration.duration), periods
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -553,13 +567,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="epoch seconds at which the runs started (for the wall time)",
     )
     rep.add_argument("--no-plots", action="store_true")
-    tot = sub.add_parser("total", help="print a scenario's simulated duration, s")
-    tot.add_argument("case")
-    tot.add_argument("--overlay", action="append", default=[])
+    plan = sub.add_parser(
+        "plan", help="print a scenario's duration and each controller's control period, s"
+    )
+    plan.add_argument("case")
+    plan.add_argument("controllers", nargs="+", metavar="CONTROLLER")
+    plan.add_argument("--overlay", action="append", default=[])
     args = p.parse_args(argv)
     try:
-        if args.command == "total":
-            print(repr(scenario_duration(args.case, args.overlay)))
+        if args.command == "plan":
+            duration, periods = run_plan(args.case, args.controllers, args.overlay)
+            print(" ".join(repr(v) for v in (duration, *periods)))
             return 0
         if not (math.isfinite(args.band) and args.band > 0):
             raise ConfigError(f"--band: {args.band!r} is not allowed; allowed > 0 (m)")
