@@ -1,13 +1,14 @@
 """Table-driven invalid configurations through every core loader (issue 6, item 7).
 
 For every parameter group the nodes and the in-process runner read (vehicle, plant, each
-controller, reference, disturbance, sensor noise, safety) the table holds, per field:
-a value out of range (each side that has a bound), NaN, +Inf, an int where a float is
-required, a float where an int is required, a wrong bool, a string not among the choices,
-lists of the wrong length or with a NaN / int element; per group: a misspelled key, a key
-missing (groups where every key is required), broken YAML, an empty section and a missing
-file. Each case must be refused with a one-line ConfigError naming the field (or the file).
-A valid file of every group is loaded first, so a loader that refuses everything fails too.
+controller, reference, disturbance, sensor noise, safety, fault injection) the table
+holds, per field: a value out of range (each side that has a bound), NaN, +Inf, an int
+where a float is required, a float where an int is required, a wrong bool, a string not
+among the choices, lists of the wrong length or with a NaN / int element; per group: a
+misspelled key, a key missing (groups where every key is required), broken YAML, a section
+without ros__parameters and a missing file. Each case must be refused with a one-line
+ConfigError naming the field (or the file). A valid file of every group is loaded first,
+so a loader that refuses everything fails too.
 """
 
 from __future__ import annotations
@@ -23,7 +24,12 @@ import yaml
 from quad_control.core.controllers import CONTROLLERS
 from quad_control.core.controllers.base import load_params
 from quad_control.core.reference import REFERENCE_SCHEMA, load_reference_params
-from quad_control.core.safety import SAFETY_SCHEMA, load_safety_params
+from quad_control.core.safety import (
+    FAULT_SCHEMA,
+    SAFETY_SCHEMA,
+    load_fault_params,
+    load_safety_params,
+)
 from quad_sim.core.disturbance import DISTURBANCE_SCHEMA, load_disturbance_params
 from quad_sim.core.noise import NOISE_SCHEMA, load_noise_params
 from quad_sim.core.plant import PLANT_SCHEMA, load_plant
@@ -46,6 +52,7 @@ GROUPS: dict[str, tuple[str, tuple[Field, ...], Callable[[list[Path]], Any], boo
     "noise": ("bstc_node", NOISE_SCHEMA, lambda f: load_noise_params(f, "bstc_node"), False),
     "safety": ("bstc_node", SAFETY_SCHEMA, lambda f: load_safety_params(f, "bstc_node"),
                False),
+    "fault": ("pid_node", FAULT_SCHEMA, lambda f: load_fault_params(f, "pid_node"), False),
 }
 
 

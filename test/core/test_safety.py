@@ -335,3 +335,22 @@ def test_fallback_call_and_live_params():
     assert safe.mode[0] == MODE_HOVER
     with pytest.raises(ConfigError, match="safety"):
         safe.set_params({"safety.hold_time": 0.0})
+
+
+def test_fault_injector_drops_at_the_configured_rate_and_delays_exactly():
+    """100 000 offers at p = 0.2: the drop count is Binomial(1e5, 0.2), mean 20 000, std
+    sqrt(1e5 * 0.2 * 0.8) = 126.5, so |dropped - 20 000| < 5 std = 632 (fails ~1e-6 of seeds;
+    the seed is fixed). The delay: an item offered at t is due at t + delay, not before."""
+    from quad_control.core.safety import FaultInjector, make_fault_params
+
+    inj = FaultInjector(make_fault_params({"fault.drop_probability": 0.2, "fault.seed": 3}))
+    kept = sum(inj.offer(0.0, i) for i in range(100_000))
+    print(f"\nfault injector: dropped {inj.dropped} of {inj.offered} at p = 0.2")
+    assert abs(inj.dropped - 20_000) < 632 and kept == 100_000 - inj.dropped
+    inj = FaultInjector(make_fault_params({"fault.delay": 0.05}))
+    inj.offer(1.0, "a")
+    inj.offer(1.01, "b")
+    assert inj.due(1.0499) == [] and inj.due(1.05) == ["a"] and inj.due(2.0) == ["b"]
+    assert not FaultInjector(make_fault_params()).active
+    with pytest.raises(ConfigError, match="fault.drop_probability"):
+        make_fault_params({"fault.drop_probability": 1.5})

@@ -392,3 +392,82 @@ class SafeController:
             for k, v in ctrl.status.items():
                 self.status[k][use] = v[use]
         self.saturated[~use] = False
+
+
+# ---------------------------------------------------------------- fault injection
+
+FAULT_SCHEMA: tuple[Field, ...] = (
+    Field("fault.drop_probability", float, 0.0,
+          "probability that an incoming state or reference message is dropped (testing)",
+          low=0.0, high=1.0, read_only=True),
+    Field("fault.delay", float, 0.0,
+          "extra delay before an incoming state or reference message is used (testing), s",
+          low=0.0, high=10.0, read_only=True),
+    Field("fault.seed", int, 0, "seed of the drop decisions", low=0, high=2**31 - 1,
+          read_only=True),
+)
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """Fault injection on a node's inputs (``fault.*``): drop probability, delay (s), seed."""
+
+    drop_probability: float
+    delay: float  # s
+    seed: int
+
+
+def make_fault_params(values: Mapping[str, Any] | None = None,
+                      where: str = "") -> FaultParams:
+    """FaultParams from dotted ``fault.*`` values; missing keys -> schema defaults (none)."""
+    merged = {f.name: f.default for f in FAULT_SCHEMA}
+    merged.update(values or {})
+    return build_params(FaultParams, FAULT_SCHEMA, merged, where=where, prefix="fault.")
+
+
+def load_fault_params(files: Sequence[str | os.PathLike[str]],
+                      node_name: str = "**") -> FaultParams:
+    """Read ``fault.*`` for ``node_name`` from ROS params files (missing keys -> defaults)."""
+    merged = params_for_node(files, node_name)
+    return make_fault_params({k: v for k, v in merged.items() if k.startswith("fault.")},
+                             where=f"{node_name}: " if node_name != "**" else "")
+
+
+class FaultInjector:
+    """Seeded message drops and a fixed delay between arrival and use (wall seconds).
+
+    ``offer(now, item)`` drops the item with ``drop_probability`` or queues it;
+    ``due(now)`` returns the queued items whose arrival + ``delay`` <= ``now``, oldest first.
+    With no faults configured (``active`` False) a caller may bypass it entirely.
+    """
+
+    def __init__(self, params: FaultParams) -> None:
+        self.params = params
+        self._rng = np.random.default_rng(params.seed)
+        self._queue: list[tuple[float, Any]] = []
+        self.offered = 0
+        self.dropped = 0
+
+    @property
+    def active(self) -> bool:
+        """True when drops or a delay are configured."""
+        return self.params.drop_probability > 0.0 or self.params.delay > 0.0
+
+    def offer(self, now: float, item: Any) -> bool:
+        """Take one arriving item at wall time ``now`` (s); False when it is dropped."""
+        self.offered += 1
+        if self.params.drop_probability > 0.0 and (
+                self._rng.random() < self.params.drop_probability):
+            self.dropped += 1
+            return False
+        self._queue.append((now + self.params.delay, item))
+        return True
+
+    def due(self, now: float) -> list[Any]:
+        """Items whose delay has passed at ``now`` (s), in arrival order."""
+        n = 0
+        while n < len(self._queue) and self._queue[n][0] <= now:
+            n += 1
+        out = [item for _, item in self._queue[:n]]
+        del self._queue[:n]
+        return out
