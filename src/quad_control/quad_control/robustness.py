@@ -39,11 +39,11 @@ ATTITUDE_LIMIT = 0.02  # rad, tolerance criterion
 FACTORS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 
 
-def draw_factors(n: int, seed: int, spread: float = 0.2) -> np.ndarray:
-    """[n, 5] factors on mass, Ixx, Iyy, Izz (U(1 -+ spread)) and C_T (U(0.9, 1.1))."""
+def draw_factors(n: int, seed: int, spread: float = 0.2, ct_spread: float = 0.1) -> np.ndarray:
+    """[n, 5] factors on mass, Ixx, Iyy, Izz (U(1 -+ spread)) and C_T (U(1 -+ ct_spread))."""
     rng = np.random.default_rng(seed)
     f = 1.0 + spread * (2.0 * rng.random((n, 5)) - 1.0)
-    f[:, 4] = 1.0 + 0.1 * (2.0 * rng.random(n) - 1.0)
+    f[:, 4] = 1.0 + ct_spread * (2.0 * rng.random(n) - 1.0)
     return f
 
 
@@ -83,10 +83,10 @@ def _stat(values: Sequence[float | None], q: float) -> float:
 
 def montecarlo(n: int = 200, seed: int = 0, case: str = "case1_climb",
                overlays: Sequence[str] = ("rotor_limited", "sensor_noise"),
-               duration: float = 10.0, spread: float = 0.2,
+               duration: float = 10.0, spread: float = 0.2, ct_spread: float = 0.1,
                controllers: Sequence[str] = CONTROLLERS) -> dict[str, list[dict]]:
     """Per-controller list of vehicle metrics (module docstring)."""
-    factors = draw_factors(n, seed, spread)
+    factors = draw_factors(n, seed, spread, ct_spread)
     out = {}
     for ctrl in controllers:
         setup = with_plant_factors(load_run(case, ctrl, n=n, overlays=overlays), factors)
@@ -178,15 +178,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--case", default="case1_climb")
     ap.add_argument("--overlay", action="append", default=None)
     ap.add_argument("--duration", type=float, default=None)
-    ap.add_argument("--spread", type=float, default=0.2)
+    ap.add_argument("--spread", type=float, default=0.2,
+                    help="mass/inertia factors U(1 -+ spread); 0 = nominal plant")
+    ap.add_argument("--ct-spread", type=float, default=0.1,
+                    help="thrust-coefficient factor U(1 -+ ct_spread)")
     ap.add_argument("--plot", type=Path, default=None)
     args = ap.parse_args(argv)
     if args.command == "montecarlo":
         overlays = args.overlay or ["rotor_limited", "sensor_noise"]
         duration = args.duration or 10.0
-        res = montecarlo(args.n, args.seed, args.case, overlays, duration, args.spread)
+        res = montecarlo(args.n, args.seed, args.case, overlays, duration, args.spread,
+                         args.ct_spread)
         print(f"{args.case}, overlays {'+'.join(overlays)}, N = {args.n}, seed {args.seed}, "
-              f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(0.9, 1.1) on C_T, "
+              f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(1 -+ "
+              f"{args.ct_spread:g}) on C_T, "
               f"{duration:g} s")
         print("| controller | rise 10-90 % median (s) | p95 (s) | max attitude error median "
               "(rad) | p95 (rad) | settled in 5 cm band at end | finite runs |")
