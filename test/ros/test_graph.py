@@ -148,15 +148,17 @@ def test_two_identical_runs_give_identical_bags(bags: dict[str, Path]) -> None:
 def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> None:
     """Every topic present; sequence = 0, 1, 2, ... with no gap (nothing lost, also with three
     runs at once); header stamps strictly increasing and equal to the bag times; the plant's
-    500 steps give 500 states, inputs and statuses, and reference/disturbance, published
-    ``lookahead`` steps ahead, that many more (up to t_(499 + lookahead))."""
+    500 steps give 500 states, inputs and statuses; reference and disturbance go out in
+    blocks of B = ``lookahead`` steps, 1 to 2 blocks ahead: after state t_499 they stop at
+    j < (499 // B + 2) * B (520 for B = 20)."""
     from quad_sim.nodes.common import SCHEDULE_SCHEMA
 
-    lookahead = next(f.default for f in SCHEDULE_SCHEMA if f.name == "lookahead")
+    block = next(f.default for f in SCHEDULE_SCHEMA if f.name == "lookahead")
+    ahead = ((STEPS - 1) // block + 2) * block
     msgs = _messages(bags[law])
     assert sorted(msgs) == sorted(TOPICS)
     for topic, items in msgs.items():
-        expected = STEPS + lookahead if topic in ("reference", "disturbance") else STEPS
+        expected = ahead if topic in ("reference", "disturbance") else STEPS
         assert len(items) == expected, topic
         seqs = [m.sequence for _, m, _ in items]
         assert seqs == list(range(expected)), topic

@@ -215,10 +215,10 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
     Field(
         "lookahead",
         int,
-        100,
-        "steps published ahead of the newest state seen, so the message is there before "
-        "the controller or the plant needs it",
-        low=0,
+        20,
+        "block of steps published ahead: having seen state(t_k) the node has published "
+        "every t_j with j < (k // lookahead + 2) * lookahead (1 to 2 blocks ahead)",
+        low=1,
         high=100000,
         read_only=True,
     ),
@@ -238,15 +238,18 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
 
 class SchedulePublisher(GraphNode):
     """Publishes a function of time on the control grid t_j = j * control_period, paced by
-    the plant's ``state``: every t_j with j <= k + lookahead goes out once, in order, where
-    k is the newest state seen (so seeded sequences come out as in the in-process runner).
+    the plant's ``state``, in blocks of B = ``lookahead`` steps: having seen state(t_k) it
+    has published every t_j with j < (k // B + 2) * B, once and in order (so seeded
+    sequences come out as in the in-process runner), 1 to 2 blocks ahead of the plant.
 
     The state is *polled* (a depth-1 subscription on a helper node outside the executor,
     looked at every ``poll_period``) instead of taken per message: the node needs only the
     plant's progress, and a Python wake-up per state costs this 2-core machine ~0.2 ms of
-    CPU per step and process (docs/performance.md). Once the plant has published its last
-    state t_(K-1) this node ends at t_(K-1+lookahead), whatever the timing, because the last
-    state stays in the depth-1 history until it is polled (also at exit).
+    CPU per step and process (docs/performance.md). The probe is best effort (progress
+    only; it spares the plant's writer the reliability traffic of two more readers): a
+    state it misses is made up by the next one. The tail is deterministic: after the
+    plant's last state t_(K-1) the node stops at j < ((K-1) // B + 2) * B as long as it
+    saw any state of the last block (it polls once more at exit).
     Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
     """
 
@@ -278,7 +281,7 @@ class SchedulePublisher(GraphNode):
                 QuadState,
                 self.resolve_topic_name("state"),
                 lambda _msg: None,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
                 raw=True,
             )
             self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
@@ -297,7 +300,7 @@ class SchedulePublisher(GraphNode):
         )
 
     def poll(self) -> None:
-        """Take the newest state (if any) and publish up to its step + lookahead."""
+        """Take the newest state (if any) and publish the blocks it calls for."""
         if self._probe is None:
             return
         with self._probe.handle:
@@ -314,7 +317,8 @@ class SchedulePublisher(GraphNode):
             )
             return
         self.newest_k = max(self.newest_k, k)
-        while self.next_j <= self.newest_k + self.lookahead:
+        limit = (self.newest_k // self.lookahead + 2) * self.lookahead
+        while self.next_j < limit:
             j = self.next_j
             self.publisher.publish(self.message(j, j * self.period_ns))
             self.next_j += 1
