@@ -53,15 +53,17 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=5.0, help="sim seconds per loop")
     parser.add_argument("--batch-steps", type=int, default=200, help="steps per batch size")
     args = parser.parse_args()
-    print("| controller | single loop RTF | vs 50x | N=1 steps/s | N=100 | N=10000 | "
-          "vs 5e6 |")
+    print("| controller | single loop RTF | vs 50x | N=1 steps/s | N=100 | N=10000 | vs 5e6 |")
     print("|---|---|---|---|---|---|---|")
     for name in ("bstc", "bsmc", "pid"):
         rtf = single_loop_rtf(name, args.duration)
-        rates = [batch_rate(name, n, args.batch_steps if n > 1 else 5000)
-                 for n in (1, 100, 10_000)]
-        print(f"| {name} | {rtf:.1f}x | {rtf / TARGET_RTF:.2f} | {rates[0]:.3g} | "
-              f"{rates[1]:.3g} | {rates[2]:.3g} | {rates[2] / TARGET_BATCH:.2f} |")
+        rates = [
+            batch_rate(name, n, args.batch_steps if n > 1 else 5000) for n in (1, 100, 10_000)
+        ]
+        print(
+            f"| {name} | {rtf:.1f}x | {rtf / TARGET_RTF:.2f} | {rates[0]:.3g} | "
+            f"{rates[1]:.3g} | {rates[2]:.3g} | {rates[2] / TARGET_BATCH:.2f} |"
+        )
 
 
 if __name__ == "__main__":

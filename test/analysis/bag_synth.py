@@ -6,32 +6,14 @@ A plain module, not a conftest.py: test/ros imports the top-level ``conftest`` b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from quad_control import bagio
+from quad_control.core.runner import SimResult
 from quad_sim.core import layout
 
 DT_NS = 1_000_000  # 1 ms
-
-
-@dataclass
-class FakeSimResult:
-    """The fields of the runner's SimResult that write_sim_result uses (see bagio)."""
-
-    t_ns: np.ndarray
-    x: np.ndarray
-    ref: np.ndarray
-    u: np.ndarray
-    u_cmd: np.ndarray
-    dist: np.ndarray
-    saturated: np.ndarray
-    status: dict[str, np.ndarray]
-    controller: str
-    euler_rates: np.ndarray
-    meta: dict[str, Any] = field(default_factory=dict)
 
 
 def first_order_run(
@@ -40,7 +22,7 @@ def first_order_run(
     target: float = 20.0,
     controller: str = "bstc",
     seed: int = 0,
-) -> FakeSimResult:
+) -> SimResult:
     """z = target (1 - exp(-t/tau)) towards a constant reference; other channels random.
 
     Closed forms: band entry (5 cm) = tau ln(target / 0.05), 10-90 % rise = tau ln 9, no
@@ -54,7 +36,7 @@ def first_order_run(
     ref = rng.normal(size=(k, layout.REF_SIZE)) * 0.01
     ref[:, layout.ref_index(layout.CH_Z, 0)] = target
     u = np.column_stack([9.81 + 0.2 * np.sin(2.0 * math.pi * 50.0 * t)] * 4)
-    return FakeSimResult(
+    return SimResult(
         t_ns=t_ns,
         x=x,
         ref=ref,

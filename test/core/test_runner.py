@@ -41,10 +41,12 @@ def test_sampling_one_time_equals_sampling_many(case):
     """Nodes call sample(t) per step, the runner sample_many(t): both must agree exactly."""
     setup = load_run(case, "bstc")
     t = np.arange(0, 12_000, 7, dtype=np.int64) * 1_000_000 / 1e9
-    np.testing.assert_array_equal(setup.reference.sample_many(t),
-                                  np.stack([setup.reference.sample(ti) for ti in t]))
-    np.testing.assert_array_equal(setup.disturbance.sample_many(t),
-                                  np.stack([setup.disturbance.sample(ti) for ti in t]))
+    np.testing.assert_array_equal(
+        setup.reference.sample_many(t), np.stack([setup.reference.sample(ti) for ti in t])
+    )
+    np.testing.assert_array_equal(
+        setup.disturbance.sample_many(t), np.stack([setup.disturbance.sample(ti) for ti in t])
+    )
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
@@ -56,8 +58,7 @@ def test_hover_reference_from_hover_is_held(controller):
     setup.reference = Reference(dataclasses.replace(setup.reference.params, shape="hover"))
     res = run_closed_loop(setup, duration=0.5, x0=x0)
     np.testing.assert_allclose(res.x[:, Z], 0.0, atol=1e-9)
-    np.testing.assert_allclose(res.u[:, 0], setup.vehicle.mass * setup.vehicle.gravity,
-                               rtol=1e-12)
+    np.testing.assert_allclose(res.u[:, 0], setup.vehicle.mass * setup.vehicle.gravity, rtol=1e-12)
 
 
 def test_control_period_must_be_a_multiple_of_the_plant_step():
@@ -68,14 +69,35 @@ def test_control_period_must_be_a_multiple_of_the_plant_step():
 
 def test_scenario_cli_prints_the_files_and_refuses_unknown_cases():
     """run_case.sh takes its --params-file lists from this CLI: same files as the runner."""
-    out = subprocess.run([sys.executable, "-m", "quad_control.core.scenario", "files",
-                          "case1_climb", "bstc", "bstc_node"], capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert [p.rsplit("/", 1)[-1] for p in out] == ["vehicle.yaml", "bstc.yaml",
-                                                   "case1_climb.yaml"]
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "quad_control.core.scenario",
+            "files",
+            "case1_climb",
+            "bstc",
+            "bstc_node",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert [p.rsplit("/", 1)[-1] for p in out] == ["vehicle.yaml", "bstc.yaml", "case1_climb.yaml"]
     assert out == [str(p) for p in node_param_files("case1_climb", "bstc", "bstc_node")]
-    bad = subprocess.run([sys.executable, "-m", "quad_control.core.scenario", "files",
-                          "case9", "bstc", "bstc_node"], capture_output=True, text=True)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "quad_control.core.scenario",
+            "files",
+            "case9",
+            "bstc",
+            "bstc_node",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "case" in bad.stderr
 

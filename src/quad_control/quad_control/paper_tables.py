@@ -102,8 +102,10 @@ def gust_table(metrics: Metrics, case: str = "case2_gust") -> str:
     """Altitude under the disturbances: max |z error| in the metrics' window and the final
     error (use metrics computed with a window that starts at the gust)."""
     runs = metrics.get(case, {})
-    lines = ["| Controller | window (s) | max abs z err (m) | final z err (m) |",
-             "|---|---|---|---|"]
+    lines = [
+        "| Controller | window (s) | max abs z err (m) | final z err (m) |",
+        "|---|---|---|---|",
+    ]
     for ctrl in _ordered(runs):
         m = runs[ctrl]
         window = f"{m.get('window_t0_s', 0.0):.1f}–{m.get('window_t1_s', 0.0):.1f}"

@@ -47,24 +47,31 @@ def actuator_demand(u: np.ndarray, vehicle: VehicleParams) -> dict[str, float]:
 
 def demand_table(metrics: dict[str, Any], case: str) -> str:
     """Peak and lowest thrust of every controller against the vehicle's limits."""
-    lines = ["| Controller | max U1 (N) | max U1 / weight | rotor speed for it (rad/s) | "
-             "min U1 (N) |", "|---|---|---|---|---|"]
+    lines = [
+        "| Controller | max U1 (N) | max U1 / weight | rotor speed for it (rad/s) | min U1 (N) |",
+        "|---|---|---|---|---|",
+    ]
     for ctrl, m in metrics.get(case, {}).items():
-        lines.append(f"| {LABELS.get(ctrl, ctrl)} | {m['u1_max_N']:.1f} | "
-                     f"{m['u1_max_over_weight']:.1f} | {m['rotor_speed_for_u1_max']:.0f} | "
-                     f"{m['u1_min_N']:.1f} |")
+        lines.append(
+            f"| {LABELS.get(ctrl, ctrl)} | {m['u1_max_N']:.1f} | "
+            f"{m['u1_max_over_weight']:.1f} | {m['rotor_speed_for_u1_max']:.0f} | "
+            f"{m['u1_min_N']:.1f} |"
+        )
     return "\n".join(lines)
 
 
-def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
-              controllers: Sequence[str] = CONTROLLERS, duration: float | None = None,
-              cutoff_hz: float = 20.0) -> dict[str, Any]:
+def run_study(
+    modes: Sequence[str] = tuple(MODES),
+    cases: Sequence[str] = CASES,
+    controllers: Sequence[str] = CONTROLLERS,
+    duration: float | None = None,
+    cutoff_hz: float = 20.0,
+) -> dict[str, Any]:
     """Metrics ``{mode: {case: {controller: metrics}}}`` of every combination."""
     out: dict[str, Any] = {}
     for mode in modes:
         if mode not in MODES:
-            raise ConfigError(f"mode: {mode!r} is not allowed; allowed one of "
-                              f"{'|'.join(MODES)}")
+            raise ConfigError(f"mode: {mode!r} is not allowed; allowed one of {'|'.join(MODES)}")
         out[mode] = {}
         for case in cases:
             out[mode][case] = {}
@@ -78,8 +85,13 @@ def run_study(modes: Sequence[str] = tuple(MODES), cases: Sequence[str] = CASES,
                 if gust.gust_enabled and gust.gust_start_time < res.t[-1]:
                     key = f"{case}{AFTER_GUST}"
                     out[mode].setdefault(key, {})[ctrl] = compute_metrics(
-                        res.t, res.x, res.ref, res.u, cutoff_hz=cutoff_hz,
-                        window=(gust.gust_start_time, float(res.t[-1])))
+                        res.t,
+                        res.x,
+                        res.ref,
+                        res.u,
+                        cutoff_hz=cutoff_hz,
+                        window=(gust.gust_start_time, float(res.t[-1])),
+                    )
     return out
 
 
@@ -89,23 +101,38 @@ def render(study: dict[str, Any]) -> str:
     for mode, metrics in study.items():
         parts.append(f"### Actuator mode: {mode}\n")
         if "case1_climb" in metrics:
-            parts += ["Table 3 — case 1, altitude 0 -> 20 m:\n", table3(metrics), "",
-                      "Thrust demanded in case 1 (compare max U1 / weight with vehicle."
-                      "thrust_to_weight in config/vehicle.yaml):\n", demand_table(metrics, "case1_climb"), "",
-                      "Chattering, case 1:\n", chattering_table(metrics, "case1_climb"), ""]
+            parts += [
+                "Table 3 — case 1, altitude 0 -> 20 m:\n",
+                table3(metrics),
+                "",
+                "Thrust demanded in case 1 (compare max U1 / weight with vehicle."
+                "thrust_to_weight in config/vehicle.yaml):\n",
+                demand_table(metrics, "case1_climb"),
+                "",
+                "Chattering, case 1:\n",
+                chattering_table(metrics, "case1_climb"),
+                "",
+            ]
         if "case2_gust" in metrics:
-            parts += ["Table 4 — case 2, gust + lumped disturbance (whole run):\n",
-                      table4(metrics), "",
-                      "Altitude from the gust (t = gust start) to the end, case 2:\n",
-                      gust_table(metrics, f"case2_gust{AFTER_GUST}"), "",
-                      "Chattering, case 2:\n", chattering_table(metrics, "case2_gust"), ""]
+            parts += [
+                "Table 4 — case 2, gust + lumped disturbance (whole run):\n",
+                table4(metrics),
+                "",
+                "Altitude from the gust (t = gust start) to the end, case 2:\n",
+                gust_table(metrics, f"case2_gust{AFTER_GUST}"),
+                "",
+                "Chattering, case 2:\n",
+                chattering_table(metrics, "case2_gust"),
+                "",
+            ]
     return "\n".join(parts)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry: run the study and write study.json + study.md."""
-    parser = argparse.ArgumentParser(prog="python -m quad_control.study",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m quad_control.study", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--out", type=Path, default=None, help="folder for study.json/md")
     parser.add_argument("--duration", type=float, default=None, help="sim seconds per run")
     parser.add_argument("--mode", action="append", choices=tuple(MODES), default=None)
@@ -113,8 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        study = run_study(modes=args.mode or tuple(MODES), duration=args.duration,
-                          cutoff_hz=args.cutoff)
+        study = run_study(
+            modes=args.mode or tuple(MODES), duration=args.duration, cutoff_hz=args.cutoff
+        )
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -24,8 +24,13 @@ from quad_control.core.scenario import RunSetup
 from quad_sim.core.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE
 from quad_sim.core.schema import ConfigError
 
-STATUS_NAMES = ("tracking_error", "velocity_error", "sliding_surface", "surface_integral",
-                "sta_state")
+STATUS_NAMES = (
+    "tracking_error",
+    "velocity_error",
+    "sliding_surface",
+    "surface_integral",
+    "sta_state",
+)
 
 
 @dataclass
@@ -59,28 +64,21 @@ class SimResult:
 
 
 @dataclass
-class BatchResult:
+class BatchResult(SimResult):
     """Time series of N vehicles: the arrays of :class:`SimResult` with an axis N after K."""
 
-    t_ns: np.ndarray
-    x: np.ndarray
-    ref: np.ndarray
-    u: np.ndarray
-    u_cmd: np.ndarray
-    dist: np.ndarray
-    saturated: np.ndarray
-    status: dict[str, np.ndarray]
-    controller: str
-    euler_rates: np.ndarray
-    meta: dict = field(default_factory=dict)
+    _PER_VEHICLE = ("x", "ref", "u", "u_cmd", "dist", "saturated", "euler_rates")
 
     def vehicle(self, i: int) -> SimResult:
         """Vehicle ``i``'s :class:`SimResult` (views, no copy)."""
+        arrays = {name: getattr(self, name)[:, i] for name in self._PER_VEHICLE}
         return SimResult(
-            t_ns=self.t_ns, x=self.x[:, i], ref=self.ref[:, i], u=self.u[:, i],
-            u_cmd=self.u_cmd[:, i], dist=self.dist[:, i], saturated=self.saturated[:, i],
-            status={k: v[:, i] for k, v in self.status.items()}, controller=self.controller,
-            euler_rates=self.euler_rates[:, i], meta=dict(self.meta, vehicle=i))
+            t_ns=self.t_ns,
+            status={k: v[:, i] for k, v in self.status.items()},
+            controller=self.controller,
+            meta=dict(self.meta, vehicle=i),
+            **arrays,
+        )
 
 
 def steps_per_period(control_period: float, dt: float) -> int:
@@ -95,8 +93,13 @@ def steps_per_period(control_period: float, dt: float) -> int:
     return period_ns // dt_ns
 
 
-def run(setup: RunSetup, duration: float | None = None, seed: int | None = None,
-        x0: np.ndarray | None = None, record_every: int = 1) -> BatchResult:
+def run(
+    setup: RunSetup,
+    duration: float | None = None,
+    seed: int | None = None,
+    x0: np.ndarray | None = None,
+    record_every: int = 1,
+) -> BatchResult:
     """Close the loop for ``duration`` s (default: the scenario's) and record every
     ``record_every``-th control step. ``seed`` overrides the sensor-noise seed."""
     duration = setup.duration if duration is None else float(duration)
@@ -146,23 +149,38 @@ def run(setup: RunSetup, duration: float | None = None, seed: int | None = None,
             u_rec[j] = plant.u_applied
             j += 1
     meta = {
-        "case": setup.case, "controller": setup.controller_name,
+        "case": setup.case,
+        "controller": setup.controller_name,
         "overlays": list(setup.overlays),
-        "actuator_mode": setup.vehicle.actuator_mode, "control_period": setup.control_period,
-        "plant_dt": setup.plant_params.dt, "duration": duration, "n": n,
-        "record_every": record_every, "seed": seed,
+        "actuator_mode": setup.vehicle.actuator_mode,
+        "control_period": setup.control_period,
+        "plant_dt": setup.plant_params.dt,
+        "duration": duration,
+        "n": n,
+        "record_every": record_every,
+        "seed": seed,
     }
     return BatchResult(
-        t_ns=t_ns_all[kept], x=x_rec, ref=np.broadcast_to(refs[kept][:, None, :],
-                                                          (k_rec, n, REF_SIZE)),
-        u=u_rec, u_cmd=ucmd_rec, dist=np.broadcast_to(dists[kept][:, None, :],
-                                                      (k_rec, n, DIST_SIZE)),
-        saturated=sat_rec, status=status_rec, controller=setup.controller_name,
-        euler_rates=rates_rec, meta=meta)
+        t_ns=t_ns_all[kept],
+        x=x_rec,
+        ref=np.broadcast_to(refs[kept][:, None, :], (k_rec, n, REF_SIZE)),
+        u=u_rec,
+        u_cmd=ucmd_rec,
+        dist=np.broadcast_to(dists[kept][:, None, :], (k_rec, n, DIST_SIZE)),
+        saturated=sat_rec,
+        status=status_rec,
+        controller=setup.controller_name,
+        euler_rates=rates_rec,
+        meta=meta,
+    )
 
 
-def run_closed_loop(setup: RunSetup, duration: float | None = None, seed: int | None = None,
-                    x0: np.ndarray | None = None) -> SimResult:
+def run_closed_loop(
+    setup: RunSetup,
+    duration: float | None = None,
+    seed: int | None = None,
+    x0: np.ndarray | None = None,
+) -> SimResult:
     """One vehicle's closed loop (``setup`` built with n = 1): its :class:`SimResult`."""
     if setup.plant.n != 1:
         raise ConfigError(f"n: {setup.plant.n} is not allowed here; allowed 1 (use run())")

@@ -63,8 +63,9 @@ def overlay_files(overlays: Sequence[str], root: Path | None = None) -> list[Pat
     return files
 
 
-def node_param_files(case: str, controller: str, node: str, root: Path | None = None,
-                     overlays: Sequence[str] = ()) -> list[Path]:
+def node_param_files(
+    case: str, controller: str, node: str, root: Path | None = None, overlays: Sequence[str] = ()
+) -> list[Path]:
     """Params files of ``node`` (plant_node, reference_node, disturbance_node, or the
     controller node ``<controller>_node``/``controller``) for scenario ``case``, in order.
     The ``overlays`` (config/overlays/*.yaml: vehicle, plant and controller parameters, e.g.
@@ -84,8 +85,7 @@ def node_param_files(case: str, controller: str, node: str, root: Path | None = 
         return [vehicle, root / f"{controller}.yaml", scenario, *extra]
     if node in ("reference_node", "disturbance_node"):
         return [scenario]
-    allowed = "|".join(("plant_node", "reference_node", "disturbance_node",
-                        f"{controller}_node"))
+    allowed = "|".join(("plant_node", "reference_node", "disturbance_node", f"{controller}_node"))
     raise ConfigError(f"node: {node!r} is not allowed; allowed one of {allowed}")
 
 
@@ -107,8 +107,9 @@ class RunSetup:
     duration: float  # s
 
 
-def load_run(case: str, controller: str, n: int = 1, root: Path | None = None,
-             overlays: Sequence[str] = ()) -> RunSetup:
+def load_run(
+    case: str, controller: str, n: int = 1, root: Path | None = None, overlays: Sequence[str] = ()
+) -> RunSetup:
     """Build plant, controller, reference, disturbance and sensor noise for one run."""
     plant_files = node_param_files(case, controller, "plant_node", root, overlays)
     ctrl_files = node_param_files(case, controller, "controller", root, overlays)
@@ -142,16 +143,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     files.add_argument("case")
     files.add_argument("controller", choices=sorted(CONTROLLERS))
     files.add_argument("node")
-    files.add_argument("--overlay", action="append", default=[],
-                       help="config/overlays/<name>.yaml to apply last (repeatable)")
+    files.add_argument(
+        "--overlay",
+        action="append",
+        default=[],
+        help="config/overlays/<name>.yaml to apply last (repeatable)",
+    )
     sub.add_parser("cases", help="list the scenarios")
     args = parser.parse_args(argv)
     try:
         if args.command == "cases":
             print("\n".join(scenario_names()))
         else:
-            for path in node_param_files(args.case, args.controller, args.node,
-                                         overlays=args.overlay):
+            for path in node_param_files(
+                args.case, args.controller, args.node, overlays=args.overlay
+            ):
                 print(path)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
