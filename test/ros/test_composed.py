@@ -120,13 +120,17 @@ def _canonical(raw: bytes, msg: object, msgtype: str) -> bytes:
 def test_composed_bag_equals_multi_process_bag(runs: dict[str, Path]) -> None:
     """Same messages on every topic, compared as exact CDR bytes (every float bit, every
     stamp and sequence) after removing transport padding; controller_status after zeroing
-    the measured compute_time_us; 500 states, 501 references/disturbances (one step ahead)."""
+    the measured compute_time_us; 500 states, inputs and statuses, the same number (> 500) of
+    references and disturbances (published ahead) in both."""
     composed, multi = _messages(runs["composed"]), _messages(runs["multi"])
     assert sorted(composed) == sorted(multi) == sorted(TOPICS)
     for topic in TOPICS:
         a, b = composed[topic], multi[topic]
-        expected = 501 if topic in ("reference", "disturbance") else 500
-        assert len(a) == len(b) == expected, topic
+        assert len(a) == len(b), topic
+        if topic in ("reference", "disturbance"):  # published `lookahead` steps ahead
+            assert len(a) > 500, topic
+        else:
+            assert len(a) == 500, topic
         for (ta, ma, ra, kind), (tb, mb, rb, _) in zip(a, b):
             assert ta == tb, f"{topic}: bag times {ta} != {tb}"
             ca, cb = _canonical(ra, ma, kind), _canonical(rb, mb, kind)
