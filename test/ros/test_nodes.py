@@ -221,13 +221,21 @@ def test_rejected_live_gain_change_keeps_the_old_gain(
     plant.node.destroy_node()
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("recorder_stop", ["sigint", "sigkill"])
 def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
-    processes, ros_env: dict, tmp_path: Path
+    processes, ros_env: dict, tmp_path: Path, recorder_stop: str
 ) -> None:
     """SIGKILL the controller mid-run: the plant names the missing topic and exits 1 after
-    its step timeout (1 s here); the recorder, stopped with SIGINT, leaves a readable bag
-    with every state the plant published (it logs the step it waited for: states 0..k)."""
-    from quad_control.bagio import read_run
+    its step timeout (1 s here). The plant logs the step it waited for, k: it published the
+    states 0..k. Then the recorder is stopped:
+
+    * SIGINT: it drains and closes normally; the bag holds every one of the k + 1 states;
+    * SIGKILL (right away, a crash): ``recover`` rebuilds the bag from the closed segments;
+      the open one spans at most ``segment_seconds`` = 1 s of message time, i.e. at most
+      1000 steps at 1 kHz, so at least k + 1 - 1000 states, gapless from 0, are readable.
+    """
+    from quad_control.bagio import read_run, recover
     from quad_control.core.scenario import node_param_files
 
     bag = tmp_path / "bag"
@@ -261,9 +269,9 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
         WAIT_S,
         f"the controller to follow state; {controller.describe()}",
     )
-    # Let the loop run: wait until the recorder has closed a segment (>= 1 s of data).
+    # Let the loop run past the first closed segment (>= 1 s of data), then kill.
     wait_until(
-        lambda: any(bag.glob("bag_*.mcap")) or not plant.alive(), WAIT_S, "a closed bag segment"
+        lambda: any(bag.glob("bag_1.mcap")) or not plant.alive(), WAIT_S, "two closed bag segments"
     )
     assert plant.alive(), plant.describe()
     controller.signal(signal.SIGKILL)
@@ -273,12 +281,65 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     )
     assert match, plant.describe()
     published = int(match.group(1)) + 1
-    assert recorder.stop(WAIT_S) == 0, recorder.describe()
-    counts = recorder.stdout_lines[-1]
-    assert f"/state={published}" in counts, counts
+    if recorder_stop == "sigint":
+        assert recorder.stop(WAIT_S) == 0, recorder.describe()
+        counts = recorder.stdout_lines[-1]
+        assert f"/state={published}" in counts, counts
+        kept = published
+    else:
+        recorder.signal(signal.SIGKILL)
+        recorder.reap(WAIT_S)
+        report = recover(bag)
+        kept = report.counts["/state"]
+        assert published - 1000 <= kept <= published, (published, report.summary())
     data = read_run(bag)
-    assert data.x.shape == (published, 16)
+    assert data.x.shape == (kept, 16)
+    np.testing.assert_array_equal(data.t_ns, np.arange(kept) * 1_000_000)
     assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
         ("state", "reference", "disturbance", "control_input", "controller_status")
     )
+    assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
+
+
+@pytest.mark.slow
+def test_realtime_mode_follows_the_wall_clock(ros_env: dict, tmp_path: Path) -> None:
+    """``--mode realtime``: 1 s simulated on a 1 kHz wall timer. Simulated time follows the
+    wall clock (real-time factor ~1: the summary's wall time is the duration, within timer
+    jitter), and the bookkeeping adds up: each tick publishes one state and integrates
+    1 + (late) periods, so the bag has 1000 - late_steps states, gapless, on the 1 ms grid."""
+    from quad_control.bagio import read_run
+
+    out = tmp_path / "rt"
+    proc = subprocess.run(
+        [
+            str(REPO_ROOT / "scripts" / "run_case.sh"),
+            CASE,
+            "pid",
+            "--mode",
+            "realtime",
+            "--duration",
+            "1.0",
+            "--domain-id",
+            ros_env["ROS_DOMAIN_ID"],
+            "--out",
+            str(out),
+        ],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    done = re.search(
+        r"done: 1000 steps, 1 s simulated in ([0-9.]+) s wall .*late steps "
+        r"(\d+), stale inputs (\d+)",
+        proc.stdout,
+    )
+    assert done, proc.stdout
+    wall, late = float(done.group(1)), int(done.group(2))
+    assert 0.99 <= wall <= 1.1, wall
+    data = read_run(out)
+    assert data.x.shape[0] == 1000 - late
+    assert np.all(np.diff(data.t_ns) > 0) and np.all(data.t_ns % 1_000_000 == 0)
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
