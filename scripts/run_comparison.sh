@@ -17,7 +17,8 @@
 # metrics and plots in <case>/analysis/) from the bags only:
 # python -m quad_control.analysis.comparison report DIR.
 # Exit code: 0 all runs ok, 1 a run failed (named on stderr; the report is still written
-# from the bags there are), 2 bad arguments, 130/143 interrupted. A trap stops every run
+# from the bags there are; in lockstep a bag with lost messages counts as failed),
+# 2 bad arguments, 130/143 interrupted. A trap stops every run
 # still going (SIGTERM, then SIGKILL of its process group): no process is left behind.
 set -euo pipefail
 set -m  # every run in its own process group: signals reach it, its nodes can be stopped
@@ -156,7 +157,8 @@ sim_seconds() {
 
 manifest="$out/runs.tsv"
 printf '%s\n' "$command_line" >"$out/command.txt"
-printf '# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\tcommand\n' >"$manifest"
+printf '# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand\n' \
+    >"$manifest"
 failed=()
 t_start=$EPOCHREALTIME
 tty=0
@@ -205,8 +207,10 @@ for act in "${modes[@]}"; do
                     rcs[i]=$rc
                     walls[i]="$(awk -v a="${starts[$i]}" -v b="$EPOCHREALTIME" \
                         'BEGIN {printf "%.1f", b - a}')"
-                    printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$act" "$c" "$law" "${ids[$i]}" \
-                        "$rc" "${walls[$i]}" "${cmds[$i]% }" >>"$manifest"
+                    states="$(awk -v t="$total" -v p="${periods[$i]}" \
+                        'BEGIN {printf "%d", int(t / p + 0.5)}')"
+                    printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$act" "$c" "$law" "${ids[$i]}" \
+                        "$rc" "${walls[$i]}" "$states" "${cmds[$i]% }" >>"$manifest"
                     if ((rc != 0)); then
                         failed+=("$act/$c/$law (exit $rc, log: $base/$law.log)")
                     fi
@@ -244,13 +248,17 @@ done
 echo "run_comparison.sh: analysing the bags" >&2
 t_report=$EPOCHREALTIME
 report_rc=0
+loss_flag=()
+[[ "$mode" == lockstep ]] && loss_flag=(--fail-on-loss)  # lockstep must record everything
 python -m quad_control.analysis.comparison report "$out" --actuators "${modes[0]}" \
-    --started "$t_start" || report_rc=$?
+    --started "$t_start" ${loss_flag[@]+"${loss_flag[@]}"} || report_rc=$?
 wall="$(awk -v s="$t_script" -v a="$t_start" -v r="$t_report" -v b="$EPOCHREALTIME" \
     'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s)", b - s, a - s, r - a, b - r}')"
 if ((report_rc == 2)); then
     echo "run_comparison.sh: the report could not be written (see above)" >&2
     failed+=("report")
+elif ((report_rc != 0 && ${#failed[@]} == 0)); then
+    failed+=("the runs the report names (e.g. lost messages)")
 fi
 echo "run_comparison.sh: total wall time ${wall}"
 [[ -f "$out/report.md" ]] && echo "report: $out/report.md"

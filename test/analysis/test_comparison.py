@@ -38,7 +38,9 @@ def _layout(root, controllers=("pid", "bsmc", "bstc"), case="case2_gust"):
 
 
 def _manifest(root, rows):
-    lines = ["# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\tcommand"]
+    lines = [
+        "# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand"
+    ]
     lines += ["\t".join(str(c) for c in row) for row in rows]
     (root / comparison.MANIFEST).write_text("\n".join(lines) + "\n")
 
@@ -100,9 +102,9 @@ def test_failed_and_missing_runs_are_named(tmp_path):
     _manifest(
         tmp_path,
         [
-            ("ideal", "case2_gust", "pid", 11, 0, 12.5, cmd.format("pid")),
-            ("ideal", "case2_gust", "bsmc", 12, 1, 3.0, cmd.format("bsmc")),
-            ("ideal", "case2_gust", "bstc", 13, 2, 4.0, cmd.format("bstc")),
+            ("ideal", "case2_gust", "pid", 11, 0, 12.5, K, cmd.format("pid")),
+            ("ideal", "case2_gust", "bsmc", 12, 1, 3.0, K, cmd.format("bsmc")),
+            ("ideal", "case2_gust", "bstc", 13, 2, 4.0, K, cmd.format("bstc")),
         ],
     )
     (tmp_path / comparison.COMMAND).write_text("scripts/run_comparison.sh --case case2_gust\n")
@@ -117,6 +119,35 @@ def test_failed_and_missing_runs_are_named(tmp_path):
     assert "| ideal | case2_gust | PID | ok | 2.999 | 3000 | 12.5 |" in text
     assert "scripts/run_comparison.sh --case case2_gust" in text
     assert cmd.format("bsmc") in text
+
+
+def test_lost_and_missing_tail_messages_fail_with_fail_on_loss(tmp_path):
+    """Lockstep bags must be complete. pid: 3000 states as the manifest expects, but
+    sequence numbers 100-109 of /reference dropped (10 lost). bstc: complete in itself, but
+    the manifest expects 3500 states (a recorder that stopped early leaves no sequence gap).
+    Without --fail-on-loss both only show in the loss table; with it both fail, named."""
+    from bag_synth import write_stream
+
+    write_stream(tmp_path / "case1_climb" / "pid", K, drop={"/reference": range(100, 110)}).close()
+    write_stream(tmp_path / "case1_climb" / "bstc", K).close()
+    cmd = "scripts/run_case.sh case1_climb {}"
+    _manifest(
+        tmp_path,
+        [
+            ("ideal", "case1_climb", "pid", 11, 0, 1.0, K, cmd.format("pid")),
+            ("ideal", "case1_climb", "bstc", 12, 0, 1.0, K + 500, cmd.format("bstc")),
+        ],
+    )
+    assert comparison.main(["report", str(tmp_path), "--no-plots"]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "| ideal | case1_climb | PID | 3000 (0 lost) | 2990 (10 lost) |" in text
+    assert "missing sequence numbers 100-109" in text
+    assert comparison.main(["report", str(tmp_path), "--no-plots", "--fail-on-loss"]) == 1
+    doc = json.loads((tmp_path / "report.json").read_text())
+    assert doc["failed"] == ["ideal/case1_climb/bstc", "ideal/case1_climb/pid"]
+    text = (tmp_path / "report.md").read_text()
+    assert "| PID | INCOMPLETE (10 messages lost: /reference 10) |" in text
+    assert "| BSTC | INCOMPLETE (3000 of 3500 states) |" in text
 
 
 def test_two_level_and_three_level_layouts(tmp_path):

@@ -2,6 +2,7 @@
 
     python -m quad_control.analysis.comparison report DIR [--actuators NAME] [--cutoff HZ]
                                                    [--band M] [--started EPOCH_S]
+                                                   [--fail-on-loss] [--no-plots]
     python -m quad_control.analysis.comparison plan CASE CONTROLLER... [--overlay NAME]
 
 ``report`` finds every bag under ``DIR`` laid out as ``DIR/<case>/<controller>/`` (one
@@ -54,7 +55,8 @@ from quad_control.study import AFTER_GUST
 from quad_sim.core import layout
 from quad_sim.core.schema import ConfigError
 
-MANIFEST = "runs.tsv"  # actuators, case, controller, domain id, exit code, wall s, command
+MANIFEST = "runs.tsv"  # actuators, case, controller, domain id, exit code, wall s,
+#                        expected state messages, command
 COMMAND = "command.txt"  # the run_comparison.sh command line
 ANALYSIS_DIR = "analysis"
 PNG_NAMES = ("altitude.png", "attitude.png", "inputs.png", "errors.png")
@@ -72,6 +74,7 @@ class ManifestRow:
     domain_id: str
     exit_code: int | None  # None: not finished (the script was interrupted)
     wall_s: float | None
+    expected_states: int | None  # duration / control period: one QuadState per period
     command: str
 
 
@@ -86,6 +89,7 @@ class CaseResult:
     after_gust: dict[str, RunReport] = field(default_factory=dict)
     gust_start_s: dict[str, float | None] = field(default_factory=dict)
     bad: dict[str, str] = field(default_factory=dict)  # controller -> why it has no report
+    incomplete: dict[str, str] = field(default_factory=dict)  # controller -> what is lost
 
 
 def _is_bag(path: Path) -> bool:
@@ -109,7 +113,8 @@ def find_runs(root: Path, actuators: str = "ideal") -> dict[tuple[str, str], dic
 
 
 def read_manifest(root: Path) -> list[ManifestRow]:
-    """Rows of ``DIR/runs.tsv`` (tab-separated; empty exit code/wall = unfinished)."""
+    """Rows of ``DIR/runs.tsv`` (tab-separated; empty exit code/wall = unfinished, empty
+    expected states = unknown)."""
     path = root / MANIFEST
     if not path.is_file():
         return []
@@ -118,16 +123,25 @@ def read_manifest(root: Path) -> list[ManifestRow]:
         if not line.strip() or line.startswith("#"):
             continue
         cells = line.split("\t")
-        if len(cells) != 7:
+        if len(cells) != 8:
             raise ConfigError(
-                f"{path}: line {n}: expected 7 tab-separated fields, got {len(cells)}"
+                f"{path}: line {n}: expected 8 tab-separated fields, got {len(cells)}"
             )
-        act, case, ctrl, dom, rc, wall, cmd = cells
-        rows.append(
-            ManifestRow(
-                act, case, ctrl, dom, int(rc) if rc else None, float(wall) if wall else None, cmd
+        act, case, ctrl, dom, rc, wall, states, cmd = cells
+        try:
+            row = ManifestRow(
+                act,
+                case,
+                ctrl,
+                dom,
+                int(rc) if rc else None,
+                float(wall) if wall else None,
+                int(states) if states else None,
+                cmd,
             )
-        )
+        except ValueError as exc:
+            raise ConfigError(f"{path}: line {n}: {exc}") from None
+        rows.append(row)
     return rows
 
 
@@ -290,6 +304,8 @@ def _runs_table(
             seen.add((r.actuators, r.case, ctrl))
             rep = r.reports.get(ctrl)
             status = _status(m, ctrl in r.reports)
+            if ctrl in r.incomplete and status == "ok":
+                status = f"INCOMPLETE ({r.incomplete[ctrl]})"
             sim = f"{rep.metrics['duration_s']:.3f}" if rep else "–"
             samples = str(rep.metrics["samples"]) if rep else "–"
             wall = f"{m.wall_s:.1f}" if m and m.wall_s is not None else "–"
@@ -333,8 +349,9 @@ def _status(m: ManifestRow | None, has_bag: bool) -> str:
 
 
 def failed_runs(results: Sequence[CaseResult], manifest: Sequence[ManifestRow]) -> list[str]:
-    """``actuators/case/controller`` of every run that failed or left no readable bag."""
-    bad = {f"{r.actuators}/{r.case}/{c}" for r in results for c in r.bad}
+    """``actuators/case/controller`` of every run that failed, left no readable bag or (with
+    ``fail_on_loss``) lost messages."""
+    bad = {f"{r.actuators}/{r.case}/{c}" for r in results for c in (*r.bad, *r.incomplete)}
     have = {(r.actuators, r.case, c) for r in results for c in r.reports}
     for m in manifest:
         if m.exit_code != 0 or (m.actuators, m.case, m.controller) not in have:
@@ -489,8 +506,14 @@ def build_report(
     cutoff_hz: float = 20.0,
     started: float | None = None,
     plots: bool = True,
+    fail_on_loss: bool = False,
 ) -> tuple[Path, list[str]]:
-    """Analyse every bag under ``root``, write report.md/report.json; (path, failed runs)."""
+    """Analyse every bag under ``root``, write report.md/report.json; (path, failed runs).
+
+    ``fail_on_loss``: a run whose bag misses messages (sequence gaps on any topic, or fewer
+    states than the manifest expects: a loss at the end leaves no gap) counts as failed
+    (lockstep runs must record every message; in real time some loss may be expected).
+    """
     if not root.is_dir():
         raise ConfigError(f"DIR: {root} is not a directory")
     manifest = read_manifest(root)
@@ -500,10 +523,28 @@ def build_report(
     results = []
     for (act, case), bags in sorted(runs.items()):
         folder = root / act / case if (root / act / case).is_dir() else root / case
-        expected = {m.controller for m in manifest if (m.actuators, m.case) == (act, case)}
+        expected = {
+            m.controller: m.expected_states
+            for m in manifest
+            if (m.actuators, m.case) == (act, case)
+        }
         res = analyze_case(act, case, bags, folder, band=band, cutoff_hz=cutoff_hz, plots=plots)
-        for ctrl in expected - set(bags):
+        for ctrl in set(expected) - set(bags):
             res.bad[ctrl] = "no bag written"
+        for ctrl, run_report in res.reports.items():
+            why = []
+            want = expected.get(ctrl)
+            have = run_report.metrics["samples"]
+            if want is not None and have < want:
+                why.append(f"{have} of {want} states")
+            lost = {lo.topic: lo.lost for lo in run_report.run.loss.values() if lo.lost}
+            if lost:
+                why.append(
+                    f"{sum(lost.values())} messages lost: "
+                    + ", ".join(f"{t} {n}" for t, n in lost.items())
+                )
+            if fail_on_loss and why:
+                res.incomplete[ctrl] = "; ".join(why)
         results.append(res)
     if not any(r.reports for r in results) and not manifest:
         raise ConfigError(
@@ -567,6 +608,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="epoch seconds at which the runs started (for the wall time)",
     )
     rep.add_argument("--no-plots", action="store_true")
+    rep.add_argument(
+        "--fail-on-loss",
+        action="store_true",
+        help="a run whose bag lost messages counts as failed (exit 1; lockstep runs)",
+    )
     plan = sub.add_parser(
         "plan", help="print a scenario's duration and each controller's control period, s"
     )
@@ -588,6 +634,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             cutoff_hz=args.cutoff,
             started=args.started,
             plots=not args.no_plots,
+            fail_on_loss=args.fail_on_loss,
         )
     except (BagError, ConfigError) as exc:
         print(f"comparison: error: {' '.join(str(exc).split())}", file=sys.stderr)
