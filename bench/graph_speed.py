@@ -2,6 +2,7 @@
 
     python bench/graph_speed.py [--case case1_climb] [--law bstc] [--duration 5.0]
                                 [--domain-id 42] [--repeat 1] [--no-recorder-run]
+    python bench/graph_speed.py --micro     # per-call costs of the nodes' Python work
 
 (with the workspace environment: ``source scripts/env.sh`` first). Not a test: prints a
 markdown table. Per configuration it reports
@@ -100,6 +101,62 @@ def graph(
     return result
 
 
+def micro(case: str, law: str, n: int = 20000) -> list[tuple[str, float]]:
+    """Per-call wall cost (us) of the Python work each node does per step, in-process."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from quad_control.core.scenario import load_run
+    from quad_interfaces.msg import QuadState
+    from quad_sim import conversions as cv
+
+    setup = load_run(case, law)
+    plant, ctrl = setup.plant, setup.controller
+    x, rates = plant.x[0].copy(), plant.euler_rates()[0]
+    ref, d = setup.reference.sample(0.1), setup.disturbance.sample(0.1)
+    u = ctrl.update(0.1, x[None], ref[None])
+    status = {k: v[0] for k, v in ctrl.status.items()}
+    raw_state = cv.pack_state(x, rates, 100, 1)
+    raw_ref, raw_u = cv.pack_reference(ref, 100, 1), cv.pack_input(u[0], 100, 1, law, False)
+    msg = cv.state_to_msg(x, rates, 100, 1)
+    cases = [
+        ("plant: Plant.step (1 RK4 step)", lambda: plant.step(u, d[None], 1)),
+        ("plant: pack_state", lambda: cv.pack_state(plant.x[0], plant.euler_rates()[0], 1, 1)),
+        ("plant: unpack_input", lambda: cv.unpack_input(raw_u)),
+        (
+            "controller: unpack_state + unpack_reference",
+            lambda: (cv.unpack_state(raw_state), cv.unpack_reference(raw_ref)),
+        ),
+        (f"controller: {law} update", lambda: ctrl.update(0.1, x[None], ref[None])),
+        (
+            "controller: pack_input + pack_status",
+            lambda: (
+                cv.pack_input(u[0], 1, 1, law, False),
+                cv.pack_status(law, status, 1, 1, 1.0, False),
+            ),
+        ),
+        (
+            "reference: sample + pack_reference",
+            lambda: cv.pack_reference(setup.reference.sample(0.1), 1, 1),
+        ),
+        (
+            "(for comparison) QuadState message + serialize_message",
+            lambda: serialize_message(cv.state_to_msg(x, rates, 1, 1)),
+        ),
+        (
+            "(for comparison) deserialize_message QuadState",
+            lambda: deserialize_message(serialize_message(msg), QuadState),
+        ),
+    ]
+    out = []
+    for name, f in cases:
+        f()
+        start = time.perf_counter()
+        for _ in range(n):
+            f()
+        out.append((name, (time.perf_counter() - start) / n * 1e6))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench/graph_speed.py")
     parser.add_argument("--case", default="case1_climb")
@@ -110,7 +167,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-recorder-run", action="store_true", help="skip the run without recorder"
     )
+    parser.add_argument(
+        "--micro", action="store_true", help="only the per-call costs of the nodes' Python work"
+    )
     args = parser.parse_args(argv)
+    if args.micro:
+        print("| Python work per step (in-process) | us per call |\n|---|---|")
+        for name, us in micro(args.case, args.law):
+            print(f"| {name} | {us:.1f} |")
+        return 0
     tmp = Path(tempfile.mkdtemp(prefix="graph_speed_"))
     rows = []
     for i in range(args.repeat):
