@@ -21,6 +21,9 @@ mirrors run_case.sh: publishers first wait until their last messages are acknowl
 recorder then drains and closes its bag. Exit code: 0 done, 1 runtime failure, 2 bad
 configuration (``quad_sim.nodes.common.EXIT_*``).
 
+``--recorder-thread`` gives the recorder its own EventsExecutor in a second thread (the
+other nodes stay on one executor): bag writing then does not stall the loop.
+
 ``--timing FILE`` writes the wall time (int64 ns, steady clock) of every state publication
 of the plant to an ``.npy`` file: consecutive differences are the lockstep step latency
 (bench/scale.py).
@@ -32,6 +35,7 @@ import argparse
 import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -140,8 +144,36 @@ class StepTimer:
         np.save(path, self.times[:self.count])
 
 
-def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = None) -> int:
-    """Run nodes ``keys`` of one graph in this process until done; returns the exit code."""
+class _ExecutorThread:
+    """A second EventsExecutor spun in a thread (``--recorder-thread``): the recorder's bag
+    writing (segment closes with fsync, up to ~100 ms here) then no longer stalls the
+    lockstep loop, as it does not in the multi-process graph. The node's callbacks run only
+    in that thread until :meth:`stop` returns."""
+
+    def __init__(self, node: Any) -> None:
+        from rclpy.experimental import EventsExecutor
+
+        self.executor = EventsExecutor()
+        self.executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def stop(self) -> Any:
+        """Stop spinning (joins the thread); returns the executor for the final drain."""
+        self._stop.set()
+        self._thread.join()
+        return self.executor
+
+
+def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = None,
+        recorder_thread: bool = False) -> int:
+    """Run nodes ``keys`` of one graph in this process until done; returns the exit code.
+    ``recorder_thread``: the recorder on its own executor thread (default: one executor)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -159,6 +191,7 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
     signal.signal(signal.SIGTERM, on_signal)
     nodes: dict[str, Any] = {}
     timer: StepTimer | None = None
+    side: _ExecutorThread | None = None
     code = EXIT_OK
     try:
         try:
@@ -171,8 +204,11 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
         if timing is not None and "plant" in nodes:
             timer = StepTimer(nodes["plant"])
         executor = EventsExecutor()
-        for node in nodes.values():
-            executor.add_node(node)
+        for key, node in nodes.items():
+            if not (recorder_thread and key == "recorder"):
+                executor.add_node(node)
+        if recorder_thread and "recorder" in nodes:
+            side = _ExecutorThread(nodes["recorder"])
         main_node = nodes.get("plant")
 
         def failed() -> Any:
@@ -197,12 +233,17 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
         for key, node in nodes.items():
             if key != "recorder":
                 node.before_exit(node.get_parameter("graph.ack_timeout").value)
+        if side is not None:
+            executor = side.stop()
+            side = None
         if "recorder" in nodes:
             nodes["recorder"].drain(executor)
             nodes["recorder"].before_exit(0.0)
     except KeyboardInterrupt:
         code = EXIT_FAILURE
     finally:
+        if side is not None:
+            side.stop()
         if timer is not None and timing is not None:
             timer.save(timing)
         for node in reversed(list(nodes.values())):
@@ -236,6 +277,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--nodes", default=",".join(NODE_KEYS),
                         help=f"nodes in this process, subset of {','.join(NODE_KEYS)}")
     parser.add_argument("--timing", type=Path, help="write state publication times (.npy)")
+    parser.add_argument("--recorder-thread", action="store_true",
+                        help="spin the recorder on its own executor thread")
     args = parser.parse_args(argv)
     try:
         keys = parse_nodes(args.nodes)
@@ -256,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     with tempfile.TemporaryDirectory(prefix="quad-composed-") as tmp:
         params = write_params_file(values, Path(tmp) / "composed.yaml")
-        code = run(keys, args.controller, params, args.timing)
+        code = run(keys, args.controller, params, args.timing, args.recorder_thread)
     if "recorder" in keys:
         print(f"bag: {out}", flush=True)
     return code

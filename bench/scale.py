@@ -1,0 +1,185 @@
+"""Scale bench: the same closed loop four ways, side by side in one run (not a test).
+
+Rows (case 1, 1 kHz plant and control, recorder on for every ROS row):
+
+* in-process runner -- ``quad_control.core.runner.run_closed_loop``, no DDS;
+* composed lockstep -- all five nodes in one process on one EventsExecutor
+  (``quad_control.composed``);
+* the same with ``--recorder-thread`` (the recorder's bag writing off the loop's thread);
+* multi-process lockstep -- the same five node classes, one process each
+  (``composed_run --nodes <one node>`` per process: run_case.sh's layout);
+* multi-host lockstep (veth) -- plant + recorder in one network namespace, reference +
+  disturbance + controller in another, over a veth pair (``scripts/netns_lockstep.sh``;
+  needs root, else the row says why it is missing).
+
+Step latency = wall time between two consecutive steps: for the ROS rows the interval
+between two state publications of the plant (one full lockstep round trip: state out,
+reference/disturbance/control in, integrate), for the runner the interval between two
+``Plant.step`` calls. Real-time factor = simulated time / wall time over the same steps
+(start-up excluded). Prints one markdown table and the machine's load average.
+
+    python bench/scale.py [--duration 5.0] [--controller bstc] [--domain-id 140]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE = "case1_climb"
+NODES = ("recorder", "reference", "disturbance", "controller", "plant")
+
+
+def stats(times_ns: np.ndarray, period_s: float) -> dict[str, float]:
+    """RTF, steps/s and latency percentiles (us) of consecutive step times (ns)."""
+    d = np.diff(times_ns.astype(np.int64)) / 1e3
+    wall = (times_ns[-1] - times_ns[0]) / 1e9
+    return {"steps": float(d.size), "rtf": d.size * period_s / wall, "rate": d.size / wall,
+            "p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)),
+            "max": float(d.max())}
+
+
+def in_process(controller: str, duration: float) -> dict[str, float]:
+    """The runner with its plant's ``step`` timed (instance wrapper; the runner unchanged)."""
+    from quad_control.core.runner import run_closed_loop
+    from quad_control.core.scenario import load_run
+
+    setup = load_run(CASE, controller)
+    run_closed_loop(setup, duration=0.01)  # kernels loaded outside the timing
+    steps = round(duration / setup.control_period)
+    times = np.zeros(steps, dtype=np.int64)
+    count = [0]
+    step = setup.plant.step
+    clock = time.perf_counter_ns
+
+    def timed(*args, **kwargs):
+        out = step(*args, **kwargs)
+        times[count[0]] = clock()
+        count[0] += 1
+        return out
+
+    setup.plant.step = timed
+    run_closed_loop(setup, duration=duration)
+    return stats(times[:count[0]], setup.control_period)
+
+
+def _env(domain_id: int, log: Path) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
+               ROS_LOG_DIR=str(log))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def _check(proc: subprocess.Popen, what: str, timeout: float) -> None:
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        raise RuntimeError(f"{what}: timed out") from None
+    if proc.returncode != 0:
+        raise RuntimeError(f"{what}: exit {proc.returncode}: {out[-2000:]}")
+
+
+def composed(controller: str, duration: float, tmp: Path, domain_id: int,
+             extra: tuple[str, ...] = ()) -> np.ndarray:
+    """All nodes in one process; returns the plant's state publication times (ns)."""
+    tag = "composed" + "".join(extra).replace("-", "_")
+    timing = tmp / f"{tag}.npy"
+    proc = subprocess.Popen(
+        [str(ROOT / "scripts" / "run_composed.sh"), CASE, controller, "--duration",
+         repr(duration), "--out", str(tmp / f"{tag}_bag"), "--timing", str(timing),
+         "--domain-id", str(domain_id), *extra],
+        env=_env(domain_id, tmp / "log_c"), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+    _check(proc, "composed", 300 + 20 * duration)
+    return np.load(timing)
+
+
+def multi_process(controller: str, duration: float, tmp: Path, domain_id: int) -> np.ndarray:
+    """One process per node (the plant last, as run_case.sh starts them)."""
+    timing = tmp / "multi.npy"
+    base = [str(ROOT / "scripts" / "run_composed.sh"), CASE, controller, "--duration",
+            repr(duration), "--out", str(tmp / "multi_bag"), "--domain-id", str(domain_id)]
+    env = _env(domain_id, tmp / "log_m")
+    others = [subprocess.Popen([*base, "--nodes", node], env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+              for node in NODES if node != "plant"]
+    try:
+        plant = subprocess.Popen([*base, "--nodes", "plant", "--timing", str(timing)], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        _check(plant, "multi-process plant", 300 + 20 * duration)
+    finally:
+        for proc in reversed(others):  # recorder (first started) stops last
+            proc.send_signal(2)
+            try:
+                proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+    return np.load(timing)
+
+
+def multi_host(controller: str, duration: float, tmp: Path, domain_id: int) -> np.ndarray:
+    """Plant + recorder | reference + disturbance + controller in two namespaces (veth)."""
+    timing = tmp / "netns.npy"
+    proc = subprocess.Popen(
+        [str(ROOT / "scripts" / "netns_lockstep.sh"), CASE, controller, "--duration",
+         repr(duration), "--out", str(tmp / "netns_bag"), "--timing", str(timing),
+         "--domain-id", str(domain_id)],
+        env=_env(domain_id, tmp / "log_n"), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+    _check(proc, "multi-host", 300 + 20 * duration)
+    return np.load(timing)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated s per row")
+    parser.add_argument("--controller", default="bstc")
+    parser.add_argument("--domain-id", type=int, default=140)
+    args = parser.parse_args()
+    period = 0.001
+    rows: list[tuple[str, str, dict[str, float] | str]] = []
+    rows.append(("in-process runner", "1, no DDS", in_process(args.controller, args.duration)))
+    with tempfile.TemporaryDirectory(prefix="quad-scale-") as name:
+        tmp = Path(name)
+        for label, procs, fn in (
+                ("composed lockstep", "1", composed),
+                ("composed lockstep, recorder on its own executor thread", "1",
+                 lambda *a: composed(*a, extra=("--recorder-thread",))),
+                ("multi-process lockstep", "5", multi_process),
+                ("multi-host lockstep (veth)", "2 (1 per namespace)", multi_host)):
+            if fn is multi_host and os.geteuid() != 0:
+                rows.append((label, procs, "not run: network namespaces need root"))
+                continue
+            try:
+                rows.append((label, procs, stats(fn(args.controller, args.duration, tmp,
+                                                    args.domain_id), period)))
+            except RuntimeError as exc:
+                rows.append((label, procs, f"failed: {exc}"))
+    print(f"case {CASE}, {args.controller}, 1 kHz plant and control, {args.duration:g} s "
+          f"simulated per row, recorder on in every ROS row; load average "
+          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores\n")
+    print("| mode | processes | real-time factor | steps/s | p50 step us | p99 step us | "
+          "max step us |")
+    print("|---|---|---|---|---|---|---|")
+    for label, procs, r in rows:
+        if isinstance(r, str):
+            print(f"| {label} | {procs} | {r} | | | | |")
+        else:
+            print(f"| {label} | {procs} | {r['rtf']:.2f} | {r['rate']:.0f} | {r['p50']:.0f} | "
+                  f"{r['p99']:.0f} | {r['max']:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
