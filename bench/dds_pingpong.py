@@ -1,0 +1,113 @@
+"""CPU per message exchange over DDS: QuadState out, ControlInput back, two processes.
+
+    python bench/dds_pingpong.py [--steps 3000] [--domain-id 43]
+
+(with ``source scripts/env.sh`` first). Runs the exchange twice, with rclpy message objects
+and with raw CDR bytes (``raw=True`` subscriptions, ``publish(bytes)``), each side on
+``rclpy.experimental.EventsExecutor`` with the graph's ``LOOP_QOS``, and prints exchanges
+per second and each side's CPU per exchange. This is the floor under every node of the
+graph (docs/performance.md). Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+
+def side(role: str, raw: bool, steps: int) -> None:
+    """One process: ``ping`` sends a QuadState and waits for the ControlInput, ``steps``
+    times; ``pong`` answers each QuadState. Prints one result line."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.serialization import serialize_message
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
+    from quad_interfaces.msg import ControlInput, QuadState
+    from quad_sim.qos import LOOP_QOS
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    node = rclpy.create_node(role)
+    executor = EventsExecutor()
+    executor.add_node(node)
+    done = Future()
+    if role == "ping":
+        pub = node.create_publisher(QuadState, "ping", LOOP_QOS)
+        out = serialize_message(QuadState()) if raw else QuadState()
+        count, start = [0], [0.0, 0.0]
+
+        def on_pong(_msg: object) -> None:
+            count[0] += 1
+            if count[0] == steps:
+                wall = time.perf_counter() - start[0]
+                cpu = time.process_time() - start[1]
+                print(
+                    f"ping: {steps / wall:.0f} exchanges/s, {cpu / steps * 1e6:.0f} us CPU "
+                    "per exchange",
+                    flush=True,
+                )
+                done.set_result(True)
+                return
+            pub.publish(out)
+
+        sub = node.create_subscription(ControlInput, "pong", on_pong, LOOP_QOS, raw=raw)
+        while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+            executor.spin_once(timeout_sec=0.01)
+        time.sleep(0.5)  # settle after matching (TOOLCHAIN.md); not on the measured path
+        start[:] = [time.perf_counter(), time.process_time()]
+        pub.publish(out)
+    else:
+        pub = node.create_publisher(ControlInput, "pong", LOOP_QOS)
+        answer = serialize_message(ControlInput()) if raw else ControlInput()
+        seen = []
+
+        def on_ping(_msg: object) -> None:
+            if not seen:
+                seen.append(time.process_time())
+            seen.append(1)
+            pub.publish(answer)
+
+        node.create_subscription(QuadState, "ping", on_ping, LOOP_QOS, raw=raw)
+    while not stop and not done.done():
+        executor.spin_until_future_complete(done, timeout_sec=0.1)
+    if role == "pong" and len(seen) > 1:
+        cpu = time.process_time() - seen[0]
+        print(f"pong: {cpu / (len(seen) - 1) * 1e6:.0f} us CPU per exchange", flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench/dds_pingpong.py")
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--domain-id", type=int, default=43)
+    parser.add_argument("--side", choices=("ping", "pong"), help=argparse.SUPPRESS)
+    parser.add_argument("--raw", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.side:
+        side(args.side, args.raw, args.steps)
+        return 0
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    for raw in (False, True):
+        print(f"-- {'raw CDR bytes' if raw else 'message objects'}", flush=True)
+        extra = ["--raw"] if raw else []
+        base = [sys.executable, __file__, "--steps", str(args.steps), *extra]
+        pong = subprocess.Popen([*base, "--side", "pong"], env=env)
+        try:
+            subprocess.run([*base, "--side", "ping"], env=env, timeout=120, check=True)
+        finally:
+            pong.send_signal(signal.SIGINT)
+            pong.wait(30)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
