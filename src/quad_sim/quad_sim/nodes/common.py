@@ -269,13 +269,15 @@ class SchedulePublisher(GraphNode):
         self._probe = None
 
         def subscribe() -> None:
-            # Same name, namespace and remaps as this node (the probe is part of it), but not
-            # in the executor: nothing wakes up per state message.
+            # Part of this node: its namespace, and the topic this node resolves ``state`` to
+            # (remaps included); no global arguments (a remapped node name would clash), and
+            # not in the executor: nothing wakes up per state message.
             self._probe_node = rclpy.create_node(
                 f"{self.get_name()}_state_probe",
                 namespace=self.get_namespace(),
                 context=self.context,
                 start_parameter_services=False,
+                use_global_arguments=False,
             )
             self._probe = self._probe_node.create_subscription(
                 QuadState,
