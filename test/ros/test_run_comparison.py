@@ -132,9 +132,11 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         for line in (out / "runs.tsv").read_text().splitlines()
         if not line.startswith("#")
     ]
-    assert [(r[2], r[3], r[4]) for r in manifest] == [
-        (c, str(i), "0") for c, i in zip(CONTROLLERS, ids, strict=True)
-    ]
+    # One row per run in the order they finished: controller, domain id, exit code, states.
+    assert sorted((r[2], r[3], r[4], r[6]) for r in manifest) == sorted(
+        (c, str(i), "0", str(round(DURATION_S / CONTROL_PERIOD_S)))
+        for c, i in zip(CONTROLLERS, ids, strict=True)
+    )
 
     qa = subprocess.run(
         [
