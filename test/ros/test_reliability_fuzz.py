@@ -1,0 +1,330 @@
+"""Message fuzzing of running nodes with hypothesis (issue 6, item 5).
+
+Each node runs as a real process; the test process plays its peers and publishes >= 1000
+generated messages of every type the node subscribes to: field values mixing plausible
+numbers, extremes (+-1e308, +-5e-324, 0, -0), NaN and +-Inf; stamps mostly increasing on
+the 1 ms grid with spikes to huge values (up to sec = 2^31 - 1, nanosec = 2^32 - 1),
+zeros and jumps backwards; random frame_id strings. Checks per node:
+
+- 0 crashes: the process is alive after the barrage and still answers a valid message;
+- 0 non-finite outputs: every float of every message it published is finite;
+- the worst callback time (from the node's exit summary, ``worst callback ... us``) is
+  reported.
+
+Nodes: bstc_node (state, reference), plant_node in real time with the rotor_limited overlay
+(control_input, disturbance; real actuators: a finite but absurd U is clamped by the rotor
+limits, as on a vehicle), reference_node and disturbance_node (state).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+from ros_testing import REPO_ROOT
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+N_MSGS = 1000
+WAIT_S = 60.0
+EXTREMES = (0.0, -0.0, 1e308, -1e308, 5e-324, -5e-324, math.nan, math.inf, -math.inf, 1e30)
+BATCH, EXAMPLES = 2, 600  # 2 items per example, 600 examples
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None, phases=[Phase.generate],
+                suppress_health_check=list(HealthCheck))
+
+floats = st.one_of(st.floats(-30.0, 30.0), st.sampled_from(EXTREMES),
+                   st.floats(allow_nan=True, allow_infinity=True))
+# Mostly sane values (so the law really runs), a bad one now and then.
+mostly_sane = st.one_of(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3),
+                        floats)
+wild_stamp = st.one_of(st.tuples(st.integers(0, 2**31 - 1), st.integers(0, 2**32 - 1)),
+                       st.sampled_from([(0, 0), (2**31 - 1, 2**32 - 1), (2**31 - 1, 0)]))
+
+
+# One message's stamp: mostly a step on the 1 ms grid (an int increment of the running
+# step), 10 % wild (a (sec, nanosec) tuple: huge, zero, far backwards).
+stamp_step = st.one_of(*([st.integers(-3, 5)] * 9), wild_stamp)
+
+
+class Stamps:
+    """Running stamp of the fuzzed stream (the grid step k survives across examples)."""
+
+    def __init__(self) -> None:
+        self.k = 1
+
+    def __call__(self, step) -> tuple[int, int]:
+        if isinstance(step, tuple):
+            return step
+        self.k = max(self.k + step, 1)
+        return divmod(self.k * 1_000_000, 1_000_000_000)
+
+
+class Peer:
+    """The test's rclpy node: publishers and subscribers of the fuzzed node's topics."""
+
+    def __init__(self, context, pubs: dict, subs: dict) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from quad_sim.qos import LOOP_QOS
+
+        self.node = rclpy.create_node("fuzz_peer", context=context)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        self.pub = {t: self.node.create_publisher(m, t, LOOP_QOS) for t, m in pubs.items()}
+        self.got: dict[str, list] = {t: [] for t in subs}
+        for t, m in subs.items():
+            self.node.create_subscription(m, t, lambda msg, t=t: self.got[t].append(msg),
+                                          LOOP_QOS)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, cond, timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < end, f"timed out waiting for {what}"
+            self.ex.spin_once(timeout_sec=0.02)
+
+
+def _set_stamp(msg, stamp) -> None:
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+
+
+state_values = st.tuples(st.text(max_size=20), st.lists(mostly_sane, min_size=15, max_size=15),
+                         st.lists(st.one_of(st.floats(250.0, 260.0), floats), min_size=4,
+                                  max_size=4))
+reference_values = st.lists(mostly_sane, min_size=12, max_size=12)
+input_values = st.tuples(st.one_of(st.floats(0.0, 13.0), floats),
+                         st.lists(st.one_of(st.floats(-0.1, 0.1), floats), min_size=3,
+                                  max_size=3), st.text(max_size=10), st.booleans())
+disturbance_values = st.lists(mostly_sane, min_size=7, max_size=7)
+
+
+def make_state(values, stamp):
+    from quad_interfaces.msg import QuadState
+    frame, v, w = values
+    msg = QuadState()
+    _set_stamp(msg, stamp)
+    msg.header.frame_id = frame
+    for i, name in enumerate(("position", "velocity", "euler", "euler_rates", "body_rates")):
+        setattr(msg, name, v[3 * i:3 * i + 3])
+    msg.rotor_speeds = w
+    return msg
+
+
+def make_reference(values, stamp):
+    from quad_interfaces.msg import AttitudeAltitudeReference
+    msg = AttitudeAltitudeReference()
+    _set_stamp(msg, stamp)
+    for name, v in zip(("z", "z_dot", "z_ddot", "phi", "phi_dot", "phi_ddot", "theta",
+                        "theta_dot", "theta_ddot", "psi", "psi_dot", "psi_ddot"), values):
+        setattr(msg, name, v)
+    return msg
+
+
+def make_input(values, stamp):
+    from quad_interfaces.msg import ControlInput
+    u1, torques, name, saturated = values
+    msg = ControlInput()
+    _set_stamp(msg, stamp)
+    msg.u1 = u1
+    msg.u2, msg.u3, msg.u4 = torques
+    msg.controller = name
+    msg.saturated = saturated
+    return msg
+
+
+def make_disturbance(values, stamp):
+    from quad_interfaces.msg import Disturbance
+    msg = Disturbance()
+    _set_stamp(msg, stamp)
+    msg.lumped = values[:4]
+    msg.wind_velocity = values[4:]
+    return msg
+
+
+def finite_message(msg) -> bool:
+    """Every float (also inside nested messages and arrays) of ``msg`` is finite."""
+    for name in msg.get_fields_and_field_types():
+        v = getattr(msg, name)
+        if hasattr(v, "get_fields_and_field_types"):
+            if not finite_message(v):
+                return False
+        elif isinstance(v, float):
+            if not math.isfinite(v):
+                return False
+        elif isinstance(v, (list, tuple, np.ndarray)) and len(v) and isinstance(
+                v[0], (float, np.floating)):
+            if not np.isfinite(np.asarray(v, dtype=float)).all():
+                return False
+    return True
+
+
+def start(processes, ros_env, pkg, exe, files=(), extra=()):
+    args = [ROS2RUN, pkg, exe, "--ros-args"]
+    for f in files:
+        args += ["--params-file", str(f)]
+    return processes.start([*args, *extra], env=ros_env, name=exe)
+
+
+def worst_callback(proc) -> str:
+    m = re.search(r"worst callback ([0-9.]+) us over (\d+)", proc.stderr_text + "\n".join(
+        proc.stdout_lines))
+    return f"{float(m.group(1)):.0f} us over {m.group(2)} callbacks" if m else "not reported"
+
+
+def report(name, sent, outputs, proc, exit_code):
+    bad = sum(not finite_message(m) for msgs in outputs.values() for m in msgs)
+    n_out = {t: len(v) for t, v in outputs.items()}
+    print(f"\nfuzz {name}: in {sent}, out {n_out}, non-finite outputs {bad}, "
+          f"exit {exit_code}, worst callback {worst_callback(proc)}")
+    return bad
+
+
+def test_fuzz_controller_node(processes, ros_env, rclpy_context):
+    """bstc_node: per example 2 states + 2 references paired by stamp (so the law runs on
+    them) and 2 + 2 with their own stamps; 600 examples (2400 of each type). Then a valid
+    probe must still be answered."""
+    from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import (
+        AttitudeAltitudeReference,
+        ControlInput,
+        ControllerStatus,
+        QuadState,
+    )
+    from quad_sim.conversions import reference_to_msg, state_to_msg
+
+    proc = start(processes, ros_env, "quad_control", "bstc_node",
+                 node_param_files("case1_climb", "bstc", "controller"))
+    peer = Peer(rclpy_context, {"state": QuadState, "reference": AttitudeAltitudeReference},
+                {"control_input": ControlInput, "controller_status": ControllerStatus})
+    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
+                    f"bstc_node's state subscription; {proc.describe()}")
+    clock = Stamps()
+    sent = {"state": 0, "reference": 0}
+    item = st.tuples(stamp_step, state_values, reference_values, stamp_step, state_values,
+                     stamp_step, reference_values)
+
+    @FUZZ
+    @given(batch=st.lists(item, min_size=BATCH, max_size=BATCH))
+    def send(batch):
+        for step, xs, rs, step2, xs2, step3, rs2 in batch:
+            stamp = clock(step)
+            peer.pub["reference"].publish(make_reference(rs, stamp))
+            peer.pub["state"].publish(make_state(xs, stamp))
+            peer.pub["state"].publish(make_state(xs2, clock(step2)))
+            peer.pub["reference"].publish(make_reference(rs2, clock(step3)))
+            sent["state"] += 2
+            sent["reference"] += 2
+        peer.spin_for(0.01)
+
+    send()
+    peer.spin_for(2.0)
+    # Probe: a valid pair at t = 0 (answered after a time reset), else at 2 s, 4 s.
+    x = np.zeros(16)
+    x[12:16] = 255.0
+    ref = np.zeros(12)
+    before = len(peer.got["control_input"])
+    for t_ns in (0, 2_000_000_000, 4_000_000_000):
+        peer.pub["reference"].publish(reference_to_msg(ref, t_ns, 0))
+        peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, 0))
+        peer.spin_for(1.0)
+        if len(peer.got["control_input"]) > before:
+            break
+    answered = len(peer.got["control_input"]) > before
+    alive = proc.alive()
+    code = proc.stop(10.0)
+    bad = report("bstc_node", sent, peer.got, proc, code)
+    assert min(sent.values()) >= 1000
+    assert alive and code == 0, proc.describe()
+    assert answered, "a valid probe after the fuzzing was not answered"
+    assert bad == 0
+    assert len(peer.got["control_input"]) > 0
+    peer.node.destroy_node()
+
+
+def test_fuzz_plant_node_realtime(processes, ros_env, rclpy_context, tmp_path):
+    """plant_node (real time, rotor_limited): 1200 control inputs and 1200 disturbances;
+    every published state must stay finite and the plant must finish its run."""
+    from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import ControlInput, Disturbance, QuadState
+
+    run = tmp_path / "run.yaml"
+    run.write_text("plant_node:\n  ros__parameters:\n    mode: realtime\n    duration: 8.0\n"
+                   "    lockstep:\n      state_subscribers: 1\n")
+    files = [*node_param_files("case1_climb", "bstc", "plant_node",
+                               overlays=("rotor_limited",)), run]
+    proc = start(processes, ros_env, "quad_sim", "plant_node", files)
+    peer = Peer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
+                {"state": QuadState})
+    peer.spin_until(lambda: len(peer.got["state"]) > 0, WAIT_S,
+                    f"the plant's first state; {proc.describe()}")
+    clock = Stamps()
+    sent = {"control_input": 0, "disturbance": 0}
+    item = st.tuples(stamp_step, input_values, stamp_step, disturbance_values)
+
+    @FUZZ
+    @given(batch=st.lists(item, min_size=BATCH, max_size=BATCH))
+    def send(batch):
+        for step, us, step2, ds in batch:
+            peer.pub["control_input"].publish(make_input(us, clock(step)))
+            peer.pub["disturbance"].publish(make_disturbance(ds, clock(step2)))
+            sent["control_input"] += 1
+            sent["disturbance"] += 1
+        peer.spin_for(0.01)
+
+    send()
+    code = proc.wait(WAIT_S)
+    peer.spin_for(0.5)
+    bad = report("plant_node", sent, peer.got, proc, code)
+    assert min(sent.values()) >= 1000
+    assert code == 0, proc.describe()
+    assert bad == 0
+    peer.node.destroy_node()
+
+
+@pytest.mark.parametrize("exe", ["reference_node", "disturbance_node"])
+def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context):
+    """reference_node / disturbance_node follow the plant's state stamps: 1200 fuzzed states
+    (huge stamps included) must neither hang them (a huge stamp must not make them publish
+    billions of catch-up messages) nor produce a non-finite output."""
+    from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import AttitudeAltitudeReference, Disturbance, QuadState
+
+    out_t = {"reference_node": ("reference", AttitudeAltitudeReference),
+             "disturbance_node": ("disturbance", Disturbance)}[exe]
+    pkg = "quad_control" if exe == "reference_node" else "quad_sim"
+    proc = start(processes, ros_env, pkg, exe, node_param_files("case2_gust", "bstc", exe))
+    peer = Peer(rclpy_context, {"state": QuadState}, {out_t[0]: out_t[1]})
+    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
+                    f"{exe}'s state subscription; {proc.describe()}")
+    clock = Stamps()
+    sent = {"state": 0}
+
+    @FUZZ
+    @given(batch=st.lists(st.tuples(stamp_step, state_values), min_size=BATCH,
+                          max_size=BATCH))
+    def send(batch):
+        for step, xs in batch:
+            peer.pub["state"].publish(make_state(xs, clock(step)))
+            sent["state"] += 1
+        peer.spin_for(0.01)
+
+    send()
+    peer.spin_for(2.0)
+    alive = proc.alive()
+    code = proc.stop(10.0)
+    bad = report(exe, sent, peer.got, proc, code)
+    assert min(sent.values()) >= 1000
+    assert alive and code == 0, proc.describe()
+    assert bad == 0
+    peer.node.destroy_node()
