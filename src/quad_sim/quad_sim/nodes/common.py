@@ -245,11 +245,11 @@ class SchedulePublisher(GraphNode):
     The state is *polled* (a depth-1 subscription on a helper node outside the executor,
     looked at every ``poll_period``) instead of taken per message: the node needs only the
     plant's progress, and a Python wake-up per state costs this 2-core machine ~0.2 ms of
-    CPU per step and process (docs/performance.md). The probe is best effort (progress
-    only; it spares the plant's writer the reliability traffic of two more readers): a
-    state it misses is made up by the next one. The tail is deterministic: after the
-    plant's last state t_(K-1) the node stops at j < ((K-1) // B + 2) * B as long as it
-    saw any state of the last block (it polls once more at exit).
+    CPU per step and process (docs/performance.md). The probe is RELIABLE: in lockstep the
+    plant publishes state(t_k) only once, and a probe that missed state(t_0) would never
+    publish block 0 (a best-effort probe was tried: ~15 % less CPU in these nodes, and a
+    dead-locked start under load). The tail is deterministic: after the plant's last state
+    t_(K-1) the node stops at j < ((K-1) // B + 2) * B (it polls once more at exit).
     Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
     """
 
@@ -283,7 +283,7 @@ class SchedulePublisher(GraphNode):
                 QuadState,
                 self.resolve_topic_name("state"),
                 lambda _msg: None,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
                 raw=True,
             )
             self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
