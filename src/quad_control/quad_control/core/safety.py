@@ -105,6 +105,11 @@ SAFETY_SCHEMA: tuple[Field, ...] = (
           high=60.0),
     Field("safety.recovery_steps", int, 1,
           "consecutive good steps needed to leave the fallback", low=1, high=100000),
+    Field("safety.watchdog", bool, False,
+          "node only: wall-clock ages and a watchdog (a state whose reference is older than "
+          "reference_deadline is answered with the fallback; a silent state stream is "
+          "flagged). For real-time mode; lockstep waits for its inputs by design",
+          read_only=True),
 )
 
 
@@ -123,6 +128,7 @@ class SafetyParams:
     max_reference_acceleration: float  # m/s^2, rad/s^2
     hold_time: float  # s
     recovery_steps: int
+    watchdog: bool
 
 
 def make_safety_params(values: Mapping[str, Any] | None = None,
