@@ -141,6 +141,17 @@ def multi_host(controller: str, duration: float, tmp: Path, domain_id: int) -> n
     return np.load(timing)
 
 
+def cpu_pressure() -> str:
+    """``; CPU pressure (some) avg60 X %`` from /proc/pressure/cpu where the kernel has it:
+    the share of time runnable tasks waited for a core (other load on the machine)."""
+    try:
+        line = Path("/proc/pressure/cpu").read_text().splitlines()[0]
+    except (OSError, IndexError):
+        return ""
+    fields = dict(f.split("=") for f in line.split()[1:])
+    return f"; CPU pressure (some) avg60 {fields.get('avg60', '?')} %"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="simulated s per row")
@@ -168,7 +179,8 @@ def main() -> int:
                 rows.append((label, procs, f"failed: {exc}"))
     print(f"case {CASE}, {args.controller}, 1 kHz plant and control, {args.duration:g} s "
           f"simulated per row, recorder on in every ROS row; load average "
-          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores\n")
+          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores"
+          f"{cpu_pressure()}\n")
     print("| mode | processes | real-time factor | steps/s | p50 step us | p99 step us | "
           "max step us |")
     print("|---|---|---|---|---|---|---|")
