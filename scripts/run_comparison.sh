@@ -5,21 +5,23 @@
 #   scripts/run_comparison.sh [--case case1_climb|case2_gust|all] [--out DIR]
 #                             [--mode lockstep|realtime] [--duration S]
 #                             [--actuators ideal|rotor_limited|both] [--domain-ids A,B,C]
+#                             [--jobs 1|2|3]
 #
 # Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
-# (20 s), --actuators ideal. Bootstraps the workspace (scripts/setup.sh, a no-op when up to
-# date), then per actuator mode and case runs the three controllers at once with
-# scripts/run_case.sh, each on its own ROS_DOMAIN_ID (three ids locked like the test
-# fixtures do, or the --domain-ids given), one bag each in DIR/<case>/<controller>/ (with
-# --actuators both: DIR/<actuators>/<case>/<controller>/), the run's output in
-# <controller>.log and its node logs in <controller>.logs/ beside it. Shows the simulated
-# time recorded so far of every run. Then writes DIR/report.md (and report.json, per-case
-# metrics and plots in <case>/analysis/) from the bags only:
-# python -m quad_control.analysis.comparison report DIR.
+# (20 s), --actuators ideal, --jobs 3. Bootstraps the workspace (scripts/setup.sh, a no-op
+# when up to date), then per actuator mode and case runs the three controllers, --jobs at
+# once (3 = all at once; use fewer where cores are short: an overloaded recorder loses
+# messages and the report then fails the run), with scripts/run_case.sh, each on its own
+# ROS_DOMAIN_ID (three ids locked like the test fixtures do, or the --domain-ids given), one
+# bag each in DIR/<case>/<controller>/ (with --actuators both:
+# DIR/<actuators>/<case>/<controller>/), the run's output in <controller>.log and its node
+# logs in <controller>.logs/ beside it. Shows the simulated time recorded so far of every
+# run. Then writes DIR/report.md (and report.json, per-case metrics and plots in
+# <case>/analysis/) from the bags only: python -m quad_control.analysis.comparison report DIR.
 # Exit code: 0 all runs ok, 1 a run failed (named on stderr; the report is still written
-# from the bags there are; in lockstep a bag with lost messages counts as failed),
-# 2 bad arguments, 130/143 interrupted. A trap stops every run
-# still going (SIGTERM, then SIGKILL of its process group): no process is left behind.
+# from the bags there are; in lockstep a bag with lost messages or missing states counts as
+# failed), 2 bad arguments, 130/143 interrupted. A trap stops every run still going
+# (SIGTERM, then SIGKILL of its process group): no process is left behind.
 set -euo pipefail
 set -m  # every run in its own process group: signals reach it, its nodes can be stopped
 
@@ -28,7 +30,7 @@ controllers=(pid bsmc bstc)
 all_cases=(case1_climb case2_gust)
 
 usage() {
-    sed -n '5,7p' "$0" | sed 's/^# \{0,1\}//' >&2
+    sed -n '5,8p' "$0" | sed 's/^# \{0,1\}//' >&2
     exit 2
 }
 die() {
@@ -43,6 +45,7 @@ mode=lockstep
 duration=""
 actuators=ideal
 domain_ids=""
+jobs=3
 while (($#)); do
     case "$1" in
         --case) case_arg="${2:?--case needs case1_climb|case2_gust|all}"; shift 2 ;;
@@ -51,6 +54,7 @@ while (($#)); do
         --duration) duration="${2:?--duration needs seconds}"; shift 2 ;;
         --actuators) actuators="${2:?--actuators needs ideal|rotor_limited|both}"; shift 2 ;;
         --domain-ids) domain_ids="${2:?--domain-ids needs three ids A,B,C}"; shift 2 ;;
+        --jobs) jobs="${2:?--jobs needs 1|2|3}"; shift 2 ;;
         -h | --help) usage ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
@@ -72,6 +76,7 @@ if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] && [[ ! "$duration" =~ ^0*\.?0*$ ]] ||
         die "--duration: '$duration' is not allowed; allowed a number of seconds > 0"
 fi
+[[ "$jobs" =~ ^[123]$ ]] || die "--jobs: '$jobs' is not allowed; allowed 1|2|3"
 ids=()
 if [[ -n "$domain_ids" ]]; then
     IFS=, read -r -a ids <<<"$domain_ids"
@@ -144,6 +149,14 @@ trap cleanup EXIT
 trap 'echo "run_comparison.sh: interrupted; stopping the runs" >&2; exit 130' INT
 trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TERM
 
+# run_cmd I: the run_case.sh command of controller I of the current case, in cmd=(...).
+run_cmd() {
+    cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
+        --mode "$mode" --domain-id "${ids[$1]}" ${overlay[@]+"${overlay[@]}"})
+    [[ -n "$duration" ]] && cmd+=(--duration "$duration")
+    return 0
+}
+
 # sim_seconds BAG PERIOD: simulated time recorded so far = QuadState messages in the bag's
 # metadata.yaml (rewritten after every closed segment, so it lags by at most one segment)
 # times the control period (one state per period, the first at t = 0).
@@ -178,29 +191,42 @@ for act in "${modes[@]}"; do
         read -r total periods <<<"$plan"
         read -r -a periods <<<"$periods"
         [[ -n "$duration" ]] && total="$duration"
-        run_pids=()
-        starts=()
+        run_pids=("" "" "")
+        starts=("" "" "")
         cmds=()
         for i in "${!controllers[@]}"; do
-            law="${controllers[$i]}"
-            cmd=(scripts/run_case.sh "$c" "$law" --out "$base/$law" --mode "$mode"
-                --domain-id "${ids[$i]}" ${overlay[@]+"${overlay[@]}"})
-            [[ -n "$duration" ]] && cmd+=(--duration "$duration")
+            run_cmd "$i"
             cmds+=("$(printf '%q ' "${cmd[@]}")")
-            (cd "$root" && exec "${cmd[@]}") >"$base/$law.log" 2>&1 </dev/null &
-            run_pids+=($!)
-            starts+=("$EPOCHREALTIME")
         done
-        echo "run_comparison.sh: [$act $c] started ${controllers[*]} (${total} s simulated" \
-            "each)" >&2
+        echo "run_comparison.sh: [$act $c] ${controllers[*]}, ${total} s simulated each," \
+            "$jobs at a time" >&2
         rcs=("" "" "")
         walls=("" "" "")
         last_print=0
+        next=0
         while :; do
+            active=0
+            for i in "${!controllers[@]}"; do
+                [[ -n "${run_pids[$i]}" && -z "${rcs[$i]}" ]] && active=$((active + 1))
+            done
+            while ((next < ${#controllers[@]} && active < jobs)); do
+                run_cmd "$next"
+                (cd "$root" && exec "${cmd[@]}") >"$base/${controllers[$next]}.log" 2>&1 \
+                    </dev/null &
+                run_pids[next]=$!
+                starts[next]="$EPOCHREALTIME"
+                next=$((next + 1))
+                active=$((active + 1))
+            done
             running=0
             line=""
             for i in "${!controllers[@]}"; do
                 law="${controllers[$i]}"
+                if [[ -z "${run_pids[$i]}" ]]; then
+                    running=$((running + 1))
+                    line+=" $law waiting |"
+                    continue
+                fi
                 if [[ -z "${rcs[$i]}" ]] && ! kill -0 "${run_pids[$i]}" 2>/dev/null; then
                     rc=0
                     wait "${run_pids[$i]}" 2>/dev/null || rc=$?
@@ -253,7 +279,8 @@ loss_flag=()
 python -m quad_control.analysis.comparison report "$out" --actuators "${modes[0]}" \
     --started "$t_start" ${loss_flag[@]+"${loss_flag[@]}"} || report_rc=$?
 wall="$(awk -v s="$t_script" -v a="$t_start" -v r="$t_report" -v b="$EPOCHREALTIME" \
-    'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s)", b - s, a - s, r - a, b - r}')"
+    'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s)", \
+        b - s, a - s, r - a, b - r}')"
 if ((report_rc == 2)); then
     echo "run_comparison.sh: the report could not be written (see above)" >&2
     failed+=("report")

@@ -70,6 +70,7 @@ def _row(text: str, after: str, first_cell: str) -> list[str]:
         (["--mode", "turbo"], "--mode: 'turbo' is not allowed; allowed lockstep|realtime"),
         (["--duration", "0"], "--duration: '0' is not allowed"),
         (["--domain-ids", "1,2"], "--domain-ids: '1,2' is not allowed; allowed A,B,C"),
+        (["--jobs", "0"], "--jobs: '0' is not allowed; allowed 1|2|3"),
         (["--bogus"], "unknown option '--bogus'"),
     ],
 )
@@ -85,7 +86,7 @@ def test_bad_arguments_exit_2_with_one_line(bad, message):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory):
-    """case1_climb, 0.5 s, three controllers concurrently on three locked domain ids.
+    """case1_climb, 0.5 s, three controllers (two at a time) on three locked domain ids.
 
     Lockstep: the plant steps round(0.5 / 0.001) = 500 times and waits for every
     subscriber, so each bag holds 500 states (t = 0 .. 0.499 s) and no topic loses a message.
@@ -104,6 +105,8 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
             str(out),
             "--domain-ids",
             ",".join(map(str, ids)),
+            "--jobs",
+            "2",
         ],
         capture_output=True,
         text=True,
@@ -122,6 +125,13 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         re.M,
     ), proc.stderr
     assert wall < RUN_TIMEOUT_S
+    # --jobs 2: bstc waits for a free slot; its own domain id all the same.
+    assert re.search(
+        r"^\[ideal case1_climb\] pid [0-9.]+/0\.5 s \| bsmc [0-9.]+/0\.5 s \| "
+        r"bstc waiting \| wall",
+        proc.stderr,
+        re.M,
+    ), proc.stderr
 
     case_dir = out / "case1_climb"
     bags = [case_dir / c for c in CONTROLLERS]
