@@ -253,8 +253,9 @@ def test_fuzz_controller_node(processes, ros_env, rclpy_context):
 
 
 def test_fuzz_plant_node_realtime(processes, ros_env, rclpy_context, tmp_path):
-    """plant_node (real time, rotor_limited): 1200 control inputs and 1200 disturbances;
-    every published state must stay finite and the plant must finish its run."""
+    """plant_node (real time, rotor_limited, 20 s): 1200 control inputs and 1200
+    disturbances; every published state must stay finite (non-finite messages are refused,
+    finite extremes are clamped by the rotor limits) and the plant must finish its run."""
     from quad_control.core.scenario import node_param_files
     from quad_interfaces.msg import ControlInput, Disturbance, QuadState
 
@@ -280,12 +281,18 @@ def test_fuzz_plant_node_realtime(processes, ros_env, rclpy_context, tmp_path):
             peer.pub["disturbance"].publish(make_disturbance(ds, clock(step2)))
             sent["control_input"] += 1
             sent["disturbance"] += 1
-        peer.spin_for(0.01)
+        peer.spin_for(0.02)
 
     send()
+    end = time.monotonic() + WAIT_S
+    while proc.alive() and time.monotonic() < end:
+        peer.spin_for(0.1)
     code = proc.wait(WAIT_S)
     peer.spin_for(0.5)
     bad = report("plant_node", sent, peer.got, proc, code)
+    summary = re.search(r"done: .*", proc.stderr_text)
+    print(f"plant summary: {summary.group(0) if summary else 'none'}")
+    assert len(peer.got["state"]) > 1000
     assert min(sent.values()) >= 1000
     assert code == 0, proc.describe()
     assert bad == 0

@@ -1,0 +1,96 @@
+"""Message-loss sweep in real time (issue 6, item 3): 0 / 5 / 10 / 20 % drop per controller.
+
+Each run: recorder, reference, disturbance, controller and plant as processes, plant in
+real-time mode (wall timer at 1 kHz), case 2 (gust at 8 s, lumped Delta), 10 s, and the
+controller's ``fault.drop_probability`` set to the level under test (both inputs; seeded).
+From the bag: the altitude IAE over the run and the RMS altitude error over 2-10 s, the max
+|roll/pitch tracking error| over 2-10 s, and the plant's stale-input count (its summary
+line). "Stable" = every recorded state finite, max |roll|, |pitch| < 0.5 rad (the references
+stay below 0.2 rad) and |z - z_d| < 1 m at the end. The table is printed; the test asserts
+stability at 0 % (the control) and that the runs complete, not that lossy runs stay
+stable: that is the figure being measured.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+
+import numpy as np
+import pytest
+import yaml
+from ros_testing import REPO_ROOT, wait_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+CASE, DURATION = "case2_gust", 10.0
+LEVELS = (0.0, 0.05, 0.1, 0.2)
+LAWS = ("bstc", "bsmc", "pid")
+
+
+def one_run(processes, ros_env, tmp_path, law, drop):
+    from quad_control.bagio import read_run
+    from quad_control.core.scenario import node_param_files
+
+    tag = f"{law}_{int(drop * 100)}"
+    bag = tmp_path / tag
+    run = tmp_path / f"{tag}.yaml"
+    run.write_text(yaml.safe_dump({
+        "plant_node": {"ros__parameters": {"mode": "realtime", "duration": DURATION,
+                                           "lockstep": {"state_subscribers": 4}}},
+        "recorder_node": {"ros__parameters": {"output": str(bag)}},
+        f"{law}_node": {"ros__parameters": {"fault": {"drop_probability": drop, "seed": 7}}},
+    }))
+
+    def start(pkg, exe, node):
+        files = node_param_files(CASE, law, node) if node != "recorder_node" else []
+        args = [ROS2RUN, pkg, exe, "--ros-args"]
+        for f in [*files, run]:
+            args += ["--params-file", str(f)]
+        return processes.start(args, env=ros_env, name=f"{exe}:{tag}")
+
+    recorder = start("quad_control", "recorder_node", "recorder_node")
+    others = [start("quad_control", "reference_node", "reference_node"),
+              start("quad_sim", "disturbance_node", "disturbance_node"),
+              start("quad_control", f"{law}_node", "controller")]
+    plant = start("quad_sim", "plant_node", "plant_node")
+    assert plant.wait(DURATION + 120.0) == 0, plant.describe()
+    for p in others:
+        p.stop(10.0)
+    recorder.signal(signal.SIGINT)
+    assert recorder.reap(30.0) == 0, recorder.describe()
+    wait_until(lambda: (bag / "metadata.yaml").exists(), 10.0, "the bag")
+    data = read_run(bag)
+    t, x, ref = data.t, data.x, data.ref
+    e_z = ref[:, 0] - x[:, 2]
+    win = (t >= 2.0) & (t <= DURATION)
+    e_att = np.abs(np.column_stack((ref[:, 3] - x[:, 6], ref[:, 6] - x[:, 7])))[win]
+    dt = np.diff(t, prepend=t[0])
+    m = re.search(r"stale inputs (\d+)", plant.stderr_text + "\n".join(plant.stdout_lines))
+    finite = bool(np.isfinite(x).all())
+    stable = (finite and np.abs(x[:, 6:8]).max() < 0.5 and abs(e_z[-1]) < 1.0)
+    return {"iae_z": float(np.nansum(np.abs(e_z) * dt)),
+            "rms_z": float(np.sqrt(np.nanmean(e_z[win] ** 2))),
+            "max_att": float(np.nanmax(e_att)) if e_att.size else float("nan"),
+            "stale": int(m.group(1)) if m else -1, "stable": stable, "states": t.size}
+
+
+def test_drop_sweep_in_real_time(processes, ros_env, tmp_path):
+    rows = []
+    for law in LAWS:
+        for drop in LEVELS:
+            r = one_run(processes, ros_env, tmp_path, law, drop)
+            rows.append((law, drop, r))
+            processes.stop_all()
+            processes.processes.clear()
+    lines = ["| controller | drop | IAE z (m s) | RMS e_z 2-10 s (m) | max abs e_att (rad) | "
+             "plant stale inputs | stable |", "|---|---|---|---|---|---|---|"]
+    for law, drop, r in rows:
+        lines.append(f"| {law} | {drop * 100:.0f} % | {r['iae_z']:.3f} | {r['rms_z']:.4f} | "
+                     f"{r['max_att']:.4f} | {r['stale']} | {'yes' if r['stable'] else 'NO'} |")
+    print("\n" + "\n".join(lines))
+    for law, drop, r in rows:
+        assert r["states"] > 0.5 * DURATION * 1000, (law, drop, r)
+        if drop == 0.0:
+            assert r["stable"], (law, r)

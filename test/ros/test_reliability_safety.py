@@ -1,0 +1,227 @@
+"""Safety layer and failsafes in real node processes (issue 6, items 1 and 2).
+
+- bstc_node, fed by the test: a run of good steps, a run of NaN states, envelope breaches
+  and NaN references, then good steps again. Every answer must be finite; the first bad
+  step is already answered in fallback (status mode != 0), good data is nominal again on
+  the first good step, and the error log is throttled (at most one fallback line per
+  second of bad data, + 1).
+- bstc_node with the real-time watchdog: a state whose reference never comes is answered
+  with the fallback (STALE_REFERENCE) after ``safety.reference_deadline``; the figure is
+  the wall latency (bound: deadline + one period, plus the executor's scheduling delay on
+  this loaded 2-core machine, allowed up to 0.1 s).
+- plant_node in real time with a test-side controller that answers every state, then goes
+  silent for 1 s, then answers again: the plant applies its failsafe after
+  ``failsafe.input_deadline`` and leaves it when inputs return (seen in the states, see the
+  test's docstring).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+
+import numpy as np
+import pytest
+from ros_testing import REPO_ROOT
+
+pytestmark = pytest.mark.ros
+
+ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+WAIT_S = 60.0
+
+
+def _start(processes, ros_env, pkg, exe, files, extra=()):
+    args = [ROS2RUN, pkg, exe, "--ros-args"]
+    for f in files:
+        args += ["--params-file", str(f)]
+    return processes.start([*args, *extra], env=ros_env, name=exe)
+
+
+class Peer:
+    def __init__(self, context, pubs, subs):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from quad_sim.qos import LOOP_QOS
+
+        self.node = rclpy.create_node("safety_peer", context=context)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        self.pub = {t: self.node.create_publisher(m, t, LOOP_QOS) for t, m in pubs.items()}
+        self.got = {t: {} for t in subs}
+        self.when = {t: {} for t in subs}
+        self.hooks = {}
+        for t, m in subs.items():
+            self.node.create_subscription(m, t, lambda msg, t=t: self._on(t, msg), LOOP_QOS)
+
+    def _on(self, topic, msg):
+        t_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        self.got[topic][t_ns] = msg
+        self.when[topic][t_ns] = time.monotonic()
+        if topic in self.hooks:
+            self.hooks[topic](t_ns, msg)
+
+    def spin_until(self, cond, timeout, what):
+        end = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < end, f"timed out waiting for {what}"
+            self.ex.spin_once(timeout_sec=0.005)
+
+
+def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env,
+                                                              rclpy_context):
+    from quad_control.core.scenario import load_run, node_param_files
+    from quad_interfaces.msg import (
+        AttitudeAltitudeReference,
+        ControlInput,
+        ControllerStatus,
+        QuadState,
+    )
+    from quad_sim.conversions import reference_to_msg, state_to_msg
+
+    proc = _start(processes, ros_env, "quad_control", "bstc_node",
+                  node_param_files("case1_climb", "bstc", "controller"))
+    peer = Peer(rclpy_context, {"state": QuadState, "reference": AttitudeAltitudeReference},
+                {"control_input": ControlInput, "controller_status": ControllerStatus})
+    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
+                    f"state subscription; {proc.describe()}")
+    setup = load_run("case1_climb", "bstc")
+    x0 = setup.plant.x[0].copy()
+    plan = (["good"] * 50 + ["nan_state"] * 300 + ["good"] * 20 + ["roll"] * 20
+            + ["good"] * 20 + ["nan_ref"] * 20 + ["good"] * 20)
+    t0 = time.monotonic()
+    for k, kind in enumerate(plan):
+        t_ns = (k + 1) * 1_000_000
+        x = x0.copy()
+        ref = setup.reference.sample(t_ns / 1e9)
+        if kind == "nan_state":
+            x[6] = np.nan
+        elif kind == "roll":
+            x[6] = 1.3
+        elif kind == "nan_ref":
+            ref[3] = np.nan
+        peer.pub["reference"].publish(reference_to_msg(ref, t_ns, k))
+        peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
+        peer.spin_until(lambda t=t_ns: t in peer.got["controller_status"], 10.0,
+                        f"the answer to step {k}; {proc.describe()}")
+        if kind == "nan_state":
+            time.sleep(0.005)  # 300 NaN steps over ~2 s of wall time: the throttle is 1 s
+    bad_wall = time.monotonic() - t0
+    code = proc.stop(10.0)
+    modes = [peer.got["controller_status"][(k + 1) * 1_000_000].mode for k in range(len(plan))]
+    u = np.array([[m.u1, m.u2, m.u3, m.u4] for m in peer.got["control_input"].values()])
+    errors = [ln for ln in proc.stderr_text.splitlines() if "fallback" in ln and "ERROR" in ln]
+    firsts = [k for k in range(1, len(plan)) if plan[k] != "good" and plan[k - 1] == "good"]
+    recov = [k for k in range(1, len(plan)) if plan[k] == "good" and plan[k - 1] != "good"]
+    print(f"\nbstc_node: {len(plan)} steps, {sum(p != 'good' for p in plan)} bad; fallback at "
+          f"the first bad step of every run: {all(modes[k] != 0 for k in firsts)}; nominal at "
+          f"the first good step after: {all(modes[k] == 0 for k in recov)}; non-finite U "
+          f"{int((~np.isfinite(u)).sum())}; fallback error lines {len(errors)} over "
+          f"{bad_wall:.1f} s")
+    assert code == 0, proc.describe()
+    assert np.isfinite(u).all() and len(u) == len(plan)
+    assert all(modes[k] != 0 for k in firsts) and all(modes[k] == 0 for k in recov)
+    assert all(m != 0 for m, p in zip(modes, plan) if p != "good")
+    assert all(m == 0 for m, p in zip(modes, plan) if p == "good")
+    assert 1 <= len(errors) <= bad_wall + 3
+    peer.node.destroy_node()
+
+
+def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_context):
+    from quad_control.core.scenario import load_run, node_param_files
+    from quad_interfaces.msg import (
+        AttitudeAltitudeReference,
+        ControlInput,
+        ControllerStatus,
+        QuadState,
+    )
+    from quad_sim.conversions import reference_to_msg, state_to_msg
+
+    deadline = 0.05
+    proc = _start(processes, ros_env, "quad_control", "bstc_node",
+                  node_param_files("case1_climb", "bstc", "controller"),
+                  ["-p", "safety.watchdog:=true", "-p", f"safety.reference_deadline:={deadline}"])
+    peer = Peer(rclpy_context, {"state": QuadState, "reference": AttitudeAltitudeReference},
+                {"control_input": ControlInput, "controller_status": ControllerStatus})
+    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
+                    f"state subscription; {proc.describe()}")
+    setup = load_run("case1_climb", "bstc")
+    x = setup.plant.x[0].copy()
+    for k in range(1, 6):  # good steps first (a safe U to hold)
+        peer.pub["reference"].publish(reference_to_msg(setup.reference.sample(k / 1e3),
+                                                       k * 1_000_000, k))
+        peer.pub["state"].publish(state_to_msg(x, np.zeros(3), k * 1_000_000, k))
+        peer.spin_until(lambda k=k: k * 1_000_000 in peer.got["controller_status"], 10.0,
+                        "a nominal answer")
+    latencies = []
+    for k in range(6, 11):  # states without references
+        t_ns = k * 1_000_000
+        sent = time.monotonic()
+        peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
+        peer.spin_until(lambda t=t_ns: t in peer.got["controller_status"], 10.0,
+                        f"the watchdog's answer; {proc.describe()}")
+        latencies.append(peer.when["controller_status"][t_ns] - sent)
+        st = peer.got["controller_status"][t_ns]
+        assert st.mode != 0
+    code = proc.stop(10.0)
+    print(f"\nwatchdog: a state without reference answered in fallback after "
+          f"{min(latencies) * 1e3:.1f} .. {max(latencies) * 1e3:.1f} ms (deadline "
+          f"{deadline * 1e3:.0f} ms + period 1 ms)")
+    assert code == 0
+    assert all(deadline <= t <= deadline + 0.001 + 0.1 for t in latencies), latencies
+    peer.node.destroy_node()
+
+
+def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env,
+                                                            rclpy_context, tmp_path):
+    """The test answers every state with U = (m g, 1e-4 N m, 0, 0): a constant roll torque,
+    so the roll rate grows at p_dot = 1e-4 / Ixx = 0.01333 rad/s^2; the failsafe (m g, no
+    torque) holds p constant (p_dot = 0: the gyroscopic terms vanish with q = r = 0 and equal
+    rotor speeds). Inputs are silent for t in [1, 2) s; failsafe.input_deadline = 0.2 s
+    (longer than most late ticks of a real-time plant on this loaded machine). From the
+    states: p_dot ~ 0 for t in [1.3, 2) s (failsafe), ~ 0.0133 after 2.1 s (recovered)."""
+    from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import ControlInput, Disturbance, QuadState
+    from quad_sim.conversions import disturbance_to_msg, input_to_msg
+
+    run = tmp_path / "run.yaml"
+    run.write_text("plant_node:\n  ros__parameters:\n    mode: realtime\n    duration: 3.0\n"
+                   "    lockstep:\n      state_subscribers: 1\n"
+                   "    failsafe:\n      input_deadline: 0.2\n")
+    proc = _start(processes, ros_env, "quad_sim", "plant_node",
+                  [*node_param_files("case1_climb", "bstc", "plant_node"), run])
+    peer = Peer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
+                {"state": QuadState})
+    u = np.array([0.65 * 9.81, 1e-4, 0.0, 0.0])
+    silent = (1.0e9, 2.0e9)
+
+    def answer(t_ns, _msg):
+        peer.pub["disturbance"].publish(disturbance_to_msg(np.zeros(7), t_ns, 0))
+        if not silent[0] <= t_ns < silent[1]:
+            peer.pub["control_input"].publish(input_to_msg(u, t_ns, 0, "test", False))
+
+    peer.hooks["state"] = answer
+    end = time.monotonic() + WAIT_S
+    while proc.alive() and time.monotonic() < end:
+        peer.ex.spin_once(timeout_sec=0.01)
+    code = proc.wait(10.0)
+    stamps = np.array(sorted(peer.got["state"]))
+    p = np.array([peer.got["state"][t].body_rates[0] for t in stamps])
+    t = stamps / 1e9
+    mid = (t[1:] + t[:-1]) / 2
+    pdot = np.diff(p) / np.diff(t)
+    torque_on = pdot > 0.5 * 1e-4 / 7.5e-3
+    inside = (mid > 1.3) & (mid < 2.0)
+    after = mid > 2.1
+    before = (mid > 0.3) & (mid < 1.0)
+    m = re.search(r"failsafe steps (\d+)", proc.stderr_text)
+    print(f"\nplant_node real time, inputs silent 1.0-2.0 s, deadline 0.2 s: failsafe (no "
+          f"torque) in {100 * (~torque_on[inside]).mean():.0f} % of 1.3-2.0 s; torque back in "
+          f"{100 * torque_on[after].mean():.0f} % after 2.1 s and "
+          f"{100 * torque_on[before].mean():.0f} % before 1.0 s; plant failsafe steps "
+          f"{m.group(1) if m else '?'}; "
+          f"{re.search(r'done: .*', proc.stderr_text).group(0)}")
+    assert code == 0, proc.describe()
+    assert (~torque_on[inside]).mean() > 0.9
+    assert torque_on[after].mean() > 0.7 and torque_on[before].mean() > 0.7
+    peer.node.destroy_node()
