@@ -17,8 +17,10 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-#: Allowed recorder lag per topic, messages (at 1 kHz: 5 s).
-LOOP_DEPTH = 5000
+#: Allowed recorder lag per topic, messages (at 1 kHz: 100 s, longer than a whole run).
+#: Fast DDS allocates history on demand, so the depth costs memory only while a reader
+#: actually lags (about 250 bytes per message).
+LOOP_DEPTH = 100_000
 
 #: state, reference, disturbance, control_input, controller_status, odom (both ends).
 LOOP_QOS = QoSProfile(

@@ -62,8 +62,9 @@ GRAPH_SCHEMA: tuple[Field, ...] = (
     Field(
         "graph.ack_timeout",
         float,
-        5.0,
-        "wall time allowed at exit for subscribers to acknowledge the last messages, s",
+        30.0,
+        "wall time allowed at exit for subscribers (a lagging recorder) to acknowledge the "
+        "last messages, s",
         low=0.0,
         high=600.0,
         read_only=True,
