@@ -19,6 +19,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -187,12 +188,16 @@ def main_for(
         )
         if node.finished.done():
             code = node.finished.result()
-        ack_timeout = node.get_parameter("graph.ack_timeout").value
-        node.before_exit(ack_timeout)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # a bug or an I/O error in a callback: report, still close cleanly
+        traceback.print_exc()
+        code = EXIT_FAILURE
     finally:
         if node is not None:
+            # Always: publishers wait for their last acks, the recorder closes its bag
+            # (an exception must not cost the data of the open segment).
+            node.before_exit(node.get_parameter("graph.ack_timeout").value)
             node.destroy_node()
         rclpy.try_shutdown()
         # The work is done: a repeated stop signal during interpreter teardown (which
