@@ -24,6 +24,7 @@ from quad_control.core.safety import (
     STALE_REFERENCE,
     STALE_STATE,
     SafeController,
+    internal_state,
     make_safety_params,
     reason_text,
 )
@@ -251,14 +252,19 @@ def test_nominal_run_is_bit_identical_to_the_runner_and_faults_stay_per_vehicle(
     assert faulty > 0 and np.isfinite(rec["u"]).all()
 
 
+@pytest.mark.parametrize("observer", [False, True])
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_controllers_leave_their_state_untouched_for_a_non_finite_input(controller):
+def test_controllers_leave_their_state_untouched_for_a_non_finite_input(controller, observer):
     """The contract the layer relies on (base.py): a NaN in any field the law reads gives a
-    non-finite request and leaves the integrators and STA v unchanged; a NaN in a field the
-    law ignores (x, y position and velocity; for PID also the rotor speeds, as it has no
-    gyroscopic term) must leave the output finite."""
+    non-finite request and leaves every internal state (integrators, STA v, the disturbance
+    observer's state when it is on) unchanged; a NaN in a field the law ignores (x, y
+    position and velocity; for PID also the rotor speeds, as it has no gyroscopic term) must
+    leave the output finite."""
+    import dataclasses
+
     setup = load_run("case2_gust", controller)
     ctrl = setup.controller
+    ctrl.set_gains(dataclasses.replace(ctrl.params, observer_enabled=observer))
     ref = setup.reference.sample(0.5)[None, :]
     x = setup.plant.x.copy()
     x[0, Z] = 0.3  # an error, so that the integrators move on a good step
@@ -266,21 +272,21 @@ def test_controllers_leave_their_state_untouched_for_a_non_finite_input(controll
         ctrl.update(0.0, x, ref)
     ignored = []
     for j in range(STATE_SIZE):
-        before = (ctrl.integrator_state.copy(), ctrl.sta_state.copy())
+        before = internal_state(ctrl)
         y = x.copy()
         y[0, j] = np.nan
         u = ctrl.update(0.0, y, ref)
         if np.isfinite(u).all():
             ignored.append(j)
             continue
-        np.testing.assert_array_equal(ctrl.integrator_state, before[0])
-        np.testing.assert_array_equal(ctrl.sta_state, before[1])
-    print(f"\n{controller}: NaN leaves state untouched for {STATE_SIZE - len(ignored)} "
+        np.testing.assert_array_equal(internal_state(ctrl), before)
+    print(f"\n{controller} (observer {observer}): NaN leaves state untouched for "
+          f"{STATE_SIZE - len(ignored)} "
           f"fields; fields the law ignores: {ignored}")
     assert set(ignored) == ({0, 1, 3, 4} | ({12, 13, 14, 15} if controller == "pid" else set()))
-    before = ctrl.integrator_state.copy()
+    before = internal_state(ctrl)
     ctrl.update(0.0, np.full((1, STATE_SIZE), np.nan), ref)
-    np.testing.assert_array_equal(ctrl.integrator_state, before)
+    np.testing.assert_array_equal(internal_state(ctrl), before)
 
 
 def test_a_law_breaking_the_contract_is_reported():

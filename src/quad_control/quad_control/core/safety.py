@@ -29,8 +29,10 @@ safe U yet goes straight to hover. Every output is finite by construction.
 The wrapped law's internal states (surface integrals, STA v, PID integrals) are not advanced
 on a bad step: the law is called with that vehicle's state row set to NaN, which the
 controllers answer with a non-finite request and leave that vehicle's states untouched
-(base.py, "A step with a non-finite requested U ..."); the layer verifies this after every
-call and raises if a law breaks that contract. When every vehicle is bad the law is not called.
+(base.py, "A step with a non-finite requested U ..."); after every call that included a bad
+vehicle the layer verifies that those vehicles' integrators, STA v and disturbance-observer
+states are bit-identical, and raises if a law breaks that contract. When every vehicle is
+bad the law is not called.
 When the inputs are good again for ``safety.recovery_steps`` consecutive steps, the vehicle
 returns to ``MODE_NOMINAL`` with its integrators as they were before the fault.
 
@@ -49,6 +51,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from quad_control.core.controllers import base as _base
 from quad_control.core.controllers.base import Controller
 from quad_sim.core.layout import INPUT_SIZE, PHI, PSI, REF_SIZE, STATE_SIZE, THETA, VX, W1, P, X
 from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
@@ -154,6 +157,16 @@ def hover_thrust(vehicle: VehicleParams | np.ndarray, n: int) -> np.ndarray:
         return np.full(n, vehicle.mass * vehicle.gravity)
     vp = np.atleast_2d(np.asarray(vehicle, dtype=np.float64))
     return np.broadcast_to(vp[:, V_MASS] * vp[:, V_G], (n,)).copy()
+
+
+#: Rows of the laws' work buffer (base.py) that carry state from step to step.
+_STATE_ROWS = tuple(getattr(_base, name) for name in ("B_I", "B_V", "B_P") if hasattr(_base, name))
+
+
+def internal_state(controller: Controller) -> np.ndarray:
+    """Copy of every internal state of the law per vehicle, [N, rows, 4]: surface integrals
+    (or PID integrals), STA v and, when the law has one, the disturbance observer's state."""
+    return controller._buf[:, _STATE_ROWS, :].copy()
 
 
 def reason_text(flags: int) -> str:
@@ -366,10 +379,9 @@ class SafeController:
             u_law = ctrl.update(t, self._x, ref)
         else:
             bad = self.reasons != 0
-            before = (ctrl.integrator_state[bad].copy(), ctrl.sta_state[bad].copy())
+            before = internal_state(ctrl)[bad]
             u_law = ctrl.update(t, self._x, ref)
-            if not (np.array_equal(ctrl.integrator_state[bad], before[0])
-                    and np.array_equal(ctrl.sta_state[bad], before[1])):
+            if not np.array_equal(internal_state(ctrl)[bad], before):
                 raise RuntimeError(f"{ctrl.name}: internal state changed on a step with a "
                                    "non-finite input (controller contract broken)")
         self._select(t, u_law)
