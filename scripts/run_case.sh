@@ -112,6 +112,10 @@ run = {
 }
 if duration:
     run["plant_node"]["duration"] = float(duration)
+if mode == "realtime":
+    # Real time: the controller's wall-clock watchdog (docs/reliability.md); lockstep waits
+    # for its inputs by design and stays bit-identical to the in-process runner.
+    run[ctrl] = {"safety": {"watchdog": True}}
 
 
 def section(name):

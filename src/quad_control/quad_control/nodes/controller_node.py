@@ -8,15 +8,30 @@ when a newer state is answerable, older waiting states are skipped (counted). Th
 measurement passes through the seeded sensor-noise model (``noise.*``, off by default),
 exactly as in the in-process runner.
 
+Safety (docs/reliability.md): every step goes through
+:class:`quad_control.core.safety.SafeController`: a non-finite or out-of-envelope state or
+reference is answered, in the same step, with the documented fallback (hold the last safe U
+for ``safety.hold_time``, then level hover), ``ControllerStatus.mode`` says which (0 nominal,
+1 hold, 2 hover) and one throttled error is logged; the law's integrators are not advanced.
+Stamps that cannot be a simulation time (negative, or beyond the int32 seconds of a ROS
+stamp) are dropped and counted; a stamp more than ``RESET_NS`` older than the newest one is a
+time reset (a restarted plant): the buffers are cleared and the node follows the new time.
+With ``safety.watchdog`` (real-time mode; run_case.sh sets it there) ages are wall time
+since arrival: a state waiting longer than ``safety.reference_deadline`` for its reference is
+answered with the fallback, and a state stream silent for longer than
+``safety.state_deadline`` is logged and flagged (lockstep waits for its inputs by design, so
+the watchdog is off there and the run stays bit-identical to the in-process runner).
+``fault.*`` (read-only) drops and delays incoming state and reference messages for tests
+(docs/message_loss.md).
+
 Parameters: the law's gains (live-tunable: validated with the schema in the on-set callback,
 applied with ``Controller.set_gains`` in the post-set one; a rejected change keeps the
-running gains), ``vehicle.*`` (the controller's model, read-only), ``noise.*`` (read-only),
-``graph.*``.
+running gains), ``safety.*`` (live-tunable except ``safety.watchdog``), ``fault.*``,
+``vehicle.*`` (the controller's model, read-only), ``noise.*`` (read-only), ``graph.*``.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -25,6 +40,18 @@ import numpy as np
 
 from quad_control.core.controllers import CONTROLLERS, controller_class
 from quad_control.core.controllers.base import make_params
+from quad_control.core.safety import (
+    FAULT_SCHEMA,
+    MODE_NAMES,
+    MODE_NOMINAL,
+    SAFETY_SCHEMA,
+    STALE_STATE,
+    FaultInjector,
+    SafeController,
+    make_fault_params,
+    make_safety_params,
+    reason_text,
+)
 from quad_interfaces.msg import (
     AttitudeAltitudeReference,
     ControlInput,
@@ -32,8 +59,6 @@ from quad_interfaces.msg import (
     QuadState,
 )
 from quad_sim.conversions import (
-    MODE_FALLBACK,
-    MODE_NOMINAL,
     pack_input,
     pack_status,
     seconds,
@@ -55,10 +80,18 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
             (f"{name} gains (config/{name}.yaml)", cls.schema, True),
             ("vehicle model (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA, False),
             ("sensor noise", NOISE_SCHEMA, False),
+            ("safety layer (docs/reliability.md)", SAFETY_SCHEMA, True),
+            ("fault injection (docs/message_loss.md)", FAULT_SCHEMA, False),
             ("graph", GRAPH_SCHEMA, False),
         ]
         for name, cls in CONTROLLERS.items()
     }
+
+
+#: Largest stamp a ROS time can carry (int32 seconds), ns.
+MAX_STAMP_NS = (2**31 - 1) * 1_000_000_000 + 999_999_999
+#: A stamp this much older than the newest one is a time reset (restarted plant), ns.
+RESET_NS = 1_000_000_000
 
 
 class ControllerNode(GraphNode):
@@ -76,14 +109,19 @@ class ControllerNode(GraphNode):
                 ),
                 ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
                 ParamGroup("noise", NOISE_SCHEMA, make_noise_params),
+                ParamGroup("safety", SAFETY_SCHEMA, make_safety_params, apply=self._set_safety),
+                ParamGroup("fault", FAULT_SCHEMA, make_fault_params),
                 graph_group(),
             ],
         )
         self.controller = cls(self.par.params["gains"], self.par.params["vehicle"])
+        self.safe = SafeController(self.controller, self.par.params["safety"])
+        self.watchdog = self.par.params["safety"].watchdog
+        self.faults = FaultInjector(self.par.params["fault"])
         self.noise = SensorNoise(self.par.params["noise"])
         # Compile the numba kernels now, not inside the plant's step timeout at step 0.
-        self.controller.update(0.0, np.zeros((1, 16)), np.zeros((1, 12)))
-        self.controller.reset()
+        self.safe.update(0.0, np.zeros((1, 16)), np.zeros((1, 12)))
+        self.safe.reset()
         self.rng = self.noise.make_rng()
         graph = self.par.params["graph"]
 
@@ -97,10 +135,18 @@ class ControllerNode(GraphNode):
         self.state_sub = None
         self._refs: dict[int, np.ndarray] = {}
         self._states: dict[int, np.ndarray] = {}
+        self._arrival: dict[int, float] = {}  # state stamp -> wall arrival time, s
         self._last_ns = -1
+        self._last_state_wall = None
         self.sequence = 0
         self.skipped = 0
-        self._ref_row = np.empty((1, 12))
+        self.bad_stamps = 0
+        self.time_resets = 0
+        self._ref_row = np.full((1, 12), np.nan)
+        self._last_ref = np.full(12, np.nan)
+        self._period = self.par.params["gains"].control_period
+        if self.faults.active or self.watchdog:
+            self.tick_timer = self.wall_timer(self._period, self._tick)
         self.when_connected(
             [
                 (
@@ -117,8 +163,22 @@ class ControllerNode(GraphNode):
             on_ready=self._subscribe_state,
         )
 
+    def before_exit(self, ack_timeout: float) -> None:
+        """Flush (GraphNode), then one line of safety counters."""
+        super().before_exit(ack_timeout)
+        ev = {k: v for k, v in self.safe.events.items() if v}
+        self.get_logger().info(
+            f"safety: {self.safe.fallback_entries} fallbacks, {self.safe.recoveries} "
+            f"recoveries, events {ev or 'none'}, bad stamps {self.bad_stamps}, time resets "
+            f"{self.time_resets}, dropped by fault injection {self.faults.dropped} of "
+            f"{self.faults.offered}"
+        )
+
     def _set_gains(self, params: Any) -> None:
         self.controller.set_gains(params)
+
+    def _set_safety(self, params: Any) -> None:
+        self.safe.set_params(params)
 
     def _subscribe_state(self) -> None:
         self.state_sub = self.create_subscription(
@@ -128,56 +188,144 @@ class ControllerNode(GraphNode):
 
     def _on_reference(self, raw: bytes) -> None:
         t_ns, ref = unpack_reference(raw)
-        if t_ns > self._last_ns:
-            self._refs[t_ns] = ref
-            self._answer()
+        if self.faults.active:
+            now = time.monotonic()
+            self.faults.offer(now, ("reference", t_ns, ref, 0.0))
+            self._release(now)
+        else:
+            self._take_reference(t_ns, ref)
 
     def _on_state(self, raw: bytes) -> None:
         t_ns, x = unpack_state(raw)
-        if t_ns > self._last_ns:
-            self._states[t_ns] = x
+        now = time.monotonic()
+        if self.faults.active:
+            self.faults.offer(now, ("state", t_ns, x, now))
+            self._release(now)
+        else:
+            self._take_state(t_ns, x, now)
+
+    def _stamp_ok(self, t_ns: int, topic: str) -> bool:
+        """False for a stamp that cannot be a simulation time; a large backward jump resets
+        the buffers (a restarted plant)."""
+        if not 0 <= t_ns <= MAX_STAMP_NS:
+            self.bad_stamps += 1
+            self.get_logger().error(
+                f"{topic}: stamp {t_ns} ns is not a simulation time; "
+                f"dropped ({self.bad_stamps} so far)",
+                throttle_duration_sec=1.0,
+            )
+            return False
+        if self._last_ns - t_ns > RESET_NS:
+            self.time_resets += 1
+            self.get_logger().warning(
+                f"{topic}: stamp {t_ns} ns is more than "
+                f"{RESET_NS / 1e9:g} s before {self._last_ns} ns: time "
+                f"reset ({self.time_resets} so far)",
+                throttle_duration_sec=1.0,
+            )
+            self._states.clear()
+            self._refs.clear()
+            self._arrival.clear()
+            self._last_ns = -1
+        return True
+
+    def _take_reference(self, t_ns: int, ref: np.ndarray) -> None:
+        if self._stamp_ok(t_ns, "reference") and t_ns > self._last_ns:
+            self._refs[t_ns] = ref
             self._answer()
+
+    def _take_state(self, t_ns: int, x: np.ndarray, arrival: float) -> None:
+        self._last_state_wall = arrival
+        if self._stamp_ok(t_ns, "state") and t_ns > self._last_ns:
+            self._states[t_ns] = x
+            self._arrival[t_ns] = arrival
+            self._answer()
+
+    def _release(self, now: float) -> None:
+        """Inputs kept by the fault injector whose delay has passed (all at once if none)."""
+        for kind, t_ns, data, arrival in self.faults.due(now):
+            if kind == "state":
+                self._take_state(t_ns, data, arrival)
+            else:
+                self._take_reference(t_ns, data)
+
+    def _tick(self) -> None:
+        """Wall timer (faults or watchdog on): release delayed inputs; the watchdog."""
+        now = time.monotonic()
+        self._release(now)
+        if not self.watchdog or self._last_state_wall is None:
+            return
+        p = self.safe.params
+        waiting = [t for t in self._states if t not in self._refs]
+        if waiting:
+            t_ns = max(waiting)
+            age = now - self._arrival[t_ns]
+            if age > p.reference_deadline:
+                x = self._pop_state(t_ns)
+                self._ref_row[0] = self._last_ref
+                self._compute(t_ns, x, state_age=0.0, ref_age=age)
+                return
+        silent = now - self._last_state_wall
+        if silent > p.state_deadline and self.safe.mode[0] == MODE_NOMINAL:
+            self.safe.fallback(self._last_ns / 1e9, STALE_STATE)
+            self.get_logger().error(
+                f"no state for {silent:.3f} s (deadline "
+                f"{p.state_deadline:g} s): fallback "
+                f"{MODE_NAMES[self.safe.mode[0]]}",
+                throttle_duration_sec=1.0,
+            )
+
+    def _pop_state(self, t_ns: int) -> np.ndarray:
+        """Take state t_ns; drop older states (counted) and references."""
+        x = self._states.pop(t_ns)
+        older = [t for t in self._states if t < t_ns]
+        self.skipped += len(older)
+        for t in older:
+            del self._states[t]
+        for t in [t for t in self._arrival if t <= t_ns]:
+            del self._arrival[t]
+        for t in [t for t in self._refs if t < t_ns]:
+            del self._refs[t]
+        self._last_ns = t_ns
+        return x
 
     def _answer(self) -> None:
         ready = [t for t in self._states if t in self._refs]
         if not ready:
             return
         t_ns = max(ready)
-        x = self._states.pop(t_ns)
-        self._ref_row[0] = self._refs.pop(t_ns)
-        older = [t for t in self._states if t < t_ns]
-        self.skipped += len(older)
-        for t in older:
-            del self._states[t]
-        for t in [t for t in self._refs if t < t_ns]:
-            del self._refs[t]
-        self._last_ns = t_ns
-        self._compute(t_ns, x)
+        ref = self._refs.pop(t_ns)
+        arrival = self._arrival.get(t_ns)
+        x = self._pop_state(t_ns)
+        self._ref_row[0] = ref
+        self._last_ref[:] = ref
+        age = time.monotonic() - arrival if (self.watchdog and arrival is not None) else 0.0
+        self._compute(t_ns, x, state_age=age)
 
-    def _compute(self, t_ns: int, x: np.ndarray) -> None:
-        ctrl = self.controller
+    def _compute(
+        self, t_ns: int, x: np.ndarray, state_age: float = 0.0, ref_age: float = 0.0
+    ) -> None:
+        safe = self.safe
         start = time.perf_counter()
-        if all(math.isfinite(v) for v in x):
-            y = self.noise.apply(x[None, :], self.rng)
-            u = ctrl.update(seconds(t_ns), y, self._ref_row)[0]
-            mode = MODE_NOMINAL
-        else:
-            # A non-finite measurement would poison the integrators: hold the last output.
-            u = ctrl.u[0].copy()
-            mode = MODE_FALLBACK
+        y = self.noise.apply(x[None, :], self.rng) if self.noise.enabled else x[None, :]
+        u = safe.update(seconds(t_ns), y, self._ref_row, state_age, ref_age)[0]
+        mode = int(safe.mode[0])
+        compute_us = (time.perf_counter() - start) * 1e6
+        if mode != MODE_NOMINAL:
             self.get_logger().error(
-                f"non-finite state stamped {t_ns} ns: holding the last input",
+                f"fallback {MODE_NAMES[mode]} at stamp {t_ns} ns: "
+                f"{reason_text(int(safe.reasons[0]))} ({safe.fallback_entries} fallbacks so "
+                "far)",
                 throttle_duration_sec=1.0,
             )
-        compute_us = (time.perf_counter() - start) * 1e6
-        saturated = bool(ctrl.saturated[0])
+        saturated = bool(safe.saturated[0])
         seq = self.sequence
         self.sequence += 1
         self.input_pub.publish(pack_input(u, t_ns, seq, self.law, saturated))
         self.status_pub.publish(
             pack_status(
                 self.law,
-                {k: v[0] for k, v in ctrl.status.items()},
+                {k: v[0] for k, v in safe.status.items()},
                 t_ns,
                 seq,
                 compute_us,

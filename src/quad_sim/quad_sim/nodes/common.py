@@ -83,9 +83,37 @@ class GraphNode(Node):
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
+        self.callbacks = 0
+        self.worst_callback = 0.0  # s, longest subscription or timer callback
         self.finished: Future = Future()
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_publishers: list[Any] = []
+
+    # -- callback timing (issue 6: worst callback time, reported at exit) -----------------
+    def _timed(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return callback(*args)
+            finally:
+                dt = time.perf_counter() - start
+                self.callbacks += 1
+                if dt > self.worst_callback:
+                    self.worst_callback = dt
+
+        return timed
+
+    def create_subscription(
+        self, msg_type: Any, topic: str, callback: Callable[..., Any], *args: Any, **kwargs: Any
+    ) -> Any:
+        """``Node.create_subscription`` with the callback's wall time measured."""
+        return super().create_subscription(msg_type, topic, self._timed(callback), *args, **kwargs)
+
+    def create_timer(
+        self, timer_period_sec: float, callback: Callable[..., Any], *args: Any, **kwargs: Any
+    ) -> Any:
+        """``Node.create_timer`` with the callback's wall time measured."""
+        return super().create_timer(timer_period_sec, self._timed(callback), *args, **kwargs)
 
     # -- lifecycle ------------------------------------------------------------------------
     def finish(self, code: int, message: str = "") -> None:
@@ -186,6 +214,9 @@ def main_for(
         node.get_logger().info(
             f"cpu {time.process_time() - cpu0:.3f} s in {time.monotonic() - wall0:.3f} s wall"
         )
+        node.get_logger().info(
+            f"worst callback {node.worst_callback * 1e6:.0f} us over {node.callbacks} callbacks"
+        )
         if node.finished.done():
             code = node.finished.result()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -240,6 +271,10 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
         read_only=True,
     ),
 )
+
+
+#: A state stamp further ahead of a schedule publisher than this is ignored, s (issue 6).
+MAX_AHEAD_S = 10.0
 
 
 class SchedulePublisher(GraphNode):
@@ -321,6 +356,14 @@ class SchedulePublisher(GraphNode):
             self.get_logger().error(
                 f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns: "
                 "control_period differs from the plant's",
+                throttle_duration_sec=5.0,
+            )
+            return
+        if k - max(self.newest_k, self.next_j) > MAX_AHEAD_S * 1e9 / self.period_ns or k < 0:
+            # A corrupt or foreign stamp: publishing up to it could mean billions of messages.
+            self.get_logger().error(
+                f"state stamped {t_ns} ns is more than {MAX_AHEAD_S:g} s ahead of this "
+                f"schedule (step {self.next_j}): ignored",
                 throttle_duration_sec=5.0,
             )
             return

@@ -93,6 +93,26 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         high=3600.0,
         read_only=True,
     ),
+    Field(
+        "failsafe.input_deadline",
+        float,
+        0.05,
+        "real time: when the newest control input is older (simulation time) than this, "
+        "the plant applies the failsafe input instead of holding it, s",
+        low=0.0,
+        low_open=True,
+        high=60.0,
+        read_only=True,
+    ),
+    Field(
+        "failsafe.thrust_ratio",
+        float,
+        1.0,
+        "failsafe input: U1 = thrust_ratio * m g (level: U2 = U3 = U4 = 0), 1",
+        low=0.0,
+        high=2.0,
+        read_only=True,
+    ),
 )
 
 
@@ -167,7 +187,13 @@ class PlantNode(GraphNode):
         self.running = False
         self.late_steps = 0
         self.stale_inputs = 0
+        self.failsafe_steps = 0
+        self.rejected = 0
         self._u_stamp = -1
+        self._deadline_ns = round(node["failsafe.input_deadline"] * 1e9)
+        self._failsafe_u = np.array(
+            [[node["failsafe.thrust_ratio"] * vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0]]
+        )
         self.published = 0  # state messages sent: their sequence numbers
         self._waiting_since = 0.0
         self._wall_start = 0.0
@@ -232,7 +258,10 @@ class PlantNode(GraphNode):
         wall = time.monotonic() - self._wall_start
         sim = self.steps * self.period_ns / 1e9
         if self.mode == "realtime":
-            extra = f", late steps {self.late_steps}, stale inputs {self.stale_inputs}"
+            extra = (
+                f", late steps {self.late_steps}, stale inputs {self.stale_inputs}, "
+                f"failsafe steps {self.failsafe_steps}, rejected messages {self.rejected}"
+            )
         else:
             p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
             extra = f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us"
@@ -243,8 +272,22 @@ class PlantNode(GraphNode):
         )
 
     # -- lockstep -------------------------------------------------------------------------
+    def _valid(self, topic: str, values: np.ndarray) -> bool:
+        """Non-finite inputs are refused (counted, one throttled error): the plant never
+        integrates NaN. In lockstep the step then waits for a valid one (or times out)."""
+        if np.isfinite(values).all():
+            return True
+        self.rejected += 1
+        self.get_logger().error(
+            f"{topic}: non-finite values refused ({self.rejected} so far)",
+            throttle_duration_sec=1.0,
+        )
+        return False
+
     def _on_input(self, raw: bytes) -> None:
         t_ns, u = unpack_input(raw)
+        if not self._valid("control_input", u):
+            return
         if self.mode == "realtime":
             if t_ns <= self._t_ns(self.k):
                 self._u[0] = u
@@ -258,6 +301,8 @@ class PlantNode(GraphNode):
 
     def _on_dist(self, raw: bytes) -> None:
         t_ns, d = unpack_disturbance(raw)
+        if not self._valid("disturbance", d):
+            return
         if self.mode == "realtime":
             self._dists[t_ns] = d
             return
@@ -327,7 +372,18 @@ class PlantNode(GraphNode):
                 self._d[0] = self._dists[max(ready)]
                 for t in ready:
                     del self._dists[t]
-            self.plant.step(self._u, self._d, self.substeps)
+            # Failsafe: an input older than the deadline (or none yet past it) is not held.
+            u = self._u
+            if t_prev - max(self._u_stamp, 0) > self._deadline_ns:
+                u = self._failsafe_u
+                self.failsafe_steps += 1
+                self.get_logger().error(
+                    f"control input stale for {(t_prev - max(self._u_stamp, 0)) / 1e9:.3f} s "
+                    f"at step {self.k}: failsafe U1 = {u[0, 0]:.3f} N, no torque "
+                    f"({self.failsafe_steps} failsafe steps so far)",
+                    throttle_duration_sec=1.0,
+                )
+            self.plant.step(u, self._d, self.substeps)
             self.k += 1
         if self.k == self.steps:
             self.running = False
