@@ -398,6 +398,69 @@ def rhs(
 
 
 @njit(cache=True, inline="always")
+def rk4_stage(
+    v0: tuple,
+    att: tuple,
+    p: float,
+    q: float,
+    r: float,
+    w0: tuple,
+    w_cmd: np.ndarray,
+    held: tuple,
+    k: tuple,
+    e: tuple,
+    hs: float,
+    d: np.ndarray,
+    c: np.ndarray,
+    lag: bool,
+):
+    """One later RK4 stage of :func:`rk4_vehicle`: the derivative at x + hs * (k, e).
+
+    At the substep's start: v0 velocities (m/s), att (sin phi, cos phi, phi, sin theta,
+    cos theta, theta, sin psi, cos psi, psi), body rates p, q, r (rad/s), rotor speeds w0 [4]
+    (rad/s); w_cmd [4] the rotor commands; held (U1..U4, Omega) the applied input (used only
+    without lag). k [9] and e [4] are the previous stage's accelerations and rotor-speed
+    derivatives. Returns the stage velocities, accelerations [9] and rotor-speed derivatives
+    (0 without lag).
+    """
+    sf, cf, phi, st, ct, th, sp, cp, psi = att
+    vxs, vys, vzs = v0[0] + hs * k[0], v0[1] + hs * k[1], v0[2] + hs * k[2]
+    sfs, cfs = shifted_sincos(sf, cf, phi, hs * k[3])
+    sts, cts = shifted_sincos(st, ct, th, hs * k[4])
+    sps, cps = shifted_sincos(sp, cp, psi, hs * k[5])
+    u1, u2, u3, u4, om = held
+    n1 = n2 = n3 = n4 = 0.0
+    if lag:
+        s1, s2, s3, s4 = w0[0] + hs * e[0], w0[1] + hs * e[1], w0[2] + hs * e[2], w0[3] + hs * e[3]
+        u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
+        it = c[C_INV_TAU]
+        n1, n2 = (w_cmd[0] - s1) * it, (w_cmd[1] - s2) * it
+        n3, n4 = (w_cmd[2] - s3) * it, (w_cmd[3] - s4) * it
+    acc = accelerations(
+        vxs,
+        vys,
+        vzs,
+        sfs,
+        cfs,
+        sts,
+        cts,
+        sps,
+        cps,
+        p + hs * k[6],
+        q + hs * k[7],
+        r + hs * k[8],
+        u1,
+        u2,
+        u3,
+        u4,
+        om,
+        d,
+        c,
+    )
+    return (vxs, vys, vzs), acc, (n1, n2, n3, n4)
+
+
+@njit(cache=True, inline="always")
 def rk4_vehicle(
     xi: np.ndarray,
     u: np.ndarray,
@@ -435,95 +498,19 @@ def rk4_vehicle(
             u1, u2, u3, u4, om = rotor_forces(w1, w2, w3, w4, c)
             e1, e2, e3, e4 = (wc1 - w1) * it, (wc2 - w2) * it, (wc3 - w3) * it, (wc4 - w4) * it
         a = accelerations(vx, vy, vz, sf, cf, st, ct, sp, cp, p, q, r, u1, u2, u3, u4, om, d, c)
-        # stage 2 at x + h/2 * k1
-        vx2, vy2, vz2 = vx + h2 * a[0], vy + h2 * a[1], vz + h2 * a[2]
-        sf2, cf2 = shifted_sincos(sf, cf, phi, h2 * a[3])
-        st2, ct2 = shifted_sincos(st, ct, th, h2 * a[4])
-        sp2, cp2 = shifted_sincos(sp, cp, psi, h2 * a[5])
-        if lag:
-            s1, s2, s3, s4 = w1 + h2 * e1, w2 + h2 * e2, w3 + h2 * e3, w4 + h2 * e4
-            u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
-            f1, f2, f3, f4 = (wc1 - s1) * it, (wc2 - s2) * it, (wc3 - s3) * it, (wc4 - s4) * it
-        b = accelerations(
-            vx2,
-            vy2,
-            vz2,
-            sf2,
-            cf2,
-            st2,
-            ct2,
-            sp2,
-            cp2,
-            p + h2 * a[6],
-            q + h2 * a[7],
-            r + h2 * a[8],
-            u1,
-            u2,
-            u3,
-            u4,
-            om,
-            d,
-            c,
+        # stages 2, 3, 4 at x + h/2 * k1, x + h/2 * k2, x + h * k3
+        v0 = (vx, vy, vz)
+        att = (sf, cf, phi, st, ct, th, sp, cp, psi)
+        w0 = (w1, w2, w3, w4)
+        held = (u1, u2, u3, u4, om)
+        (vx2, vy2, vz2), b, (f1, f2, f3, f4) = rk4_stage(
+            v0, att, p, q, r, w0, w_cmd, held, a, (e1, e2, e3, e4), h2, d, c, lag
         )
-        # stage 3 at x + h/2 * k2
-        vx3, vy3, vz3 = vx + h2 * b[0], vy + h2 * b[1], vz + h2 * b[2]
-        sf3, cf3 = shifted_sincos(sf, cf, phi, h2 * b[3])
-        st3, ct3 = shifted_sincos(st, ct, th, h2 * b[4])
-        sp3, cp3 = shifted_sincos(sp, cp, psi, h2 * b[5])
-        if lag:
-            s1, s2, s3, s4 = w1 + h2 * f1, w2 + h2 * f2, w3 + h2 * f3, w4 + h2 * f4
-            u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
-            g1, g2, g3, g4 = (wc1 - s1) * it, (wc2 - s2) * it, (wc3 - s3) * it, (wc4 - s4) * it
-        g = accelerations(
-            vx3,
-            vy3,
-            vz3,
-            sf3,
-            cf3,
-            st3,
-            ct3,
-            sp3,
-            cp3,
-            p + h2 * b[6],
-            q + h2 * b[7],
-            r + h2 * b[8],
-            u1,
-            u2,
-            u3,
-            u4,
-            om,
-            d,
-            c,
+        (vx3, vy3, vz3), g, (g1, g2, g3, g4) = rk4_stage(
+            v0, att, p, q, r, w0, w_cmd, held, b, (f1, f2, f3, f4), h2, d, c, lag
         )
-        # stage 4 at x + h * k3
-        vx4, vy4, vz4 = vx + h * g[0], vy + h * g[1], vz + h * g[2]
-        sf4, cf4 = shifted_sincos(sf, cf, phi, h * g[3])
-        st4, ct4 = shifted_sincos(st, ct, th, h * g[4])
-        sp4, cp4 = shifted_sincos(sp, cp, psi, h * g[5])
-        if lag:
-            s1, s2, s3, s4 = w1 + h * g1, w2 + h * g2, w3 + h * g3, w4 + h * g4
-            u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
-            k1, k2, k3, k4 = (wc1 - s1) * it, (wc2 - s2) * it, (wc3 - s3) * it, (wc4 - s4) * it
-        k = accelerations(
-            vx4,
-            vy4,
-            vz4,
-            sf4,
-            cf4,
-            st4,
-            ct4,
-            sp4,
-            cp4,
-            p + h * g[6],
-            q + h * g[7],
-            r + h * g[8],
-            u1,
-            u2,
-            u3,
-            u4,
-            om,
-            d,
-            c,
+        (vx4, vy4, vz4), k, (k1, k2, k3, k4) = rk4_stage(
+            v0, att, p, q, r, w0, w_cmd, held, g, (g1, g2, g3, g4), h, d, c, lag
         )
         px += h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
         py += h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
