@@ -189,6 +189,18 @@ def model_row(vp: np.ndarray, phi_dot: float, theta_dot: float, psi_dot: float, 
     return (-vp[V_G], f_phi, f_theta, f_psi, vp[V_MASS] / cc, ixx, iyy, izz)
 
 
+@njit(cache=True)
+def channel_signals(x: np.ndarray, vp: np.ndarray, cos_min: float, full: bool):
+    """Per channel (z, phi, theta, psi) of one measured state row ``x[16]`` and packed vehicle
+    ``vp``: (values, rates, drifts f, input scales) as four 4-tuples, from :func:`measure_row`
+    and :func:`model_row` (``full`` as there)."""
+    (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
+     cc) = measure_row(x, cos_min)
+    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vp, phi_dot, theta_dot, psi_dot, omega, cc, full)
+    rates = (z_dot, phi_dot, theta_dot, psi_dot)
+    return (z, phi, theta, psi), rates, (f0, f1, f2, f3), (s0, s1, s2, s3)
+
+
 # Per-vehicle work buffer buf[N, NB, 4] (one array, so a kernel call unboxes few arguments)
 B_UCMD, B_U, B_WSQ = 0, 1, 2  # requested U, applied U, rotor w^2
 B_I, B_V, B_DI, B_DV = 3, 4, 5, 6  # integrators I (or PID int e), STA v, their derivatives
@@ -280,19 +292,9 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
         ir = 0 if shared_ref else i
         vpi = vp[0] if shared_vp else vp[i]
         b = buf[i]
-        (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
-         cc) = measure_row(x[i], cos_min)
-        f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vpi, phi_dot, theta_dot, psi_dot, omega,
-                                                   cc, True)
+        pos4, vel4, f4, scale4 = channel_signals(x[i], vpi, cos_min, True)
         for ch in range(4):
-            if ch == 0:
-                pos, vel, f, scale = z, z_dot, f0, s0
-            elif ch == 1:
-                pos, vel, f, scale = phi, phi_dot, f1, s1
-            elif ch == 2:
-                pos, vel, f, scale = theta, theta_dot, f2, s2
-            else:
-                pos, vel, f, scale = psi, psi_dot, f3, s3
+            pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             c = gains[i, ch, 0]
             lam = gains[i, ch, 1]
             xd_dot = ref[ir, 3 * ch + 1]

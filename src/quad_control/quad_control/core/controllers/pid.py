@@ -43,9 +43,8 @@ from quad_control.core.controllers.base import (
     S_ZJ,
     Controller,
     channel_schema,
+    channel_signals,
     finish_row,
-    measure_row,
-    model_row,
     observer_feedforward,
     param_getter,
     params_class,
@@ -96,19 +95,9 @@ def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray
         ir = 0 if shared_ref else i
         vpi = vp[0] if shared_vp else vp[i]
         b = buf[i]
-        (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
-         cc) = measure_row(x[i], cos_min)
-        f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vpi, phi_dot, theta_dot, psi_dot, omega,
-                                                   cc, False)
+        pos4, vel4, f4, scale4 = channel_signals(x[i], vpi, cos_min, False)
         for ch in range(4):
-            if ch == 0:
-                pos, vel, f, scale = z, z_dot, f0, s0
-            elif ch == 1:
-                pos, vel, f, scale = phi, phi_dot, f1, s1
-            elif ch == 2:
-                pos, vel, f, scale = theta, theta_dot, f2, s2
-            else:
-                pos, vel, f, scale = psi, psi_dot, f3, s3
+            pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             e = ref[ir, 3 * ch] - pos
             e_dot = ref[ir, 3 * ch + 1] - vel
             integ = b[B_I, ch]
