@@ -114,6 +114,25 @@ def _fill_table(lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, hs: float,
 
 
 @njit(cache=True)
+def _illinois_update(a: float, fa: float, b: float, fb: float, c: float, fc: float,
+                     side: int):
+    """Illinois regula-falsi bracket update with the new point (c, fc): c replaces the end
+    whose f has the sign of fc; the kept end's f is halved when the same end was replaced
+    last time (``side``: -1 b, +1 a, 0 none). Returns (a, fa, b, fb, side)."""
+    if fc * fb > 0.0:
+        b, fb = c, fc
+        if side == -1:
+            fa *= 0.5
+        side = -1
+    else:
+        a, fa = c, fc
+        if side == 1:
+            fb *= 0.5
+        side = 1
+    return a, fa, b, fb, side
+
+
+@njit(cache=True)
 def _inner(lv: np.ndarray, mp: np.ndarray, t1: float, z1: float, v1: float, hs: float,
            span: float):
     """t2 with v = 0 at the end, from the state (z1, v1) at t1 (Illinois regula falsi).
@@ -138,16 +157,7 @@ def _inner(lv: np.ndarray, mp: np.ndarray, t1: float, z1: float, v1: float, hs: 
         fc = sgn * vc
         if fc == 0.0 or abs(b - a) < 1e-13:
             break
-        if fc * fb > 0.0:
-            b, fb = c, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-        else:
-            a, fa = c, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
+        a, fa, b, fb, side = _illinois_update(a, fa, b, fb, c, fc, side)
         if abs(fc) < 1e-13:
             break
     return c, zc
@@ -174,16 +184,7 @@ def _solve(lv: np.ndarray, mp: np.ndarray, hs: float, t1_max: float):
         fc = sgn * (zc - h)
         if abs(fc) < 1e-11 or abs(b - a) < 1e-13:
             break
-        if fc * fb > 0.0:
-            b, fb = c, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-        else:
-            a, fa = c, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
+        a, fa, b, fb, side = _illinois_update(a, fa, b, fb, c, fc, side)
     return c, t2
 
 
