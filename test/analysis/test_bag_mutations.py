@@ -14,19 +14,10 @@ must be refused (exit 2) or, if accepted, report exactly the clean bag's message
 flip inside message payload bytes cannot be detected (neither format checksums payloads by
 default) and may be accepted: those are counted and reported, not failed.
 
-Known defects (found by this test, in files the reliability work does not own; measured:
-86 mutations, 41 refused with one line, 42 accepted, 1 hang, 2 tracebacks):
-- ``bagio.loss_from_sequences`` / ``TopicLoss.gaps``: a flipped bit in a ``sequence`` field
-  makes the loss accounting allocate and list every "missing" number up to the corrupted
-  one (O(max sequence) memory and time): a 16 GiB MemoryError traceback, or a hang in
-  ``gaps()`` (33 M "lost" messages). Fix: keep gaps as ranges from ``np.diff`` of the
-  sorted unique sequences; treat a sequence beyond, say, 2 x count as corrupt (BagError).
-- ``metrics.high_frequency_power``: a flipped bit in a stamp stretches the time span, and
-  the uniform resampling grid ``np.arange((t[-1] - t[0]) / dt)`` is O(span): MemoryError
-  traceback. Fix: refuse stamps that are not increasing within a plausible span (BagError in
-  read_run), or bound the grid.
-The test is a strict xfail until both are fixed (it then XPASSes, which fails: remove the
-marker).
+Defects this test found and that are fixed: the loss accounting listed every "missing"
+number up to a corrupted sequence value (O(max sequence): MemoryError or a hang) and now keeps
+gap ranges; the chattering spectrum resampled a corrupted time axis onto an O(span) grid and
+now reports the value as undefined when the grid would be mostly gaps.
 """
 
 from __future__ import annotations
@@ -149,9 +140,6 @@ def analyze(bag: Path, out: Path) -> tuple[int | None, str, float, dict | None]:
     return proc.returncode, proc.stderr, time.monotonic() - start, counts
 
 
-@pytest.mark.xfail(strict=True, reason="bagio.loss_from_sequences is O(max sequence) and "
-                   "metrics.high_frequency_power O(time span): a flipped bit in a sequence or "
-                   "stamp gives a MemoryError traceback or a hang (module docstring)")
 def test_damaged_bags_give_one_line_errors_no_hangs_no_tracebacks(clean_bags, tmp_path):
     """84 mutations (42 per storage); figures: refused / accepted / hangs / tracebacks."""
     jobs = []

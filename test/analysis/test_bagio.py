@@ -17,6 +17,7 @@ from numpy.testing import assert_array_equal
 from rosbags.highlevel import AnyReader
 
 from quad_control import bagio
+from quad_sim.core import layout
 
 from bag_synth import DT_NS, sim_bag, write_stream
 
@@ -49,20 +50,7 @@ def _messages(ts, fid: str, ctl: str, rng):
             **{
                 n: float(v)
                 for n, v in zip(
-                    (
-                        "z",
-                        "z_dot",
-                        "z_ddot",
-                        "phi",
-                        "phi_dot",
-                        "phi_ddot",
-                        "theta",
-                        "theta_dot",
-                        "theta_ddot",
-                        "psi",
-                        "psi_dot",
-                        "psi_ddot",
-                    ),
+                    layout.REFERENCE_FIELDS,
                     rng.normal(size=12),
                     strict=True,
                 )
@@ -433,3 +421,14 @@ def test_standard_topics_are_recorded_and_ignored_by_the_analysis(tmp_path):
     assert set(run.topics.values()) == {"/state", "/reference", "/control_input"}
     with AnyReader([tmp_path / "s"]) as reader:
         assert reader.topics["/clock"].msgcount == 20 and "/odom" in reader.topics
+
+
+def test_loss_accounting_of_a_corrupted_sequence_stays_small():
+    """A flipped high bit in one sequence number claims ~2^62 lost messages: reported as one
+    gap range (exact count), listing at most MAX_LISTED_MISSING numbers, in O(n log n)."""
+    seq = [0, 1, 2, 1 << 62, 4]
+    lo = bagio.loss_from_sequences("/state", seq, range(len(seq)))
+    assert lo.gaps() == [(3, 3), (5, (1 << 62) - 1)]
+    assert lo.lost == 1 + (1 << 62) - 5
+    assert len(lo.missing) == bagio.MAX_LISTED_MISSING and lo.missing[:2] == [3, 5]
+    assert lo.as_dict()["missing_truncated"] is True

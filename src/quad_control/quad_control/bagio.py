@@ -78,13 +78,7 @@ ROLES: dict[str, tuple[str, str]] = {
     "disturbance": (DISTURBANCE_T, "disturbance"),
 }
 REQUIRED_ROLES = ("state", "reference")
-STATUS_FIELDS = (
-    "tracking_error",
-    "velocity_error",
-    "sliding_surface",
-    "surface_integral",
-    "sta_state",
-)
+STATUS_FIELDS = layout.STATUS_FIELDS
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
 _PARTIAL = ".partial"
@@ -672,29 +666,39 @@ def write_sim_result(
 
 @dataclass
 class TopicLoss:
-    """Message-loss accounting of one topic from its ``sequence`` numbers (start at 0)."""
+    """Message-loss accounting of one topic from its ``sequence`` numbers (start at 0).
+
+    ``gap_ranges`` holds every missing run as an inclusive range; ``missing`` lists the
+    missing numbers themselves, at most :data:`MAX_LISTED_MISSING` of them (a corrupted
+    sequence field can claim ~1e19 lost messages: the ranges stay small, a full list would
+    not).
+    """
 
     topic: str
     count: int
     first_sequence: int
     last_sequence: int
-    missing: list[int]
+    gap_ranges: list[tuple[int, int]]
     duplicates: int
     non_increasing_stamps: int
 
     @property
     def lost(self) -> int:
-        return len(self.missing)
+        return sum(b - a + 1 for a, b in self.gap_ranges)
+
+    @property
+    def missing(self) -> list[int]:
+        out: list[int] = []
+        for a, b in self.gap_ranges:
+            room = MAX_LISTED_MISSING - len(out)
+            out.extend(range(a, min(b, a + room - 1) + 1))
+            if len(out) >= MAX_LISTED_MISSING:
+                break
+        return out
 
     def gaps(self) -> list[tuple[int, int]]:
         """Missing sequence numbers as inclusive ranges [(a, b), ...]."""
-        out: list[tuple[int, int]] = []
-        for s in self.missing:
-            if out and s == out[-1][1] + 1:
-                out[-1] = (out[-1][0], s)
-            else:
-                out.append((s, s))
-        return out
+        return list(self.gap_ranges)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -703,30 +707,39 @@ class TopicLoss:
             "lost": self.lost,
             "first_sequence": self.first_sequence,
             "last_sequence": self.last_sequence,
-            "missing": list(self.missing),
+            "missing": self.missing,
+            "missing_truncated": self.lost > MAX_LISTED_MISSING,
+            "gaps": [list(g) for g in self.gap_ranges],
             "duplicates": self.duplicates,
             "non_increasing_stamps": self.non_increasing_stamps,
         }
 
 
+MAX_LISTED_MISSING = 10_000
+
+
 def loss_from_sequences(
     topic: str, sequences: Iterable[int], stamps_ns: Iterable[int]
 ) -> TopicLoss:
-    """Missing numbers in 0..max(sequence), duplicates, and stamps that do not increase."""
+    """Missing numbers in 0..max(sequence) as ranges, duplicates, non-increasing stamps.
+
+    O(n log n) in the number of messages, whatever the sequence values are.
+    """
     seq = np.asarray(list(sequences), dtype=np.int64)
     st = np.asarray(list(stamps_ns), dtype=np.int64)
     if seq.size == 0:
         return TopicLoss(topic, 0, -1, -1, [], 0, 0)
     uniq = np.unique(seq)
-    present = np.zeros(int(uniq[-1]) + 1, dtype=bool)
-    present[uniq] = True
+    starts = np.concatenate(([-1], uniq[:-1]))
+    holes = np.flatnonzero(uniq - starts > 1)
+    ranges = [(int(starts[i]) + 1, int(uniq[i]) - 1) for i in holes]
     order = np.argsort(seq, kind="stable")
     return TopicLoss(
         topic=topic,
         count=int(seq.size),
         first_sequence=int(uniq[0]),
         last_sequence=int(uniq[-1]),
-        missing=[int(s) for s in np.flatnonzero(~present)],
+        gap_ranges=ranges,
         duplicates=int(seq.size - uniq.size),
         non_increasing_stamps=int(np.sum(np.diff(st[order]) <= 0)),
     )

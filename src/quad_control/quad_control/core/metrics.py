@@ -210,7 +210,11 @@ def high_frequency_power(
             f"(below the Nyquist frequency of the {dt:g} s sampling)"
         )
     if np.max(np.abs(np.diff(t) - dt)) > 1e-6 * dt:
-        grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt)) + 1)
+        samples = math.floor((t[-1] - t[0]) / dt) + 1
+        if samples > 4 * t.size:
+            # Mostly gaps (or a corrupted time axis): no spectrum worth resampling for.
+            return math.nan, math.nan
+        grid = t[0] + dt * np.arange(samples)
         u = np.interp(grid, t, u)
         t = grid
     n = t.size
