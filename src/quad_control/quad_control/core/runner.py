@@ -21,16 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quad_control.core.scenario import RunSetup
-from quad_sim.core.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE
+from quad_sim.core.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
 from quad_sim.core.schema import ConfigError
 
-STATUS_NAMES = (
-    "tracking_error",
-    "velocity_error",
-    "sliding_surface",
-    "surface_integral",
-    "sta_state",
-)
+STATUS_NAMES = STATUS_FIELDS
 
 
 @dataclass

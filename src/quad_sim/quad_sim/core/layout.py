@@ -25,6 +25,20 @@ DIST_SIZE = 7
 # Reference ref[N, REF_SIZE]: channel-major (z, phi, theta, psi) x (value, d/dt, d2/dt2)
 CH_Z, CH_PHI, CH_THETA, CH_PSI = 0, 1, 2, 3  # channel index, also into tracking arrays
 REF_SIZE = 12
+#: Names of the ref columns in layout order (AttitudeAltitudeReference fields).
+REFERENCE_FIELDS = tuple(
+    f"{ch}{suffix}" for ch in ("z", "phi", "theta", "psi") for suffix in ("", "_dot", "_ddot")
+)
+
+# Controller status: per vehicle one [4] array (channel order) for each name, in
+# ControllerStatus message order.
+STATUS_FIELDS = (
+    "tracking_error",
+    "velocity_error",
+    "sliding_surface",
+    "surface_integral",
+    "sta_state",
+)
 
 
 def ref_index(channel: int, derivative: int) -> int:

@@ -48,6 +48,7 @@ from quad_sim.core.layout import (
     PSI,
     REF_SIZE,
     STATE_SIZE,
+    STATUS_FIELDS,
     THETA,
     VZ,
     W1,
@@ -77,8 +78,7 @@ CHANNELS = ("z", "phi", "theta", "psi")
 # Units of a channel's value, rate and acceleration, for descriptions.
 CHANNEL_UNITS = {"z": ("m", "m/s", "m/s^2"), "phi": ("rad", "rad/s", "rad/s^2"),
                  "theta": ("rad", "rad/s", "rad/s^2"), "psi": ("rad", "rad/s", "rad/s^2")}
-STATUS_NAMES = ("tracking_error", "velocity_error", "sliding_surface", "surface_integral",
-                "sta_state")
+STATUS_NAMES = STATUS_FIELDS
 MAX_GAINS = 5  # gains per channel in the packed gain array [N, 4, MAX_GAINS]
 
 # Indices into the status buffer [5, N, 4]
