@@ -53,6 +53,10 @@ from quad_sim.ros_params import NodeParameters, ParamGroup
 
 MODES = ("lockstep", "realtime")
 
+#: Plausibility limits of incoming values (issue 6): |U| in N / N*m (the ideal-actuator
+#: runs peak near 1e4 N), |Delta| in m/s^2 / rad/s^2 and |wind| in m/s.
+MAX_ABS = {"control_input": 1.0e5, "disturbance": 1.0e3}
+
 PLANT_NODE_SCHEMA: tuple[Field, ...] = (
     Field(
         "mode",
@@ -188,6 +192,7 @@ class PlantNode(GraphNode):
         self.late_steps = 0
         self.stale_inputs = 0
         self.failsafe_steps = 0
+        self._in_failsafe = False
         self.rejected = 0
         self._u_stamp = -1
         self._deadline_ns = round(node["failsafe.input_deadline"] * 1e9)
@@ -273,16 +278,32 @@ class PlantNode(GraphNode):
 
     # -- lockstep -------------------------------------------------------------------------
     def _valid(self, topic: str, values: np.ndarray) -> bool:
-        """Non-finite inputs are refused (counted, one throttled error): the plant never
-        integrates NaN. In lockstep the step then waits for a valid one (or times out)."""
-        if np.isfinite(values).all():
+        """Non-finite or implausible inputs (beyond ``MAX_ABS[topic]``) are refused (counted,
+        one throttled error): the plant never integrates them. In lockstep the step then
+        waits for a valid one (or times out)."""
+        limit = MAX_ABS[topic]
+        if np.isfinite(values).all() and np.abs(values).max() <= limit:
             return True
         self.rejected += 1
         self.get_logger().error(
-            f"{topic}: non-finite values refused ({self.rejected} so far)",
+            f"{topic}: non-finite or implausible values (|.| > {limit:g}) refused "
+            f"({self.rejected} so far)",
             throttle_duration_sec=1.0,
         )
         return False
+
+    def _diverged(self) -> bool:
+        """True (and the node finishes with exit 1) when the state left the floats: a NaN
+        state is never published."""
+        if np.isfinite(self.plant.x).all():
+            return False
+        self.running = False
+        self.finish(
+            EXIT_FAILURE,
+            f"state diverged (non-finite) at step {self.k}: stopped; last input "
+            f"{self._u[0].tolist()}, disturbance {self._d[0].tolist()}",
+        )
+        return True
 
     def _on_input(self, raw: bytes) -> None:
         t_ns, u = unpack_input(raw)
@@ -318,6 +339,8 @@ class PlantNode(GraphNode):
             self._u[0] = self._inputs.pop(t_ns)
             self._d[0] = self._dists.pop(t_ns)
             self.plant.step(self._u, self._d, self.substeps)
+            if self._diverged():
+                return
             self.k += 1
             if self.k == self.steps:
                 self.running = False
@@ -374,16 +397,28 @@ class PlantNode(GraphNode):
                     del self._dists[t]
             # Failsafe: an input older than the deadline (or none yet past it) is not held.
             u = self._u
-            if t_prev - max(self._u_stamp, 0) > self._deadline_ns:
+            stale = t_prev - max(self._u_stamp, 0) > self._deadline_ns
+            if stale:
                 u = self._failsafe_u
                 self.failsafe_steps += 1
-                self.get_logger().error(
-                    f"control input stale for {(t_prev - max(self._u_stamp, 0)) / 1e9:.3f} s "
-                    f"at step {self.k}: failsafe U1 = {u[0, 0]:.3f} N, no torque "
-                    f"({self.failsafe_steps} failsafe steps so far)",
-                    throttle_duration_sec=1.0,
-                )
+            if stale != self._in_failsafe:  # log transitions only (cheap in a catch-up)
+                self._in_failsafe = stale
+                log = self.get_logger()
+                if stale:
+                    log.error(
+                        f"control input older than {self._deadline_ns / 1e9:g} s at step "
+                        f"{self.k}: failsafe U1 = {u[0, 0]:.3f} N, no torque "
+                        f"({self.failsafe_steps} failsafe steps so far)",
+                        throttle_duration_sec=1.0,
+                    )
+                else:
+                    log.info(
+                        f"fresh control input at step {self.k}: failsafe left",
+                        throttle_duration_sec=1.0,
+                    )
             self.plant.step(u, self._d, self.substeps)
+            if self._diverged():
+                return
             self.k += 1
         if self.k == self.steps:
             self.running = False
