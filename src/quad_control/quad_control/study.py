@@ -95,31 +95,37 @@ def run_study(
     return out
 
 
-def render(study: dict[str, Any]) -> str:
-    """Markdown of the study: per mode, Table 3, Table 4, chattering and altitude tables."""
+def render(study: dict[str, Any], demand: bool = True, no_gust_text: str | None = None) -> str:
+    """Markdown of the study: per mode, Table 3 (and with ``demand`` the thrust demanded) and
+    chattering of case 1; Table 4, the altitude after the gust and chattering of case 2.
+    Without after-gust metrics the altitude table is empty, or ``no_gust_text`` if given."""
     parts = []
     for mode, metrics in study.items():
         parts.append(f"### Actuator mode: {mode}\n")
         if "case1_climb" in metrics:
+            parts += ["Table 3 — case 1, altitude 0 -> 20 m:\n", table3(metrics), ""]
+            if demand:
+                parts += [
+                    "Thrust demanded in case 1 (compare max U1 / weight with vehicle."
+                    "thrust_to_weight in config/vehicle.yaml):\n",
+                    demand_table(metrics, "case1_climb"),
+                    "",
+                ]
             parts += [
-                "Table 3 — case 1, altitude 0 -> 20 m:\n",
-                table3(metrics),
-                "",
-                "Thrust demanded in case 1 (compare max U1 / weight with vehicle."
-                "thrust_to_weight in config/vehicle.yaml):\n",
-                demand_table(metrics, "case1_climb"),
-                "",
                 "Chattering, case 1:\n",
                 chattering_table(metrics, "case1_climb"),
                 "",
             ]
         if "case2_gust" in metrics:
+            after = f"case2_gust{AFTER_GUST}"
             parts += [
                 "Table 4 — case 2, gust + lumped disturbance (whole run):\n",
                 table4(metrics),
                 "",
                 "Altitude from the gust (t = gust start) to the end, case 2:\n",
-                gust_table(metrics, f"case2_gust{AFTER_GUST}"),
+                gust_table(metrics, after)
+                if no_gust_text is None or after in metrics
+                else no_gust_text,
                 "",
                 "Chattering, case 2:\n",
                 chattering_table(metrics, "case2_gust"),

@@ -43,15 +43,8 @@ import numpy as np
 from quad_control.analysis.cli import write_outputs
 from quad_control.analysis.report import RunReport, analyze
 from quad_control.bagio import ROLES, BagError
-from quad_control.paper_tables import (
-    CONTROLLER_ORDER,
-    LABELS,
-    chattering_table,
-    gust_table,
-    table3,
-    table4,
-)
-from quad_control.study import AFTER_GUST
+from quad_control.paper_tables import CONTROLLER_ORDER, LABELS
+from quad_control.study import AFTER_GUST, render
 from quad_sim.core import layout
 from quad_sim.core.schema import ConfigError
 
@@ -216,35 +209,11 @@ def _study_dict(results: Sequence[CaseResult]) -> dict[str, Any]:
 
 def render_results(study: dict[str, Any]) -> str:
     """Per actuator mode: Table 3 and chattering of case 1, Table 4, the altitude after the
-    gust and chattering of case 2 (the tables of :mod:`quad_control.paper_tables`)."""
-    parts = []
-    for mode, metrics in study.items():
-        parts.append(f"### Actuator mode: {mode}\n")
-        if "case1_climb" in metrics:
-            parts += [
-                "Table 3 — case 1, altitude 0 -> 20 m:\n",
-                table3(metrics),
-                "",
-                "Chattering, case 1:\n",
-                chattering_table(metrics, "case1_climb"),
-                "",
-            ]
-        if "case2_gust" in metrics:
-            after = f"case2_gust{AFTER_GUST}"
-            parts += [
-                "Table 4 — case 2, gust + lumped disturbance (whole run):\n",
-                table4(metrics),
-                "",
-                "Altitude from the gust (t = gust start) to the end, case 2:\n",
-                gust_table(metrics, after)
-                if after in metrics
-                else "(the gust is not within the recorded horizon)",
-                "",
-                "Chattering, case 2:\n",
-                chattering_table(metrics, "case2_gust"),
-                "",
-            ]
-    return "\n".join(parts)
+    gust and chattering of case 2 (:func:`quad_control.study.render` without the demand
+    table)."""
+    return render(
+        study, demand=False, no_gust_text="(the gust is not within the recorded horizon)"
+    )
 
 
 def _rel(path: Path, root: Path) -> str:
