@@ -82,6 +82,28 @@ def make_ros_env(domain_id: int, log_dir: Path) -> dict[str, str]:
     return env
 
 
+def communicate_or_interrupt(
+    proc: subprocess.Popen, timeout: float, what: str, grace_s: float = 30.0
+) -> str:
+    """Combined output of ``proc`` once it exits within ``timeout`` s; otherwise SIGINT it,
+    collect its output within ``grace_s`` s and raise AssertionError "``what`` did not finish"."""
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=grace_s)
+        raise AssertionError(f"{what} did not finish:\n{out}") from None
+    return out
+
+
+def finish_run(proc: subprocess.Popen, what: str, timeout: float) -> str:
+    """:func:`communicate_or_interrupt`, then AssertionError unless ``proc`` exited 0."""
+    out = communicate_or_interrupt(proc, timeout, what)
+    if proc.returncode != 0:
+        raise AssertionError(f"{what} exited {proc.returncode}:\n{out}")
+    return out
+
+
 def wait_until(
     condition: Callable[[], bool], timeout: float, what: str, poll_s: float = 0.01
 ) -> None:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import ALLOCATOR, REPO_ROOT, make_ros_env
+from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env
 
 pytestmark = pytest.mark.ros
 
@@ -54,14 +54,7 @@ def _start_run(law: str, out: Path, domain_id: int, log_dir: Path) -> subprocess
 
 
 def _finish(proc: subprocess.Popen, what: str) -> str:
-    try:
-        out, _ = proc.communicate(timeout=RUN_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(2)
-        out, _ = proc.communicate(timeout=30)
-        raise AssertionError(f"{what}: run_case.sh did not finish:\n{out}") from None
-    assert proc.returncode == 0, f"{what}: run_case.sh exited {proc.returncode}:\n{out}"
-    return out
+    return finish_run(proc, f"{what}: run_case.sh", RUN_TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import REPO_ROOT, make_ros_env
+from ros_testing import REPO_ROOT, communicate_or_interrupt, make_ros_env
 
 pytestmark = pytest.mark.ros
 
@@ -93,12 +93,7 @@ def _run(args: list[str], domain_id: int, tmp: Path) -> tuple[subprocess.Complet
                             env=make_ros_env(domain_id, tmp / "ros_log"),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
-    try:
-        out, _ = proc.communicate(timeout=TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(2)
-        out, _ = proc.communicate(timeout=60)
-        raise AssertionError(f"netns_lockstep.sh did not finish:\n{out}") from None
+    out = communicate_or_interrupt(proc, TIMEOUT_S, "netns_lockstep.sh", grace_s=60.0)
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, ""), proc.pid
 
 
