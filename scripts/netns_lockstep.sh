@@ -21,10 +21,9 @@
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() {
-    sed -n '4,5p' "$0" | sed 's/^# \{0,1\}//' >&2
-    exit 2
-}
+# shellcheck source=lib/common.sh
+. "$root/scripts/lib/common.sh"
+usage() { usage_lines 4 5; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -44,18 +43,12 @@ while (($#)); do
     esac
 done
 [[ -n "$out" ]] || { echo "netns_lockstep.sh: --out: missing; allowed a bag directory" >&2; exit 2; }
-[[ "$domain_id" =~ ^[0-9]+$ ]] && ((domain_id <= 232)) || {
-    echo "netns_lockstep.sh: --domain-id: '$domain_id' is out of range; allowed 0..232" >&2
-    exit 2
-}
+check_domain_id netns_lockstep.sh "$domain_id"
 if (($(id -u) != 0)); then
     echo "netns_lockstep.sh: needs root (network namespaces and a veth pair)" >&2
     exit 3
 fi
-if [[ -z "${AMENT_PREFIX_PATH:-}" || -z "${VIRTUAL_ENV:-}${ROS_DISTRO:-}" ]]; then
-    # shellcheck source=env.sh
-    . "$root/scripts/env.sh"
-fi
+ensure_ros_env
 
 addr_a="${QUAD_NETNS_ADDR_A:-192.0.2.1}"
 addr_b="${QUAD_NETNS_ADDR_B:-192.0.2.2}"

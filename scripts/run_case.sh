@@ -18,10 +18,9 @@
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() {
-    sed -n '3,6p' "$0" | sed 's/^# \{0,1\}//' >&2
-    exit 2
-}
+# shellcheck source=lib/common.sh
+. "$root/scripts/lib/common.sh"
+usage() { usage_lines 3 6; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -51,9 +50,7 @@ done
 case "$mode" in lockstep | realtime) ;; *)
     echo "run_case.sh: --mode: '$mode' is not allowed; allowed lockstep|realtime" >&2; exit 2 ;;
 esac
-[[ "$domain_id" =~ ^[0-9]+$ ]] && ((domain_id <= 232)) || {
-    echo "run_case.sh: --domain-id: '$domain_id' is out of range; allowed 0..232" >&2; exit 2
-}
+check_domain_id run_case.sh "$domain_id"
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || {
         echo "run_case.sh: --duration: '$duration' is not a number of seconds" >&2; exit 2
@@ -61,13 +58,8 @@ if [[ -n "$duration" ]]; then
     [[ "$duration" == *.* ]] || duration="$duration.0"  # ROS needs a float literal
 fi
 
-if [[ -z "${AMENT_PREFIX_PATH:-}" || -z "${VIRTUAL_ENV:-}${ROS_DISTRO:-}" ]]; then
-    # shellcheck source=env.sh
-    . "$root/scripts/env.sh"
-fi
-export ROS_DOMAIN_ID="$domain_id"
-export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export PYTHONUNBUFFERED=1
+ensure_ros_env
+export_ros_run_env "$domain_id"
 
 stamp="$(date +%Y%m%d-%H%M%S)"
 out="${out:-$root/runs/${case_name}_${law}_${mode}_${stamp}}"

@@ -16,10 +16,9 @@
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() {
-    sed -n '7,10p' "$0" | sed 's/^# \{0,1\}//' >&2
-    exit 2
-}
+# shellcheck source=lib/common.sh
+. "$root/scripts/lib/common.sh"
+usage() { usage_lines 7 10; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -40,17 +39,9 @@ while (($#)); do
         *) echo "run_composed.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
 done
-[[ "$domain_id" =~ ^[0-9]+$ ]] && ((domain_id <= 232)) || {
-    echo "run_composed.sh: --domain-id: '$domain_id' is out of range; allowed 0..232" >&2
-    exit 2
-}
-if [[ -z "${AMENT_PREFIX_PATH:-}" || -z "${VIRTUAL_ENV:-}${ROS_DISTRO:-}" ]]; then
-    # shellcheck source=env.sh
-    . "$root/scripts/env.sh"
-fi
-export ROS_DOMAIN_ID="$domain_id"
-export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export PYTHONUNBUFFERED=1
+check_domain_id run_composed.sh "$domain_id"
+ensure_ros_env
+export_ros_run_env "$domain_id"
 out="${out:-$root/runs/${case_name}_${law}_${mode}_composed_$(date +%Y%m%d-%H%M%S)}"
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$(realpath -m "$out").logs/ros}"
 exec "$root/scripts/ros2run" quad_control composed_run "$case_name" "$law" --out "$out" \
