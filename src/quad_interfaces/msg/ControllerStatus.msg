@@ -8,5 +8,5 @@ float64[4] sliding_surface  # s_j = z_j + lambda_j * integral(z_j): m/s, rad/s x
 float64[4] surface_integral # integral(z_j) (PID: integral of e): m, rad x3
 float64[4] sta_state        # super-twisting v_j (BSTC), 0 for BSMC / PID: m/s^2, rad/s^2 x3
 float64 compute_time_us     # wall time spent computing this step, microseconds
-uint8 mode                  # 0 nominal, 1 fallback (bad or stale input), see docs/interfaces.md
+uint8 mode                  # 0 nominal, 1 fallback: hold last safe U, 2 fallback: hover (docs/reliability.md)
 bool saturated              # the actuator model limited the requested input this step

@@ -505,9 +505,10 @@ def _in_range(col: np.ndarray, f: Field) -> np.ndarray:
     return ok
 
 
-# Parameter groups a controller node also receives but does not own: the vehicle model and the
-# sensor-noise model applied to its input.
-FOREIGN_GROUPS = ("vehicle.", "noise.")
+# Parameter groups a controller node also receives but does not own: the vehicle model, the
+# sensor-noise model applied to its input, the safety layer (core/safety.py) and the fault
+# injection of its input subscription; each is validated by its own schema.
+FOREIGN_GROUPS = ("vehicle.", "noise.", "safety.", "fault.")
 
 
 def make_params(cls: type[Controller], values: Mapping[str, Any] | None = None,
