@@ -17,26 +17,15 @@ from quad_control.core.reference import (
 from quad_interfaces.msg import AttitudeAltitudeReference
 from quad_sim.conversions import pack_reference, seconds
 from quad_sim.core.schema import Field
-from quad_sim.nodes.common import (
-    GRAPH_SCHEMA,
-    SCHEDULE_SCHEMA,
-    SchedulePublisher,
-    graph_group,
-    main_for,
-)
+from quad_sim.nodes.common import SchedulePublisher, main_for
 from quad_sim.qos import LOOP_QOS
-from quad_sim.ros_params import NodeParameters, ParamGroup
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of reference_node, for docs/interfaces.md."""
-    return {
-        NODE_NAME: [
-            ("reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA, False),
-            ("schedule", SCHEDULE_SCHEMA, False),
-            ("graph", GRAPH_SCHEMA, False),
-        ]
-    }
+    return SchedulePublisher.schemas(
+        NODE_NAME, "reference (config/scenarios/<case>.yaml)", REFERENCE_SCHEMA
+    )
 
 
 class ReferenceNode(SchedulePublisher):
@@ -44,15 +33,9 @@ class ReferenceNode(SchedulePublisher):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self.par = NodeParameters(
-            self,
-            [
-                ParamGroup("reference", REFERENCE_SCHEMA, make_reference_params),
-                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
-                graph_group(),
-            ],
+        self.model = Reference(
+            self.declare_model("reference", REFERENCE_SCHEMA, make_reference_params)
         )
-        self.model = Reference(self.par.params["reference"])
         self.model.sample(0.0)  # compile the numba kernel before the run starts
         self.publisher = self.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])

@@ -34,7 +34,7 @@ from rclpy.task import Future
 
 from quad_sim.conversions import header_ns
 from quad_sim.core.schema import ConfigError, Field
-from quad_sim.ros_params import ParamGroup, check_params_files
+from quad_sim.ros_params import NodeParameters, ParamGroup, check_params_files
 
 #: Exit codes: 0 done, 1 runtime failure (timeout, lost peer), 2 bad configuration.
 EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
@@ -293,6 +293,23 @@ class SchedulePublisher(GraphNode):
     t_(K-1) the node stops at j < ((K-1) // B + 2) * B (it polls once more at exit).
     Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
     """
+
+    @staticmethod
+    def schemas(node_name: str, label: str, schema: Sequence[Field]
+                ) -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
+        """Parameter groups of a schedule publisher (its model's, schedule, graph), for
+        docs/interfaces.md."""
+        return {node_name: [(label, schema, False), ("schedule", SCHEDULE_SCHEMA, False),
+                            ("graph", GRAPH_SCHEMA, False)]}
+
+    def declare_model(self, group: str, schema: Sequence[Field],
+                      make: Callable[[dict[str, Any]], Any]) -> Any:
+        """Declare the model's parameter group plus schedule and graph; returns the model's
+        parameters (``self.par`` holds all of them)."""
+        self.par = NodeParameters(self, [ParamGroup(group, schema, make),
+                                         ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+                                         graph_group()])
+        return self.par.params[group]
 
     def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
         """Create the gated ``state`` probe once ``self.publisher`` has a subscriber."""

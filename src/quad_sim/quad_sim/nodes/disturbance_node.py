@@ -17,26 +17,15 @@ from quad_sim.core.disturbance import (
     make_disturbance_params,
 )
 from quad_sim.core.schema import Field
-from quad_sim.nodes.common import (
-    GRAPH_SCHEMA,
-    SCHEDULE_SCHEMA,
-    SchedulePublisher,
-    graph_group,
-    main_for,
-)
+from quad_sim.nodes.common import SchedulePublisher, main_for
 from quad_sim.qos import LOOP_QOS
-from quad_sim.ros_params import NodeParameters, ParamGroup
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of disturbance_node, for docs/interfaces.md."""
-    return {
-        DISTURBANCE_NODE: [
-            ("disturbance (config/scenarios/<case>.yaml)", DISTURBANCE_SCHEMA, False),
-            ("schedule", SCHEDULE_SCHEMA, False),
-            ("graph", GRAPH_SCHEMA, False),
-        ]
-    }
+    return SchedulePublisher.schemas(
+        DISTURBANCE_NODE, "disturbance (config/scenarios/<case>.yaml)", DISTURBANCE_SCHEMA
+    )
 
 
 class DisturbanceNode(SchedulePublisher):
@@ -44,15 +33,9 @@ class DisturbanceNode(SchedulePublisher):
 
     def __init__(self) -> None:
         super().__init__(DISTURBANCE_NODE)
-        self.par = NodeParameters(
-            self,
-            [
-                ParamGroup("disturbance", DISTURBANCE_SCHEMA, make_disturbance_params),
-                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
-                graph_group(),
-            ],
+        self.model = Disturbance(
+            self.declare_model("disturbance", DISTURBANCE_SCHEMA, make_disturbance_params)
         )
-        self.model = Disturbance(self.par.params["disturbance"])
         self.model.sample(0.0)  # compile/warm up now; reset() restarts the seeded sequence
         self.model.reset()
         self.publisher = self.create_publisher(DisturbanceMsg, "disturbance", LOOP_QOS)
