@@ -52,8 +52,8 @@ import numpy as np
 from numba import njit
 
 from quad_control.core.controllers import base as _base
-from quad_control.core.controllers.base import Controller
-from quad_sim.core.layout import INPUT_SIZE, PHI, PSI, REF_SIZE, STATE_SIZE, THETA, VX, W1, P, X
+from quad_control.core.controllers.base import Controller, coerce_inputs
+from quad_sim.core.layout import INPUT_SIZE, PHI, PSI, STATE_SIZE, THETA, VX, W1, P, X
 from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
 from quad_sim.core.vehicle import V_G, V_MASS, VehicleParams
 
@@ -356,18 +356,7 @@ class SafeController:
         """One control step at ``t`` (s): state [N,16] (or [16]), reference [N,12] or [1,12]
         (or [12]), ages of both (s, scalar or [N]; ``now - stamp``). Runs the law on the
         good vehicles, the fallback on the others; returns a copy of ``u`` [N,4], finite."""
-        x_meas = np.asarray(x_meas, dtype=np.float64)
-        ref = np.asarray(ref, dtype=np.float64)
-        if x_meas.ndim == 1:
-            x_meas = x_meas[None, :]
-        if ref.ndim == 1:
-            ref = ref[None, :]
-        if x_meas.shape != (self.n, STATE_SIZE):
-            raise ValueError(f"x_meas: shape {x_meas.shape} not allowed; allowed "
-                             f"({self.n}, {STATE_SIZE})")
-        if ref.shape[1:] != (REF_SIZE,) or ref.shape[0] not in (1, self.n):
-            raise ValueError(f"ref: shape {ref.shape} not allowed; allowed ({self.n}, "
-                             f"{REF_SIZE}) or (1, {REF_SIZE})")
+        x_meas, ref = coerce_inputs(x_meas, ref, self.n)
         self._sage[:] = state_age
         self._rage[:] = ref_age
         n_good = check_kernel(x_meas, ref, self._sage, self._rage, self._cfg, self.reasons,

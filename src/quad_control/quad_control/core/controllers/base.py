@@ -332,6 +332,23 @@ def _model_batch(vehicle: VehicleParams | np.ndarray, n: int) -> np.ndarray:
     return check_vehicle_batch(vehicle, n)
 
 
+def coerce_inputs(x_meas: np.ndarray, ref: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Measured state as float64 [n,16] (from [16] or [n,16]) and reference as [n,12] or
+    [1,12] (from [12]); wrong shapes raise ValueError naming the argument."""
+    x_meas = np.asarray(x_meas, dtype=np.float64)
+    ref = np.asarray(ref, dtype=np.float64)
+    if x_meas.ndim == 1:
+        x_meas = x_meas[None, :]
+    if ref.ndim == 1:
+        ref = ref[None, :]
+    if x_meas.shape != (n, STATE_SIZE):
+        raise ValueError(f"x_meas: shape {x_meas.shape} not allowed; allowed ({n}, {STATE_SIZE})")
+    if ref.shape[1:] != (REF_SIZE,) or ref.shape[0] not in (1, n):
+        raise ValueError(f"ref: shape {ref.shape} not allowed; allowed ({n}, {REF_SIZE}) or "
+                         f"(1, {REF_SIZE})")
+    return x_meas, ref
+
+
 class Controller:
     """Batch-first controller: ``update(t, x_meas[N,16], ref[N,12]) -> u[N,4]``.
 
@@ -426,18 +443,7 @@ class Controller:
     def update(self, t: float, x_meas: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """Control step at time ``t`` (s): measured state [N,16] (or [16]) and reference
         [N,12] (or [12] / [1,12] shared by all vehicles) -> applied U [N,4] (N, N*m)."""
-        x_meas = np.asarray(x_meas, dtype=np.float64)
-        ref = np.asarray(ref, dtype=np.float64)
-        if x_meas.ndim == 1:
-            x_meas = x_meas[None, :]
-        if ref.ndim == 1:
-            ref = ref[None, :]
-        if x_meas.shape != (self.n, STATE_SIZE):
-            raise ValueError(f"x_meas: shape {x_meas.shape} not allowed; allowed "
-                             f"({self.n}, {STATE_SIZE})")
-        if ref.shape[1:] != (REF_SIZE,) or ref.shape[0] not in (1, self.n):
-            raise ValueError(f"ref: shape {ref.shape} not allowed; allowed ({self.n}, "
-                             f"{REF_SIZE}) or (1, {REF_SIZE})")
+        x_meas, ref = coerce_inputs(x_meas, ref, self.n)
         self._kernel(x_meas, ref)
         return self.u.copy()
 
