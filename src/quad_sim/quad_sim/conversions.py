@@ -346,36 +346,41 @@ def unpack_state(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
     return v[1] * _NS + v[2], x
 
 
-def pack_reference(ref: np.ndarray, t_ns: int, sequence: int) -> bytes:
-    """Serialized AttitudeAltitudeReference (same content as :func:`reference_to_msg`)."""
+def _pack_world_array(kind: str, values: np.ndarray, size: int, t_ns: int,
+                      sequence: int) -> bytes:
+    """Serialized header (frame ``world``) + sequence + ``size`` float64 values."""
     sec, nanosec = divmod(int(t_ns), _NS)
     frame = WORLD_FRAME.encode() + b"\0"
-    values = np.asarray(ref, dtype=np.float64).reshape(REF_SIZE).tolist()
-    return _layout("reference", len(frame)).pack(
-        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *values
+    flat = np.asarray(values, dtype=np.float64).reshape(size).tolist()
+    return _layout(kind, len(frame)).pack(
+        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *flat
     )
+
+
+def _unpack_world_array(kind: str, raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, float64 values) of a message written by :func:`_pack_world_array`."""
+    v = _layout(kind, _frame(raw)).unpack_from(raw)
+    return v[1] * _NS + v[2], np.array(v[6:], dtype=np.float64)
+
+
+def pack_reference(ref: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized AttitudeAltitudeReference (same content as :func:`reference_to_msg`)."""
+    return _pack_world_array("reference", ref, REF_SIZE, t_ns, sequence)
 
 
 def unpack_reference(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
     """(stamp ns, ref[12]) of a serialized AttitudeAltitudeReference."""
-    v = _layout("reference", _frame(raw)).unpack_from(raw)
-    return v[1] * _NS + v[2], np.array(v[6:], dtype=np.float64)
+    return _unpack_world_array("reference", raw)
 
 
 def pack_disturbance(d: np.ndarray, t_ns: int, sequence: int) -> bytes:
     """Serialized Disturbance (same content as :func:`disturbance_to_msg`)."""
-    sec, nanosec = divmod(int(t_ns), _NS)
-    frame = WORLD_FRAME.encode() + b"\0"
-    values = np.asarray(d, dtype=np.float64).reshape(DIST_SIZE).tolist()
-    return _layout("disturbance", len(frame)).pack(
-        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *values
-    )
+    return _pack_world_array("disturbance", d, DIST_SIZE, t_ns, sequence)
 
 
 def unpack_disturbance(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
     """(stamp ns, d[7]) of a serialized Disturbance."""
-    v = _layout("disturbance", _frame(raw)).unpack_from(raw)
-    return v[1] * _NS + v[2], np.array(v[6:], dtype=np.float64)
+    return _unpack_world_array("disturbance", raw)
 
 
 def pack_input(u: np.ndarray, t_ns: int, sequence: int, controller: str, saturated: bool) -> bytes:
