@@ -89,6 +89,18 @@ for side in "$ns_a:$veth_a" "$ns_b:$veth_b"; do
     ip -n "${side%%:*}" link set lo up
     ip -n "${side%%:*}" link set "${side#*:}" up
 done
+# The veth carrier comes up asynchronously after both ends are set up. Fast DDS drops a
+# whitelisted interface that is not yet running ("All whitelist interfaces were filtered
+# out") and the participant then never discovers its peer, so wait for LOWER_UP on both ends.
+link_running() { ip -n "$1" link show dev "$2" | grep -q 'LOWER_UP'; }
+for _ in $(seq 100); do
+    link_running "$ns_a" "$veth_a" && link_running "$ns_b" "$veth_b" && break
+    sleep 0.05
+done
+if ! { link_running "$ns_a" "$veth_a" && link_running "$ns_b" "$veth_b"; }; then
+    echo "netns_lockstep.sh: veth pair $veth_a/$veth_b has no carrier after 5 s" >&2
+    exit 1
+fi
 
 # profile FILE OWN_ADDRESS PEER_ADDRESS: Fast DDS XML confining a participant to the link.
 profile() {
