@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quad_control.core.scenario import RunSetup
+from quad_sim.core.plant import substeps_per_period
 from quad_sim.core.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
 from quad_sim.core.schema import ConfigError
 
@@ -77,14 +78,7 @@ class BatchResult(SimResult):
 
 def steps_per_period(control_period: float, dt: float) -> int:
     """Plant RK4 substeps per control period; the period must be a whole multiple of dt."""
-    period_ns = round(control_period * 1e9)
-    dt_ns = round(dt * 1e9)
-    if period_ns < dt_ns or period_ns % dt_ns:
-        raise ConfigError(
-            f"control_period: {control_period!r} is not allowed; allowed a whole multiple of "
-            f"the plant dt ({dt!r} s)"
-        )
-    return period_ns // dt_ns
+    return substeps_per_period(control_period, round(dt * 1e9))
 
 
 def run(
@@ -103,7 +97,7 @@ def run(
         raise ConfigError(f"record_every: {record_every!r} is out of range; allowed [1, inf)")
     plant, ctrl = setup.plant, setup.controller
     n = plant.n
-    substeps = steps_per_period(setup.control_period, setup.plant_params.dt)
+    substeps = plant.substeps_for(setup.control_period)
     period_ns = substeps * plant.dt_ns
     steps = int(round(duration * 1e9)) // period_ns
     t_ns_all = np.arange(steps, dtype=np.int64) * period_ns

@@ -11,8 +11,12 @@ Equations (docs/model.md):
   r_dot = (Ixx-Iyy)/Izz p q + U4/Izz + Delta_psi, Omega = w2 + w4 - w1 - w3;
 * exact Euler-rate kinematics (the paper's matrix, not the hover shortcut);
 * rotors: without lag w = w_cmd (from the allocation) over the whole step; with lag
-  w_dot = (w_cmd - w) / tau and U1..U4 come from the mixer of the lagged speeds. In ideal mode
-  a rotor speed is the signed square root of its (possibly negative) w^2.
+  w_dot = clip((w_cmd - w) / tau, -a_max, a_max) (a_max = rotor_rate_limit, rad/s^2, the
+  ESC/motor slew limit; 0 = none) and U1..U4 come from the mixer of the lagged speeds. In
+  ideal mode a rotor speed is the signed square root of its (possibly negative) w^2;
+* control-loop delay: the requested U of control step k reaches the allocation at step
+  k + input_delay / control_period (a FIFO of requests, filled at reset with the U of the
+  initial rotor speeds): computation and transport latency of a real loop.
 
 The input U and the disturbance d are held (zero-order hold) over one :meth:`Plant.step`,
 which may take several RK4 substeps of dt; the allocation runs once per step.
@@ -90,6 +94,24 @@ PLANT_SCHEMA: tuple[Field, ...] = (
         high=1.0,
     ),
     Field(
+        "rotor_rate_limit",
+        float,
+        0.0,
+        "largest |rotor acceleration| of the lagged rotors, rad/s^2 (0 = unlimited; "
+        "needs motor_time_constant > 0)",
+        low=0.0,
+        high=1.0e7,
+    ),
+    Field(
+        "input_delay",
+        float,
+        0.0,
+        "control-loop delay of the requested U before the actuators, s (a whole multiple "
+        "of the control period; 0 = none)",
+        low=0.0,
+        high=1.0,
+    ),
+    Field(
         "drag_linear",
         list,
         [0.22, 0.22, 0.47],
@@ -143,6 +165,8 @@ class PlantParams:
 
     dt: float  # RK4 step, s
     motor_time_constant: float  # rotor lag tau, s (0 = none)
+    rotor_rate_limit: float  # |rotor acceleration| limit, rad/s^2 (0 = none)
+    input_delay: float  # control-loop delay of U, s (0 = none)
     drag_linear: tuple[float, float, float]  # N*s/m per world axis
     drag_quadratic: tuple[float, float, float]  # N*s^2/m^2 per world axis
     duration: float  # s
@@ -171,6 +195,17 @@ def make_plant_params(values: dict | None = None, where: str = "") -> PlantParam
         raise ConfigError(
             f"{where}motor_time_constant: {tau!r} is out of range; allowed 0 (no lag) or "
             f"[dt={params.dt:g}, 1] (RK4 needs the lag resolved by the step)"
+        )
+    if params.rotor_rate_limit > 0.0 and tau == 0.0:
+        raise ConfigError(
+            f"{where}rotor_rate_limit: {params.rotor_rate_limit!r} needs a rotor lag; allowed "
+            "0 while motor_time_constant is 0 (set motor_time_constant >= dt to use it)"
+        )
+    delay_steps = params.input_delay * 1e9 / dt_ns
+    if abs(delay_steps - round(delay_steps)) > 1e-6:
+        raise ConfigError(
+            f"{where}input_delay: {params.input_delay!r} is not allowed; allowed a whole "
+            f"multiple of dt ({params.dt:g} s) in [0, 1]"
         )
     if not abs(params.initial_euler[1]) < 0.5 * math.pi:
         raise ConfigError(
@@ -208,7 +243,8 @@ P_DT = 0  # s (= dt_ns / 1e9 exactly)
 P_TAU = 1  # motor time constant, s
 P_KLIN = 2  # 2, 3, 4: linear drag x, y, z
 P_KQUAD = 5  # 5, 6, 7: quadratic drag x, y, z
-NP = 8
+P_RATE = 8  # rotor acceleration limit, rad/s^2 (0 = none)
+NP = 9
 
 
 def plant_array(p: PlantParams) -> np.ndarray:
@@ -218,7 +254,19 @@ def plant_array(p: PlantParams) -> np.ndarray:
     a[P_TAU] = p.motor_time_constant
     a[P_KLIN : P_KLIN + 3] = p.drag_linear
     a[P_KQUAD : P_KQUAD + 3] = p.drag_quadratic
+    a[P_RATE] = p.rotor_rate_limit
     return a
+
+
+def substeps_per_period(control_period: float, dt_ns: int) -> int:
+    """RK4 substeps of ``dt_ns`` per control period (ConfigError unless a whole multiple)."""
+    period_ns = round(control_period * 1e9)
+    if period_ns < dt_ns or period_ns % dt_ns:
+        raise ConfigError(
+            f"control_period: {control_period!r} is not allowed; allowed a "
+            f"whole multiple of the plant dt ({dt_ns / 1e9:g} s)"
+        )
+    return period_ns // dt_ns
 
 
 @njit(cache=True)
@@ -233,7 +281,8 @@ C_DLIN = 10  # 10, 11, 12: k_lin / m per axis
 C_DQUAD = 13  # 13, 14, 15: k_quad / m per axis
 C_INV_TAU = 16  # 1 / tau (0 without lag)
 C_L, C_CT, C_CD = 17, 18, 19
-NC = 20
+C_RATE = 20  # rotor acceleration limit, rad/s^2 (0 = none)
+NC = 21
 
 # sin/cos of a stage angle phi + delta come from those of phi by the addition theorem with
 # short series for the small delta = (h/2 or h) * angle rate: the truncation error is below
@@ -267,6 +316,20 @@ def coefficients(vp: np.ndarray, pp: np.ndarray, c: np.ndarray) -> None:
     c[C_L] = vp[V_L]
     c[C_CT] = vp[V_CT]
     c[C_CD] = vp[V_CD]
+    c[C_RATE] = pp[P_RATE]
+
+
+@njit(cache=True, inline="always")
+def rotor_accel(w_cmd: float, w: float, c: np.ndarray) -> float:
+    """Lagged rotor acceleration (w_cmd - w) / tau, rad/s^2, clipped to the rate limit."""
+    a = (w_cmd - w) * c[C_INV_TAU]
+    lim = c[C_RATE]
+    if lim > 0.0:
+        if a > lim:
+            return lim
+        if a < -lim:
+            return -lim
+    return a
 
 
 @njit(cache=True)
@@ -364,7 +427,7 @@ def rhs(
     if lag:
         u1, u2, u3, u4, omega = rotor_forces(w1, w2, w3, w4, c)
         for j in range(4):
-            out[W1 + j] = (w_cmd[j] - x[W1 + j]) * c[C_INV_TAU]
+            out[W1 + j] = rotor_accel(w_cmd[j], x[W1 + j], c)
     else:
         u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
         omega = w2 + w4 - w1 - w3
@@ -433,9 +496,8 @@ def rk4_stage(
     if lag:
         s1, s2, s3, s4 = w0[0] + hs * e[0], w0[1] + hs * e[1], w0[2] + hs * e[2], w0[3] + hs * e[3]
         u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
-        it = c[C_INV_TAU]
-        n1, n2 = (w_cmd[0] - s1) * it, (w_cmd[1] - s2) * it
-        n3, n4 = (w_cmd[2] - s3) * it, (w_cmd[3] - s4) * it
+        n1, n2 = rotor_accel(w_cmd[0], s1, c), rotor_accel(w_cmd[1], s2, c)
+        n3, n4 = rotor_accel(w_cmd[2], s3, c), rotor_accel(w_cmd[3], s4, c)
     acc = accelerations(
         vxs,
         vys,
@@ -482,7 +544,6 @@ def rk4_vehicle(
     p, q, r = xi[P], xi[Q], xi[R]
     w1, w2, w3, w4 = xi[W1], xi[W1 + 1], xi[W1 + 2], xi[W1 + 3]
     wc1, wc2, wc3, wc4 = w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3]
-    it = c[C_INV_TAU]
     u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
     om = w2 + w4 - w1 - w3
     h2 = 0.5 * h
@@ -496,7 +557,8 @@ def rk4_vehicle(
         # stage 1 at the step's start
         if lag:
             u1, u2, u3, u4, om = rotor_forces(w1, w2, w3, w4, c)
-            e1, e2, e3, e4 = (wc1 - w1) * it, (wc2 - w2) * it, (wc3 - w3) * it, (wc4 - w4) * it
+            e1, e2 = rotor_accel(wc1, w1, c), rotor_accel(wc2, w2, c)
+            e3, e4 = rotor_accel(wc3, w3, c), rotor_accel(wc4, w4, c)
         a = accelerations(vx, vy, vz, sf, cf, st, ct, sp, cp, p, q, r, u1, u2, u3, u4, om, d, c)
         # stages 2, 3, 4 at x + h/2 * k1, x + h/2 * k2, x + h * k3
         v0 = (vx, vy, vz)
@@ -660,6 +722,8 @@ class Plant:
     Attributes after :meth:`step`: ``x`` [N,16] (state at the new time), ``u_applied`` [N,4]
     (U after the actuator model, held over the step), ``w_sq`` [N,4] (commanded rotor w^2),
     ``saturated`` [N] (the actuator model changed the request), ``t_ns`` (int, ns).
+    With ``input_delay`` > 0 the U given to :meth:`step` is queued and the one requested
+    input_delay earlier is allocated (the queue starts full of the initial rotors' U).
     """
 
     def __init__(
@@ -684,7 +748,21 @@ class Plant:
         self.saturated = np.zeros(n, dtype=np.bool_)
         self._work = np.zeros(NC + 4)
         self.t_ns = 0
+        self._delay_ns = round(plant_params.input_delay * 1e9)
+        self._queue: np.ndarray | None = None  # [L, N, 4] requested U in flight (FIFO ring)
+        self._queue_pos = 0
         self.reset()
+
+    def substeps_for(self, control_period: float) -> int:
+        """RK4 substeps per control period, checking that the period is a whole multiple of
+        dt and the input delay a whole multiple of the period (ConfigError naming the field)."""
+        substeps = substeps_per_period(control_period, self.dt_ns)
+        if self._delay_ns % (substeps * self.dt_ns):
+            raise ConfigError(
+                f"input_delay: {self._delay_ns / 1e9!r} is not allowed; allowed a whole "
+                f"multiple of the control period ({control_period:g} s)"
+            )
+        return substeps
 
     @property
     def t(self) -> float:
@@ -711,6 +789,8 @@ class Plant:
         mix_kernel(self.w_sq, self.vparams, self.u_applied)
         self.saturated[...] = False
         self.t_ns = 0
+        self._queue = None
+        self._queue_pos = 0
 
     def step(self, u_des: np.ndarray, d: np.ndarray, n_substeps: int = 1) -> np.ndarray:
         """Advance by n_substeps * dt holding U (requested, [N,4]) and d ([N,7]); returns x."""
@@ -720,6 +800,8 @@ class Plant:
             u_des = self._coerce(u_des, INPUT_SIZE, "u_des")
         if d.shape != (self.n, DIST_SIZE) or d.dtype != np.float64:
             d = self._coerce(d, DIST_SIZE, "d")
+        if self._delay_ns:
+            u_des = self._delayed(u_des, n_substeps)
         step_kernel(
             self.x,
             u_des,
@@ -734,6 +816,28 @@ class Plant:
         )
         self.t_ns += n_substeps * self.dt_ns
         return self.x
+
+    def _delayed(self, u_des: np.ndarray, n_substeps: int) -> np.ndarray:
+        """Queue u_des [N,4]; return the request of input_delay earlier (FIFO ring)."""
+        if self._queue is None:
+            period_ns = n_substeps * self.dt_ns
+            if self._delay_ns % period_ns:
+                raise ValueError(
+                    f"input_delay: {self._delay_ns / 1e9!r} s is not a whole multiple of the "
+                    f"step ({period_ns / 1e9:g} s); allowed multiples of n_substeps * dt"
+                )
+            length = self._delay_ns // period_ns
+            self._queue = np.repeat(self.u_applied[None, :, :], length, axis=0)
+            self._queue_period = n_substeps
+        elif n_substeps != self._queue_period:
+            raise ValueError(
+                f"n_substeps: {n_substeps!r} not allowed with input_delay; allowed the value "
+                f"of the first step ({self._queue_period})"
+            )
+        out = self._queue[self._queue_pos].copy()
+        self._queue[self._queue_pos] = u_des
+        self._queue_pos = (self._queue_pos + 1) % self._queue.shape[0]
+        return out
 
     def euler_rates(self) -> np.ndarray:
         """(phi_dot, theta_dot, psi_dot) [N,3], rad/s, of the current state."""

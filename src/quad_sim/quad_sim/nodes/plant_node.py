@@ -132,17 +132,6 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     }
 
 
-def substeps_per_period(control_period: float, dt_ns: int) -> int:
-    """RK4 substeps of ``dt_ns`` per control period (ConfigError unless a whole multiple)."""
-    period_ns = round(control_period * 1e9)
-    if period_ns < dt_ns or period_ns % dt_ns:
-        raise ConfigError(
-            f"control_period: {control_period!r} is not allowed; allowed a "
-            f"whole multiple of dt ({dt_ns / 1e9:g} s)"
-        )
-    return period_ns // dt_ns
-
-
 class PlantNode(GraphNode):
     """The plant in the node graph (see the module docstring)."""
 
@@ -163,7 +152,7 @@ class PlantNode(GraphNode):
         # Compile the numba kernels on a throwaway plant, before the run starts.
         Plant(vehicle, pparams).step(np.zeros((1, 4)), np.zeros((1, DIST_SIZE)))
         self.plant = Plant(vehicle, pparams)
-        self.substeps = substeps_per_period(node["control_period"], pparams.dt_ns)
+        self.substeps = self.plant.substeps_for(node["control_period"])
         self.period_ns = self.substeps * pparams.dt_ns
         self.steps = round(pparams.duration * 1e9) // self.period_ns
         self.step_timeout = node["lockstep.step_timeout"]
