@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 
 from quad_control.core.runner import run
 from quad_control.core.scenario import load_run
 from quad_control.robustness import (
     draw_factors,
+    passes,
     passing_range,
+    plant_sweep,
     summary_rows,
     tolerance,
     with_plant_factors,
 )
+from quad_sim.core.schema import ConfigError
 from quad_sim.core.vehicle import V_IXX, V_MASS, V_WMAX
 
 
@@ -30,8 +34,7 @@ def test_plant_factors_scale_only_their_vehicle_and_keep_the_motors():
     rotor speed limit (same motors) is unchanged; the controllers keep the nominal model."""
     f = np.ones((2, 5))
     f[1, 0], f[1, 1] = 1.3, 0.7
-    setup = with_plant_factors(load_run("case2_gust", "bstc", n=2,
-                                        overlays=("rotor_limited",)), f)
+    setup = with_plant_factors(load_run("case2_gust", "bstc", n=2, overlays=("rotor_limited",)), f)
     vp = setup.plant.vparams
     assert_allclose(vp[1, V_MASS], 1.3 * vp[0, V_MASS], rtol=1e-15)
     assert_allclose(vp[1, V_IXX], 0.7 * vp[0, V_IXX], rtol=1e-15)
@@ -47,8 +50,9 @@ def test_tolerance_fails_a_plant_that_cannot_hover():
     """Mass x 2.1 with the same motors: thrust-to-weight 2 / 2.1 < 1, the vehicle cannot even
     hover, so it cannot settle at 20 m: fail; the nominal vehicle passes (settles in the band
     within 8 s, attitude error ~1e-6 rad)."""
-    tol = tolerance("case1_shaped", ("rotor_limited",), duration=8.0, factors=(1.0, 2.1),
-                    controllers=("bstc",))
+    tol = tolerance(
+        "case1_shaped", ("rotor_limited",), duration=8.0, factors=(1.0, 2.1), controllers=("bstc",)
+    )
     assert tol["bstc"]["mass"] == [True, False]
     assert passing_range(tol["bstc"]["mass"], (1.0, 2.1)) == "1 - 1"
 
@@ -56,8 +60,37 @@ def test_tolerance_fails_a_plant_that_cannot_hover():
 def test_quantiles_count_never_risen_runs_as_infinite():
     """Two of four runs never reach 90 %: the median is still a real sample (2nd of 4 in the
     inverted CDF), the p95 is inf, not nan."""
-    ms = [{"finite": True, "z_rise_10_90_s": r, "max_att_err_rad": 0.01,
-           "z_settled_in_band": r is not None} for r in (1.0, 2.0, None, None)]
+    ms = [
+        {
+            "finite": True,
+            "z_rise_10_90_s": r,
+            "max_att_err_rad": 0.01,
+            "z_settled_in_band": r is not None,
+        }
+        for r in (1.0, 2.0, None, None)
+    ]
     row = summary_rows({"x": ms})[0]
     assert row["rise_median"] == 2.0 and row["rise_p95"] == np.inf
     assert row["settled"] == 0.5
+
+
+def test_plant_sweep_delay_passes_nominal_and_fails_a_long_delay():
+    """PID on the shaped climb with rotor limits, 8 s: no delay passes (settles, attitude
+    error ~1e-4 rad); 50 ms of control-loop delay is beyond its phase margin (docs/robustness.md:
+    PID passes up to 10 ms on case 1) and fails; the sweep keeps the value order."""
+    res = plant_sweep(
+        "input_delay",
+        (0.0, 0.05),
+        "case1_shaped",
+        ("rotor_limited",),
+        duration=8.0,
+        controllers=("pid",),
+    )
+    assert [passes(m) for m in res["pid"]] == [True, False]
+
+
+def test_plant_sweep_refuses_an_invalid_value_naming_the_field():
+    with pytest.raises(ConfigError, match=r"input_delay: 0\.0005 is not allowed"):
+        plant_sweep("input_delay", (0.0005,), duration=1.0, controllers=("pid",))
+    with pytest.raises(ConfigError, match=r"rotor_rate_limit: 100\.0 needs a rotor lag"):
+        plant_sweep("rotor_rate_limit", (100.0,), overlays=(), duration=1.0, controllers=("pid",))

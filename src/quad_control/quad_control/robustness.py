@@ -4,6 +4,8 @@
                                      [--overlay rotor_limited --overlay sensor_noise]
                                      [--plot docs/img/robustness.png]
     python -m quad_control.robustness tolerance [--case case1_climb]
+    python -m quad_control.robustness delay [--case case1_climb]
+    python -m quad_control.robustness slew [--case case1_climb] [--overlay motor_lag ...]
 
 ``montecarlo``: N vehicles in one batch per controller. Each plant vehicle draws (seeded,
 ``numpy.random.default_rng(seed)``, the same draws for every controller) mass, Ixx, Iyy,
@@ -17,11 +19,18 @@ psi, whole run), and the fraction of vehicles settled in the 5 cm band at the en
 ``tolerance``: one-parameter sweeps (mass factor, inertia factor), no noise; a vehicle passes
 when it ends settled in the 5 cm band and its max attitude error stays below 0.02 rad. Prints
 the passing range of each factor per controller (docs/robustness.md).
+
+``delay``: the same pass criterion over a control-loop delay sweep (plant ``input_delay``,
+0 ... 50 ms, no noise); prints the max attitude error per delay and the largest passing
+delay per controller. ``slew``: the same over the rotor slew limit (plant
+``rotor_rate_limit``, 1000 ... 20 000 rad/s^2, with the 30 ms motor lag and rotor limits of
+the default overlays motor_lag + rotor_limited); prints the smallest passing limit.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,12 +40,20 @@ import numpy as np
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
 from quad_control.core.scenario import RunSetup, load_run
-from quad_sim.core.plant import Plant
+from quad_sim.core.plant import Plant, make_plant_params
 from quad_sim.core.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
 
 CONTROLLERS = ("pid", "bsmc", "bstc")
 ATTITUDE_LIMIT = 0.02  # rad, tolerance criterion
 FACTORS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
+DELAYS = (0.0, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02, 0.03, 0.05)  # s
+SLEW_LIMITS = (1000.0, 1500.0, 2000.0, 3000.0, 5000.0, 10000.0, 20000.0)  # rad/s^2
+#: command -> (plant parameter, swept values, unit scale and name for the table, best =
+#: largest (True) or smallest (False) passing value)
+PLANT_SWEEPS = {
+    "delay": ("input_delay", DELAYS, 1000.0, "ms", True),
+    "slew": ("rotor_rate_limit", SLEW_LIMITS, 1.0, "rad/s^2", False),
+}
 
 
 def draw_factors(n: int, seed: int, spread: float = 0.2, ct_spread: float = 0.1) -> np.ndarray:
@@ -58,8 +75,9 @@ def with_plant_factors(setup: RunSetup, factors: np.ndarray) -> RunSetup:
     return setup
 
 
-def vehicle_metrics(setup: RunSetup, duration: float, seed: int,
-                    record_every: int = 10) -> list[dict]:
+def vehicle_metrics(
+    setup: RunSetup, duration: float, seed: int, record_every: int = 10
+) -> list[dict]:
     """compute_metrics of every vehicle of one batch run."""
     res = run(setup, duration=duration, seed=seed, record_every=record_every)
     out = []
@@ -81,10 +99,16 @@ def _stat(values: Sequence[float | None], q: float) -> float:
     return float(np.quantile(arr, q, method="inverted_cdf")) if arr.size else float("nan")
 
 
-def montecarlo(n: int = 200, seed: int = 0, case: str = "case1_climb",
-               overlays: Sequence[str] = ("rotor_limited", "sensor_noise"),
-               duration: float = 10.0, spread: float = 0.2, ct_spread: float = 0.1,
-               controllers: Sequence[str] = CONTROLLERS) -> dict[str, list[dict]]:
+def montecarlo(
+    n: int = 200,
+    seed: int = 0,
+    case: str = "case1_climb",
+    overlays: Sequence[str] = ("rotor_limited", "sensor_noise"),
+    duration: float = 10.0,
+    spread: float = 0.2,
+    ct_spread: float = 0.1,
+    controllers: Sequence[str] = CONTROLLERS,
+) -> dict[str, list[dict]]:
     """Per-controller list of vehicle metrics (module docstring)."""
     factors = draw_factors(n, seed, spread, ct_spread)
     out = {}
@@ -101,10 +125,18 @@ def summary_rows(results: dict[str, list[dict]]) -> list[dict]:
         rise = [m.get("z_rise_10_90_s") if m["finite"] else None for m in ms]
         att = [m.get("max_att_err_rad") if m["finite"] else None for m in ms]
         settled = np.mean([m["finite"] and m["z_settled_in_band"] for m in ms])
-        rows.append({"controller": ctrl, "n": len(ms), "rise_median": _stat(rise, 0.5),
-                     "rise_p95": _stat(rise, 0.95), "att_median": _stat(att, 0.5),
-                     "att_p95": _stat(att, 0.95), "settled": float(settled),
-                     "finite": float(np.mean([m["finite"] for m in ms]))})
+        rows.append(
+            {
+                "controller": ctrl,
+                "n": len(ms),
+                "rise_median": _stat(rise, 0.5),
+                "rise_p95": _stat(rise, 0.95),
+                "att_median": _stat(att, 0.5),
+                "att_p95": _stat(att, 0.95),
+                "settled": float(settled),
+                "finite": float(np.mean([m["finite"] for m in ms])),
+            }
+        )
     return rows
 
 
@@ -117,10 +149,13 @@ def plot_results(results: dict[str, list[dict]], path: Path, title: str) -> None
 
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
     names = list(results)
-    for ax, key, label in ((axes[0], "z_rise_10_90_s", "z rise time 10-90 % (s)"),
-                           (axes[1], "max_att_err_rad", "max |attitude error| (rad)")):
-        data = [[m[key] for m in results[c] if m["finite"] and m.get(key) is not None]
-                for c in names]
+    for ax, key, label in (
+        (axes[0], "z_rise_10_90_s", "z rise time 10-90 % (s)"),
+        (axes[1], "max_att_err_rad", "max |attitude error| (rad)"),
+    ):
+        data = [
+            [m[key] for m in results[c] if m["finite"] and m.get(key) is not None] for c in names
+        ]
         ax.boxplot(data, whis=(5, 95))
         ax.set_xticks(range(1, len(names) + 1), names)
         ax.set_ylabel(label)
@@ -134,9 +169,13 @@ def plot_results(results: dict[str, list[dict]], path: Path, title: str) -> None
     plt.close(fig)
 
 
-def tolerance(case: str = "case1_climb", overlays: Sequence[str] = ("rotor_limited",),
-              duration: float = 20.0, factors: Sequence[float] = FACTORS,
-              controllers: Sequence[str] = CONTROLLERS) -> dict[str, dict[str, list[bool]]]:
+def tolerance(
+    case: str = "case1_climb",
+    overlays: Sequence[str] = ("rotor_limited",),
+    duration: float = 20.0,
+    factors: Sequence[float] = FACTORS,
+    controllers: Sequence[str] = CONTROLLERS,
+) -> dict[str, dict[str, list[bool]]]:
     """{controller: {"mass": [pass per factor], "inertia": [...]}} (module docstring)."""
     out: dict[str, dict[str, list[bool]]] = {}
     f = np.asarray(factors, dtype=float)
@@ -149,10 +188,57 @@ def tolerance(case: str = "case1_climb", overlays: Sequence[str] = ("rotor_limit
             else:
                 fac[:, 1:4] = f[:, None]
             setup = with_plant_factors(load_run(case, ctrl, n=f.size, overlays=overlays), fac)
-            ms = vehicle_metrics(setup, duration, seed=0)
-            out[ctrl][which] = [bool(m["finite"] and m["z_settled_in_band"]
-                                     and m["max_att_err_rad"] < ATTITUDE_LIMIT) for m in ms]
+            out[ctrl][which] = [passes(m) for m in vehicle_metrics(setup, duration, seed=0)]
     return out
+
+
+def passes(m: dict) -> bool:
+    """Tolerance criterion: finite, settled in the 5 cm band at the end, max attitude error
+    below ATTITUDE_LIMIT."""
+    return bool(m["finite"] and m["z_settled_in_band"] and m["max_att_err_rad"] < ATTITUDE_LIMIT)
+
+
+def fail_reason(m: dict) -> str:
+    """'' when :func:`passes`, else ' x(z)' (not settled in the band) and/or ' x(att)'."""
+    if not m["finite"]:
+        return ""
+    why = [] if m["z_settled_in_band"] else ["z"]
+    why += [] if m["max_att_err_rad"] < ATTITUDE_LIMIT else ["att"]
+    return f" x({','.join(why)})" if why else ""
+
+
+def with_plant_value(setup: RunSetup, name: str, value: float) -> RunSetup:
+    """Replace the setup's plant by one whose plant parameter ``name`` is ``value``
+    (validated by the plant schema, ConfigError naming the field)."""
+    values = dataclasses.asdict(setup.plant_params)
+    values[name] = value
+    setup.plant_params = make_plant_params(values)
+    setup.plant = Plant(
+        setup.vehicle, setup.plant_params, n=setup.plant.n, vparams_batch=setup.plant.vparams
+    )
+    return setup
+
+
+def plant_sweep(
+    name: str,
+    values: Sequence[float],
+    case: str = "case1_climb",
+    overlays: Sequence[str] = ("rotor_limited",),
+    duration: float = 20.0,
+    controllers: Sequence[str] = CONTROLLERS,
+) -> dict[str, list[dict]]:
+    """{controller: [metrics per value of plant parameter ``name``]} (module docstring)."""
+    return {
+        ctrl: [
+            vehicle_metrics(
+                with_plant_value(load_run(case, ctrl, overlays=overlays), name, v),
+                duration,
+                seed=0,
+            )[0]
+            for v in values
+        ]
+        for ctrl in controllers
+    }
 
 
 def passing_range(flags: Sequence[bool], factors: Sequence[float]) -> str:
@@ -170,51 +256,101 @@ def passing_range(flags: Sequence[bool], factors: Sequence[float]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI, see the module docstring."""
-    ap = argparse.ArgumentParser(prog="python -m quad_control.robustness",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("command", choices=("montecarlo", "tolerance"))
+    ap = argparse.ArgumentParser(
+        prog="python -m quad_control.robustness", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument("command", choices=("montecarlo", "tolerance", *PLANT_SWEEPS))
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--case", default="case1_climb")
     ap.add_argument("--overlay", action="append", default=None)
     ap.add_argument("--duration", type=float, default=None)
-    ap.add_argument("--spread", type=float, default=0.2,
-                    help="mass/inertia factors U(1 -+ spread); 0 = nominal plant")
-    ap.add_argument("--ct-spread", type=float, default=0.1,
-                    help="thrust-coefficient factor U(1 -+ ct_spread)")
+    ap.add_argument(
+        "--spread",
+        type=float,
+        default=0.2,
+        help="mass/inertia factors U(1 -+ spread); 0 = nominal plant",
+    )
+    ap.add_argument(
+        "--ct-spread", type=float, default=0.1, help="thrust-coefficient factor U(1 -+ ct_spread)"
+    )
     ap.add_argument("--plot", type=Path, default=None)
     args = ap.parse_args(argv)
     if args.command == "montecarlo":
         overlays = args.overlay or ["rotor_limited", "sensor_noise"]
         duration = args.duration or 10.0
-        res = montecarlo(args.n, args.seed, args.case, overlays, duration, args.spread,
-                         args.ct_spread)
-        print(f"{args.case}, overlays {'+'.join(overlays)}, N = {args.n}, seed {args.seed}, "
-              f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(1 -+ "
-              f"{args.ct_spread:g}) on C_T, "
-              f"{duration:g} s")
-        print("| controller | rise 10-90 % median (s) | p95 (s) | max attitude error median "
-              "(rad) | p95 (rad) | settled in 5 cm band at end | finite runs |")
+        res = montecarlo(
+            args.n, args.seed, args.case, overlays, duration, args.spread, args.ct_spread
+        )
+        print(
+            f"{args.case}, overlays {'+'.join(overlays)}, N = {args.n}, seed {args.seed}, "
+            f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(1 -+ "
+            f"{args.ct_spread:g}) on C_T, "
+            f"{duration:g} s"
+        )
+        print(
+            "| controller | rise 10-90 % median (s) | p95 (s) | max attitude error median "
+            "(rad) | p95 (rad) | settled in 5 cm band at end | finite runs |"
+        )
         print("|---|---|---|---|---|---|---|")
         for r in summary_rows(res):
-            print(f"| {r['controller']} | {r['rise_median']:.3f} | {r['rise_p95']:.3f} | "
-                  f"{r['att_median']:.3e} | {r['att_p95']:.3e} | {100 * r['settled']:.1f} % | "
-                  f"{100 * r['finite']:.1f} % |")
+            print(
+                f"| {r['controller']} | {r['rise_median']:.3f} | {r['rise_p95']:.3f} | "
+                f"{r['att_median']:.3e} | {r['att_p95']:.3e} | {100 * r['settled']:.1f} % | "
+                f"{100 * r['finite']:.1f} % |"
+            )
         if args.plot is not None:
-            plot_results(res, args.plot, f"Monte Carlo {args.case} "
-                         f"{'+'.join(overlays)}, N = {args.n}, seed {args.seed}")
+            plot_results(
+                res,
+                args.plot,
+                f"Monte Carlo {args.case} {'+'.join(overlays)}, N = {args.n}, seed {args.seed}",
+            )
             print(f"wrote {args.plot}")
         return 0
+    if args.command in PLANT_SWEEPS:
+        default = ["rotor_limited"] if args.command == "delay" else ["motor_lag", "rotor_limited"]
+        return print_plant_sweep(
+            args.command, args.case, args.overlay or default, args.duration or 20.0
+        )
     overlays = args.overlay or ["rotor_limited"]
     tol = tolerance(args.case, overlays, args.duration or 20.0)
-    print(f"{args.case}, overlays {'+'.join(overlays)}: pass = settled in the 5 cm band at the "
-          f"end and max attitude error < {ATTITUDE_LIMIT:g} rad; factors "
-          f"{', '.join(f'{f:g}' for f in FACTORS)}")
+    print(
+        f"{args.case}, overlays {'+'.join(overlays)}: pass = settled in the 5 cm band at the "
+        f"end and max attitude error < {ATTITUDE_LIMIT:g} rad; factors "
+        f"{', '.join(f'{f:g}' for f in FACTORS)}"
+    )
     print("| controller | plant mass / model mass | plant inertia / model inertia |")
     print("|---|---|---|")
     for ctrl, d in tol.items():
-        print(f"| {ctrl} | {passing_range(d['mass'], FACTORS)} | "
-              f"{passing_range(d['inertia'], FACTORS)} |")
+        print(
+            f"| {ctrl} | {passing_range(d['mass'], FACTORS)} | "
+            f"{passing_range(d['inertia'], FACTORS)} |"
+        )
+    return 0
+
+
+def print_plant_sweep(command: str, case: str, overlays: Sequence[str], duration: float) -> int:
+    """The markdown table of a PLANT_SWEEPS command; returns the exit code 0."""
+    name, values, scale, unit, largest = PLANT_SWEEPS[command]
+    res = plant_sweep(name, values, case, overlays, duration)
+    print(
+        f"{case}, overlays {'+'.join(overlays)}, {duration:g} s: max attitude error (rad) "
+        f"per {name}; pass = settled in the 5 cm band at the end and max attitude error < "
+        f"{ATTITUDE_LIMIT:g} rad; x(z) = not settled, x(att) = attitude error too large"
+    )
+    best_name = "largest" if largest else "smallest"
+    print(
+        "| controller | "
+        + " | ".join(f"{scale * v:g} {unit}" for v in values)
+        + f" | {best_name} passing |"
+    )
+    print("|---|" + "---|" * (len(values) + 1))
+    for ctrl, ms in res.items():
+        cells = [f"{m['max_att_err_rad']:.2e}" if m["finite"] else "diverged" for m in ms]
+        cells = [c + fail_reason(m) for c, m in zip(cells, ms)]
+        ok = [v for v, m in zip(values, ms) if passes(m)]
+        best = f"{scale * (max(ok) if largest else min(ok)):g} {unit}" if ok else "none"
+        print(f"| {ctrl} | " + " | ".join(cells) + f" | {best} |")
     return 0
 
 

@@ -38,7 +38,7 @@ from quad_sim.conversions import (
 )
 from quad_sim.core.layout import DIST_SIZE
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
-from quad_sim.core.schema import ConfigError, Field
+from quad_sim.core.schema import Field
 from quad_sim.core.vehicle import VEHICLE_SCHEMA, make_vehicle
 from quad_sim.nodes.common import (
     EXIT_FAILURE,
