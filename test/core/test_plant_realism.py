@@ -65,22 +65,38 @@ def test_delay_equals_shifted_inputs(delay: float, period_steps: int) -> None:
     )
 
 
-def test_delay_must_be_whole_steps_and_periods() -> None:
-    with pytest.raises(
-        ConfigError,
-        match=r"input_delay: 0\.0015 is not allowed; allowed a "
-        r"whole multiple of dt",
-    ):
-        make_plant_params({"input_delay": 0.0015})
-    with pytest.raises(ConfigError, match=r"input_delay: 1\.5 is out of range"):
-        make_plant_params({"input_delay": 1.5})
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        (
+            {"input_delay": 0.0015},
+            r"input_delay: 0\.0015 is not allowed; allowed a whole multiple of dt",
+        ),
+        ({"input_delay": 1.5}, r"input_delay: 1\.5 is out of range"),
+        (
+            {"rotor_rate_limit": 1500.0},
+            r"rotor_rate_limit: 1500\.0 needs a rotor lag; allowed 0 while motor_time_constant "
+            r"is 0",
+        ),
+        (
+            {"rotor_rate_limit": -1.0, "motor_time_constant": 0.03},
+            r"rotor_rate_limit: -1\.0 is out of range",
+        ),
+    ],
+)
+def test_invalid_delay_and_slew_refused_naming_the_field(values: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        make_plant_params(values)
+
+
+def test_delay_must_be_whole_control_periods() -> None:
     plant = Plant(VEH, make_plant_params({"input_delay": 0.003}))
     assert plant.substeps_for(0.001) == 1
     assert plant.substeps_for(0.003) == 3
     with pytest.raises(
         ConfigError,
-        match=r"input_delay: 0\.003 is not allowed; allowed a "
-        r"whole multiple of the control period \(0\.002 s\)",
+        match=r"input_delay: 0\.003 is not allowed; allowed a whole "
+        r"multiple of the control period \(0\.002 s\)",
     ):
         plant.substeps_for(0.002)
 
@@ -100,17 +116,6 @@ def test_rotor_slew_limit_bounds_rotor_acceleration() -> None:
     assert np.abs(np.diff(w_free, axis=0)).max() > 1.5 * limit * 0.001
     loose = Plant(VEH, make_plant_params({"motor_time_constant": 0.03, "rotor_rate_limit": 1.0e7}))
     assert_array_equal(_trajectory(loose, u), _trajectory(Plant(VEH, free.params), u))
-
-
-def test_rotor_slew_limit_needs_a_lag() -> None:
-    with pytest.raises(
-        ConfigError,
-        match=r"rotor_rate_limit: 1500\.0 needs a rotor lag; "
-        r"allowed 0 while motor_time_constant is 0",
-    ):
-        make_plant_params({"rotor_rate_limit": 1500.0})
-    with pytest.raises(ConfigError, match=r"rotor_rate_limit: -1\.0 is out of range"):
-        make_plant_params({"rotor_rate_limit": -1.0, "motor_time_constant": 0.03})
 
 
 @pytest.mark.parametrize("law", ["bstc", "bsmc", "pid"])
