@@ -4,6 +4,7 @@
 #   scripts/run_case.sh CASE CONTROLLER [--out DIR] [--mode lockstep|realtime]
 #                       [--duration S] [--domain-id N] [--namespace NS]
 #                       [--storage mcap|sqlite3] [--overlay NAME]... [--no-record]
+#                       [--topics LIST]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: bstc|bsmc|pid.
 # Every node gets the params files quad_control.core.scenario lists for it (the same files
@@ -14,13 +15,14 @@
 # Prints the bag path and the recorded counts. Exit code: the plant's (0 ok, 1 runtime
 # failure such as a lockstep timeout, 2 bad configuration), or 1 if a node failed.
 # Runs are isolated by --domain-id (default: $ROS_DOMAIN_ID or 0) and/or --namespace, so
-# three runs can go at once.
+# three runs can go at once. --topics: the recorder's comma-separated topics (default: the
+# recorder_node default; e.g. add plant_status, the plant's health counters, or odom).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
-usage() { usage_lines 3 6; }
+usage() { usage_lines 3 7; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -32,6 +34,7 @@ domain_id="${ROS_DOMAIN_ID:-0}"
 namespace=""
 storage="mcap"
 record=1
+topics=""
 overlays=()
 while (($#)); do
     case "$1" in
@@ -43,6 +46,7 @@ while (($#)); do
         --storage) storage="${2:?--storage needs mcap|sqlite3}"; shift 2 ;;
         --overlay) overlays+=("${2:?--overlay needs a name}"); shift 2 ;;
         --no-record) record=0; shift ;;
+        --topics) topics="${2:?--topics needs a comma-separated list}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -75,7 +79,7 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" ${overlays[@]+"${overlays[@]}"} <<'PY'
+    "$subscribers" "$duration" "$topics" ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
 
@@ -86,7 +90,7 @@ from quad_control.core.controllers.base import load_params
 from quad_control.core.scenario import node_param_files
 from quad_sim.core.schema import ConfigError
 
-case, law, log_dir, ns, mode, out, storage, subscribers, duration, *overlays = sys.argv[1:]
+case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, *overlays = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -104,6 +108,8 @@ run = {
 }
 if duration:
     run["plant_node"]["duration"] = float(duration)
+if topics:
+    run["recorder_node"]["topics"] = topics
 if mode == "realtime":
     # Real time: the controller's wall-clock watchdog (docs/reliability.md); lockstep waits
     # for its inputs by design and stays bit-identical to the in-process runner.

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AttitudeAltitudeReference.msg"
   "msg/Disturbance.msg"
   "msg/ControllerStatus.msg"
+  "msg/PlantStatus.msg"
   DEPENDENCIES std_msgs
 )
 

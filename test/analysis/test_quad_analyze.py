@@ -126,6 +126,79 @@ def test_partial_bag_warns_and_succeeds(tmp_path):
     assert m["u1_effort_abs"] is None and m["z_iae"] is not None
 
 
+def _write_plant_status(rec, messages):
+    """Append PlantStatus messages ``(t_ns, counters)`` (sequence 0, 1, ...; real time, last
+    one in failsafe) to the open recorder ``rec`` on /plant_status, as plant_node packs them."""
+    for seq, (t_ns, counters) in enumerate(messages):
+        fields = {
+            "sec": t_ns // 10**9,
+            "nanosec": t_ns % 10**9,
+            "frame_id": "world",
+            "sequence": seq,
+            "mode": 1,
+            "counters": counters,
+            "in_failsafe": seq == len(messages) - 1,
+            "values": [0.98],
+        }
+        raw = bagio.codec(bagio.PLANT_STATUS_T).pack(fields)
+        rec.write_raw("/plant_status", bagio.PLANT_STATUS_T, t_ns, raw)
+
+
+def _warnings(stderr, name):
+    """The warning lines of quad-analyze's stderr, with the bag name ``name`` blanked."""
+    return [ln.replace(f"/{name}:", "/BAG:") for ln in stderr.splitlines() if ": warning: " in ln]
+
+
+def test_plant_health_reported_with_plant_status_and_absent_without(tmp_path):
+    """A bag with plant_status: --json has ``plant_health`` with the final message's
+    counters (not the earlier ones), metrics.md a "Plant health" table, and the topic is in
+    the loss accounting. The same bag without plant_status: no ``plant_health`` key, no
+    such section, no warning about it (the topic is optional; old bags analyse as before)."""
+    keys = {"steps", "late_steps", "stale_inputs", "failsafe_steps", "rejected_messages"}
+    rec = write_stream(tmp_path / "with", 600)
+    _write_plant_status(
+        rec,
+        [
+            (0, (0, 0, 0, 0, 0)),
+            (299_000_000, (300, 1, 2, 3, 0)),
+            (600_000_000, (600, 7, 11, 13, 2)),
+        ],
+    )
+    rec.close()
+    write_stream(tmp_path / "without", 600).close()
+    out = analyze(tmp_path / "with", "--out", tmp_path / "o1", "--json", "--no-plots")
+    assert out.returncode == 0, out.stderr
+    run = json.loads(out.stdout)["runs"][0]
+    health = run["plant_health"]
+    assert keys <= set(health)
+    assert {k: health[k] for k in sorted(keys)} == {
+        "failsafe_steps": 13,
+        "late_steps": 7,
+        "rejected_messages": 2,
+        "stale_inputs": 11,
+        "steps": 600,
+    }
+    assert health["mode"] == "realtime" and health["in_failsafe"] is True
+    assert health["messages"] == 3 and health["stamp_s"] == 0.6
+    assert health["real_time_factor"] == 0.98
+    assert run["loss"]["/plant_status"]["lost"] == 0
+    assert "plant_status" not in out.stderr
+    with_stderr = out.stderr
+    md = (tmp_path / "o1" / "metrics.md").read_text()
+    assert "## Plant health" in md
+    assert "| pid | realtime | 600 | 7 | 11 | 13 | 2 | yes | 0.98 | 3 |" in md
+
+    out = analyze(tmp_path / "without", "--out", tmp_path / "o2", "--json", "--no-plots")
+    assert out.returncode == 0, out.stderr
+    run = json.loads(out.stdout)["runs"][0]
+    assert "plant_health" not in run and "/plant_status" not in run["loss"]
+    # The same warnings as with plant_status (write_stream has no controller_status and
+    # no disturbance topic): nothing about plant_status.
+    assert "plant_status" not in out.stderr
+    assert _warnings(out.stderr, "without") == _warnings(with_stderr, "with")
+    assert "Plant health" not in (tmp_path / "o2" / "metrics.md").read_text()
+
+
 def _make_bad(tmp_path, run_bag, case):
     if case == "missing":
         return tmp_path / "nope"

@@ -29,6 +29,7 @@ TYPE_NAMES = (
     "AttitudeAltitudeReference",
     "Disturbance",
     "ControllerStatus",
+    "PlantStatus",
 )
 _ARRAY = re.compile(r"^(?P<base>[\w/]+)\[(?P<size>\d*)\]$")
 # Full-width values, so a field narrowed or sign-dropped on the way shows up.

@@ -21,13 +21,16 @@ ROSIDL_NAMES = {"float64": "double", "float32": "float", "bool": "boolean"}
 
 
 def msg_fields(path: Path) -> dict[str, str]:
-    """Field name -> type from a .msg file, in file order, with rclpy's type spelling."""
+    """Field name -> type from a .msg file, in file order, with rclpy's type spelling
+    (constants skipped)."""
     fields = {}
     for line in path.read_text().splitlines():
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
         ros_type, name = line.split()[:2]
+        if "=" in line:  # a constant (``uint8 MODE_LOCKSTEP=0``), not a field
+            continue
         base, bracket, size = ros_type.partition("[")
         base = ROSIDL_NAMES.get(base, base)
         fields[name] = base + bracket + size

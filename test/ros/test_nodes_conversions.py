@@ -170,3 +170,47 @@ def test_odometry_is_the_state_in_rep105_frames() -> None:
     np.testing.assert_allclose((lin.x, lin.y, lin.z), (0.0, -2.0, 0.0), atol=1e-15)
     ang = odom.twist.twist.angular
     assert (ang.x, ang.y, ang.z) == (0.1, 0.2, 0.3)
+
+
+def test_plant_status_bytes_match_rclpy_and_the_bag_codec() -> None:
+    """pack_plant_status == PlantStatus as rclpy serializes it (same length, same fields when
+    rclpy reads it back; padding aside) and == the bag reader's codec byte for byte;
+    unpack_plant_status of rclpy's bytes gives every field back (uint64 at full width)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from quad_control import bagio
+    from quad_interfaces.msg import PlantStatus
+    from quad_sim import conversions as cv
+
+    counters = (500, 3, 2**64 - 1, 4, 5)
+    args = (T_NS, 7, PlantStatus.MODE_REALTIME, counters, True, 0.987654321)
+    ours, theirs = cv.pack_plant_status(*args), serialize_message(cv.plant_status_to_msg(*args))
+    assert len(ours) == len(theirs)
+    back = deserialize_message(ours, PlantStatus)
+    assert (back.sequence, back.mode, back.in_failsafe, back.real_time_factor) == (
+        7,
+        1,
+        True,
+        0.987654321,
+    )
+    assert tuple(getattr(back, n) for n in cv.PLANT_COUNTERS) == counters
+    assert back.header.frame_id == "world"
+    t_ns, fields = cv.unpack_plant_status(theirs)
+    assert t_ns == T_NS
+    assert tuple(fields[n] for n in cv.PLANT_COUNTERS) == counters
+    assert (fields["sequence"], fields["mode"], fields["in_failsafe"]) == (7, 1, True)
+    assert fields["real_time_factor"] == 0.987654321
+    assert bagio.PLANT_COUNTERS == cv.PLANT_COUNTERS
+    packed = bagio.codec(bagio.PLANT_STATUS_T).pack(
+        {
+            "sec": T_NS // 10**9,
+            "nanosec": T_NS % 10**9,
+            "frame_id": "world",
+            "sequence": 7,
+            "mode": 1,
+            "counters": counters,
+            "in_failsafe": True,
+            "values": [0.987654321],
+        }
+    )
+    assert packed == ours

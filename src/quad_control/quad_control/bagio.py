@@ -24,12 +24,14 @@ reference           quad_interfaces/msg/AttitudeAltitudeReference  z, phi, theta
 control_input       quad_interfaces/msg/ControlInput         U1..U4 applied at t_k
 controller_status   quad_interfaces/msg/ControllerStatus     controller internals
 disturbance         quad_interfaces/msg/Disturbance          lumped Delta + wind
+plant_status        quad_interfaces/msg/PlantStatus          plant health counters (optional)
 odom, /clock        nav_msgs/msg/Odometry, rosgraph_msgs/msg/Clock (recorded, not analysed)
 =================== ======================================== ==============================
 
 :func:`read_run` finds the topics by type and name suffix, aligns every topic onto the
 state's stamps (zero-order hold: the latest message stamped at or before t_k) and accounts
-for lost messages from the ``sequence`` fields.
+for lost messages from the ``sequence`` fields. ``plant_status`` is optional and silent: when
+present, :attr:`RunData.plant_status` holds its final message (the run's health counters).
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ REFERENCE_T = PKG_MSG + "AttitudeAltitudeReference"
 CONTROL_T = PKG_MSG + "ControlInput"
 STATUS_T = PKG_MSG + "ControllerStatus"
 DISTURBANCE_T = PKG_MSG + "Disturbance"
+PLANT_STATUS_T = PKG_MSG + "PlantStatus"
 ODOM_T = "nav_msgs/msg/Odometry"
 CLOCK_T = "rosgraph_msgs/msg/Clock"
 
@@ -78,6 +81,11 @@ ROLES: dict[str, tuple[str, str]] = {
     "disturbance": (DISTURBANCE_T, "disturbance"),
 }
 REQUIRED_ROLES = ("state", "reference")
+#: Relative topic name of the plant's health counters (not a role: optional, no warning).
+PLANT_STATUS_TOPIC = "plant_status"
+#: PlantStatus uint64 counters, in message order (= quad_sim.conversions.PLANT_COUNTERS).
+PLANT_COUNTERS = ("steps", "late_steps", "stale_inputs", "failsafe_steps", "rejected_messages")
+PLANT_MODES = {0: "lockstep", 1: "realtime"}
 STATUS_FIELDS = layout.STATUS_FIELDS
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
@@ -112,7 +120,7 @@ def msg_dirs() -> list[Path]:
 
 @cache
 def typestore() -> Typestore:
-    """ROS 2 Jazzy standard types plus the five quad_interfaces messages."""
+    """ROS 2 Jazzy standard types plus every quad_interfaces message (``*.msg``)."""
     store = get_typestore(Stores.ROS2_JAZZY)
     for d in msg_dirs():
         files = sorted(d.glob("*.msg"))
@@ -141,6 +149,13 @@ _LAYOUTS: dict[str, tuple[tuple[str, str], ...]] = {
     STATUS_T: _HEADER
     + (("controller", "str"), ("values", "21d"), ("mode", "B"), ("saturated", "?")),
     DISTURBANCE_T: _HEADER + (("values", "7d"),),
+    PLANT_STATUS_T: _HEADER
+    + (
+        ("mode", "B"),
+        ("counters", f"{len(PLANT_COUNTERS)}Q"),
+        ("in_failsafe", "?"),
+        ("values", "1d"),
+    ),
 }
 _CDR_LE = b"\x00\x01"
 
@@ -235,7 +250,7 @@ class _Codec:
 
 @cache
 def codec(msgtype: str) -> _Codec:
-    """The cached fast codec of one of the five quad_interfaces message types."""
+    """The cached fast codec of one of the six quad_interfaces message types."""
     return _Codec(msgtype)
 
 
@@ -769,6 +784,8 @@ class RunData:
     missing: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+    #: Final PlantStatus of the run (see :func:`plant_health`), None without that topic.
+    plant_status: dict[str, Any] | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -847,11 +864,21 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
         topics, missing, ns = _pick_topics(reader, path, namespace)
         raws: dict[str, list[bytes]] = {role: [] for role in topics}
         role_of = {topic: role for role, topic in topics.items()}
-        conns = [c for c in reader.connections if c.topic in role_of]
+        status_topic = _topic(ns, PLANT_STATUS_TOPIC)
+        role_of[status_topic] = PLANT_STATUS_TOPIC
+        status_raws: list[bytes] = []
+        conns = [
+            c
+            for c in reader.connections
+            if (c.topic in topics.values())
+            or (c.topic == status_topic and c.msgtype == PLANT_STATUS_T)
+        ]
         try:
             for conn, _, raw in reader.messages(connections=conns):
-                raws[role_of[conn.topic]].append(raw)
+                role = role_of[conn.topic]
+                (status_raws if role == PLANT_STATUS_TOPIC else raws[role]).append(raw)
             rows = {role: _decode(ROLES[role][0], data) for role, data in raws.items()}
+            plant = _decode_plant_status(status_raws)
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
         meta: dict[str, Any] = {}
@@ -865,7 +892,60 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
                     meta = {}
     finally:
         reader.close()
-    return _assemble(path, ns, topics, missing, rows, meta)
+    run = _assemble(path, ns, topics, missing, rows, meta)
+    if plant:
+        run.loss[status_topic] = loss_from_sequences(
+            status_topic, (m["sequence"] for m in plant), (m["stamp_ns"] for m in plant)
+        )
+        run.plant_status = plant_health(status_topic, plant)
+        if run.loss[status_topic].lost:
+            run.warnings.append(
+                f"{path}: message loss: {status_topic} lost {run.loss[status_topic].lost}"
+            )
+    return run
+
+
+def _decode_plant_status(raws: Sequence[bytes]) -> list[dict[str, Any]]:
+    """Every PlantStatus as a dict: stamp_ns, sequence, mode, the counters, in_failsafe,
+    real_time_factor (bag order)."""
+    c = codec(PLANT_STATUS_T)
+    store = typestore()
+    idx = c.index
+    out = []
+    for raw in raws:
+        if bytes(raw[0:2]) != _CDR_LE:
+            raw = store.serialize_cdr(
+                store.deserialize_cdr(raw, PLANT_STATUS_T), PLANT_STATUS_T, little_endian=True
+            )
+        v = c.unpack(raw)
+        msg = {
+            "stamp_ns": v[idx["sec"].start] * 1_000_000_000 + v[idx["nanosec"].start],
+            "sequence": v[idx["sequence"].start],
+            "mode": v[idx["mode"].start],
+        }
+        msg.update(zip(PLANT_COUNTERS, v[idx["counters"]], strict=True))
+        msg["in_failsafe"] = bool(v[idx["in_failsafe"].start])
+        msg["real_time_factor"] = float(v[idx["values"].start])
+        out.append(msg)
+    return out
+
+
+def plant_health(topic: str, messages: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The run's health from its PlantStatus messages: the final one (highest sequence) —
+    counters (counts), ``in_failsafe``, ``real_time_factor`` (sim s / wall s, 0 in lockstep),
+    ``mode`` (lockstep | realtime), ``stamp_s`` (its stamp, s) — plus topic and message count.
+    """
+    last = max(messages, key=lambda m: (m["sequence"], m["stamp_ns"]))
+    return {
+        "topic": topic,
+        "messages": len(messages),
+        "mode": PLANT_MODES.get(int(last["mode"]), str(last["mode"])),
+        "stamp_s": last["stamp_ns"] / 1e9,
+        **{name: int(last[name]) for name in PLANT_COUNTERS},
+        "in_failsafe": bool(last["in_failsafe"]),
+        # JSON has no NaN: a non-finite factor (a corrupt message) is reported as None.
+        "real_time_factor": rtf if math.isfinite(rtf := float(last["real_time_factor"])) else None,
+    }
 
 
 @dataclass

@@ -27,6 +27,7 @@ from quad_interfaces.msg import (
     ControlInput,
     ControllerStatus,
     Disturbance,
+    PlantStatus,
     QuadState,
 )
 from quad_sim.core.layout import (
@@ -58,6 +59,11 @@ STATUS_FIELDS = (
 #: ControllerStatus.mode values.
 MODE_NOMINAL = 0
 MODE_FALLBACK = 1
+
+#: PlantStatus counters (uint64 each), in message order.
+PLANT_COUNTERS = ("steps", "late_steps", "stale_inputs", "failsafe_steps", "rejected_messages")
+#: PlantStatus.mode values (the message's MODE_* constants), keyed by plant_node ``mode``.
+PLANT_MODES = {"lockstep": PlantStatus.MODE_LOCKSTEP, "realtime": PlantStatus.MODE_REALTIME}
 
 # Reference message fields in layout order: ref[3 * channel + derivative].
 REFERENCE_FIELDS = (
@@ -266,6 +272,29 @@ def msg_to_status(msg: ControllerStatus) -> dict[str, np.ndarray]:
     return {name: np.array(getattr(msg, name), dtype=np.float64) for name in STATUS_FIELDS}
 
 
+# -- plant status -------------------------------------------------------------------------
+def plant_status_to_msg(
+    t_ns: int,
+    sequence: int,
+    mode: int,
+    counters: tuple[int, ...],
+    in_failsafe: bool,
+    real_time_factor: float,
+) -> PlantStatus:
+    """PlantStatus stamped ``t_ns`` (ns); ``counters`` are the :data:`PLANT_COUNTERS` values
+    (counts), ``real_time_factor`` simulated s / wall s (0 in lockstep)."""
+    msg = PlantStatus(check_fields=False)
+    msg.header.stamp = to_stamp(t_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.sequence = sequence
+    msg.mode = int(mode)
+    for name, value in zip(PLANT_COUNTERS, counters, strict=True):
+        setattr(msg, name, int(value))
+    msg.in_failsafe = bool(in_failsafe)
+    msg.real_time_factor = float(real_time_factor)
+    return msg
+
+
 # -- raw CDR (hot path) -------------------------------------------------------------------
 # The nodes on the lockstep path publish and take serialized bytes (rclpy ``raw=True`` and
 # ``publish(bytes)``): that halves rclpy's per-message CPU (TOOLCHAIN.md, docs/performance.md).
@@ -304,6 +333,7 @@ def _layout(kind: str, frame_len: int, name_len: int = 0) -> struct.Struct:
         "disturbance": (("d", DIST_SIZE),),
         "input": (("d", INPUT_SIZE), ("s", name_len), ("?", 1)),
         "status": (("s", name_len), ("d", 4 * len(STATUS_FIELDS) + 1), ("B", 1), ("?", 1)),
+        "plant_status": (("B", 1), ("Q", len(PLANT_COUNTERS)), ("?", 1), ("d", 1)),
     }[kind]
     return _format(head + body)
 
@@ -443,3 +473,39 @@ def pack_status(
         int(mode),
         bool(saturated),
     )
+
+
+def pack_plant_status(
+    t_ns: int,
+    sequence: int,
+    mode: int,
+    counters: tuple[int, ...],
+    in_failsafe: bool,
+    real_time_factor: float,
+) -> bytes:
+    """Serialized PlantStatus (same content as :func:`plant_status_to_msg`)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    frame = WORLD_FRAME.encode() + b"\0"
+    return _layout("plant_status", len(frame)).pack(
+        _ENCAPSULATION,
+        sec,
+        nanosec,
+        len(frame),
+        frame,
+        sequence,
+        int(mode),
+        *counters,
+        bool(in_failsafe),
+        float(real_time_factor),
+    )
+
+
+def unpack_plant_status(raw: bytes | memoryview) -> tuple[int, dict[str, int | bool | float]]:
+    """(stamp ns, fields) of a serialized PlantStatus: ``sequence``, ``mode``, the
+    :data:`PLANT_COUNTERS`, ``in_failsafe`` and ``real_time_factor``."""
+    v = _layout("plant_status", _frame(raw)).unpack_from(raw)
+    n = len(PLANT_COUNTERS)
+    fields: dict[str, int | bool | float] = {"sequence": v[5], "mode": v[6]}
+    fields.update(zip(PLANT_COUNTERS, v[7 : 7 + n], strict=True))
+    fields["in_failsafe"], fields["real_time_factor"] = v[7 + n], v[8 + n]
+    return v[1] * _NS + v[2], fields

@@ -24,7 +24,8 @@ class RunReport:
     metrics: dict[str, Any]
 
     def as_dict(self) -> dict[str, Any]:
-        return {
+        """JSON-able run; ``plant_health`` only when the bag has plant_status."""
+        out = {
             "label": self.label,
             "bag": self.run.path,
             "controller": self.run.controller,
@@ -36,6 +37,9 @@ class RunReport:
             "warnings": list(self.run.warnings),
             "meta": dict(self.run.meta),
         }
+        if self.run.plant_status is not None:
+            out["plant_health"] = dict(self.run.plant_status)
+        return out
 
 
 def analyze(
@@ -199,10 +203,36 @@ def markdown(reports: Sequence[RunReport]) -> str:
     out += _table(
         ["run", "topic", "messages", "lost", "missing sequence numbers", "duplicates"], rows
     )
+    out += _plant_health(reports)
     warnings = [w for r in reports for w in r.run.warnings]
     if warnings:
         out += ["## Warnings", ""] + [f"- {w}" for w in warnings] + [""]
     return "\n".join(out)
+
+
+def _plant_health(reports: Sequence[RunReport]) -> list[str]:
+    """The "plant health" section: the final plant_status counters of every run that has them
+    (nothing when no bag has plant_status)."""
+    with_status = [r for r in reports if r.run.plant_status is not None]
+    if not with_status:
+        return []
+    rows = []
+    for r in with_status:
+        h = r.run.plant_status
+        rows.append(
+            [r.label, h["mode"], str(h["steps"]), str(h["late_steps"]), str(h["stale_inputs"])]
+            + [str(h["failsafe_steps"]), str(h["rejected_messages"]), _fmt(h["in_failsafe"])]
+            + [_fmt(h["real_time_factor"]), str(h["messages"])]
+        )
+    header = ["run", "mode", "steps", "late steps", "stale inputs", "failsafe steps"]
+    header += ["rejected messages", "in failsafe", "real-time factor", "status messages"]
+    return [
+        "## Plant health",
+        "",
+        "Final `plant_status` of the plant node (counts since step 0; real-time factor "
+        "= simulated s / wall s, written as 0 in lockstep).",
+        "",
+    ] + _table(header, rows)
 
 
 def write_markdown(reports: Sequence[RunReport], path: Path) -> Path:

@@ -31,6 +31,7 @@ from quad_control.bagio import (
     CONTROL_T,
     DISTURBANCE_T,
     ODOM_T,
+    PLANT_STATUS_T,
     REFERENCE_T,
     STATE_T,
     STATUS_T,
@@ -42,6 +43,7 @@ from quad_interfaces.msg import (
     ControlInput,
     ControllerStatus,
     Disturbance,
+    PlantStatus,
     QuadState,
 )
 from quad_sim.conversions import header_ns
@@ -59,10 +61,13 @@ TOPIC_TYPES: dict[str, tuple[Any, str]] = {
     "disturbance": (Disturbance, DISTURBANCE_T),
     "control_input": (ControlInput, CONTROL_T),
     "controller_status": (ControllerStatus, STATUS_T),
+    "plant_status": (PlantStatus, PLANT_STATUS_T),
     "odom": (Odometry, ODOM_T),
     "/clock": (Clock, CLOCK_T),
 }
 DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status"
+#: The default plus the plant's health counters (what scripts/run_comparison.sh records).
+WITH_PLANT_STATUS = DEFAULT_TOPICS + ",plant_status"
 
 RECORDER_SCHEMA: tuple[Field, ...] = (
     Field(

@@ -1,7 +1,8 @@
 """plant_node: owns simulation time; integrates the quadrotor (quad_sim.core.plant.Plant).
 
-Publishes ``state`` (QuadState), ``odom`` (nav_msgs/Odometry, world -> base_link) and, in
-lockstep, ``/clock``; subscribes ``control_input`` and ``disturbance``.
+Publishes ``state`` (QuadState), ``odom`` (nav_msgs/Odometry, world -> base_link),
+``plant_status`` (PlantStatus: health counters) and, in lockstep, ``/clock``; subscribes
+``control_input`` and ``disturbance``.
 
 Lockstep (``mode: lockstep``, default), step k = 0 .. K-1, t_k = k * control_period:
 publish state(t_k); wait until control_input and disturbance stamped t_k are both held;
@@ -17,20 +18,31 @@ newest control input and disturbance held (zero-order hold), then publishes the 
 Counted and logged (also in the final summary line): late steps (periods integrated
 without a state published in between, because a tick came late) and stale inputs (ticks
 whose held input did not answer the last published state).
+
+``plant_status`` carries those counters (plus failsafe steps, rejected messages, the
+real-time factor): published with the first state at or after each multiple of
+``status_period`` (simulation time; stamped like that state, steps = periods integrated),
+and once more when the run ends (stamped with the simulation time reached), before the node
+finishes; its publisher is flushed at exit like ``state``. In lockstep the messages fall on
+the simulation schedule (t = 0, status_period, 2 status_period, ..., duration) and the
+real-time factor is written as 0, so identical runs give identical messages.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
-from quad_interfaces.msg import ControlInput, Disturbance, QuadState
+from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
 from quad_sim.conversions import (
+    PLANT_MODES,
     clock_msg,
+    pack_plant_status,
     pack_state,
     state_to_odometry,
     unpack_disturbance,
@@ -38,7 +50,7 @@ from quad_sim.conversions import (
 )
 from quad_sim.core.layout import DIST_SIZE
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
-from quad_sim.core.schema import Field
+from quad_sim.core.schema import ConfigError, Field
 from quad_sim.core.vehicle import VEHICLE_SCHEMA, make_vehicle
 from quad_sim.nodes.common import (
     EXIT_FAILURE,
@@ -117,7 +129,31 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         high=2.0,
         read_only=True,
     ),
+    Field(
+        "status_period",
+        float,
+        0.1,
+        "simulation time between two plant_status messages (health counters), s (a whole "
+        "multiple of control_period)",
+        low=0.0,
+        low_open=True,
+        high=10.0,
+        read_only=True,
+    ),
 )
+
+
+def check_node_params(values: dict[str, Any]) -> dict[str, Any]:
+    """Cross-field rule of the node group: ``status_period`` (s) is a whole multiple of
+    ``control_period`` (s), compared in integer ns (ConfigError naming the field)."""
+    period_ns = round(values["control_period"] * 1e9)
+    status_ns = round(values["status_period"] * 1e9)
+    if status_ns % period_ns:
+        raise ConfigError(
+            f"{PLANT_NODE}: status_period: {values['status_period']!r} is not allowed; allowed "
+            f"(0, 10] and a whole multiple of control_period ({values['control_period']:g} s)"
+        )
+    return dict(values)
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
@@ -142,7 +178,7 @@ class PlantNode(GraphNode):
             [
                 ParamGroup("vehicle", VEHICLE_SCHEMA, make_vehicle),
                 ParamGroup("plant", PLANT_SCHEMA, make_plant_params),
-                ParamGroup("node", PLANT_NODE_SCHEMA, dict),
+                ParamGroup("node", PLANT_NODE_SCHEMA, check_node_params),
                 graph_group(),
             ],
         )
@@ -162,7 +198,10 @@ class PlantNode(GraphNode):
         self.clock_pub = (
             self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
         )
-        self.flush_on_exit(*(p for p in (self.state_pub, self.odom_pub, self.clock_pub) if p))
+        self.status_pub = self.create_publisher(PlantStatus, "plant_status", LOOP_QOS)
+        self.flush_on_exit(
+            *(p for p in (self.state_pub, self.odom_pub, self.clock_pub, self.status_pub) if p)
+        )
         # raw: the hot path takes and sends CDR bytes (quad_sim.conversions.pack_*/unpack_*)
         self.input_sub = self.create_subscription(
             ControlInput, "control_input", self._on_input, LOOP_QOS, raw=True
@@ -189,6 +228,10 @@ class PlantNode(GraphNode):
             [[node["failsafe.thrust_ratio"] * vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0]]
         )
         self.published = 0  # state messages sent: their sequence numbers
+        self._status_every = round(node["status_period"] * 1e9) // self.period_ns  # steps
+        self._next_status_k = 0  # first step whose published state brings a plant_status
+        self.status_published = 0  # plant_status messages sent: their sequence numbers
+        self._mode_code = PLANT_MODES[self.mode]
         self._waiting_since = 0.0
         self._wall_start = 0.0
 
@@ -232,6 +275,43 @@ class PlantNode(GraphNode):
             self.clock_pub.publish(clock_msg(t_ns))
         if self.odom_pub.get_subscription_count():
             self.odom_pub.publish(state_to_odometry(self.plant.x[0], t_ns))
+        if self.k >= self._next_status_k:  # one int comparison per step otherwise
+            self._publish_status()
+
+    def _publish_status(self) -> None:
+        """Publish plant_status stamped t_k (ns; k = control periods integrated so far) and
+        schedule the next one at the following multiple of ``status_period``."""
+        if self.mode == "realtime":
+            wall = time.monotonic() - self._wall_start  # s
+            rtf = self._t_ns(self.k) / 1e9 / wall if wall > 0.0 else 0.0
+        else:
+            rtf = 0.0  # lockstep: wall time would make the bag content non-deterministic
+        counters = (
+            self.k,
+            self.late_steps,
+            self.stale_inputs,
+            self.failsafe_steps,
+            self.rejected,
+        )
+        self.status_pub.publish(
+            pack_plant_status(
+                self._t_ns(self.k),
+                self.status_published,
+                self._mode_code,
+                counters,
+                self._in_failsafe,
+                rtf,
+            )
+        )
+        self.status_published += 1
+        self._next_status_k = (self.k // self._status_every + 1) * self._status_every
+
+    def _end(self, code: int, message: str) -> None:
+        """Finish the run with ``code``: the final plant_status first (if the run started),
+        so it is among the messages flushed at exit."""
+        if self._wall_start and not self.finished.done():  # _start ran: step 0 is out
+            self._publish_status()
+        self.finish(code, message)
 
     def _start(self) -> None:
         self.running = True
@@ -259,7 +339,7 @@ class PlantNode(GraphNode):
         else:
             p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
             extra = f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us"
-        self.finish(
+        self._end(
             EXIT_OK,
             f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
             f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}",
@@ -287,7 +367,7 @@ class PlantNode(GraphNode):
         if np.isfinite(self.plant.x).all():
             return False
         self.running = False
-        self.finish(
+        self._end(
             EXIT_FAILURE,
             f"state diverged (non-finite) at step {self.k}: stopped; last input "
             f"{self._u[0].tolist()}, disturbance {self._d[0].tolist()}",
@@ -349,7 +429,7 @@ class PlantNode(GraphNode):
         ]
         peer = "controller" if "control_input" in missing else "disturbance_node"
         self.running = False
-        self.finish(
+        self._end(
             EXIT_FAILURE,
             f"lockstep timeout: no {' and no '.join(missing)} stamped "
             f"{t_ns / 1e9:.9f} s (step {self.k}) within {self.step_timeout:g} s "
