@@ -290,49 +290,57 @@ NC = 21
 # the trigonometry, the largest part of an RK4 step.
 SMALL_ANGLE = 0.05
 
+# The integrator works "array at a time" on blocks of BLOCK vehicles: the rows of a
+# structure-of-arrays work block w[NW, BLOCK] hold one quantity each (lane j = vehicle
+# i0 + j), and every stage is a few short loops over the lanes that LLVM vectorises. Rows:
+R_X0 = 0  # [16] state at the substep's start (layout order)
+R_ST = R_X0 + STATE_SIZE  # [16] stage state x0 + hs * k (rows X..Z unused)
+R_K = R_ST + STATE_SIZE  # [16] derivative of the latest stage (X..Z: the stage velocities)
+R_SUM = R_K + STATE_SIZE  # [16] RK4 sum k1 + 2 k2 + 2 k3 + k4
+R_SC0 = R_SUM + STATE_SIZE  # [6] sin, cos of phi, theta, psi at the substep's start
+R_SC = R_SC0 + 6  # [6] sin, cos of the stage angles
+R_U = R_SC + 6  # [5] U1..U4 (N, N*m) and Omega (rad/s) acting in the stage
+R_WC = R_U + 5  # [4] rotor speed commands, rad/s
+R_D = R_WC + 4  # [7] disturbance (layout order)
+R_C = R_D + DIST_SIZE  # [NC] coefficients (C_*)
+NW = R_C + NC
+BLOCK = 32  # lanes per work block (NW * BLOCK doubles stay in the L1 cache)
+
+
+def work_block() -> np.ndarray:
+    """Zeroed structure-of-arrays work block [NW, BLOCK] for the kernels below."""
+    return np.zeros((NW, BLOCK))
+
 
 @njit(cache=True)
-def coefficients(vp: np.ndarray, pp: np.ndarray, c: np.ndarray) -> None:
-    """Model coefficients of one packed vehicle row into c [NC]: the paper's a_i, and
-    b_i = 1/I (U2..U4 are torques), drag / m, 1 / tau."""
+def coefficients(vp: np.ndarray, pp: np.ndarray, c: np.ndarray, j: int) -> None:
+    """Model coefficients of one packed vehicle row into column j of c [NC, lanes]: the
+    paper's a_i, b_i = 1/I (U2..U4 are torques), drag / m, 1 / tau."""
     m = vp[V_MASS]
     ixx = vp[V_IXX]
     iyy = vp[V_IYY]
     izz = vp[V_IZZ]
-    c[C_INV_M] = 1.0 / m
-    c[C_G] = vp[V_G]
-    c[C_A1] = (iyy - izz) / ixx
-    c[C_A2] = vp[V_JR] / ixx
-    c[C_B1] = 1.0 / ixx
-    c[C_A3] = (izz - ixx) / iyy
-    c[C_A4] = -vp[V_JR] / iyy
-    c[C_B2] = 1.0 / iyy
-    c[C_A5] = (ixx - iyy) / izz
-    c[C_B3] = 1.0 / izz
-    for j in range(3):
-        c[C_DLIN + j] = pp[P_KLIN + j] / m
-        c[C_DQUAD + j] = pp[P_KQUAD + j] / m
-    c[C_INV_TAU] = 1.0 / pp[P_TAU] if pp[P_TAU] > 0.0 else 0.0
-    c[C_L] = vp[V_L]
-    c[C_CT] = vp[V_CT]
-    c[C_CD] = vp[V_CD]
-    c[C_RATE] = pp[P_RATE]
+    c[C_INV_M, j] = 1.0 / m
+    c[C_G, j] = vp[V_G]
+    c[C_A1, j] = (iyy - izz) / ixx
+    c[C_A2, j] = vp[V_JR] / ixx
+    c[C_B1, j] = 1.0 / ixx
+    c[C_A3, j] = (izz - ixx) / iyy
+    c[C_A4, j] = -vp[V_JR] / iyy
+    c[C_B2, j] = 1.0 / iyy
+    c[C_A5, j] = (ixx - iyy) / izz
+    c[C_B3, j] = 1.0 / izz
+    for k in range(3):
+        c[C_DLIN + k, j] = pp[P_KLIN + k] / m
+        c[C_DQUAD + k, j] = pp[P_KQUAD + k] / m
+    c[C_INV_TAU, j] = 1.0 / pp[P_TAU] if pp[P_TAU] > 0.0 else 0.0
+    c[C_L, j] = vp[V_L]
+    c[C_CT, j] = vp[V_CT]
+    c[C_CD, j] = vp[V_CD]
+    c[C_RATE, j] = pp[P_RATE]
 
 
-@njit(cache=True, inline="always")
-def rotor_accel(w_cmd: float, w: float, c: np.ndarray) -> float:
-    """Lagged rotor acceleration (w_cmd - w) / tau, rad/s^2, clipped to the rate limit."""
-    a = (w_cmd - w) * c[C_INV_TAU]
-    lim = c[C_RATE]
-    if lim > 0.0:
-        if a > lim:
-            return lim
-        if a < -lim:
-            return -lim
-    return a
-
-
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def euler_rates_sc(sphi: float, cphi: float, sth: float, cth: float, p: float, q: float, r: float):
     """Exact ZYX kinematics [[1, s_phi t_theta, c_phi t_theta], [0, c_phi, -s_phi],
     [0, s_phi/c_theta, c_phi/c_theta]] @ (p, q, r), from the sines and cosines."""
@@ -346,256 +354,267 @@ def euler_rates_row(phi: float, theta: float, p: float, q: float, r: float):
     return euler_rates_sc(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), p, q, r)
 
 
-@njit(cache=True)
-def accelerations(
-    vx: float,
-    vy: float,
-    vz: float,
-    sphi: float,
-    cphi: float,
-    sth: float,
-    cth: float,
-    sps: float,
-    cps: float,
-    p: float,
-    q: float,
-    r: float,
-    u1: float,
-    u2: float,
-    u3: float,
-    u4: float,
-    omega: float,
-    d: np.ndarray,
-    c: np.ndarray,
-):
-    """(vx_dot, vy_dot, vz_dot, phi_dot, theta_dot, psi_dot, p_dot, q_dot, r_dot) of one
-    vehicle (module docstring equations), given the attitude's sines and cosines."""
-    f = u1 * c[C_INV_M]
-    vrx = vx - d[WIND_X]
-    vry = vy - d[WIND_Y]
-    vrz = vz - d[WIND_Z]
+@njit(cache=True, error_model="numpy", inline="always")
+def accelerations(w: np.ndarray, src: int, sc: int, j: int):
+    """(vx_dot, vy_dot, vz_dot, phi_dot, theta_dot, psi_dot, p_dot, q_dot, r_dot) of lane j of
+    work block w (module docstring equations): velocities and body rates from the rows at
+    ``src`` (R_X0 or R_ST), the attitude's sines and cosines from ``sc`` (R_SC0 or R_SC)."""
+    f = w[R_U, j] * w[R_C + C_INV_M, j]
+    sphi, cphi = w[sc, j], w[sc + 1, j]
+    sth, cth = w[sc + 2, j], w[sc + 3, j]
+    sps, cps = w[sc + 4, j], w[sc + 5, j]
+    vrx = w[src + VX, j] - w[R_D + WIND_X, j]
+    vry = w[src + VY, j] - w[R_D + WIND_Y, j]
+    vrz = w[src + VZ, j] - w[R_D + WIND_Z, j]
     # Third column of R = Rz(psi) Ry(theta) Rx(phi): body z (thrust axis) in world ENU.
-    ax = f * (cps * sth * cphi + sps * sphi) - (c[C_DLIN] + c[C_DQUAD] * abs(vrx)) * vrx
-    ay = f * (sps * sth * cphi - cps * sphi) - (c[C_DLIN + 1] + c[C_DQUAD + 1] * abs(vry)) * vry
-    az = f * cth * cphi - c[C_G] - (c[C_DLIN + 2] + c[C_DQUAD + 2] * abs(vrz)) * vrz + d[DZ]
+    ax = f * (cps * sth * cphi + sps * sphi) - (
+        w[R_C + C_DLIN, j] + w[R_C + C_DQUAD, j] * abs(vrx)
+    ) * vrx
+    ay = f * (sps * sth * cphi - cps * sphi) - (
+        w[R_C + C_DLIN + 1, j] + w[R_C + C_DQUAD + 1, j] * abs(vry)
+    ) * vry
+    az = (
+        f * cth * cphi
+        - w[R_C + C_G, j]
+        - (w[R_C + C_DLIN + 2, j] + w[R_C + C_DQUAD + 2, j] * abs(vrz)) * vrz
+        + w[R_D + DZ, j]
+    )
+    p, q, r = w[src + P, j], w[src + Q, j], w[src + R, j]
+    omega = w[R_U + 4, j]
     phid, thd, psid = euler_rates_sc(sphi, cphi, sth, cth, p, q, r)
-    pd = c[C_A1] * q * r + c[C_A2] * q * omega + c[C_B1] * u2 + d[DPHI]
-    qd = c[C_A3] * p * r + c[C_A4] * p * omega + c[C_B2] * u3 + d[DTHETA]
-    rd = c[C_A5] * p * q + c[C_B3] * u4 + d[DPSI]
+    pd = (
+        w[R_C + C_A1, j] * q * r
+        + w[R_C + C_A2, j] * q * omega
+        + w[R_C + C_B1, j] * w[R_U + 1, j]
+        + w[R_D + DPHI, j]
+    )
+    qd = (
+        w[R_C + C_A3, j] * p * r
+        + w[R_C + C_A4, j] * p * omega
+        + w[R_C + C_B2, j] * w[R_U + 2, j]
+        + w[R_D + DTHETA, j]
+    )
+    rd = w[R_C + C_A5, j] * p * q + w[R_C + C_B3, j] * w[R_U + 3, j] + w[R_D + DPSI, j]
     return ax, ay, az, phid, thd, psid, pd, qd, rd
 
 
+@njit(cache=True, inline="always")
+def check_block(w: np.ndarray) -> None:
+    """Refuse a work block of another shape than [NW, BLOCK]. Past this check LLVM knows the
+    row stride, so the lane loops need no run-time alias checks and vectorise."""
+    if w.shape[0] != NW or w.shape[1] != BLOCK:
+        raise ValueError("work block: shape not allowed; allowed (NW, BLOCK) (work_block())")
+
+
+@njit(cache=True, inline="always")
+def axpy_rows(w: np.ndarray, n: int, dst: int, a: int, b: int, h: float, count: int) -> None:
+    """Rows dst .. dst+count-1 of lanes 0..n-1 = rows a.. + h * rows b.. (lanes outer, rows
+    inner: with constant rows and count LLVM unrolls the rows and vectorises the lanes)."""
+    for j in range(n):
+        for r in range(count):
+            w[dst + r, j] = w[a + r, j] + h * w[b + r, j]
+
+
 @njit(cache=True)
-def rotor_forces(w1: float, w2: float, w3: float, w4: float, c: np.ndarray):
+def accumulate(w: np.ndarray, n: int, weight: float, first: bool, lag: bool) -> None:
+    """RK4 sum of lanes 0..n-1: sum = k (first stage), else sum + weight * k."""
+    check_block(w)
+    if first:
+        w[R_SUM : R_SUM + STATE_SIZE, :n] = w[R_K : R_K + STATE_SIZE, :n]
+        return
+    axpy_rows(w, n, R_SUM, R_SUM, R_K, weight, W1)
+    if lag:
+        axpy_rows(w, n, R_SUM + W1, R_SUM + W1, R_K + W1, weight, 4)
+
+
+@njit(cache=True, error_model="numpy")
+def stage_motion(w: np.ndarray, n: int, src: int, sc: int) -> None:
+    """Stage derivative k (rows X..R: velocities, accelerations, Euler rates, body angular
+    accelerations) of lanes 0..n-1."""
+    check_block(w)
+    for j in range(n):
+        ax, ay, az, phid, thd, psid, pd, qd, rd = accelerations(w, src, sc, j)
+        w[R_K + X, j] = w[src + VX, j]
+        w[R_K + X + 1, j] = w[src + VY, j]
+        w[R_K + X + 2, j] = w[src + VZ, j]
+        w[R_K + VX, j] = ax
+        w[R_K + VY, j] = ay
+        w[R_K + VZ, j] = az
+        w[R_K + PHI, j] = phid
+        w[R_K + THETA, j] = thd
+        w[R_K + PSI, j] = psid
+        w[R_K + P, j] = pd
+        w[R_K + Q, j] = qd
+        w[R_K + R, j] = rd
+
+
+@njit(cache=True, error_model="numpy")
+def rotor_accel(w_cmd: float, w: float, inv_tau: float, lim: float) -> float:
+    """Lagged rotor acceleration (w_cmd - w) / tau, rad/s^2 (inv_tau = 1/tau), clipped to the
+    rate limit lim (rad/s^2, 0 = none)."""
+    a = (w_cmd - w) * inv_tau
+    if lim > 0.0:
+        if a > lim:
+            return lim
+        if a < -lim:
+            return -lim
+    return a
+
+
+@njit(cache=True)
+def rotor_forces(w1: float, w2: float, w3: float, w4: float, arm: float, ct: float, cd: float):
     """(U1..U4, Omega) produced by signed rotor speeds w1..w4 (w^2 taken as w|w|)."""
-    u1, u2, u3, u4 = mix_row(
-        w1 * abs(w1), w2 * abs(w2), w3 * abs(w3), w4 * abs(w4), c[C_L], c[C_CT], c[C_CD]
-    )
+    u1, u2, u3, u4 = mix_row(w1 * abs(w1), w2 * abs(w2), w3 * abs(w3), w4 * abs(w4), arm, ct, cd)
     return u1, u2, u3, u4, w2 + w4 - w1 - w3
 
 
+@njit(cache=True, error_model="numpy")
+def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
+    """Lagged rotors of lanes 0..n-1 at the stage's rotor speeds (rows ``src`` + W1..W4):
+    the U and Omega they produce, and their accelerations toward the commands (rows W1..W4
+    of k)."""
+    check_block(w)
+    for j in range(n):
+        u1, u2, u3, u4, om = rotor_forces(
+            w[src + W1, j],
+            w[src + W1 + 1, j],
+            w[src + W1 + 2, j],
+            w[src + W1 + 3, j],
+            w[R_C + C_L, j],
+            w[R_C + C_CT, j],
+            w[R_C + C_CD, j],
+        )
+        w[R_U, j], w[R_U + 1, j], w[R_U + 2, j], w[R_U + 3, j], w[R_U + 4, j] = u1, u2, u3, u4, om
+        for k in range(4):
+            w[R_K + W1 + k, j] = rotor_accel(
+                w[R_WC + k, j], w[src + W1 + k, j], w[R_C + C_INV_TAU, j], w[R_C + C_RATE, j]
+            )
+
+
 @njit(cache=True)
-def shifted_sincos(s0: float, c0: float, a0: float, delta: float):
-    """(sin, cos) of a0 + delta from s0 = sin(a0), c0 = cos(a0) (see SMALL_ANGLE)."""
-    if abs(delta) > SMALL_ANGLE:
-        return math.sin(a0 + delta), math.cos(a0 + delta)
+def start_sincos(w: np.ndarray, n: int) -> None:
+    """sin, cos of phi, theta, psi at the substep's start (library calls) into rows R_SC0."""
+    check_block(w)
+    for a in range(3):
+        for j in range(n):
+            angle = w[R_X0 + PHI + a, j]
+            w[R_SC0 + 2 * a, j] = math.sin(angle)
+            w[R_SC0 + 2 * a + 1, j] = math.cos(angle)
+
+
+@njit(cache=True)
+def small_sincos(delta: float):
+    """(sin, cos) of a small angle delta (rad) by their series (|delta| <= SMALL_ANGLE)."""
     z = delta * delta
     sd = delta * (1.0 - z / 6.0 * (1.0 - z / 20.0 * (1.0 - z / 42.0)))
     cd = 1.0 - z / 2.0 * (1.0 - z / 12.0 * (1.0 - z / 30.0 * (1.0 - z / 56.0)))
-    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+    return sd, cd
+
+
+@njit(cache=True, error_model="numpy")
+def stage_state(w: np.ndarray, n: int, hs: float, lag: bool) -> None:
+    """Stage state x0 + hs * k (hs = h/2 or h, s) of lanes 0..n-1: velocities, angles' sines
+    and cosines (addition theorem, see SMALL_ANGLE), body rates, rotor speeds (with lag)."""
+    check_block(w)
+    axpy_rows(w, n, R_ST + VX, R_X0 + VX, R_K + VX, hs, W1 - VX)
+    if lag:
+        axpy_rows(w, n, R_ST + W1, R_X0 + W1, R_K + W1, hs, 4)
+    for j in range(n):
+        for a in range(3):
+            sd, cd = small_sincos(hs * w[R_K + PHI + a, j])
+            s0 = w[R_SC0 + 2 * a, j]
+            c0 = w[R_SC0 + 2 * a + 1, j]
+            w[R_SC + 2 * a, j] = s0 * cd + c0 * sd
+            w[R_SC + 2 * a + 1, j] = c0 * cd - s0 * sd
+    # the rare lanes with a large offset take the library
+    for j in range(n):
+        for a in range(3):
+            delta = hs * w[R_K + PHI + a, j]
+            if abs(delta) > SMALL_ANGLE:
+                angle = w[R_X0 + PHI + a, j] + delta
+                w[R_SC + 2 * a, j] = math.sin(angle)
+                w[R_SC + 2 * a + 1, j] = math.cos(angle)
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_substep(w: np.ndarray, n: int, h: float, lag: bool) -> None:
+    """One classical RK4 step of h (s) for lanes 0..n-1, in place on rows R_X0.
+
+    Stage k's derivative is the module-docstring model at the stage state; positions
+    integrate the stage velocities. Without lag U and Omega (rows R_U) are held and the rotor
+    speeds stay constant.
+    """
+    h2 = 0.5 * h
+    start_sincos(w, n)
+    if lag:
+        stage_rotors(w, n, R_X0)
+    stage_motion(w, n, R_X0, R_SC0)
+    accumulate(w, n, 1.0, True, lag)
+    for hs, weight in ((h2, 2.0), (h2, 2.0), (h, 1.0)):
+        stage_state(w, n, hs, lag)
+        if lag:
+            stage_rotors(w, n, R_ST)
+        stage_motion(w, n, R_ST, R_SC)
+        accumulate(w, n, weight, False, lag)
+    h6 = h / 6.0
+    check_block(w)
+    axpy_rows(w, n, R_X0, R_X0, R_SUM, h6, W1)
+    if lag:
+        axpy_rows(w, n, R_X0 + W1, R_X0 + W1, R_SUM + W1, h6, 4)
 
 
 @njit(cache=True)
-def rhs(
+def load_lane(
+    w: np.ndarray, j: int, x: np.ndarray, u: np.ndarray, d: np.ndarray, i: int
+) -> None:
+    """Vehicle i's state x[i] [16], applied U u[i] [4] and disturbance d[i] [7] into lane j;
+    Omega = w2 + w4 - w1 - w3 of its rotor speeds."""
+    for k in range(STATE_SIZE):
+        w[R_X0 + k, j] = x[i, k]
+    for k in range(4):
+        w[R_U + k, j] = u[i, k]
+    w[R_U + 4, j] = x[i, W1 + 1] + x[i, W1 + 3] - x[i, W1] - x[i, W1 + 2]
+    for k in range(DIST_SIZE):
+        w[R_D + k, j] = d[i, k]
+
+
+@njit(cache=True)
+def load_block(
+    w: np.ndarray,
+    i0: int,
+    n: int,
     x: np.ndarray,
-    u: np.ndarray,
+    u_des: np.ndarray,
     d: np.ndarray,
-    c: np.ndarray,
-    w_cmd: np.ndarray,
-    lag: bool,
-    out: np.ndarray,
+    vp: np.ndarray,
+    pp: np.ndarray,
+    u_applied: np.ndarray,
+    w_sq: np.ndarray,
+    saturated: np.ndarray,
 ) -> None:
-    """State derivative of one vehicle into ``out`` [16] (c from :func:`coefficients`).
-
-    Without lag ``u`` [4] is the applied U and the rotor speeds are constant; with a lag U
-    comes from the rotor-speed states, which ``w_cmd`` [4] (rad/s) drives.
-    """
-    w1 = x[W1]
-    w2 = x[W1 + 1]
-    w3 = x[W1 + 2]
-    w4 = x[W1 + 3]
-    if lag:
-        u1, u2, u3, u4, omega = rotor_forces(w1, w2, w3, w4, c)
-        for j in range(4):
-            out[W1 + j] = rotor_accel(w_cmd[j], x[W1 + j], c)
-    else:
-        u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
-        omega = w2 + w4 - w1 - w3
-        for j in range(4):
-            out[W1 + j] = 0.0
-    for j in range(3):
-        out[X + j] = x[VX + j]
-    acc = accelerations(
-        x[VX],
-        x[VY],
-        x[VZ],
-        math.sin(x[PHI]),
-        math.cos(x[PHI]),
-        math.sin(x[THETA]),
-        math.cos(x[THETA]),
-        math.sin(x[PSI]),
-        math.cos(x[PSI]),
-        x[P],
-        x[Q],
-        x[R],
-        u1,
-        u2,
-        u3,
-        u4,
-        omega,
-        d,
-        c,
-    )
-    for j in range(9):
-        out[VX + j] = acc[j]
-
-
-@njit(cache=True, inline="always")
-def rk4_stage(
-    v0: tuple,
-    att: tuple,
-    p: float,
-    q: float,
-    r: float,
-    w0: tuple,
-    w_cmd: np.ndarray,
-    held: tuple,
-    k: tuple,
-    e: tuple,
-    hs: float,
-    d: np.ndarray,
-    c: np.ndarray,
-    lag: bool,
-):
-    """One later RK4 stage of :func:`rk4_vehicle`: the derivative at x + hs * (k, e).
-
-    At the substep's start: v0 velocities (m/s), att (sin phi, cos phi, phi, sin theta,
-    cos theta, theta, sin psi, cos psi, psi), body rates p, q, r (rad/s), rotor speeds w0 [4]
-    (rad/s); w_cmd [4] the rotor commands; held (U1..U4, Omega) the applied input (used only
-    without lag). k [9] and e [4] are the previous stage's accelerations and rotor-speed
-    derivatives. Returns the stage velocities, accelerations [9] and rotor-speed derivatives
-    (0 without lag).
-    """
-    sf, cf, phi, st, ct, th, sp, cp, psi = att
-    vxs, vys, vzs = v0[0] + hs * k[0], v0[1] + hs * k[1], v0[2] + hs * k[2]
-    sfs, cfs = shifted_sincos(sf, cf, phi, hs * k[3])
-    sts, cts = shifted_sincos(st, ct, th, hs * k[4])
-    sps, cps = shifted_sincos(sp, cp, psi, hs * k[5])
-    u1, u2, u3, u4, om = held
-    n1 = n2 = n3 = n4 = 0.0
-    if lag:
-        s1, s2, s3, s4 = w0[0] + hs * e[0], w0[1] + hs * e[1], w0[2] + hs * e[2], w0[3] + hs * e[3]
-        u1, u2, u3, u4, om = rotor_forces(s1, s2, s3, s4, c)
-        n1, n2 = rotor_accel(w_cmd[0], s1, c), rotor_accel(w_cmd[1], s2, c)
-        n3, n4 = rotor_accel(w_cmd[2], s3, c), rotor_accel(w_cmd[3], s4, c)
-    acc = accelerations(
-        vxs,
-        vys,
-        vzs,
-        sfs,
-        cfs,
-        sts,
-        cts,
-        sps,
-        cps,
-        p + hs * k[6],
-        q + hs * k[7],
-        r + hs * k[8],
-        u1,
-        u2,
-        u3,
-        u4,
-        om,
-        d,
-        c,
-    )
-    return (vxs, vys, vzs), acc, (n1, n2, n3, n4)
-
-
-@njit(cache=True, inline="always")
-def rk4_vehicle(
-    xi: np.ndarray,
-    u: np.ndarray,
-    w_cmd: np.ndarray,
-    d: np.ndarray,
-    c: np.ndarray,
-    h: float,
-    n_substeps: int,
-    lag: bool,
-) -> None:
-    """Advance one state row xi [16] in place by n_substeps classical RK4 steps of h (s).
-
-    Scalar maths on locals (no array traffic inside the stages). Stage k's derivative is the
-    module-docstring model at the stage state; positions integrate the stage velocities.
-    """
-    px, py, pz = xi[X], xi[X + 1], xi[X + 2]
-    vx, vy, vz = xi[VX], xi[VY], xi[VZ]
-    phi, th, psi = xi[PHI], xi[THETA], xi[PSI]
-    p, q, r = xi[P], xi[Q], xi[R]
-    w1, w2, w3, w4 = xi[W1], xi[W1 + 1], xi[W1 + 2], xi[W1 + 3]
-    wc1, wc2, wc3, wc4 = w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3]
-    u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
-    om = w2 + w4 - w1 - w3
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    # rotor-speed stage derivatives stay 0 without lag
-    e1 = e2 = e3 = e4 = f1 = f2 = f3 = f4 = g1 = g2 = g3 = g4 = k1 = k2 = k3 = k4 = 0.0
-    for _ in range(n_substeps):
-        sf, cf = math.sin(phi), math.cos(phi)
-        st, ct = math.sin(th), math.cos(th)
-        sp, cp = math.sin(psi), math.cos(psi)
-        # stage 1 at the step's start
-        if lag:
-            u1, u2, u3, u4, om = rotor_forces(w1, w2, w3, w4, c)
-            e1, e2 = rotor_accel(wc1, w1, c), rotor_accel(wc2, w2, c)
-            e3, e4 = rotor_accel(wc3, w3, c), rotor_accel(wc4, w4, c)
-        a = accelerations(vx, vy, vz, sf, cf, st, ct, sp, cp, p, q, r, u1, u2, u3, u4, om, d, c)
-        # stages 2, 3, 4 at x + h/2 * k1, x + h/2 * k2, x + h * k3
-        v0 = (vx, vy, vz)
-        att = (sf, cf, phi, st, ct, th, sp, cp, psi)
-        w0 = (w1, w2, w3, w4)
-        held = (u1, u2, u3, u4, om)
-        (vx2, vy2, vz2), b, (f1, f2, f3, f4) = rk4_stage(
-            v0, att, p, q, r, w0, w_cmd, held, a, (e1, e2, e3, e4), h2, d, c, lag
+    """Allocate vehicles i0 .. i0+n-1 (outputs u_applied, w_sq, saturated) and load them into
+    lanes 0..n-1 with their rotor commands and coefficients. Without a motor lag the rotor
+    speeds jump to the commanded ones (signed sqrt of w_sq), in x as well."""
+    shared = vp.shape[0] == 1
+    lag = pp[P_TAU] > 0.0
+    c = w[R_C : R_C + NC]
+    for j in range(n):
+        i = i0 + j
+        row = vp[0] if shared else vp[i]
+        saturated[i] = allocate_row(
+            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], row, u_applied[i], w_sq[i]
         )
-        (vx3, vy3, vz3), g, (g1, g2, g3, g4) = rk4_stage(
-            v0, att, p, q, r, w0, w_cmd, held, b, (f1, f2, f3, f4), h2, d, c, lag
-        )
-        (vx4, vy4, vz4), k, (k1, k2, k3, k4) = rk4_stage(
-            v0, att, p, q, r, w0, w_cmd, held, g, (g1, g2, g3, g4), h, d, c, lag
-        )
-        px += h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
-        py += h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
-        pz += h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4)
-        vx += h6 * (a[0] + 2.0 * b[0] + 2.0 * g[0] + k[0])
-        vy += h6 * (a[1] + 2.0 * b[1] + 2.0 * g[1] + k[1])
-        vz += h6 * (a[2] + 2.0 * b[2] + 2.0 * g[2] + k[2])
-        phi += h6 * (a[3] + 2.0 * b[3] + 2.0 * g[3] + k[3])
-        th += h6 * (a[4] + 2.0 * b[4] + 2.0 * g[4] + k[4])
-        psi += h6 * (a[5] + 2.0 * b[5] + 2.0 * g[5] + k[5])
-        p += h6 * (a[6] + 2.0 * b[6] + 2.0 * g[6] + k[6])
-        q += h6 * (a[7] + 2.0 * b[7] + 2.0 * g[7] + k[7])
-        r += h6 * (a[8] + 2.0 * b[8] + 2.0 * g[8] + k[8])
-        if lag:
-            w1 += h6 * (e1 + 2.0 * f1 + 2.0 * g1 + k1)
-            w2 += h6 * (e2 + 2.0 * f2 + 2.0 * g2 + k2)
-            w3 += h6 * (e3 + 2.0 * f3 + 2.0 * g3 + k3)
-            w4 += h6 * (e4 + 2.0 * f4 + 2.0 * g4 + k4)
-    xi[X], xi[X + 1], xi[X + 2] = px, py, pz
-    xi[VX], xi[VY], xi[VZ] = vx, vy, vz
-    xi[PHI], xi[THETA], xi[PSI] = phi, th, psi
-    xi[P], xi[Q], xi[R] = p, q, r
-    xi[W1], xi[W1 + 1], xi[W1 + 2], xi[W1 + 3] = w1, w2, w3, w4
+        for k in range(4):
+            w_cmd = signed_sqrt(w_sq[i, k])
+            w[R_WC + k, j] = w_cmd
+            if not lag:
+                x[i, W1 + k] = w_cmd
+        load_lane(w, j, x, u_applied, d, i)
+        if not shared or j == 0:
+            coefficients(row, pp, c, j)
+        else:
+            for k in range(NC):
+                c[k, j] = c[k, 0]
 
 
 @njit(cache=True)
@@ -614,32 +633,21 @@ def step_kernel(
     """Allocate once, then advance every x[i] in place by n_substeps RK4 steps of pp[P_DT].
 
     x [N,16], u_des [N,4], d [N,7], vp [1 or N, NV], pp [NP]; outputs u_applied [N,4],
-    w_sq [N,4], saturated [N]; work [>= NC + 4] scratch (nothing is allocated inside).
-    Without a motor lag the rotor speeds jump to the commanded ones (signed sqrt of w_sq).
+    w_sq [N,4], saturated [N]; work [NW, BLOCK] from :func:`work_block` (nothing is
+    allocated inside). Vehicles are integrated BLOCK at a time; every lane's arithmetic is
+    the same whatever the number of lanes in use, so a batch row equals a single-vehicle run
+    bit for bit.
     """
-    n = x.shape[0]
-    shared = vp.shape[0] == 1
+    n_total = x.shape[0]
     lag = pp[P_TAU] > 0.0
-    c = work[:NC]
-    w_cmd = work[NC : NC + 4]
-    if shared:
-        coefficients(vp[0], pp, c)
-    for i in range(n):
-        row = vp[0] if shared else vp[i]
-        if not shared:
-            coefficients(row, pp, c)
-        saturated[i] = allocate_row(
-            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], row, u_applied[i], w_sq[i]
-        )
-        for j in range(4):
-            w_cmd[j] = signed_sqrt(w_sq[i, j])
-            if not lag:
-                x[i, W1 + j] = w_cmd[j]
-        # literal flags let the inlined integrator drop the unused rotor-lag branches
-        if lag:
-            rk4_vehicle(x[i], u_applied[i], w_cmd, d[i], c, pp[P_DT], n_substeps, True)
-        else:
-            rk4_vehicle(x[i], u_applied[i], w_cmd, d[i], c, pp[P_DT], n_substeps, False)
+    for i0 in range(0, n_total, BLOCK):
+        n = min(BLOCK, n_total - i0)
+        load_block(work, i0, n, x, u_des, d, vp, pp, u_applied, w_sq, saturated)
+        for _ in range(n_substeps):
+            rk4_substep(work, n, pp[P_DT], lag)
+        for j in range(n):
+            for k in range(STATE_SIZE):
+                x[i0 + j, k] = work[R_X0 + k, j]
 
 
 @njit(cache=True)
@@ -697,12 +705,15 @@ def derivative(
     d = np.ascontiguousarray(d, dtype=np.float64).reshape(DIST_SIZE)
     w_sq = np.empty((1, 4))
     inverse_mix_kernel(u[None, :], vp[None, :], w_sq)
-    w_cmd = np.sign(w_sq[0]) * np.sqrt(np.abs(w_sq[0]))
-    c = np.empty(NC)
-    coefficients(vp, pp, c)
-    out = np.zeros(STATE_SIZE)
-    rhs(x, u, d, c, w_cmd, pp[P_TAU] > 0.0, out)
-    return out
+    w = work_block()
+    load_lane(w, 0, x[None, :], u[None, :], d[None, :], 0)
+    w[R_WC : R_WC + 4, 0] = np.sign(w_sq[0]) * np.sqrt(np.abs(w_sq[0]))
+    coefficients(vp, pp, w[R_C : R_C + NC], 0)
+    start_sincos(w, 1)
+    if pp[P_TAU] > 0.0:
+        stage_rotors(w, 1, R_X0)
+    stage_motion(w, 1, R_X0, R_SC0)
+    return w[R_K : R_K + STATE_SIZE, 0].copy()
 
 
 def initial_state(vp: np.ndarray, pparams: PlantParams) -> np.ndarray:
@@ -746,7 +757,7 @@ class Plant:
         self.u_applied = np.zeros((n, INPUT_SIZE))
         self.w_sq = np.zeros((n, 4))
         self.saturated = np.zeros(n, dtype=np.bool_)
-        self._work = np.zeros(NC + 4)
+        self._work = work_block()
         self.t_ns = 0
         self._delay_ns = round(plant_params.input_delay * 1e9)
         self._queue: np.ndarray | None = None  # [L, N, 4] requested U in flight (FIFO ring)
