@@ -16,7 +16,7 @@
 # failure such as a lockstep timeout, 2 bad configuration), or 1 if a node failed.
 # Runs are isolated by --domain-id (default: $ROS_DOMAIN_ID or 0) and/or --namespace, so
 # three runs can go at once. --topics: the recorder's comma-separated topics (default: the
-# recorder_node default; e.g. add plant_status, the plant's health counters, or odom).
+# recorder_node default: the five loop topics and plant_status; e.g. add odom).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

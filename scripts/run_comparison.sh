@@ -149,14 +149,10 @@ trap cleanup EXIT
 trap 'echo "run_comparison.sh: interrupted; stopping the runs" >&2; exit 130' INT
 trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TERM
 
-# Recorded topics: the recorder's default plus plant_status (the plant's health counters,
-# reported by quad-analyze as "plant health").
-topics="state,reference,disturbance,control_input,controller_status,plant_status"
-
 # run_cmd I: the run_case.sh command of controller I of the current case, in cmd=(...).
 run_cmd() {
     cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
-        --mode "$mode" --domain-id "${ids[$1]}" --topics "$topics" ${overlay[@]+"${overlay[@]}"})
+        --mode "$mode" --domain-id "${ids[$1]}" ${overlay[@]+"${overlay[@]}"})
     [[ -n "$duration" ]] && cmd+=(--duration "$duration")
     return 0
 }

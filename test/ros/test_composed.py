@@ -33,7 +33,8 @@ LAW = "bstc"
 DURATION = 0.5  # s simulated: 500 lockstep steps at 1 kHz
 OVERLAY = "seeded_noise"
 RUN_TIMEOUT_S = 120.0
-TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status")
+TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status",
+          "plant_status")
 
 
 def _config_with_noise(root: Path) -> Path:
@@ -113,8 +114,8 @@ def _canonical(raw: bytes, msg: object, msgtype: str) -> bytes:
 def test_composed_bag_equals_multi_process_bag(runs: dict[str, Path]) -> None:
     """Same messages on every topic, compared as exact CDR bytes (every float bit, every
     stamp and sequence) after removing transport padding; controller_status after zeroing
-    the measured compute_time_us; 500 states, inputs and statuses, the same number (> 500) of
-    references and disturbances (published ahead) in both."""
+    the measured compute_time_us; 500 states, inputs and statuses, 6 plant statuses, the same
+    number (> 500) of references and disturbances (published ahead) in both."""
     composed, multi = _messages(runs["composed"]), _messages(runs["multi"])
     assert sorted(composed) == sorted(multi) == sorted(TOPICS)
     for topic in TOPICS:
@@ -122,6 +123,8 @@ def test_composed_bag_equals_multi_process_bag(runs: dict[str, Path]) -> None:
         assert len(a) == len(b), topic
         if topic in ("reference", "disturbance"):  # published `lookahead` steps ahead
             assert len(a) > 500, topic
+        elif topic == "plant_status":  # every 0.1 s and one at the end
+            assert len(a) == 6, topic
         else:
             assert len(a) == 500, topic
         for (ta, ma, ra, kind), (tb, mb, rb, _) in zip(a, b):

@@ -29,7 +29,9 @@ DURATION = 0.5  # s of simulated time per run (500 lockstep steps at 1 kHz)
 STEPS = 500
 LAWS = ("bstc", "bsmc", "pid")
 RUN_TIMEOUT_S = 120.0
-TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status")
+TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status",
+          "plant_status")
+STATUS_EVERY = 100  # steps: plant_status every status_period = 0.1 s, plus one at the end
 
 
 def _start_run(law: str, out: Path, domain_id: int, log_dir: Path) -> subprocess.Popen:
@@ -141,7 +143,8 @@ def test_two_identical_runs_give_identical_bags(bags: dict[str, Path]) -> None:
 def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> None:
     """Every topic present; sequence = 0, 1, 2, ... with no gap (nothing lost, also with three
     runs at once); header stamps strictly increasing and equal to the bag times; the plant's
-    500 steps give 500 states, inputs and statuses; reference and disturbance go out in
+    500 steps give 500 states, inputs and statuses, and 6 plant_status (every 0.1 s and at
+    the end, 0.5 s); reference and disturbance go out in
     blocks of B = ``lookahead`` steps, 1 to 2 blocks ahead: after state t_499 they stop at
     j < (499 // B + 2) * B (520 for B = 20)."""
     from quad_sim.nodes.common import SCHEDULE_SCHEMA
@@ -152,10 +155,13 @@ def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> No
     assert sorted(msgs) == sorted(TOPICS)
     for topic, items in msgs.items():
         expected = ahead if topic in ("reference", "disturbance") else STEPS
+        period_ns = 1_000_000  # one control period
+        if topic == "plant_status":  # 0, 0.1, ..., 0.4 s and the final one at 0.5 s
+            expected, period_ns = STEPS // STATUS_EVERY + 1, STATUS_EVERY * 1_000_000
         assert len(items) == expected, topic
         seqs = [m.sequence for _, m, _ in items]
         assert seqs == list(range(expected)), topic
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m, _ in items]
         assert all(b > a for a, b in zip(stamps, stamps[1:])), topic
         assert stamps == [t for t, _, _ in items], topic
-        assert stamps == [k * 1_000_000 for k in range(expected)], topic
+        assert stamps == [k * period_ns for k in range(expected)], topic

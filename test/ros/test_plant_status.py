@@ -148,34 +148,37 @@ def _plant_pid(group: int) -> int:
 def test_realtime_final_plant_status_equals_the_final_log_line(
     processes, ros_env, rclpy_context, tmp_path: Path
 ) -> None:
-    """2 s real time (2000 steps at 1 kHz). Once the plant publishes states past 0.2 s it is
+    """4 s real time (4000 steps at 1 kHz). Once the plant's plant_status passes 0.2 s it is
     stopped for PAUSE_S and continued: the wall ticks missed meanwhile are integrated late
     (late steps > 0, about PAUSE_S / 1 ms), and the held input is older than the failsafe
     deadline for most of them (failsafe steps > 0). The final plant_status in the bag holds
-    exactly the counters of the plant's "done:" log line, with steps = 2000, mode 1."""
+    exactly the counters of the plant's "done:" log line, with steps = 4000, mode 1.
+    The probe listens to plant_status, not state: a fifth state subscriber would let the
+    plant start before the recorder is matched (it waits for 4). The stop must come before
+    the end of the run (checked), else the missed ticks past the end are not integrated."""
     import rclpy
 
     from quad_control.bagio import read_run
-    from quad_interfaces.msg import QuadState
+    from quad_interfaces.msg import PlantStatus
     from quad_sim.qos import LOOP_QOS
 
     out = tmp_path / "rt"
     run = processes.start(
-        _run_case("pid", out, ros_env["ROS_DOMAIN_ID"], 2.0, "--mode", "realtime"),
+        _run_case("pid", out, ros_env["ROS_DOMAIN_ID"], 4.0, "--mode", "realtime"),
         env=ros_env,
         name="run_case.sh",
     )
     node = rclpy.create_node("plant_status_probe", context=rclpy_context)
     newest = {"t_ns": -1}
 
-    def on_state(msg: QuadState) -> None:
+    def on_status(msg: PlantStatus) -> None:
         newest["t_ns"] = max(newest["t_ns"], _stamp_ns(msg))
 
     from rclpy.executors import SingleThreadedExecutor
 
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
-    node.create_subscription(QuadState, "state", on_state, LOOP_QOS)
+    node.create_subscription(PlantStatus, "plant_status", on_status, LOOP_QOS)
 
     def running() -> bool:
         executor.spin_once(timeout_sec=0.01)
@@ -187,6 +190,7 @@ def test_realtime_final_plant_status_equals_the_final_log_line(
     finally:
         executor.shutdown()
         node.destroy_node()
+    assert newest["t_ns"] < 3000 * PERIOD_NS, "the probe saw the plant too late to stop it"
     pid = _plant_pid(run.popen.pid)
     os.kill(pid, signal.SIGSTOP)
     try:
@@ -195,7 +199,7 @@ def test_realtime_final_plant_status_equals_the_final_log_line(
         os.kill(pid, signal.SIGCONT)
     assert run.wait(RUN_TIMEOUT_S) == 0, run.describe(60)
     done = run.wait_for_line(
-        r"done: 2000 steps, .* late steps (\d+), stale inputs (\d+), failsafe steps (\d+), "
+        r"done: 4000 steps, .* late steps (\d+), stale inputs (\d+), failsafe steps (\d+), "
         r"rejected messages (\d+)",
         1.0,
     )
@@ -215,7 +219,7 @@ def test_realtime_final_plant_status_equals_the_final_log_line(
     )
     assert published == logged
     assert final.late_steps > 0 and final.failsafe_steps > 0
-    assert final.steps == 2000 and _stamp_ns(final) == 2000 * PERIOD_NS
+    assert final.steps == 4000 and _stamp_ns(final) == 4000 * PERIOD_NS
     assert final.mode == final.MODE_REALTIME == 1
     assert 0.5 < final.real_time_factor <= 1.0
     assert [m.sequence for _, m, _ in msgs] == list(range(len(msgs)))

@@ -65,9 +65,7 @@ TOPIC_TYPES: dict[str, tuple[Any, str]] = {
     "odom": (Odometry, ODOM_T),
     "/clock": (Clock, CLOCK_T),
 }
-DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status"
-#: The default plus the plant's health counters (what scripts/run_comparison.sh records).
-WITH_PLANT_STATUS = DEFAULT_TOPICS + ",plant_status"
+DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
 
 RECORDER_SCHEMA: tuple[Field, ...] = (
     Field(
