@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml as pyyaml
 from ruamel.yaml import YAML
 
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -264,6 +265,9 @@ class _Segment:
     connections: dict[str, Any]
     t0_ns: int | None
     wall0: float
+    counts: dict[str, int] = field(default_factory=dict)  # messages per topic
+    t_min: int = 0  # ns, earliest message time (valid once t0_ns is set)
+    t_max: int = 0  # ns, latest message time
 
 
 class BagRecorder:
@@ -339,6 +343,7 @@ class BagRecorder:
             topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=list(qos)
         )
         seg.connections[topic] = conn
+        seg.counts[topic] = 0
         return conn
 
     # -- writing --------------------------------------------------------------------------
@@ -365,7 +370,13 @@ class BagRecorder:
             seg = self._open_segment()
         if seg.t0_ns is None:  # the segment's clocks start with its first message
             seg.t0_ns, seg.wall0 = t_ns, time.monotonic()
+            seg.t_min = seg.t_max = t_ns
+        elif t_ns < seg.t_min:
+            seg.t_min = t_ns
+        elif t_ns > seg.t_max:
+            seg.t_max = t_ns
         seg.writer.write(seg.connections[topic], t_ns, data)
+        seg.counts[topic] += 1
         self.counts[topic] += 1
 
     def write(self, topic: str, msg: Any, t_ns: int) -> None:
@@ -432,8 +443,33 @@ class BagRecorder:
         name = f"{self.path.name}_{seg.index}{_SUFFIX[self.storage]}"
         os.replace(part_dir / f"{part_dir.name}{_SUFFIX[self.storage]}", self.path / name)
         shutil.rmtree(part_dir)
-        self._summaries.append(_summarize_file(self.path / name))
+        self._summaries.append(self._segment_summary(seg, name))
         _write_metadata(self.path, self.storage, self._summaries, self.custom_data)
+
+    def _segment_summary(self, seg: _Segment, name: str) -> dict[str, Any]:
+        """What :func:`_summarize_file` would read back from the closed segment file, from
+        what this recorder wrote (no re-read: a segment close stays cheap in the loop)."""
+        count = sum(seg.counts.values())
+        topics = []
+        for topic in seg.connections:
+            msgtype, qos = self._types[topic]
+            topics.append(
+                {
+                    "name": topic,
+                    "type": msgtype,
+                    "digest": self._msgdefs[msgtype][1],
+                    "count": seg.counts[topic],
+                    "serialization_format": "cdr",
+                    "qos": list(qos),
+                }
+            )
+        return {
+            "path": name,
+            "start": seg.t_min if count else 0,
+            "duration": seg.t_max - seg.t_min if count else 0,
+            "count": count,
+            "topics": topics,
+        }
 
 
 def _summarize_file(path: Path) -> dict[str, Any]:
@@ -517,12 +553,17 @@ def _write_metadata(
         "custom_data": dict(custom) or None,
         "ros_distro": "rosbags",
     }
-    yaml = YAML(typ="safe")
-    yaml.default_flow_style = False
-    yaml.width = 4096  # keep long hashes on one line
     tmp = path / "metadata.yaml.tmp"
     with tmp.open("w", encoding="utf-8") as fh:
-        yaml.dump({"rosbag2_bagfile_information": info}, fh)
+        # libyaml (C) emitter: ~20x faster than ruamel's pure-Python one, same YAML
+        pyyaml.dump(
+            {"rosbag2_bagfile_information": info},
+            fh,
+            Dumper=pyyaml.CSafeDumper,
+            default_flow_style=False,
+            sort_keys=False,
+            width=4096,  # keep long hashes on one line
+        )
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path / "metadata.yaml")
