@@ -60,36 +60,21 @@ def torque_offsets(u2: float, u3: float, u4: float, arm: float, ct: float, cd: f
 
 
 @njit(cache=True)
-def allocate_row(
-    u1: float,
-    u2: float,
-    u3: float,
-    u4: float,
-    vp: np.ndarray,
-    out_u: np.ndarray,
-    out_wsq: np.ndarray,
-) -> bool:
-    """Allocate one vehicle's request (see module docstring); returns ``saturated``.
+def allocate_values(u1: float, u2: float, u3: float, u4: float, vp: np.ndarray, k: int):
+    """Allocate one vehicle's request (see module docstring) with the packed vehicle row
+    vp[k] (vp [M, NV]); returns (saturated, U1..U4 applied (N, N*m), w_1^2..w_4^2
+    (rad^2/s^2)). Scalars in and out: no array views, so no reference counting per vehicle.
 
-    ``vp`` is one packed vehicle row; ``out_u`` [4] receives the applied U, ``out_wsq`` [4]
-    the rotor w_i^2 (rad^2/s^2). Rounding can put w_i^2 a few ulps outside the limits; they are
-    clipped so the rotor speeds are always inside [w_min, w_max].
+    Rounding can put w_i^2 a few ulps outside the limits; they are clipped so the rotor speeds
+    are always inside [w_min, w_max].
     """
-    ct = vp[V_CT]
-    k1, k2, k3, k4 = torque_offsets(u2, u3, u4, vp[V_L], ct, vp[V_CD])
+    ct = vp[k, V_CT]
+    k1, k2, k3, k4 = torque_offsets(u2, u3, u4, vp[k, V_L], ct, vp[k, V_CD])
     a = u1 / (4.0 * ct)
-    if vp[V_MODE] != MODE_ROTOR_LIMITED:
-        out_u[0] = u1
-        out_u[1] = u2
-        out_u[2] = u3
-        out_u[3] = u4
-        out_wsq[0] = a + k1
-        out_wsq[1] = a + k2
-        out_wsq[2] = a + k3
-        out_wsq[3] = a + k4
-        return False
-    smin = vp[V_WMIN] * vp[V_WMIN]
-    smax = vp[V_WMAX] * vp[V_WMAX]
+    if vp[k, V_MODE] != MODE_ROTOR_LIMITED:
+        return False, u1, u2, u3, u4, a + k1, a + k2, a + k3, a + k4
+    smin = vp[k, V_WMIN] * vp[k, V_WMIN]
+    smax = vp[k, V_WMAX] * vp[k, V_WMAX]
     kmin = min(min(k1, k2), min(k3, k4))
     kmax = max(max(k1, k2), max(k3, k4))
     saturated = False
@@ -114,20 +99,36 @@ def allocate_row(
         elif a_new > hi:
             a_new = hi
             saturated = True
-    out_wsq[0] = min(max(a_new + k1, smin), smax)
-    out_wsq[1] = min(max(a_new + k2, smin), smax)
-    out_wsq[2] = min(max(a_new + k3, smin), smax)
-    out_wsq[3] = min(max(a_new + k4, smin), smax)
-    out_u[0] = u1 if a_new == a else 4.0 * ct * a_new
-    if scale == 1.0:
-        out_u[1] = u2
-        out_u[2] = u3
-        out_u[3] = u4
-    else:
-        out_u[1] = u2 * scale
-        out_u[2] = u3 * scale
-        out_u[3] = u4 * scale
-    return saturated
+    s1 = min(max(a_new + k1, smin), smax)
+    s2 = min(max(a_new + k2, smin), smax)
+    s3 = min(max(a_new + k3, smin), smax)
+    s4 = min(max(a_new + k4, smin), smax)
+    v1 = u1 if a_new == a else 4.0 * ct * a_new
+    if scale != 1.0:
+        u2 *= scale
+        u3 *= scale
+        u4 *= scale
+    return saturated, v1, u2, u3, u4, s1, s2, s3, s4
+
+
+@njit(cache=True)
+def allocate_into(
+    u1: float,
+    u2: float,
+    u3: float,
+    u4: float,
+    vp: np.ndarray,
+    k: int,
+    u_out: np.ndarray,
+    w_sq: np.ndarray,
+    i: int,
+) -> bool:
+    """:func:`allocate_values` written to row i of u_out [N,4] and w_sq [N,4]; returns
+    ``saturated``."""
+    sat, v1, v2, v3, v4, s1, s2, s3, s4 = allocate_values(u1, u2, u3, u4, vp, k)
+    u_out[i, 0], u_out[i, 1], u_out[i, 2], u_out[i, 3] = v1, v2, v3, v4
+    w_sq[i, 0], w_sq[i, 1], w_sq[i, 2], w_sq[i, 3] = s1, s2, s3, s4
+    return sat
 
 
 @njit(cache=True)
@@ -138,9 +139,9 @@ def allocate_kernel(
     n = u_des.shape[0]
     shared = vp.shape[0] == 1
     for i in range(n):
-        row = vp[0] if shared else vp[i]
-        saturated[i] = allocate_row(
-            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], row, u_out[i], w_sq[i]
+        saturated[i] = allocate_into(
+            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], vp, 0 if shared else i,
+            u_out, w_sq, i
         )
 
 

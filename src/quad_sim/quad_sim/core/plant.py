@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from quad_sim.core.actuators import allocate_row, inverse_mix_kernel, mix_kernel, mix_row
+from quad_sim.core.actuators import allocate_into, inverse_mix_kernel, mix_kernel, mix_row
 from quad_sim.core.layout import (
     DIST_SIZE,
     DPHI,
@@ -600,9 +600,9 @@ def load_block(
     c = w[R_C : R_C + NC]
     for j in range(n):
         i = i0 + j
-        row = vp[0] if shared else vp[i]
-        saturated[i] = allocate_row(
-            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], row, u_applied[i], w_sq[i]
+        row = 0 if shared else i
+        saturated[i] = allocate_into(
+            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], vp, row, u_applied, w_sq, i
         )
         for k in range(4):
             w_cmd = signed_sqrt(w_sq[i, k])
@@ -611,7 +611,7 @@ def load_block(
                 x[i, W1 + k] = w_cmd
         load_lane(w, j, x, u_applied, d, i)
         if not shared or j == 0:
-            coefficients(row, pp, c, j)
+            coefficients(vp[row], pp, c, j)
         else:
             for k in range(NC):
                 c[k, j] = c[k, 0]

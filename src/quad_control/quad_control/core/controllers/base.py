@@ -21,7 +21,7 @@ bounded by m (g + acc) / cos(tilt_limit) instead of growing without bound near 9
 
 Order of one update (fixed control period ``control_period``, never wall time): compute U
 from the current internal state, pass it through the actuator model
-(``quad_sim.core.actuators.allocate_row``: attitude priority when the vehicle model is
+(``quad_sim.core.actuators.allocate_values``: attitude priority when the vehicle model is
 ``rotor_limited``, passthrough when ``ideal``), then advance the internal states one forward
 Euler step. Anti-windup (conditional integration): when a channel's applied U differs from
 the requested one, an integrator of that channel is frozen for the step if its derivative
@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from quad_control.core.observer import OBSERVER_SCHEMA, dob_advance, dob_estimate
-from quad_sim.core.actuators import allocate_row
+from quad_sim.core.actuators import allocate_values
 from quad_sim.core.layout import (
     PHI,
     PSI,
@@ -149,35 +149,36 @@ def sat(y: float) -> float:
 
 
 @njit(cache=True)
-def measure_row(x: np.ndarray, cos_min: float):
-    """Channel values, Euler rates and Omega of one measured state row ``x[16]``.
+def measure_row(x: np.ndarray, i: int, cos_min: float):
+    """Channel values, Euler rates and Omega of the measured state row ``x[i]`` (x [N,16]).
 
     Returns (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, Omega, cc): Euler rates
     from the body rates by the exact kinematics (the plant's ``euler_rates_row``), Omega =
     w2 + w4 - w1 - w3, cc = cos(phi) cos(theta) floored at ``cos_min`` (NaN stays NaN).
     """
-    phi = x[PHI]
-    theta = x[THETA]
-    phi_dot, theta_dot, psi_dot = euler_rates_row(phi, theta, x[P], x[Q], x[R])
+    phi = x[i, PHI]
+    theta = x[i, THETA]
+    phi_dot, theta_dot, psi_dot = euler_rates_row(phi, theta, x[i, P], x[i, Q], x[i, R])
     cc = math.cos(phi) * math.cos(theta)
     if cc < cos_min:
         cc = cos_min
-    omega = x[W2] + x[W4] - x[W1] - x[W3]
-    return (x[Z], phi, theta, x[PSI], x[VZ], phi_dot, theta_dot, psi_dot, omega, cc)
+    omega = x[i, W2] + x[i, W4] - x[i, W1] - x[i, W3]
+    return (x[i, Z], phi, theta, x[i, PSI], x[i, VZ], phi_dot, theta_dot, psi_dot, omega, cc)
 
 
 @njit(cache=True)
-def model_row(vp: np.ndarray, phi_dot: float, theta_dot: float, psi_dot: float, omega: float,
-              cc: float, full: bool):
-    """Drift accelerations f_x and input gains 1/b_x of the near-hover model (module docs).
+def model_row(vp: np.ndarray, k: int, phi_dot: float, theta_dot: float, psi_dot: float,
+              omega: float, cc: float, full: bool):
+    """Drift accelerations f_x and input gains 1/b_x of the near-hover model (module docs)
+    for the packed vehicle row vp[k].
 
     With ``full = False`` only gravity is kept in f (PID's feed-forward).
     Returns (f_z, f_phi, f_theta, f_psi, m/cc, Ixx, Iyy, Izz).
     """
-    ixx = vp[V_IXX]
-    iyy = vp[V_IYY]
-    izz = vp[V_IZZ]
-    jr = vp[V_JR]
+    ixx = vp[k, V_IXX]
+    iyy = vp[k, V_IYY]
+    izz = vp[k, V_IZZ]
+    jr = vp[k, V_JR]
     if full:
         f_phi = (iyy - izz) / ixx * theta_dot * psi_dot + jr / ixx * theta_dot * omega
         f_theta = (izz - ixx) / iyy * phi_dot * psi_dot - jr / iyy * phi_dot * omega
@@ -186,17 +187,19 @@ def model_row(vp: np.ndarray, phi_dot: float, theta_dot: float, psi_dot: float, 
         f_phi = 0.0
         f_theta = 0.0
         f_psi = 0.0
-    return (-vp[V_G], f_phi, f_theta, f_psi, vp[V_MASS] / cc, ixx, iyy, izz)
+    return (-vp[k, V_G], f_phi, f_theta, f_psi, vp[k, V_MASS] / cc, ixx, iyy, izz)
 
 
 @njit(cache=True)
-def channel_signals(x: np.ndarray, vp: np.ndarray, cos_min: float, full: bool):
-    """Per channel (z, phi, theta, psi) of one measured state row ``x[16]`` and packed vehicle
-    ``vp``: (values, rates, drifts f, input scales) as four 4-tuples, from :func:`measure_row`
-    and :func:`model_row` (``full`` as there)."""
+def channel_signals(x: np.ndarray, i: int, vp: np.ndarray, k: int, cos_min: float, full: bool):
+    """Per channel (z, phi, theta, psi) of the measured state row ``x[i]`` and packed vehicle
+    ``vp[k]``: (values, rates, drifts f, input scales) as four 4-tuples, from
+    :func:`measure_row` and :func:`model_row` (``full`` as there). Indices rather than row
+    views keep reference counting out of the per-vehicle loops."""
     (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
-     cc) = measure_row(x, cos_min)
-    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vp, phi_dot, theta_dot, psi_dot, omega, cc, full)
+     cc) = measure_row(x, i, cos_min)
+    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vp, k, phi_dot, theta_dot, psi_dot, omega, cc,
+                                               full)
     rates = (z_dot, phi_dot, theta_dot, psi_dot)
     return (z, phi, theta, psi), rates, (f0, f1, f2, f3), (s0, s1, s2, s3)
 
@@ -216,56 +219,72 @@ NCFG = C_DOB_L + 4
 
 
 @njit(cache=True)
-def observer_feedforward(cfg: np.ndarray, b: np.ndarray, ch: int, rate: float, f: float,
-                         scale: float) -> float:
-    """Disturbance estimate d_hat of channel ``ch`` to subtract from its acc (0 when the
-    observer is off); stores rate, f and 1/b_x for :func:`finish_row`'s observer update."""
-    b[B_RATE, ch] = rate
-    b[B_F, ch] = f
-    b[B_SCALE, ch] = scale
+def observer_feedforward(cfg: np.ndarray, buf: np.ndarray, i: int, ch: int, rate: float,
+                         f: float, scale: float) -> float:
+    """Disturbance estimate d_hat of vehicle i's channel ``ch`` to subtract from its acc (0
+    when the observer is off); stores rate, f and 1/b_x in buf[i] for :func:`finish_row`'s
+    observer update."""
+    buf[i, B_RATE, ch] = rate
+    buf[i, B_F, ch] = f
+    buf[i, B_SCALE, ch] = scale
     if cfg[C_DOB] == 0.0:
-        b[B_DHAT, ch] = 0.0
+        buf[i, B_DHAT, ch] = 0.0
         return 0.0
-    d_hat = dob_estimate(b[B_P, ch], cfg[C_DOB_L + ch], rate)
-    b[B_DHAT, ch] = d_hat
+    d_hat = dob_estimate(buf[i, B_P, ch], cfg[C_DOB_L + ch], rate)
+    buf[i, B_DHAT, ch] = d_hat
     return d_hat
 
 
 @njit(cache=True)
-def finish_row(vp: np.ndarray, cfg: np.ndarray, b: np.ndarray, integ_sign: float) -> bool:
-    """Allocate one vehicle's request b[B_UCMD], then advance its integrators; returns
-    ``saturated``.
+def finish_row(vp: np.ndarray, k: int, cfg: np.ndarray, buf: np.ndarray, i: int,
+               integ_sign: float) -> bool:
+    """Allocate vehicle i's request buf[i, B_UCMD] with the packed vehicle vp[k], then advance
+    its integrators; returns ``saturated``.
 
     ``integ_sign`` is the sign of dU/dI (-1 for the sliding-surface integral, +1 for a PID
-    integral); dU/dv is +1 (times the positive 1/b_x). b[B_DI], b[B_DV] hold this step's
-    state derivatives; conditional integration as in the module docstring.
+    integral); dU/dv is +1 (times the positive 1/b_x). buf[i, B_DI], buf[i, B_DV] hold this
+    step's state derivatives; conditional integration as in the module docstring.
     """
-    u_cmd = b[B_UCMD]
-    u = b[B_U]
     for ch in range(4):
-        if not math.isfinite(u_cmd[ch]):
-            for k in range(4):
-                u[k] = u_cmd[k]
+        if not math.isfinite(buf[i, B_UCMD, ch]):
+            for c in range(4):
+                buf[i, B_U, c] = buf[i, B_UCMD, c]
             return False
-    saturated = allocate_row(u_cmd[0], u_cmd[1], u_cmd[2], u_cmd[3], vp, u, b[B_WSQ])
+    saturated, u0, u1, u2, u3, s0, s1, s2, s3 = allocate_values(
+        buf[i, B_UCMD, 0], buf[i, B_UCMD, 1], buf[i, B_UCMD, 2], buf[i, B_UCMD, 3], vp, k)
+    buf[i, B_U, 0], buf[i, B_U, 1], buf[i, B_U, 2], buf[i, B_U, 3] = u0, u1, u2, u3
+    buf[i, B_WSQ, 0], buf[i, B_WSQ, 1], buf[i, B_WSQ, 2], buf[i, B_WSQ, 3] = s0, s1, s2, s3
     dt = cfg[C_DT]
     if cfg[C_DOB] != 0.0:
         for ch in range(4):
-            b[B_P, ch] = dob_advance(b[B_P, ch], cfg[C_DOB_L + ch], b[B_RATE, ch], b[B_F, ch],
-                                     u[ch] / b[B_SCALE, ch], dt)
+            buf[i, B_P, ch] = dob_advance(buf[i, B_P, ch], cfg[C_DOB_L + ch], buf[i, B_RATE, ch],
+                                          buf[i, B_F, ch], buf[i, B_U, ch] / buf[i, B_SCALE, ch],
+                                          dt)
     anti_windup = cfg[C_ANTI_WINDUP] != 0.0
     for ch in range(4):
-        excess = u_cmd[ch] - u[ch]
-        di = b[B_DI, ch]
-        dv = b[B_DV, ch]
+        excess = buf[i, B_UCMD, ch] - buf[i, B_U, ch]
+        di = buf[i, B_DI, ch]
+        dv = buf[i, B_DV, ch]
         if anti_windup and excess != 0.0:
             if integ_sign * di * excess > 0.0:
                 di = 0.0
             if dv * excess > 0.0:
                 dv = 0.0
-        b[B_I, ch] += dt * di
-        b[B_V, ch] += dt * dv
+        buf[i, B_I, ch] += dt * di
+        buf[i, B_V, ch] += dt * dv
     return saturated
+
+
+@njit(cache=True)
+def store_channel(buf: np.ndarray, i: int, ch: int, u_cmd: float, di: float, dv: float,
+                  status: tuple) -> None:
+    """Vehicle i's channel ch results into buf: the requested U, the integrator derivatives
+    (I_dot, v_dot) for :func:`finish_row`, and the five status values (S_E .. S_V)."""
+    buf[i, B_UCMD, ch] = u_cmd
+    buf[i, B_DI, ch] = di
+    buf[i, B_DV, ch] = dv
+    for j in range(len(STATUS_NAMES)):
+        buf[i, B_STATUS + j, ch] = status[j]
 
 
 REACH_STA = 0  # super-twisting: s_dot = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)
@@ -290,9 +309,8 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
     cos_min = cfg[C_COS_MIN]
     for i in range(n):
         ir = 0 if shared_ref else i
-        vpi = vp[0] if shared_vp else vp[i]
-        b = buf[i]
-        pos4, vel4, f4, scale4 = channel_signals(x[i], vpi, cos_min, True)
+        k = 0 if shared_vp else i
+        pos4, vel4, f4, scale4 = channel_signals(x, i, vp, k, cos_min, True)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             c = gains[i, ch, 0]
@@ -301,26 +319,20 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
             e = ref[ir, 3 * ch] - pos
             e_dot = xd_dot - vel
             zj = vel - (xd_dot + c * e)
-            integ = b[B_I, ch]
-            v = b[B_V, ch]
+            integ = buf[i, B_I, ch]
+            v = buf[i, B_V, ch]
             s = zj + lam * integ
             sg = sat(s / gains[i, ch, 4])
             if reach == REACH_STA:
                 r_term = -gains[i, ch, 2] * math.sqrt(abs(s)) * sg + v
-                b[B_DV, ch] = -gains[i, ch, 3] * sg
+                dv = -gains[i, ch, 3] * sg
             else:
                 r_term = -gains[i, ch, 2] * s - gains[i, ch, 3] * sg
-                b[B_DV, ch] = 0.0
+                dv = 0.0
             acc = ref[ir, 3 * ch + 2] + c * e_dot - lam * zj + r_term
-            acc -= observer_feedforward(cfg, b, ch, vel, f, scale)
-            b[B_UCMD, ch] = (acc - f) * scale
-            b[B_DI, ch] = zj
-            b[B_STATUS + S_E, ch] = e
-            b[B_STATUS + S_ZJ, ch] = zj
-            b[B_STATUS + S_S, ch] = s
-            b[B_STATUS + S_I, ch] = integ
-            b[B_STATUS + S_V, ch] = v
-        saturated[i] = finish_row(vpi, cfg, b, -1.0)
+            acc -= observer_feedforward(cfg, buf, i, ch, vel, f, scale)
+            store_channel(buf, i, ch, (acc - f) * scale, zj, dv, (e, zj, s, integ, v))
+        saturated[i] = finish_row(vp, k, cfg, buf, i, -1.0)
 
 
 # ---------------------------------------------------------------- Python side

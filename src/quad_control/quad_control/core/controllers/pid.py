@@ -28,19 +28,10 @@ import numpy as np
 from numba import njit
 
 from quad_control.core.controllers.base import (
-    B_DI,
-    B_DV,
     B_I,
-    B_STATUS,
-    B_UCMD,
     C_COS_MIN,
     CHANNELS,
     COMMON_SCHEMA,
-    S_E,
-    S_I,
-    S_S,
-    S_V,
-    S_ZJ,
     Controller,
     channel_schema,
     channel_signals,
@@ -48,6 +39,7 @@ from quad_control.core.controllers.base import (
     observer_feedforward,
     param_getter,
     params_class,
+    store_channel,
 )
 from quad_control.core.controllers.bstc import BSTC_SCHEMA
 from quad_control.core.observer import OBSERVER_SCHEMA
@@ -93,25 +85,17 @@ def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray
     cos_min = cfg[C_COS_MIN]
     for i in range(n):
         ir = 0 if shared_ref else i
-        vpi = vp[0] if shared_vp else vp[i]
-        b = buf[i]
-        pos4, vel4, f4, scale4 = channel_signals(x[i], vpi, cos_min, False)
+        k = 0 if shared_vp else i
+        pos4, vel4, f4, scale4 = channel_signals(x, i, vp, k, cos_min, False)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             e = ref[ir, 3 * ch] - pos
             e_dot = ref[ir, 3 * ch + 1] - vel
-            integ = b[B_I, ch]
+            integ = buf[i, B_I, ch]
             acc = gains[i, ch, 0] * e + gains[i, ch, 1] * integ + gains[i, ch, 2] * e_dot
-            acc -= observer_feedforward(cfg, b, ch, vel, f, scale)
-            b[B_UCMD, ch] = (acc - f) * scale
-            b[B_DI, ch] = e
-            b[B_DV, ch] = 0.0
-            b[B_STATUS + S_E, ch] = e
-            b[B_STATUS + S_ZJ, ch] = e_dot
-            b[B_STATUS + S_S, ch] = 0.0
-            b[B_STATUS + S_I, ch] = integ
-            b[B_STATUS + S_V, ch] = 0.0
-        saturated[i] = finish_row(vpi, cfg, b, 1.0)
+            acc -= observer_feedforward(cfg, buf, i, ch, vel, f, scale)
+            store_channel(buf, i, ch, (acc - f) * scale, e, 0.0, (e, e_dot, 0.0, integ, 0.0))
+        saturated[i] = finish_row(vp, k, cfg, buf, i, 1.0)
 
 
 class PID(Controller):
