@@ -7,7 +7,7 @@
 #   scripts/run_composed.sh CASE CONTROLLER [--out DIR] [--mode lockstep|realtime]
 #                           [--duration S] [--domain-id N] [--storage mcap|sqlite3]
 #                           [--overlay NAME]... [--no-record] [--nodes LIST] [--timing FILE]
-#                           [--recorder-thread]
+#                           [--recorder-thread] [--recorder-subscribe]
 #
 # --nodes runs a subset in this process (e.g. plant,recorder here and
 # reference,disturbance,controller on another host; docs/deployment.md). A process without
@@ -34,7 +34,7 @@ while (($#)); do
         --mode) mode="${2:?--mode needs lockstep|realtime}"; pass+=("$1" "$2"); shift 2 ;;
         --duration | --storage | --overlay | --nodes | --timing)
             pass+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
-        --no-record | --recorder-thread) pass+=("$1"); shift ;;
+        --no-record | --recorder-thread | --recorder-subscribe) pass+=("$1"); shift ;;
         -h | --help) usage ;;
         *) echo "run_composed.sh: unknown option '$1'" >&2; exit 2 ;;
     esac

@@ -58,6 +58,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -258,6 +259,56 @@ def codec(msgtype: str) -> _Codec:
 # --------------------------------------------------------------------------- writing
 
 
+#: MCAP message record header: opcode 0x05, record length, channel id, sequence, log time,
+#: publish time (the layout rosbags' McapWriter.write builds field by field).
+_MCAP_MESSAGE = struct.Struct("<BQHIQQ")
+_MCAP_MESSAGE_FIELDS = 2 + 4 + 8 + 8  # record bytes before the payload
+
+
+class _FastMcapWriter(McapWriter):
+    """rosbags' MCAP storage writer whose message record is one struct.pack (same bytes in
+    the file as McapWriter.write, ~3x less Python per message)."""
+
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        """Append one message record to the open chunk (chunk/channel statistics as upstream)."""
+        if timestamp < self.message_start_time:
+            self.message_start_time = timestamp
+        if timestamp > self.message_end_time:
+            self.message_end_time = timestamp
+        self.channel_stats[connection.id] += 1
+        chunk = self.chunk
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        bio = chunk.bio
+        chunk.msgs[connection.id].append((timestamp, bio.tell()))
+        bio.write(
+            _MCAP_MESSAGE.pack(
+                0x05, _MCAP_MESSAGE_FIELDS + len(data), connection.id, 0, timestamp, timestamp
+            )
+        )
+        bio.write(data)
+        if bio.tell() > 2**20:
+            self.close_chunk()
+
+
+class _SegmentWriter(Writer):
+    """rosbags' Writer for the recorder's segments: the fast MCAP storage writer, and a
+    ``write`` without the per-message checks (the recorder writes only connections it
+    added, uncompressed); counts and time range kept as upstream for ``close``."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _FastMcapWriter}
+
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        self.storage.write(connection, timestamp, data)
+        self.counts[connection.id] += 1
+        if timestamp < self.min_timestamp:
+            self.min_timestamp = timestamp
+        if timestamp > self.max_timestamp:
+            self.max_timestamp = timestamp
+
+
 @dataclass
 class _Segment:
     index: int
@@ -421,7 +472,7 @@ class BagRecorder:
     def _open_segment(self) -> _Segment:
         index = self._next_index
         self._next_index += 1
-        writer = Writer(
+        writer = _SegmentWriter(
             self.path / f"{self.path.name}_{index}{_PARTIAL}",
             version=9,
             storage_plugin=STORAGES[self.storage],

@@ -21,8 +21,14 @@ mirrors run_case.sh: publishers first wait until their last messages are acknowl
 recorder then drains and closes its bag. Exit code: 0 done, 1 runtime failure, 2 bad
 configuration (``quad_sim.nodes.common.EXIT_*``).
 
-``--recorder-thread`` gives the recorder its own EventsExecutor in a second thread (the
-other nodes stay on one executor): bag writing then does not stall the loop.
+Recording: when this process holds every node (the default), the recorder does not subscribe:
+it taps the other nodes' publishers in-process (``RecorderNode.tap``: each published message
+is also written into the bag, the same bytes with the same header-stamp bag time), which
+saves one DDS delivery and one executor callback per recorded message; the bag content is
+the multi-process run's (test/ros/test_composed.py). ``--recorder-subscribe`` records over
+DDS subscriptions instead, as the recorder process of run_case.sh does (and as a process
+with only some of the nodes always does). ``--recorder-thread`` (implies subscribing) gives
+the recorder its own EventsExecutor in a second thread.
 
 ``--timing FILE`` writes the wall time (int64 ns, steady clock) of every state publication
 of the plant to an ``.npy`` file: consecutive differences are the lockstep step latency
@@ -64,11 +70,13 @@ def node_name(key: str, law: str) -> str:
 
 def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), mode: str = "lockstep",
                    duration: float | None = None, out: str = "", storage: str = "mcap",
-                   record: bool = True) -> dict[str, dict[str, Any]]:
+                   record: bool = True, tap: bool = False) -> dict[str, dict[str, Any]]:
     """``{node name: {dotted parameter: value}}`` for every node of one run.
 
     The same files and run settings as ``scripts/run_case.sh`` (the multi-process graph);
-    ``duration`` (s) overrides the scenario's. ConfigError for a bad case, law or overlay.
+    ``duration`` (s) overrides the scenario's. ``tap``: the recorder taps the publishers
+    (then it is not one of the plant's state subscribers). ConfigError for a bad case, law
+    or overlay.
     """
     if mode not in MODES:
         raise ConfigError(f"mode: {mode!r} is not allowed; allowed {'|'.join(MODES)}")
@@ -81,8 +89,9 @@ def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), mode: s
              for name in ("plant_node", "reference_node", "disturbance_node", ctrl)}
     period = load_params(controller_class(law), files[ctrl]).control_period
     values = {name: params_for_node(paths, name) for name, paths in files.items()}
+    subscribers = STATE_PEERS + int(record and not tap)
     values["plant_node"].update({"mode": mode, "control_period": period,
-                                 "lockstep.state_subscribers": STATE_PEERS + int(record)})
+                                 "lockstep.state_subscribers": subscribers})
     if duration is not None:
         values["plant_node"]["duration"] = float(duration)
     values["reference_node"]["control_period"] = period
@@ -100,8 +109,9 @@ def write_params_file(values: dict[str, dict[str, Any]], path: Path) -> Path:
     return path
 
 
-def make_node(key: str, law: str) -> Any:
-    """Construct the graph's node class for ``key`` (imports rclpy; needs rclpy.init)."""
+def make_node(key: str, law: str, tap: bool = False) -> Any:
+    """Construct the graph's node class for ``key`` (imports rclpy; needs rclpy.init);
+    ``tap``: a recorder that taps publishers instead of subscribing."""
     if key == "plant":
         from quad_sim.nodes.plant_node import PlantNode
         return PlantNode()
@@ -115,7 +125,7 @@ def make_node(key: str, law: str) -> Any:
         from quad_control.nodes.controller_node import ControllerNode
         return ControllerNode(law)
     from quad_control.nodes.recorder_node import RecorderNode
-    return RecorderNode()
+    return RecorderNode(subscribe=not tap)
 
 
 class StepTimer:
@@ -171,9 +181,10 @@ class _ExecutorThread:
 
 
 def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = None,
-        recorder_thread: bool = False) -> int:
+        recorder_thread: bool = False, tap: bool = False) -> int:
     """Run nodes ``keys`` of one graph in this process until done; returns the exit code.
-    ``recorder_thread``: the recorder on its own executor thread (default: one executor)."""
+    ``recorder_thread``: the recorder on its own executor thread (default: one executor);
+    ``tap``: the recorder taps the other nodes' publishers (module docstring)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -197,7 +208,11 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
         try:
             for key in NODE_KEYS:
                 if key in keys:
-                    nodes[key] = make_node(key, law)
+                    nodes[key] = make_node(key, law, tap)
+            if tap:
+                for key, node in nodes.items():
+                    if key != "recorder":
+                        nodes["recorder"].tap(node)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
@@ -278,7 +293,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help=f"nodes in this process, subset of {','.join(NODE_KEYS)}")
     parser.add_argument("--timing", type=Path, help="write state publication times (.npy)")
     parser.add_argument("--recorder-thread", action="store_true",
-                        help="spin the recorder on its own executor thread")
+                        help="spin the recorder on its own executor thread (subscribing)")
+    parser.add_argument("--recorder-subscribe", action="store_true",
+                        help="record over DDS subscriptions, not by tapping the publishers")
     args = parser.parse_args(argv)
     try:
         keys = parse_nodes(args.nodes)
@@ -291,15 +308,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 stamp = time.strftime("%Y%m%d-%H%M%S")
                 out = f"runs/{args.case}_{args.controller}_{args.mode}_composed_{stamp}"
             out = str(Path(out).resolve())
+        tap = ("recorder" in keys and set(NODE_KEYS) <= set(keys)
+               and not (args.recorder_thread or args.recorder_subscribe))
         values = run_parameters(args.case, args.controller, overlays=args.overlay,
                                 mode=args.mode, duration=args.duration, out=out,
-                                storage=args.storage, record=record)
+                                storage=args.storage, record=record, tap=tap)
     except ConfigError as exc:
         print(f"composed_run: {exc}", file=sys.stderr, flush=True)
         return 2
     with tempfile.TemporaryDirectory(prefix="quad-composed-") as tmp:
         params = write_params_file(values, Path(tmp) / "composed.yaml")
-        code = run(keys, args.controller, params, args.timing, args.recorder_thread)
+        code = run(keys, args.controller, params, args.timing, args.recorder_thread, tap)
     if "recorder" in keys:
         print(f"bag: {out}", flush=True)
     return code

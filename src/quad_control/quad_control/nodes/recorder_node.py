@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from quad_control.bagio import (
@@ -127,9 +128,15 @@ def check_recorder(values: dict[str, Any]) -> dict[str, Any]:
 
 
 class RecorderNode(GraphNode):
-    """Raw subscriptions -> BagRecorder."""
+    """Raw subscriptions -> BagRecorder.
 
-    def __init__(self) -> None:
+    ``subscribe=False`` (composed runs that hold every publisher, quad_control.composed):
+    no subscriptions; :meth:`tap` makes the nodes' own publishers write each message they
+    publish into the bag as well (same bytes, same header-stamp bag time, nothing in
+    flight to lose), which saves the DDS delivery and callback of every recorded message.
+    """
+
+    def __init__(self, subscribe: bool = True) -> None:
         super().__init__(NODE_NAME)
         self.par = NodeParameters(
             self, [ParamGroup("recorder", RECORDER_SCHEMA, check_recorder), graph_group()]
@@ -144,11 +151,17 @@ class RecorderNode(GraphNode):
             raise ConfigError(f"output: {exc}") from None
         self.subs: dict[str, Any] = {}
         self._last_msg = time.monotonic()
+        self.subscribing = subscribe
+        self._tapped: dict[str, str] = {}  # resolved topic -> bag type, for tap()
         for topic in cfg["topics"]:
-            if topic != "state":
+            if not subscribe:
+                resolved = self.resolve_topic_name(topic)
+                self._tapped[resolved] = TOPIC_TYPES[topic][1]
+                self.bag.add_topic(resolved, self._tapped[resolved])
+            elif topic != "state":
                 self._subscribe(topic)
         self.flush_timer = self.wall_timer(0.25, self.bag.flush_if_due)
-        if "state" in cfg["topics"]:
+        if subscribe and "state" in cfg["topics"]:
             self.when_connected(
                 [
                     (
@@ -161,7 +174,31 @@ class RecorderNode(GraphNode):
                 settle=graph["graph.settle_time"],
                 on_ready=lambda: self._subscribe("state"),
             )
-        self.get_logger().info(f"recording {', '.join(cfg['topics'])} to {cfg['output']}")
+        how = "" if subscribe else " (in-process tap of the publishers)"
+        self.get_logger().info(f"recording {', '.join(cfg['topics'])} to {cfg['output']}{how}")
+
+    def tap(self, node: Any) -> int:
+        """Record every message that ``node`` (same process) publishes on a recorded topic;
+        returns how many publishers were tapped. Only with ``subscribe=False``."""
+        assert not self.subscribing, "tap() needs RecorderNode(subscribe=False)"
+        tapped = 0
+        for pub in node.publishers:
+            bag_type = self._tapped.get(pub.topic_name)
+            if bag_type is not None:
+                pub.publish = self._recording(pub, bag_type)
+                tapped += 1
+        return tapped
+
+    def _recording(self, pub: Any, bag_type: str) -> Any:
+        """``pub.publish`` that also writes the message (CDR bytes) into the bag."""
+        publish, topic, write = pub.publish, pub.topic_name, self.bag.write_raw
+
+        def publish_and_record(msg: Any) -> None:
+            publish(msg)
+            data = msg if isinstance(msg, bytes) else serialize_message(msg)
+            write(topic, bag_type, header_ns(data), data)
+
+        return publish_and_record
 
     def _subscribe(self, topic: str) -> None:
         msg_type, bag_type = TOPIC_TYPES[topic]
@@ -177,7 +214,10 @@ class RecorderNode(GraphNode):
         )
 
     def drain(self, executor: Any) -> None:
-        """Keep taking queued messages until ``drain_time`` passes without one."""
+        """Keep taking queued messages until ``drain_time`` passes without one (a tapping
+        recorder has nothing in flight)."""
+        if not self.subscribing:
+            return
         self._last_msg = max(self._last_msg, time.monotonic())
         while time.monotonic() - self._last_msg < self.drain_time:
             executor.spin_once(timeout_sec=0.05)

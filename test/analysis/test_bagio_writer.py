@@ -1,0 +1,60 @@
+"""The recorder's segment writer (bagio._SegmentWriter, _FastMcapWriter) against rosbags' own.
+
+Expected: the fast MCAP message record is the same bytes as rosbags' McapWriter.write builds
+field by field, so a segment written with the same connections, stamps and payloads is
+byte-identical to one written by rosbags' Writer (same directory name, since the file embeds
+it); for sqlite3 the stored rows are the same (read back and compared).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+from quad_control import bagio
+
+TYPES = ("quad_interfaces/msg/QuadState", "quad_interfaces/msg/ControlInput")
+
+
+def _messages(n: int = 3000) -> list[tuple[int, int, bytes]]:
+    """(connection index, stamp ns, payload): stamps not monotonic across topics."""
+    rng = np.random.default_rng(0)
+    return [(i % 2, 1000 * i + int(rng.integers(0, 500)),
+             bytes(rng.integers(0, 255, size=int(rng.integers(50, 300)), dtype=np.uint8)))
+            for i in range(n)]
+
+
+def _write(cls: type, path: Path, plugin: StoragePlugin, messages: list) -> None:
+    store = bagio.typestore()
+    writer = cls(path, version=9, storage_plugin=plugin)
+    writer.open()
+    conns = [writer.add_connection("/" + t.rsplit("/", 1)[1], t,
+                                   msgdef=store.generate_msgdef(t, ros_version=2)[0],
+                                   rihs01=store.hash_rihs01(t)) for t in TYPES]
+    for c, t_ns, data in messages:
+        writer.write(conns[c], t_ns, data)
+    writer.close()
+
+
+def test_fast_mcap_segment_is_byte_identical_to_rosbags(tmp_path: Path) -> None:
+    msgs = _messages(30000)  # > 1 MiB: several chunks
+    _write(Writer, tmp_path / "a" / "bag", StoragePlugin.MCAP, msgs)
+    _write(bagio._SegmentWriter, tmp_path / "b" / "bag", StoragePlugin.MCAP, msgs)
+    a = (tmp_path / "a" / "bag" / "bag.mcap").read_bytes()
+    b = (tmp_path / "b" / "bag" / "bag.mcap").read_bytes()
+    assert len(a) > 2**21
+    assert a == b
+
+
+@pytest.mark.parametrize("plugin", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_segment_writer_reads_back_every_message(tmp_path: Path, plugin: StoragePlugin) -> None:
+    msgs = _messages()
+    _write(bagio._SegmentWriter, tmp_path / "bag", plugin, msgs)
+    with Reader(tmp_path / "bag") as reader:
+        got = sorted((c.topic, t, bytes(d)) for c, t, d in reader.messages())
+        assert reader.message_count == len(msgs)
+    want = sorted(("/" + TYPES[c].rsplit("/", 1)[1], t, d) for c, t, d in msgs)
+    assert got == want
