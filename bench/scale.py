@@ -4,8 +4,9 @@ Rows (case 1, 1 kHz plant and control, recorder on for every ROS row):
 
 * in-process runner -- ``quad_control.core.runner.run_closed_loop``, no DDS;
 * composed lockstep -- all five nodes in one process on one EventsExecutor
-  (``quad_control.composed``);
-* the same with ``--recorder-thread`` (the recorder's bag writing off the loop's thread);
+  (``quad_control.composed``; the recorder taps the publishers in-process);
+* the same with ``--recorder-subscribe`` (the recorder subscribes over DDS, as in its own
+  process) and without recording (``--no-record``: what the loop alone costs);
 * multi-process lockstep -- the same five node classes, one process each
   (``composed_run --nodes <one node>`` per process: run_case.sh's layout);
 * multi-host lockstep (veth) -- plant + recorder in one network namespace, reference +
@@ -164,9 +165,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="quad-scale-") as name:
         tmp = Path(name)
         for label, procs, fn in (
-                ("composed lockstep", "1", composed),
-                ("composed lockstep, recorder on its own executor thread", "1",
-                 lambda *a: composed(*a, extra=("--recorder-thread",))),
+                ("composed lockstep (recorder tapping the publishers)", "1", composed),
+                ("composed lockstep, recorder subscribing over DDS", "1",
+                 lambda *a: composed(*a, extra=("--recorder-subscribe",))),
+                ("composed lockstep, no recorder (reference)", "1",
+                 lambda *a: composed(*a, extra=("--no-record",))),
                 ("multi-process lockstep", "5", multi_process),
                 ("multi-host lockstep (veth)", "2 (1 per namespace)", multi_host)):
             if fn is multi_host and os.geteuid() != 0:
@@ -178,7 +181,7 @@ def main() -> int:
             except RuntimeError as exc:
                 rows.append((label, procs, f"failed: {exc}"))
     print(f"case {CASE}, {args.controller}, 1 kHz plant and control, {args.duration:g} s "
-          f"simulated per row, recorder on in every ROS row; load average "
+          f"simulated per row, recorder on in every ROS row but the no-recorder one; load average "
           f"{' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores"
           f"{cpu_pressure()}\n")
     print("| mode | processes | real-time factor | steps/s | p50 step us | p99 step us | "
