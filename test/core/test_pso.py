@@ -15,6 +15,7 @@ from quad_control.core.controllers.base import load_params, sta_max_disturbance
 from quad_control.tuning import cli
 from quad_control.tuning.cost import DELTA_DOT_BOUND, TuneProblem, constraint_margins
 from quad_control.tuning.pso import pso
+from quad_sim.core.schema import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
@@ -104,3 +105,21 @@ def test_cli_writes_a_loadable_params_file_and_a_plot(tmp_path, capsys):
     text = capsys.readouterr().out
     hand, tuned = (float(v) for v in text.split("J hand ")[1].split(" in ")[0].split(" -> tuned "))
     assert tuned <= hand
+
+
+def test_parallel_workers_give_the_serial_costs(problem):
+    """Two worker processes (one scenario each) return the serial evaluation's costs
+    bit for bit, for the same random swarm, twice in a row (workers keep no state between
+    evaluations that matters: every run resets plant and controller)."""
+    rng = np.random.default_rng(5)
+    x = problem.low + (problem.high - problem.low) * rng.random((3, problem.low.size))
+    serial = problem(x)
+    with TuneProblem("bstc", particles=3, duration=1.5, record_every=5, workers=2) as par:
+        assert par.workers == 2
+        np.testing.assert_array_equal(par(x), serial)
+        np.testing.assert_array_equal(par(x[::-1]), serial[::-1])
+
+
+def test_workers_out_of_range_refused():
+    with pytest.raises(ConfigError, match=r"workers: 0 is out of range; allowed \[1, inf\)"):
+        TuneProblem("bstc", particles=2, duration=0.5, workers=0)

@@ -1,6 +1,6 @@
 """``quad-tune``: PSO of a controller's gains on the batch simulator (docs/tuning.md).
 
-    quad-tune --controller bstc [--particles 30 --iterations 50 --seed 0]
+    quad-tune --controller bstc [--particles 30 --iterations 50 --seed 0 --workers 2]
               [--out config/tuned/bstc.yaml] [--plot docs/img/tune_bstc.png]
     quad-tune --controller bstc --evaluate config/tuned/bstc.yaml
 
@@ -8,12 +8,15 @@ Tuning: each particle is one vehicle of the batch (per-vehicle gains, ``set_gain
 every training scenario one batch run per iteration (tuning/cost.py). Writes a params file in
 the format of config/<law>.yaml (node ``<law>_node``: pass it after the default file, e.g.
 ``--params-file config/tuned/bstc.yaml``) and a convergence plot; progress on stderr.
+``--workers N`` (default: one per core, at most one per scenario): the scenarios of an
+iteration run in parallel worker processes, with the same result as ``--workers 1``.
 ``--evaluate``: hand vs tuned on the held-out scenarios (markdown table on stdout).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -124,6 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=min(len(TRAIN), os.cpu_count() or 1),
+                    help="worker processes for the scenarios of an iteration (1 = serial)")
     ap.add_argument("--duration", type=float, default=12.0,
                     help="horizon of each training run, s (default 12: case 2's gust at 8 s "
                          "plus 4 s)")
@@ -143,13 +148,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout.write(evaluate(law, args.evaluate))
             return 0
         t0 = time.perf_counter()
-        problem = TuneProblem(law, args.particles, duration=args.duration,
-                              record_every=args.record_every, w_effort=args.w_effort,
-                              w_chatter=args.w_chatter)
-        j_hand = float(problem(np.tile(problem.x0, (args.particles, 1)))[0])
-        result = pso(problem, problem.low, problem.high, particles=args.particles,
-                     iterations=args.iterations, seed=args.seed, x0=problem.x0,
-                     progress=progress_bar(args.iterations))
+        with TuneProblem(law, args.particles, duration=args.duration,
+                         record_every=args.record_every, w_effort=args.w_effort,
+                         w_chatter=args.w_chatter, workers=args.workers) as problem:
+            j_hand = float(problem(np.tile(problem.x0, (args.particles, 1)))[0])
+            result = pso(problem, problem.low, problem.high, particles=args.particles,
+                         iterations=args.iterations, seed=args.seed, x0=problem.x0,
+                         progress=progress_bar(args.iterations))
         elapsed = time.perf_counter() - t0
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -172,7 +177,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     plot_convergence(result, plot, f"quad-tune {law}: {args.particles} particles, seed "
                      f"{args.seed}")
     print(f"{law}: J hand {j_hand:.6f} -> tuned {result.cost_best:.6f} in {elapsed:.1f} s "
-          f"({result.evaluations} evaluations x {len(TRAIN)} scenarios)")
+          f"({result.evaluations} evaluations x {len(TRAIN)} scenarios, {problem.workers} "
+          f"worker{'s' if problem.workers > 1 else ''})")
     for name, g0, g in zip(problem.names, problem.g0[problem.columns],
                            gains[problem.columns]):
         print(f"  {name}: {g0:.6g} -> {g:.6g}")

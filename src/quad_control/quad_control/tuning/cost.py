@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -37,6 +38,7 @@ from quad_control.core.runner import run
 from quad_control.core.scenario import RunSetup, load_run
 from quad_sim.core.disturbance import Disturbance
 from quad_sim.core.layout import PHI, THETA, Z
+from quad_sim.core.schema import ConfigError
 
 TRAIN = ("case1_climb", "case2_gust")
 # Held-out checks: (scenario file, disturbance overrides, duration s)
@@ -134,12 +136,30 @@ def combine(terms: RunTerms, base: RunTerms, w_effort: float, w_chatter: float) 
     return np.where(terms.ok, j, np.inf)
 
 
+#: The problem a forked worker evaluates (set in the parent just before the pool forks, so
+#: every worker holds a copy of its scenario setups; see TuneProblem ``workers``).
+_FORKED: TuneProblem | None = None
+
+
+def _forked_terms(job: tuple[int, np.ndarray]) -> RunTerms:
+    """Worker side of TuneProblem: run scenario ``job[0]`` with gains ``job[1]`` [P, G]."""
+    case, gains = job
+    assert _FORKED is not None
+    return run_terms(_FORKED.setups[case], gains, _FORKED.duration, _FORKED.record_every)
+
+
 class TuneProblem:
-    """Batch objective over the training scenarios for ``particles`` gain vectors."""
+    """Batch objective over the training scenarios for ``particles`` gain vectors.
+
+    ``workers`` > 1: the scenarios' batch runs of one evaluation go to that many forked
+    worker processes (one scenario each, one per core), with results identical to the serial
+    evaluation (every run resets its plant and controller and draws nothing random); call
+    :meth:`close` (or use ``with``) to stop them.
+    """
 
     def __init__(self, law: str, particles: int, cases: Sequence[str] = TRAIN,
                  duration: float = 12.0, record_every: int = 5, w_effort: float = 0.1,
-                 w_chatter: float = 0.1) -> None:
+                 w_chatter: float = 0.1, workers: int = 1) -> None:
         self.law = law
         self.duration = duration
         self.record_every = record_every
@@ -156,6 +176,28 @@ class TuneProblem:
         self.high = x0 + math.log10(4.0)
         one = [make_setup(c, law, 1) for c in self.cases]
         self.base = [run_terms(s, self.g0[None, :], duration, record_every) for s in one]
+        if not isinstance(workers, int) or workers < 1:
+            raise ConfigError(f"workers: {workers!r} is out of range; allowed [1, inf)")
+        self.workers = min(workers, len(self.cases))
+        self._pool = None
+        if self.workers > 1:
+            global _FORKED
+            _FORKED = self
+            self._pool = multiprocessing.get_context("fork").Pool(self.workers)
+            _FORKED = None
+
+    def close(self) -> None:
+        """Stop the worker processes (no-op without workers)."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> TuneProblem:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def gains(self, x: np.ndarray) -> np.ndarray:
         """Full gain matrix [P, G] of log10 positions x [P, D]."""
@@ -171,10 +213,14 @@ class TuneProblem:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         g = self.gains(x)
+        if self._pool is not None:
+            terms = self._pool.map(_forked_terms, [(i, g) for i in range(len(self.setups))],
+                                   chunksize=1)
+        else:
+            terms = [run_terms(s, g, self.duration, self.record_every) for s in self.setups]
         total = np.zeros(g.shape[0])
-        for setup, base in zip(self.setups, self.base):
-            total += combine(run_terms(setup, g, self.duration, self.record_every), base,
-                             self.w_effort, self.w_chatter)
+        for t, base in zip(terms, self.base):
+            total += combine(t, base, self.w_effort, self.w_chatter)
         return total / len(self.setups) + self.penalty(g)
 
 
