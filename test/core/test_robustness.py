@@ -10,6 +10,7 @@ from quad_control.core.runner import run
 from quad_control.core.scenario import load_run
 from quad_control.robustness import (
     draw_factors,
+    montecarlo,
     passes,
     passing_range,
     plant_sweep,
@@ -94,3 +95,22 @@ def test_plant_sweep_refuses_an_invalid_value_naming_the_field():
         plant_sweep("input_delay", (0.0005,), duration=1.0, controllers=("pid",))
     with pytest.raises(ConfigError, match=r"rotor_rate_limit: 100\.0 needs a rotor lag"):
         plant_sweep("rotor_rate_limit", (100.0,), overlays=(), duration=1.0, controllers=("pid",))
+
+
+def test_montecarlo_workers_equal_serial():
+    """Two forked workers (one controller each) give exactly the serial metrics: the same
+    draws, the same noise per vehicle, the same batch runs (N = 3, 1 s, sensor noise)."""
+    kw = dict(
+        n=3,
+        seed=4,
+        case="case2_gust",
+        overlays=("rotor_limited", "sensor_noise"),
+        duration=1.0,
+        controllers=("pid", "bstc"),
+    )
+    serial = montecarlo(**kw, workers=1)
+    parallel = montecarlo(**kw, workers=2)
+    assert list(parallel) == ["pid", "bstc"]
+    assert parallel == serial
+    with pytest.raises(ConfigError, match=r"workers: 0 is out of range"):
+        montecarlo(**kw, workers=0)

@@ -1,6 +1,7 @@
 """Monte Carlo robustness on the batch simulator: parameter mismatch + sensor noise.
 
     python -m quad_control.robustness montecarlo [--n 200 --seed 0 --case case1_climb]
+                                     [--workers 2]
                                      [--overlay rotor_limited --overlay sensor_noise]
                                      [--plot docs/img/robustness.png]
     python -m quad_control.robustness tolerance [--case case1_climb]
@@ -15,6 +16,8 @@ margin); the controllers keep the nominal model (config/vehicle.yaml). The senso
 overlays is drawn independently per vehicle from the same seed. Reported per controller:
 median and p95 of the 10-90 % rise time of z and of the max |attitude error| (phi, theta,
 psi, whole run), and the fraction of vehicles settled in the 5 cm band at the end.
+``--workers`` (default one per core): the controllers' batches run in forked worker
+processes, with the same results as one process; the command prints its wall time.
 
 ``tolerance``: one-parameter sweeps (mass factor, inertia factor), no noise; a vehicle passes
 when it ends settled in the 5 cm band and its max attitude error stays below 0.02 rad. Prints
@@ -31,8 +34,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import multiprocessing
+import os
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +47,7 @@ from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
 from quad_control.core.scenario import RunSetup, load_run
 from quad_sim.core.plant import Plant, make_plant_params
+from quad_sim.core.schema import ConfigError
 from quad_sim.core.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
 
 CONTROLLERS = ("pid", "bsmc", "bstc")
@@ -108,14 +115,31 @@ def montecarlo(
     spread: float = 0.2,
     ct_spread: float = 0.1,
     controllers: Sequence[str] = CONTROLLERS,
+    workers: int = 1,
 ) -> dict[str, list[dict]]:
-    """Per-controller list of vehicle metrics (module docstring)."""
+    """Per-controller list of vehicle metrics (module docstring); ``workers`` processes."""
     factors = draw_factors(n, seed, spread, ct_spread)
-    out = {}
-    for ctrl in controllers:
-        setup = with_plant_factors(load_run(case, ctrl, n=n, overlays=overlays), factors)
-        out[ctrl] = vehicle_metrics(setup, duration, seed)
-    return out
+    jobs = [(ctrl, case, overlays, factors, duration, seed) for ctrl in controllers]
+    return dict(zip(controllers, parallel_map(_montecarlo_job, jobs, workers)))
+
+
+def _montecarlo_job(job: tuple) -> list[dict]:
+    """One controller's Monte Carlo batch: (controller, case, overlays, factors [n, 5],
+    duration s, seed) -> vehicle metrics."""
+    ctrl, case, overlays, factors, duration, seed = job
+    setup = with_plant_factors(load_run(case, ctrl, n=len(factors), overlays=overlays), factors)
+    return vehicle_metrics(setup, duration, seed)
+
+
+def parallel_map(fn: Callable, jobs: Sequence, workers: int) -> list:
+    """``[fn(job) for job in jobs]``, on ``workers`` forked processes when > 1 (each job is
+    independent and deterministic, so the results equal the serial ones)."""
+    if not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers: {workers!r} is out of range; allowed [1, inf)")
+    if workers == 1 or len(jobs) < 2:
+        return [fn(job) for job in jobs]
+    with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+        return pool.map(fn, jobs, chunksize=1)
 
 
 def summary_rows(results: dict[str, list[dict]]) -> list[dict]:
@@ -275,13 +299,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--ct-spread", type=float, default=0.1, help="thrust-coefficient factor U(1 -+ ct_spread)"
     )
     ap.add_argument("--plot", type=Path, default=None)
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=min(len(CONTROLLERS), os.cpu_count() or 1),
+        help="montecarlo: worker processes, one controller each (1 = serial)",
+    )
     args = ap.parse_args(argv)
     if args.command == "montecarlo":
         overlays = args.overlay or ["rotor_limited", "sensor_noise"]
         duration = args.duration or 10.0
+        t0 = time.perf_counter()
         res = montecarlo(
-            args.n, args.seed, args.case, overlays, duration, args.spread, args.ct_spread
+            args.n,
+            args.seed,
+            args.case,
+            overlays,
+            duration,
+            args.spread,
+            args.ct_spread,
+            workers=args.workers,
         )
+        wall = time.perf_counter() - t0
         print(
             f"{args.case}, overlays {'+'.join(overlays)}, N = {args.n}, seed {args.seed}, "
             f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(1 -+ "
@@ -306,6 +345,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"Monte Carlo {args.case} {'+'.join(overlays)}, N = {args.n}, seed {args.seed}",
             )
             print(f"wrote {args.plot}")
+        print(f"wall time {wall:.1f} s with {args.workers} worker(s)")
         return 0
     if args.command in PLANT_SWEEPS:
         default = ["rotor_limited"] if args.command == "delay" else ["motor_lag", "rotor_limited"]
