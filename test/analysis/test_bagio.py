@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-
 import os
 import signal
 import subprocess
@@ -13,13 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_synth import DT_NS, sim_bag, write_stream
 from numpy.testing import assert_array_equal
 from rosbags.highlevel import AnyReader
 
 from quad_control import bagio
 from quad_sim.core import layout
-
-from bag_synth import DT_NS, sim_bag, write_stream
 
 
 @pytest.fixture

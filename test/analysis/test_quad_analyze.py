@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import functools
-
 import csv
+import functools
 import json
 import math
 import os
@@ -12,8 +11,8 @@ import subprocess
 import sys
 
 import pytest
-from numpy.testing import assert_allclose
 from bag_synth import sim_bag, write_stream
+from numpy.testing import assert_allclose
 
 from quad_control import bagio
 

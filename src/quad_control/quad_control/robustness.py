@@ -34,11 +34,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -46,8 +45,8 @@ import numpy as np
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
 from quad_control.core.scenario import RunSetup, load_run
+from quad_control.parallel import parallel_map
 from quad_sim.core.plant import Plant, make_plant_params
-from quad_sim.core.schema import ConfigError
 from quad_sim.core.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
 
 CONTROLLERS = ("pid", "bsmc", "bstc")
@@ -129,17 +128,6 @@ def _montecarlo_job(job: tuple) -> list[dict]:
     ctrl, case, overlays, factors, duration, seed = job
     setup = with_plant_factors(load_run(case, ctrl, n=len(factors), overlays=overlays), factors)
     return vehicle_metrics(setup, duration, seed)
-
-
-def parallel_map(fn: Callable, jobs: Sequence, workers: int) -> list:
-    """``[fn(job) for job in jobs]``, on ``workers`` forked processes when > 1 (each job is
-    independent and deterministic, so the results equal the serial ones)."""
-    if not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers: {workers!r} is out of range; allowed [1, inf)")
-    if workers == 1 or len(jobs) < 2:
-        return [fn(job) for job in jobs]
-    with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-        return pool.map(fn, jobs, chunksize=1)
 
 
 def summary_rows(results: dict[str, list[dict]]) -> list[dict]:

@@ -18,7 +18,6 @@ the speed-up. ``python -m quad_control.sweep {inprocess|ros} --help`` for the op
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import os
 import queue
 import subprocess
@@ -30,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from quad_control.parallel import parallel_map
 from quad_sim.core.schema import ConfigError
 
 #: Repo root (src/quad_control/quad_control/sweep.py -> ../../..), where scripts/ lives.
@@ -118,14 +118,7 @@ def _warm_up() -> None:
 
 def run_in_process(jobs: Sequence[Job], workers: int) -> list[Outcome]:
     """Run ``jobs`` on ``workers`` processes (1: in this process); results in job order."""
-    if workers < 1:
-        raise ConfigError(f"workers: {workers} is out of range; allowed [1, inf)")
-    if workers == 1:
-        _warm_up()
-        return [run_job_in_process(j) for j in jobs]
-    ctx = multiprocessing.get_context("fork" if sys.platform == "linux" else "spawn")
-    with ctx.Pool(workers, initializer=_warm_up) as pool:
-        return pool.map(run_job_in_process, jobs, chunksize=1)
+    return parallel_map(run_job_in_process, jobs, workers, initializer=_warm_up)
 
 
 def _ros_command(job: Job, engine: str, out: Path, domain_id: int) -> list[str]:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -36,9 +35,9 @@ from quad_control.core.controllers import controller_class
 from quad_control.core.controllers.base import CHANNELS, sta_max_disturbance
 from quad_control.core.runner import run
 from quad_control.core.scenario import RunSetup, load_run
+from quad_control.parallel import check_workers, pool_context
 from quad_sim.core.disturbance import Disturbance
 from quad_sim.core.layout import PHI, THETA, Z
-from quad_sim.core.schema import ConfigError
 
 TRAIN = ("case1_climb", "case2_gust")
 # Held-out checks: (scenario file, disturbance overrides, duration s)
@@ -176,14 +175,12 @@ class TuneProblem:
         self.high = x0 + math.log10(4.0)
         one = [make_setup(c, law, 1) for c in self.cases]
         self.base = [run_terms(s, self.g0[None, :], duration, record_every) for s in one]
-        if not isinstance(workers, int) or workers < 1:
-            raise ConfigError(f"workers: {workers!r} is out of range; allowed [1, inf)")
-        self.workers = min(workers, len(self.cases))
+        self.workers = min(check_workers(workers), len(self.cases))
         self._pool = None
         if self.workers > 1:
             global _FORKED
             _FORKED = self
-            self._pool = multiprocessing.get_context("fork").Pool(self.workers)
+            self._pool = pool_context().Pool(self.workers)
             _FORKED = None
 
     def close(self) -> None:
