@@ -491,89 +491,19 @@ def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
             )
 
 
-# sin/cos of a whole angle by Cody-Waite reduction modulo pi/2 (pi/2 in three parts, 33 + 33 +
-# 53 bits) and the fdlibm kernels on [-pi/4, pi/4]: within 1 ulp of the library (equal in
-# ~97 % of cases), branch-free so that lane loops vectorise (~4x faster than the library
-# calls). Angles beyond LARGE_ANGLE (rad; or not finite) call the library.
-LARGE_ANGLE = 1.0e5
-_INV_PIO2 = 6.36619772367581382433e-01
-_PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2
-_PIO2_2 = 6.07710050630396597660e-11  # next 33 bits
-_PIO2_2T = 2.02226624879595063154e-21  # pi/2 - _PIO2_1 - _PIO2_2
-_ROUND = 6755399441055744.0  # 1.5 * 2^52: (v + _ROUND) - _ROUND rounds v to an integer
-_S = (
-    -1.66666666666666324348e-01,
-    8.33333333332248946124e-03,
-    -1.98412698298579493134e-04,
-    2.75573137070700676789e-06,
-    -2.50507602534068634195e-08,
-    1.58969099521155010221e-10,
-)
-_C = (
-    4.16666666666666019037e-02,
-    -1.38888888888741095749e-03,
-    2.48015872894767294178e-05,
-    -2.75573143513906633035e-07,
-    2.08757232129817482790e-09,
-    -1.13596475577881948265e-11,
-)
-
-
-@njit(cache=True)
-def reduce_pio2(x: float):
-    """(n, y0, y1): x = n pi/2 + y0 + y1 with |y0 + y1| <= ~pi/4 (y1 the tail of y0), for
-    |x| <= LARGE_ANGLE (rad)."""
-    fn = (x * _INV_PIO2 + _ROUND) - _ROUND
-    t = x - fn * _PIO2_1
-    w = fn * _PIO2_2
-    r = t - w
-    w = fn * _PIO2_2T - ((t - r) - w)
-    y0 = r - w
-    return int(fn), y0, (r - y0) - w
-
-
-@njit(cache=True)
-def sincos_kernel(y0: float, y1: float):
-    """(sin, cos) of y0 + y1 (|y0 + y1| <= ~pi/4, y1 tiny) by the fdlibm polynomials."""
-    z = y0 * y0
-    v = z * y0
-    rs = _S[1] + z * (_S[2] + z * (_S[3] + z * (_S[4] + z * _S[5])))
-    s = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S[0])
-    rc = z * (_C[0] + z * (_C[1] + z * (_C[2] + z * (_C[3] + z * (_C[4] + z * _C[5])))))
-    hz = 0.5 * z
-    wc = 1.0 - hz
-    return s, wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1))
-
-
-@njit(cache=True)
-def sincos_poly(x: float):
-    """(sin x, cos x) for |x| <= LARGE_ANGLE (rad), within 1 ulp; no branches or calls."""
-    n, y0, y1 = reduce_pio2(x)
-    s, c = sincos_kernel(y0, y1)
-    odd = (n & 1) == 1
-    s_q = c if odd else s
-    c_q = s if odd else c
-    return s_q * (1 - (n & 2)), c_q * (1 - ((n + 1) & 2))
-
-
 @njit(cache=True)
 def start_sincos(w: np.ndarray, n: int) -> None:
-    """sin, cos of phi, theta, psi at the substep's start into rows R_SC0 (lanes 0..n-1)."""
+    """sin, cos of phi, theta, psi at the substep's start (library calls) into rows R_SC0.
+
+    The library on purpose: a polynomial within 1 ulp of it (vectorised, ~4x faster) was
+    tried; its last-bit differences flipped saturation and chattering decisions of limited
+    runs by far more than rounding (docs/model.md, Speed)."""
     check_block(w)
-    large = 0
     for j in range(n):
         for a in range(3):
             angle = w[R_X0 + PHI + a, j]
-            large += not abs(angle) <= LARGE_ANGLE
-            w[R_SC0 + 2 * a, j], w[R_SC0 + 2 * a + 1, j] = sincos_poly(angle)
-    if large == 0:
-        return
-    for j in range(n):
-        for a in range(3):
-            angle = w[R_X0 + PHI + a, j]
-            if not abs(angle) <= LARGE_ANGLE:
-                w[R_SC0 + 2 * a, j] = math.sin(angle)
-                w[R_SC0 + 2 * a + 1, j] = math.cos(angle)
+            w[R_SC0 + 2 * a, j] = math.sin(angle)
+            w[R_SC0 + 2 * a + 1, j] = math.cos(angle)
 
 
 @njit(cache=True)

@@ -155,6 +155,8 @@ def measure_row(x: np.ndarray, i: int, cos_min: float):
     Returns (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, Omega, cc): Euler rates
     from the body rates by the exact kinematics (the plant's ``euler_rates_row``), Omega =
     w2 + w4 - w1 - w3, cc = cos(phi) cos(theta) floored at ``cos_min`` (NaN stays NaN).
+    The library sin/cos on purpose: a last-bit change here can flip a saturation or
+    anti-windup decision and so change a limited run by far more than rounding.
     """
     phi = x[i, PHI]
     theta = x[i, THETA]
@@ -167,38 +169,47 @@ def measure_row(x: np.ndarray, i: int, cos_min: float):
 
 
 @njit(cache=True)
-def model_row(vp: np.ndarray, k: int, phi_dot: float, theta_dot: float, psi_dot: float,
-              omega: float, cc: float, full: bool):
-    """Drift accelerations f_x and input gains 1/b_x of the near-hover model (module docs)
-    for the packed vehicle row vp[k].
-
-    With ``full = False`` only gravity is kept in f (PID's feed-forward).
-    Returns (f_z, f_phi, f_theta, f_psi, m/cc, Ixx, Iyy, Izz).
-    """
+def model_constants(vp: np.ndarray, k: int):
+    """Constants of the near-hover model of the packed vehicle row vp[k]: (a1, a2, a3, Jr/Iyy,
+    a5, m, g, Ixx, Iyy, Izz), so that a kernel divides once per model, not per vehicle."""
     ixx = vp[k, V_IXX]
     iyy = vp[k, V_IYY]
     izz = vp[k, V_IZZ]
     jr = vp[k, V_JR]
+    return ((iyy - izz) / ixx, jr / ixx, (izz - ixx) / iyy, jr / iyy, (ixx - iyy) / izz,
+            vp[k, V_MASS], vp[k, V_G], ixx, iyy, izz)
+
+
+@njit(cache=True)
+def model_row(mc: tuple, phi_dot: float, theta_dot: float, psi_dot: float, omega: float,
+              cc: float, full: bool):
+    """Drift accelerations f_x and input gains 1/b_x of the near-hover model (module docs)
+    with the constants ``mc`` of :func:`model_constants`.
+
+    With ``full = False`` only gravity is kept in f (PID's feed-forward).
+    Returns (f_z, f_phi, f_theta, f_psi, m/cc, Ixx, Iyy, Izz).
+    """
+    a1, a2, a3, a4, a5, mass, g, ixx, iyy, izz = mc
     if full:
-        f_phi = (iyy - izz) / ixx * theta_dot * psi_dot + jr / ixx * theta_dot * omega
-        f_theta = (izz - ixx) / iyy * phi_dot * psi_dot - jr / iyy * phi_dot * omega
-        f_psi = (ixx - iyy) / izz * phi_dot * theta_dot
+        f_phi = a1 * theta_dot * psi_dot + a2 * theta_dot * omega
+        f_theta = a3 * phi_dot * psi_dot - a4 * phi_dot * omega
+        f_psi = a5 * phi_dot * theta_dot
     else:
         f_phi = 0.0
         f_theta = 0.0
         f_psi = 0.0
-    return (-vp[k, V_G], f_phi, f_theta, f_psi, vp[k, V_MASS] / cc, ixx, iyy, izz)
+    return (-g, f_phi, f_theta, f_psi, mass / cc, ixx, iyy, izz)
 
 
 @njit(cache=True)
-def channel_signals(x: np.ndarray, i: int, vp: np.ndarray, k: int, cos_min: float, full: bool):
-    """Per channel (z, phi, theta, psi) of the measured state row ``x[i]`` and packed vehicle
-    ``vp[k]``: (values, rates, drifts f, input scales) as four 4-tuples, from
+def channel_signals(x: np.ndarray, i: int, mc: tuple, cos_min: float, full: bool):
+    """Per channel (z, phi, theta, psi) of the measured state row ``x[i]`` and model constants
+    ``mc``: (values, rates, drifts f, input scales) as four 4-tuples, from
     :func:`measure_row` and :func:`model_row` (``full`` as there). Indices rather than row
     views keep reference counting out of the per-vehicle loops."""
     (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
      cc) = measure_row(x, i, cos_min)
-    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(vp, k, phi_dot, theta_dot, psi_dot, omega, cc,
+    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(mc, phi_dot, theta_dot, psi_dot, omega, cc,
                                                full)
     rates = (z_dot, phi_dot, theta_dot, psi_dot)
     return (z, phi, theta, psi), rates, (f0, f1, f2, f3), (s0, s1, s2, s3)
@@ -307,10 +318,13 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
     shared_ref = ref.shape[0] == 1
     shared_vp = vp.shape[0] == 1
     cos_min = cfg[C_COS_MIN]
+    mc = model_constants(vp, 0)
     for i in range(n):
         ir = 0 if shared_ref else i
         k = 0 if shared_vp else i
-        pos4, vel4, f4, scale4 = channel_signals(x, i, vp, k, cos_min, True)
+        if not shared_vp:
+            mc = model_constants(vp, k)
+        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cos_min, True)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             c = gains[i, ch, 0]

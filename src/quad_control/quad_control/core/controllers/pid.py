@@ -36,6 +36,7 @@ from quad_control.core.controllers.base import (
     channel_schema,
     channel_signals,
     finish_row,
+    model_constants,
     observer_feedforward,
     param_getter,
     params_class,
@@ -83,10 +84,13 @@ def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray
     shared_ref = ref.shape[0] == 1
     shared_vp = vp.shape[0] == 1
     cos_min = cfg[C_COS_MIN]
+    mc = model_constants(vp, 0)
     for i in range(n):
         ir = 0 if shared_ref else i
         k = 0 if shared_vp else i
-        pos4, vel4, f4, scale4 = channel_signals(x, i, vp, k, cos_min, False)
+        if not shared_vp:
+            mc = model_constants(vp, k)
+        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cos_min, False)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             e = ref[ir, 3 * ch] - pos
