@@ -271,8 +271,9 @@ def substeps_per_period(control_period: float, dt_ns: int) -> int:
 
 @njit(cache=True)
 def signed_sqrt(s: float) -> float:
-    """sign(s) * sqrt(|s|): rotor speed from a (possibly negative, ideal-mode) w^2."""
-    return math.sqrt(s) if s >= 0.0 else -math.sqrt(-s)
+    """sign(s) * sqrt(|s|): rotor speed from a (possibly negative, ideal-mode) w^2 (branch-free,
+    so lane loops vectorise; -0.0 -> -0.0)."""
+    return math.copysign(math.sqrt(abs(s)), s)
 
 
 # Per-vehicle coefficients, computed once per step call so the RK4 stages only multiply
@@ -304,7 +305,7 @@ R_WC = R_U + 5  # [4] rotor speed commands, rad/s
 R_D = R_WC + 4  # [7] disturbance (layout order)
 R_C = R_D + DIST_SIZE  # [NC] coefficients (C_*)
 NW = R_C + NC
-BLOCK = 32  # lanes per work block (NW * BLOCK doubles stay in the L1 cache)
+BLOCK = 64  # lanes per work block (NW * BLOCK doubles: 58 kB, in the L1/L2 caches)
 
 
 def work_block() -> np.ndarray:

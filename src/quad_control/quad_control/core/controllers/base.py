@@ -308,7 +308,7 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
                         saturated: np.ndarray) -> None:
     """Backstepping sliding-mode step for N vehicles (docs/derivation.md, eqs. B1-B6).
 
-    Per channel with gains (c, lambda, g1, g2, Phi) = gains[i, ch]:
+    Per channel with gains (c, lambda, g1, g2, Phi) = gains[i, ch] (gains [1 or N, 4, 5]):
     e = xd - x, alpha = xd_dot + c e, z_j = x_dot - alpha, s = z_j + lambda I,
     acc = xd_ddot + c (xd_dot - x_dot) - lambda z_j + reach(s), U = (acc - f) / b,
     I_dot = z_j; STA: reach = -g1 |s|^(1/2) sat(s/Phi) + v, v_dot = -g2 sat(s/Phi);
@@ -317,18 +317,20 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
     n = x.shape[0]
     shared_ref = ref.shape[0] == 1
     shared_vp = vp.shape[0] == 1
+    shared_gains = gains.shape[0] == 1
     cos_min = cfg[C_COS_MIN]
     mc = model_constants(vp, 0)
     for i in range(n):
         ir = 0 if shared_ref else i
+        ig = 0 if shared_gains else i
         k = 0 if shared_vp else i
         if not shared_vp:
             mc = model_constants(vp, k)
         pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cos_min, True)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
-            c = gains[i, ch, 0]
-            lam = gains[i, ch, 1]
+            c = gains[ig, ch, 0]
+            lam = gains[ig, ch, 1]
             xd_dot = ref[ir, 3 * ch + 1]
             e = ref[ir, 3 * ch] - pos
             e_dot = xd_dot - vel
@@ -336,12 +338,12 @@ def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.nd
             integ = buf[i, B_I, ch]
             v = buf[i, B_V, ch]
             s = zj + lam * integ
-            sg = sat(s / gains[i, ch, 4])
+            sg = sat(s / gains[ig, ch, 4])
             if reach == REACH_STA:
-                r_term = -gains[i, ch, 2] * math.sqrt(abs(s)) * sg + v
-                dv = -gains[i, ch, 3] * sg
+                r_term = -gains[ig, ch, 2] * math.sqrt(abs(s)) * sg + v
+                dv = -gains[ig, ch, 3] * sg
             else:
-                r_term = -gains[i, ch, 2] * s - gains[i, ch, 3] * sg
+                r_term = -gains[ig, ch, 2] * s - gains[ig, ch, 3] * sg
                 dv = 0.0
             acc = ref[ir, 3 * ch + 2] + c * e_dot - lam * zj + r_term
             acc -= observer_feedforward(cfg, buf, i, ch, vel, f, scale)
@@ -443,6 +445,7 @@ class Controller:
         row = np.array([getattr(gains, n.replace(".", "_")) for n in self.gain_vector_names()],
                        dtype=np.float64)
         self._gains[:, :, :len(self.gain_names)] = row.reshape(4, len(self.gain_names))
+        self._kernel_gains = self._gains[:1]  # one row shared by every vehicle
 
     def set_gains_batch(self, gains_batch: np.ndarray) -> None:
         """Per-vehicle gains [N, G] (columns :meth:`gain_vector_names`), each checked against
@@ -459,6 +462,7 @@ class Controller:
             if bad.size:
                 fields[name].check(float(col[bad[0]]), where=f"gains_batch[{bad[0]}].")
         self._gains[:, :, :len(self.gain_names)] = g.reshape(self.n, 4, len(self.gain_names))
+        self._kernel_gains = self._gains
 
     # -- state
     def reset(self) -> None:

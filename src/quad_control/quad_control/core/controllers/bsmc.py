@@ -79,5 +79,5 @@ class BSMC(Controller):
     gain_names = ("c", "lambda", "k_s", "eta", "boundary")
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        backstepping_kernel(REACH_SMC, x_meas, ref, self._gains, self._vp, self._cfg, self._buf,
-                            self.saturated)
+        backstepping_kernel(REACH_SMC, x_meas, ref, self._kernel_gains, self._vp, self._cfg,
+                            self._buf, self.saturated)

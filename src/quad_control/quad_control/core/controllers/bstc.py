@@ -51,5 +51,5 @@ class BSTC(Controller):
     gain_names = ("c", "lambda", "k1", "k2", "boundary")
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        backstepping_kernel(REACH_STA, x_meas, ref, self._gains, self._vp, self._cfg, self._buf,
-                            self.saturated)
+        backstepping_kernel(REACH_STA, x_meas, ref, self._kernel_gains, self._vp, self._cfg,
+                            self._buf, self.saturated)

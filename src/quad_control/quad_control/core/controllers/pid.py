@@ -79,14 +79,17 @@ PidParams = params_class("PidParams", PID_SCHEMA,
 @njit(cache=True)
 def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray,
                cfg: np.ndarray, buf: np.ndarray, saturated: np.ndarray) -> None:
-    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd, -, -); buffers as in base.py."""
+    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd, -, -) (gains [1 or N, 4, 5]);
+    buffers as in base.py."""
     n = x.shape[0]
     shared_ref = ref.shape[0] == 1
     shared_vp = vp.shape[0] == 1
+    shared_gains = gains.shape[0] == 1
     cos_min = cfg[C_COS_MIN]
     mc = model_constants(vp, 0)
     for i in range(n):
         ir = 0 if shared_ref else i
+        ig = 0 if shared_gains else i
         k = 0 if shared_vp else i
         if not shared_vp:
             mc = model_constants(vp, k)
@@ -96,7 +99,7 @@ def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray
             e = ref[ir, 3 * ch] - pos
             e_dot = ref[ir, 3 * ch + 1] - vel
             integ = buf[i, B_I, ch]
-            acc = gains[i, ch, 0] * e + gains[i, ch, 1] * integ + gains[i, ch, 2] * e_dot
+            acc = gains[ig, ch, 0] * e + gains[ig, ch, 1] * integ + gains[ig, ch, 2] * e_dot
             acc -= observer_feedforward(cfg, buf, i, ch, vel, f, scale)
             store_channel(buf, i, ch, (acc - f) * scale, e, 0.0, (e, e_dot, 0.0, integ, 0.0))
         saturated[i] = finish_row(vp, k, cfg, buf, i, 1.0)
@@ -111,4 +114,4 @@ class PID(Controller):
     gain_names = ("kp", "ki", "kd")
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        pid_kernel(x_meas, ref, self._gains, self._vp, self._cfg, self._buf, self.saturated)
+        pid_kernel(x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)
