@@ -58,3 +58,28 @@ def test_segment_writer_reads_back_every_message(tmp_path: Path, plugin: Storage
         assert reader.message_count == len(msgs)
     want = sorted(("/" + TYPES[c].rsplit("/", 1)[1], t, d) for c, t, d in msgs)
     assert got == want
+
+
+def test_metadata_text_is_what_ruamel_writes(tmp_path: Path) -> None:
+    """metadata.yaml comes from libyaml now; its text must stay what ruamel (rosbags' own
+    emitter) writes for the same data: sorted keys, block style (run_comparison.sh's
+    progress line parses it with awk)."""
+    import io
+
+    import yaml
+    from ruamel.yaml import YAML
+
+    rec = bagio.BagRecorder(tmp_path / "bag", segment_seconds=0.001,
+                            custom_data={"quad_run_meta": '{"case": "x"}'})
+    for i in range(50):
+        rec.write_raw("/state", TYPES[0], i * 1_000_000, bytes(100))
+        rec.write_raw("/control_input", TYPES[1], i * 1_000_000, bytes(40))
+    rec.close()
+    text = (tmp_path / "bag" / "metadata.yaml").read_text()
+    emitter = YAML(typ="safe")
+    emitter.default_flow_style = False
+    emitter.width = 4096
+    out = io.StringIO()
+    emitter.dump(yaml.safe_load(text), out)
+    assert text == out.getvalue()
+    assert len(yaml.safe_load(text)["rosbag2_bagfile_information"]["files"]) > 1

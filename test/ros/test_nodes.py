@@ -296,7 +296,8 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     assert data.x.shape == (kept, 16)
     np.testing.assert_array_equal(data.t_ns, np.arange(kept) * 1_000_000)
     assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
-        ("state", "reference", "disturbance", "control_input", "controller_status")
+        ("state", "reference", "disturbance", "control_input", "controller_status",
+         "plant_status")
     )
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
 

@@ -605,13 +605,14 @@ def _write_metadata(
     }
     tmp = path / "metadata.yaml.tmp"
     with tmp.open("w", encoding="utf-8") as fh:
-        # libyaml (C) emitter: ~20x faster than ruamel's pure-Python one, same YAML
+        # libyaml (C) emitter: ~20x faster than ruamel's pure-Python one, the same text
+        # (sorted keys, block style; scripts/run_comparison.sh's progress reads it)
         pyyaml.dump(
             {"rosbag2_bagfile_information": info},
             fh,
             Dumper=pyyaml.CSafeDumper,
             default_flow_style=False,
-            sort_keys=False,
+            sort_keys=True,
             width=4096,  # keep long hashes on one line
         )
         fh.flush()
