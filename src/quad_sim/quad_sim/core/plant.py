@@ -416,19 +416,21 @@ def axpy_rows(w: np.ndarray, n: int, dst: int, a: int, b: int, h: float, count: 
             w[dst + r, j] = w[a + r, j] + h * w[b + r, j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def accumulate(w: np.ndarray, n: int, weight: float, first: bool, lag: bool) -> None:
     """RK4 sum of lanes 0..n-1: sum = k (first stage), else sum + weight * k."""
     check_block(w)
-    if first:
-        w[R_SUM : R_SUM + STATE_SIZE, :n] = w[R_K : R_K + STATE_SIZE, :n]
+    if first:  # explicit loops: a slice copy within one array goes through a temporary
+        for j in range(n):
+            for r in range(STATE_SIZE):
+                w[R_SUM + r, j] = w[R_K + r, j]
         return
     axpy_rows(w, n, R_SUM, R_SUM, R_K, weight, W1)
     if lag:
         axpy_rows(w, n, R_SUM + W1, R_SUM + W1, R_K + W1, weight, 4)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def stage_motion(w: np.ndarray, n: int, src: int, sc: int) -> None:
     """Stage derivative k (rows X..R: velocities, accelerations, Euler rates, body angular
     accelerations) of lanes 0..n-1."""
@@ -469,7 +471,7 @@ def rotor_forces(w1: float, w2: float, w3: float, w4: float, arm: float, ct: flo
     return u1, u2, u3, u4, w2 + w4 - w1 - w3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
     """Lagged rotors of lanes 0..n-1 at the stage's rotor speeds (rows ``src`` + W1..W4):
     the U and Omega they produce, and their accelerations toward the commands (rows W1..W4
@@ -492,7 +494,7 @@ def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
             )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def start_sincos(w: np.ndarray, n: int) -> None:
     """sin, cos of phi, theta, psi at the substep's start (library calls) into rows R_SC0.
 
@@ -521,7 +523,7 @@ def small_sincos(delta: float):
     return sd, cd
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def stage_state(w: np.ndarray, n: int, hs: float, lag: bool) -> None:
     """Stage state x0 + hs * k (hs = h/2 or h, s) of lanes 0..n-1: velocities, angles' sines
     and cosines (addition theorem, see SMALL_ANGLE), body rates, rotor speeds (with lag)."""
@@ -674,8 +676,9 @@ def step_kernel(
     if vp.shape[0] == 1:  # one model: the same coefficients in every lane
         c = work[R_C : R_C + NC]
         coefficients(vp, 0, pp, c, 0)
-        for j in range(1, min(BLOCK, n_total)):
-            c[:, j] = c[:, 0]
+        for r in range(NC):
+            for j in range(1, min(BLOCK, n_total)):
+                c[r, j] = c[r, 0]
     for i0 in range(0, n_total, BLOCK):
         n = min(BLOCK, n_total - i0)
         load_block(work, i0, n, x, u_des, d, vp, pp, u_applied, w_sq, saturated)
