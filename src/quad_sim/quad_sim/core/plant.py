@@ -580,22 +580,22 @@ def rk4_substep(w: np.ndarray, n: int, h: float, lag: bool) -> None:
         axpy_rows(w, n, R_X0 + W1, R_X0 + W1, R_SUM + W1, h6, 4)
 
 
-@njit(cache=True)
-def to_lanes(a: np.ndarray, i0: int, n: int, w: np.ndarray, row0: int) -> None:
-    """Transpose rows i0 .. i0+n-1 of a [N, M] into lanes 0..n-1 of work rows row0 ..
-    row0+M-1."""
+@njit(cache=True, inline="always")
+def to_lanes(a: np.ndarray, i0: int, n: int, w: np.ndarray, row0: int, width: int) -> None:
+    """Transpose a[i0 .. i0+n-1, :width] (a [N, width]) into lanes 0..n-1 of work rows
+    row0 .. row0+width-1 (inlined: a constant width lets LLVM unroll the columns)."""
     check_block(w)
-    for k in range(a.shape[1]):
-        for j in range(n):
+    for j in range(n):
+        for k in range(width):
             w[row0 + k, j] = a[i0 + j, k]
 
 
-@njit(cache=True)
-def from_lanes(w: np.ndarray, row0: int, n: int, a: np.ndarray, i0: int) -> None:
-    """Inverse of :func:`to_lanes`: lanes 0..n-1 of rows row0.. into a[i0 .. i0+n-1, :]."""
+@njit(cache=True, inline="always")
+def from_lanes(w: np.ndarray, row0: int, n: int, a: np.ndarray, i0: int, width: int) -> None:
+    """Inverse of :func:`to_lanes`: lanes 0..n-1 of rows row0.. into a[i0 .. i0+n-1, :width]."""
     check_block(w)
     for j in range(n):
-        for k in range(a.shape[1]):
+        for k in range(width):
             a[i0 + j, k] = w[row0 + k, j]
 
 
@@ -643,10 +643,10 @@ def load_block(
         )
         if not shared:
             coefficients(vp, i, pp, w[R_C : R_C + NC], j)
-    to_lanes(x, i0, n, w, R_X0)
-    to_lanes(u_applied, i0, n, w, R_U)
-    to_lanes(w_sq, i0, n, w, R_WC)
-    to_lanes(d, i0, n, w, R_D)
+    to_lanes(x, i0, n, w, R_X0, STATE_SIZE)
+    to_lanes(u_applied, i0, n, w, R_U, INPUT_SIZE)
+    to_lanes(w_sq, i0, n, w, R_WC, 4)
+    to_lanes(d, i0, n, w, R_D, DIST_SIZE)
     load_inputs(w, n, pp[P_TAU] > 0.0)
 
 
@@ -684,7 +684,7 @@ def step_kernel(
         load_block(work, i0, n, x, u_des, d, vp, pp, u_applied, w_sq, saturated)
         for _ in range(n_substeps):
             rk4_substep(work, n, pp[P_DT], lag)
-        from_lanes(work, R_X0, n, x, i0)
+        from_lanes(work, R_X0, n, x, i0, STATE_SIZE)
 
 
 @njit(cache=True)
@@ -743,10 +743,10 @@ def derivative(
     w_sq = np.empty((1, 4))
     inverse_mix_kernel(u[None, :], vp[None, :], w_sq)
     w = work_block()
-    to_lanes(x[None, :], 0, 1, w, R_X0)
-    to_lanes(u[None, :], 0, 1, w, R_U)
-    to_lanes(w_sq, 0, 1, w, R_WC)
-    to_lanes(d[None, :], 0, 1, w, R_D)
+    to_lanes(x[None, :], 0, 1, w, R_X0, STATE_SIZE)
+    to_lanes(u[None, :], 0, 1, w, R_U, INPUT_SIZE)
+    to_lanes(w_sq, 0, 1, w, R_WC, 4)
+    to_lanes(d[None, :], 0, 1, w, R_D, DIST_SIZE)
     load_inputs(w, 1, True)  # rotor commands and Omega, rotor speeds as given
     coefficients(vp[None, :], 0, pp, w[R_C : R_C + NC], 0)
     start_sincos(w, 1)
