@@ -4,8 +4,10 @@ Prints, per controller, the real-time factor of one closed loop (1 kHz plant, 1 
 in-process runner) and the quadrotor-steps/s of the batch runner at N = 1, 100, 10 000
 (plant + controller stepped together as arrays, one core). Ratios against the targets of
 issue 3 (>= 50x real time, >= 5e6 quadrotor-steps/s at N = 10 000) are printed next to them.
+Times are CPU time of this process (time.process_time), best of ``--repeats`` runs, because
+the development machine is shared with other jobs (wall time varies by 2x with their load).
 
-    python bench/core_speed.py [--duration 5.0] [--batch-steps 200]
+    python bench/core_speed.py [--duration 5.0] [--batch-steps 200] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -22,16 +24,24 @@ TARGET_RTF = 50.0
 TARGET_BATCH = 5e6
 
 
-def single_loop_rtf(controller: str, duration: float) -> float:
-    """Real-time factor of one case-1 closed loop (sim seconds per wall second)."""
+def best_time(work, repeats: int) -> float:
+    """Smallest CPU time (s) of ``repeats`` calls of ``work()``."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        work()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def single_loop_rtf(controller: str, duration: float, repeats: int) -> float:
+    """Real-time factor of one case-1 closed loop (sim seconds per CPU second)."""
     setup = load_run("case1_climb", controller)
     run(setup, duration=0.01)  # JIT warm-up (numba cache) outside the timing
-    t0 = time.perf_counter()
-    run(setup, duration=duration)
-    return duration / (time.perf_counter() - t0)
+    return duration / best_time(lambda: run(setup, duration=duration), repeats)
 
 
-def batch_rate(controller: str, n: int, steps: int) -> float:
+def batch_rate(controller: str, n: int, steps: int, repeats: int) -> float:
     """Quadrotor-steps/s of N vehicles stepped together (controller + plant, no recording)."""
     setup = load_run("case1_climb", controller, n=n)
     plant, ctrl = setup.plant, setup.controller
@@ -41,24 +51,28 @@ def batch_rate(controller: str, n: int, steps: int) -> float:
     ctrl.reset()
     ctrl.update(0.0, plant.x, ref)
     plant.step(ctrl.u, d, 1)
-    t0 = time.perf_counter()
-    for k in range(steps):
-        u = ctrl.update(k * 1e-3, plant.x, ref)
-        plant.step(u, d, 1)
-    return n * steps / (time.perf_counter() - t0)
+
+    def steps_loop() -> None:
+        for k in range(steps):
+            u = ctrl.update(k * 1e-3, plant.x, ref)
+            plant.step(u, d, 1)
+
+    return n * steps / best_time(steps_loop, repeats)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="sim seconds per loop")
     parser.add_argument("--batch-steps", type=int, default=200, help="steps per batch size")
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs, best is kept")
     args = parser.parse_args()
     print("| controller | single loop RTF | vs 50x | N=1 steps/s | N=100 | N=10000 | vs 5e6 |")
     print("|---|---|---|---|---|---|---|")
     for name in ("bstc", "bsmc", "pid"):
-        rtf = single_loop_rtf(name, args.duration)
+        rtf = single_loop_rtf(name, args.duration, args.repeats)
         rates = [
-            batch_rate(name, n, args.batch_steps if n > 1 else 5000) for n in (1, 100, 10_000)
+            batch_rate(name, n, args.batch_steps if n > 1 else 5000, args.repeats)
+            for n in (1, 100, 10_000)
         ]
         print(
             f"| {name} | {rtf:.1f}x | {rtf / TARGET_RTF:.2f} | {rates[0]:.3g} | "
