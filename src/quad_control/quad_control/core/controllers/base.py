@@ -60,7 +60,7 @@ from quad_sim.core.layout import (
     R,
     Z,
 )
-from quad_sim.core.plant import euler_rates_row
+from quad_sim.core.plant import euler_rates_sc
 from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
 from quad_sim.core.vehicle import (
     V_G,
@@ -153,15 +153,17 @@ def measure_row(x: np.ndarray, i: int, cos_min: float):
     """Channel values, Euler rates and Omega of the measured state row ``x[i]`` (x [N,16]).
 
     Returns (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, Omega, cc): Euler rates
-    from the body rates by the exact kinematics (the plant's ``euler_rates_row``), Omega =
+    from the body rates by the exact kinematics (the plant's ``euler_rates_sc``), Omega =
     w2 + w4 - w1 - w3, cc = cos(phi) cos(theta) floored at ``cos_min`` (NaN stays NaN).
-    The library sin/cos on purpose: a last-bit change here can flip a saturation or
-    anti-windup decision and so change a limited run by far more than rounding.
+    The library sin/cos on purpose (each once): a last-bit change here can flip a saturation
+    or anti-windup decision and so change a limited run by far more than rounding.
     """
     phi = x[i, PHI]
     theta = x[i, THETA]
-    phi_dot, theta_dot, psi_dot = euler_rates_row(phi, theta, x[i, P], x[i, Q], x[i, R])
-    cc = math.cos(phi) * math.cos(theta)
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    phi_dot, theta_dot, psi_dot = euler_rates_sc(sphi, cphi, sth, cth, x[i, P], x[i, Q], x[i, R])
+    cc = cphi * cth
     if cc < cos_min:
         cc = cos_min
     omega = x[i, W2] + x[i, W4] - x[i, W1] - x[i, W3]
