@@ -204,6 +204,13 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
             for role in ("state", "reference", "control_input", "controller_status", "disturbance")
         ], row
         assert counts[0] == m["samples"]
+        # Plant health: the final plant_status of the lockstep run, 500 steps, nothing late.
+        health = expected[ctrl]["plant_health"]
+        assert health["steps"] == 500 and health["late_steps"] == 0, health
+        assert (
+            f"| ideal/case1_climb/{ctrl} | lockstep | 500 | 0 | 0 | 0 | 0 | no | 0 | "
+            f"{health['messages']} |" in text
+        )
     # The plots, each a PNG linked from the report.
     for name in ("altitude", "attitude", "inputs", "errors"):
         png = case_dir / "analysis" / f"{name}.png"

@@ -28,6 +28,7 @@ Exit codes: 0 ok, 1 some expected run has no readable bag, 2 bad input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import shlex
@@ -41,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from quad_control.analysis.cli import write_outputs
-from quad_control.analysis.report import RunReport, analyze
+from quad_control.analysis.report import RunReport, analyze, plant_health_section
 from quad_control.bagio import ROLES, BagError
 from quad_control.paper_tables import CONTROLLER_ORDER, LABELS
 from quad_control.study import AFTER_GUST, render
@@ -383,7 +384,11 @@ def render_report(
         "",
     ]
     lines += _loss_table(results)
-    lines += ["", "## Plots", ""]
+    lines += [""] + plant_health_section(
+        [dataclasses.replace(rep, label=f"{r.actuators}/{r.case}/{ctrl}")
+         for r in results for ctrl, rep in r.reports.items()]
+    )
+    lines += ["## Plots", ""]
     for r in results:
         if not r.reports:
             continue

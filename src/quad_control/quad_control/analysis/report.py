@@ -203,14 +203,14 @@ def markdown(reports: Sequence[RunReport]) -> str:
     out += _table(
         ["run", "topic", "messages", "lost", "missing sequence numbers", "duplicates"], rows
     )
-    out += _plant_health(reports)
+    out += plant_health_section(reports)
     warnings = [w for r in reports for w in r.run.warnings]
     if warnings:
         out += ["## Warnings", ""] + [f"- {w}" for w in warnings] + [""]
     return "\n".join(out)
 
 
-def _plant_health(reports: Sequence[RunReport]) -> list[str]:
+def plant_health_section(reports: Sequence[RunReport]) -> list[str]:
     """The "plant health" section: the final plant_status counters of every run that has them
     (nothing when no bag has plant_status)."""
     with_status = [r for r in reports if r.run.plant_status is not None]
