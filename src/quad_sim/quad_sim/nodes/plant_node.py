@@ -407,16 +407,27 @@ class PlantNode(GraphNode):
                 return
             self._u[0] = self._inputs.pop(t_ns)
             self._d[0] = self._dists.pop(t_ns)
-            self.plant.step(self._u, self._d, self.substeps)
-            if self._diverged():
-                return
-            self.k += 1
-            if self.k == self.steps:
-                self.running = False
-                self._done()
+            if not self._integrate(self._u) or self._finished_last_step():
                 return
             self._waiting_since = time.monotonic()
             self._publish_state()
+
+    def _integrate(self, u: np.ndarray) -> bool:
+        """One control period with ``u`` [1,4] and the disturbance held; False when the
+        state diverged (the node is then finishing)."""
+        self.plant.step(u, self._d, self.substeps)
+        if self._diverged():
+            return False
+        self.k += 1
+        return True
+
+    def _finished_last_step(self) -> bool:
+        """After the last period: stop and report (True); else False."""
+        if self.k != self.steps:
+            return False
+        self.running = False
+        self._done()
+        return True
 
     def _watchdog(self) -> None:
         if not self.running or time.monotonic() - self._waiting_since <= self.step_timeout:
@@ -485,13 +496,9 @@ class PlantNode(GraphNode):
                         f"fresh control input at step {self.k}: failsafe left",
                         throttle_duration_sec=1.0,
                     )
-            self.plant.step(u, self._d, self.substeps)
-            if self._diverged():
+            if not self._integrate(u):
                 return
-            self.k += 1
-        if self.k == self.steps:
-            self.running = False
-            self._done()
+        if self._finished_last_step():
             return
         self._publish_state()
 
