@@ -36,6 +36,7 @@ from quad_sim.core.layout import (
     PHI,
     REF_SIZE,
     STATE_SIZE,
+    STATUS_FIELDS,
     VX,
     W1,
     WIND_X,
@@ -47,14 +48,6 @@ WORLD_FRAME = "world"
 BODY_FRAME = "base_link"
 _NS = 1_000_000_000
 
-#: ControllerStatus arrays, in message order (channel order z, phi, theta, psi in each).
-STATUS_FIELDS = (
-    "tracking_error",
-    "velocity_error",
-    "sliding_surface",
-    "surface_integral",
-    "sta_state",
-)
 
 #: ControllerStatus.mode values.
 MODE_NOMINAL = 0
