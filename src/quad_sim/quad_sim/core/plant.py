@@ -808,12 +808,18 @@ class Plant:
         """RK4 substeps per control period, checking that the period is a whole multiple of
         dt and the input delay a whole multiple of the period (ConfigError naming the field)."""
         substeps = substeps_per_period(control_period, self.dt_ns)
-        if self._delay_ns % (substeps * self.dt_ns):
+        self._delay_depth(substeps)
+        return substeps
+
+    def _delay_depth(self, n_substeps: int) -> int:
+        """Control periods of n_substeps * dt in the input delay (ConfigError unless whole)."""
+        period_ns = n_substeps * self.dt_ns
+        if self._delay_ns % period_ns:
             raise ConfigError(
                 f"input_delay: {self._delay_ns / 1e9!r} is not allowed; allowed a whole "
-                f"multiple of the control period ({control_period:g} s)"
+                f"multiple of the control period ({period_ns / 1e9:g} s)"
             )
-        return substeps
+        return self._delay_ns // period_ns
 
     @property
     def t(self) -> float:
@@ -871,13 +877,7 @@ class Plant:
     def _delayed(self, u_des: np.ndarray, n_substeps: int) -> np.ndarray:
         """Queue u_des [N,4]; return the request of input_delay earlier (FIFO ring)."""
         if self._queue is None:
-            period_ns = n_substeps * self.dt_ns
-            if self._delay_ns % period_ns:
-                raise ValueError(
-                    f"input_delay: {self._delay_ns / 1e9!r} s is not a whole multiple of the "
-                    f"step ({period_ns / 1e9:g} s); allowed multiples of n_substeps * dt"
-                )
-            length = self._delay_ns // period_ns
+            length = self._delay_depth(n_substeps)
             self._queue = np.repeat(self.u_applied[None, :, :], length, axis=0)
             self._queue_period = n_substeps
         elif n_substeps != self._queue_period:
