@@ -262,3 +262,88 @@ class ProcessGroup:
         deadline = time.monotonic() + STOP_TIMEOUT_S
         for proc in self.processes:
             proc.reap(max(deadline - time.monotonic(), 0.1))
+
+
+ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+
+
+def node_command(pkg: str, exe: str, files: Sequence[Path | str] = (),
+                 extra: Sequence[str] = ()) -> list[str]:
+    """``scripts/ros2run PKG EXE --ros-args --params-file F ... EXTRA...``."""
+    args = [ROS2RUN, pkg, exe, "--ros-args"]
+    for f in files:
+        args += ["--params-file", str(f)]
+    return [*args, *extra]
+
+
+def start_node(processes: ProcessGroup, ros_env: dict, pkg: str, exe: str,
+               files: Sequence[Path | str] = (), extra: Sequence[str] = ()) -> ManagedProcess:
+    """Start one node process through :func:`node_command` (name = the executable)."""
+    return processes.start(node_command(pkg, exe, files, extra), env=ros_env, name=exe)
+
+
+class TopicPeer:
+    """The test's own rclpy node (rclpy imported on construction): publishers ``pub[topic]``
+    and subscriptions recording every message, in arrival order in ``got[topic]`` and by
+    header stamp (ns) in ``by_stamp[topic]`` with the arrival time (monotonic s) in
+    ``when[topic]``; ``hooks[topic](t_ns, msg)`` runs on each arrival."""
+
+    def __init__(self, context: object, pubs: dict, subs: dict, name: str = "test_peer") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from quad_sim.qos import LOOP_QOS
+
+        self.node = rclpy.create_node(name, context=context)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        self.pub = {t: self.node.create_publisher(m, t, LOOP_QOS) for t, m in pubs.items()}
+        self.got: dict[str, list] = {t: [] for t in subs}
+        self.by_stamp: dict[str, dict] = {t: {} for t in subs}
+        self.when: dict[str, dict] = {t: {} for t in subs}
+        self.hooks: dict[str, Callable] = {}
+        for t, m in subs.items():
+            self.node.create_subscription(m, t, lambda msg, t=t: self._on(t, msg), LOOP_QOS)
+
+    def _on(self, topic: str, msg: object) -> None:
+        t_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        self.got[topic].append(msg)
+        self.by_stamp[topic][t_ns] = msg
+        self.when[topic][t_ns] = time.monotonic()
+        if topic in self.hooks:
+            self.hooks[topic](t_ns, msg)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < end, f"timed out waiting for {what}"
+            self.ex.spin_once(timeout_sec=0.005)
+
+
+def start_controller_with_peer(processes: ProcessGroup, ros_env: dict, context: object,
+                               extra: Sequence[str] = (), name: str = "test_peer",
+                               wait_s: float = 60.0) -> tuple[ManagedProcess, TopicPeer]:
+    """A ``bstc_node`` on case 1's params files (plus ``extra`` ROS args) and a TopicPeer that
+    publishes its ``state`` / ``reference`` and records its ``control_input`` /
+    ``controller_status``, returned once the node's state subscription is matched."""
+    from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import (
+        AttitudeAltitudeReference,
+        ControlInput,
+        ControllerStatus,
+        QuadState,
+    )
+
+    proc = start_node(processes, ros_env, "quad_control", "bstc_node",
+                      node_param_files("case1_climb", "bstc", "controller"), extra)
+    peer = TopicPeer(context, {"state": QuadState, "reference": AttitudeAltitudeReference},
+                     {"control_input": ControlInput, "controller_status": ControllerStatus},
+                     name=name)
+    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, wait_s,
+                    f"bstc_node's state subscription; {proc.describe()}")
+    return proc, peer

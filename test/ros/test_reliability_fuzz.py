@@ -26,11 +26,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
-from ros_testing import REPO_ROOT
+from ros_testing import TopicPeer, start_controller_with_peer, start_node
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 N_MSGS = 1000
 WAIT_S = 60.0
 EXTREMES = (0.0, -0.0, 1e308, -1e308, 5e-324, -5e-324, math.nan, math.inf, -math.inf, 1e30)
@@ -63,36 +62,6 @@ class Stamps:
             return step
         self.k = max(self.k + step, 1)
         return divmod(self.k * 1_000_000, 1_000_000_000)
-
-
-class Peer:
-    """The test's rclpy node: publishers and subscribers of the fuzzed node's topics."""
-
-    def __init__(self, context, pubs: dict, subs: dict) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from quad_sim.qos import LOOP_QOS
-
-        self.node = rclpy.create_node("fuzz_peer", context=context)
-        self.ex = SingleThreadedExecutor(context=context)
-        self.ex.add_node(self.node)
-        self.pub = {t: self.node.create_publisher(m, t, LOOP_QOS) for t, m in pubs.items()}
-        self.got: dict[str, list] = {t: [] for t in subs}
-        for t, m in subs.items():
-            self.node.create_subscription(m, t, lambda msg, t=t: self.got[t].append(msg),
-                                          LOOP_QOS)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.01)
-
-    def spin_until(self, cond, timeout: float, what: str) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < end, f"timed out waiting for {what}"
-            self.ex.spin_once(timeout_sec=0.02)
 
 
 def _set_stamp(msg, stamp) -> None:
@@ -169,13 +138,6 @@ def finite_message(msg) -> bool:
     return True
 
 
-def start(processes, ros_env, pkg, exe, files=(), extra=()):
-    args = [ROS2RUN, pkg, exe, "--ros-args"]
-    for f in files:
-        args += ["--params-file", str(f)]
-    return processes.start([*args, *extra], env=ros_env, name=exe)
-
-
 def worst_callback(proc) -> str:
     m = re.search(r"worst callback ([0-9.]+) us over (\d+)", proc.stderr_text + "\n".join(
         proc.stdout_lines))
@@ -194,21 +156,10 @@ def test_fuzz_controller_node(processes, ros_env, rclpy_context):
     """bstc_node: per example 2 states + 2 references paired by stamp (so the law runs on
     them) and 2 + 2 with their own stamps; 600 examples (2400 of each type). Then a valid
     probe must still be answered."""
-    from quad_control.core.scenario import node_param_files
-    from quad_interfaces.msg import (
-        AttitudeAltitudeReference,
-        ControlInput,
-        ControllerStatus,
-        QuadState,
-    )
     from quad_sim.conversions import reference_to_msg, state_to_msg
 
-    proc = start(processes, ros_env, "quad_control", "bstc_node",
-                 node_param_files("case1_climb", "bstc", "controller"))
-    peer = Peer(rclpy_context, {"state": QuadState, "reference": AttitudeAltitudeReference},
-                {"control_input": ControlInput, "controller_status": ControllerStatus})
-    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
-                    f"bstc_node's state subscription; {proc.describe()}")
+    proc, peer = start_controller_with_peer(processes, ros_env, rclpy_context,
+                                            name="fuzz_peer", wait_s=WAIT_S)
     clock = Stamps()
     sent = {"state": 0, "reference": 0}
     item = st.tuples(stamp_step, state_values, reference_values, stamp_step, state_values,
@@ -265,9 +216,9 @@ def test_fuzz_plant_node_realtime(processes, ros_env, rclpy_context, tmp_path):
                    "    lockstep:\n      state_subscribers: 1\n")
     files = [*node_param_files("case1_climb", "bstc", "plant_node",
                                overlays=("rotor_limited",)), run]
-    proc = start(processes, ros_env, "quad_sim", "plant_node", files)
-    peer = Peer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
-                {"state": QuadState})
+    proc = start_node(processes, ros_env, "quad_sim", "plant_node", files)
+    peer = TopicPeer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
+                     {"state": QuadState}, name="fuzz_peer")
     peer.spin_until(lambda: len(peer.got["state"]) > 0, WAIT_S,
                     f"the plant's first state; {proc.describe()}")
     clock = Stamps()
@@ -313,8 +264,8 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context):
     out_t = {"reference_node": ("reference", AttitudeAltitudeReference),
              "disturbance_node": ("disturbance", Disturbance)}[exe]
     pkg = "quad_control" if exe == "reference_node" else "quad_sim"
-    proc = start(processes, ros_env, pkg, exe, node_param_files("case2_gust", "bstc", exe))
-    peer = Peer(rclpy_context, {"state": QuadState}, {out_t[0]: out_t[1]})
+    proc = start_node(processes, ros_env, pkg, exe, node_param_files("case2_gust", "bstc", exe))
+    peer = TopicPeer(rclpy_context, {"state": QuadState}, {out_t[0]: out_t[1]}, name="fuzz_peer")
     peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
                     f"{exe}'s state subscription; {proc.describe()}")
     clock = Stamps()

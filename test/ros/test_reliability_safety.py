@@ -22,69 +22,20 @@ import time
 
 import numpy as np
 import pytest
-from ros_testing import REPO_ROOT
+from ros_testing import TopicPeer, start_controller_with_peer, start_node
 
 pytestmark = pytest.mark.ros
 
-ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 WAIT_S = 60.0
-
-
-def _start(processes, ros_env, pkg, exe, files, extra=()):
-    args = [ROS2RUN, pkg, exe, "--ros-args"]
-    for f in files:
-        args += ["--params-file", str(f)]
-    return processes.start([*args, *extra], env=ros_env, name=exe)
-
-
-class Peer:
-    def __init__(self, context, pubs, subs):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from quad_sim.qos import LOOP_QOS
-
-        self.node = rclpy.create_node("safety_peer", context=context)
-        self.ex = SingleThreadedExecutor(context=context)
-        self.ex.add_node(self.node)
-        self.pub = {t: self.node.create_publisher(m, t, LOOP_QOS) for t, m in pubs.items()}
-        self.got = {t: {} for t in subs}
-        self.when = {t: {} for t in subs}
-        self.hooks = {}
-        for t, m in subs.items():
-            self.node.create_subscription(m, t, lambda msg, t=t: self._on(t, msg), LOOP_QOS)
-
-    def _on(self, topic, msg):
-        t_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        self.got[topic][t_ns] = msg
-        self.when[topic][t_ns] = time.monotonic()
-        if topic in self.hooks:
-            self.hooks[topic](t_ns, msg)
-
-    def spin_until(self, cond, timeout, what):
-        end = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < end, f"timed out waiting for {what}"
-            self.ex.spin_once(timeout_sec=0.005)
 
 
 def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env,
                                                               rclpy_context):
-    from quad_control.core.scenario import load_run, node_param_files
-    from quad_interfaces.msg import (
-        AttitudeAltitudeReference,
-        ControlInput,
-        ControllerStatus,
-        QuadState,
-    )
+    from quad_control.core.scenario import load_run
     from quad_sim.conversions import reference_to_msg, state_to_msg
 
-    proc = _start(processes, ros_env, "quad_control", "bstc_node",
-                  node_param_files("case1_climb", "bstc", "controller"))
-    peer = Peer(rclpy_context, {"state": QuadState, "reference": AttitudeAltitudeReference},
-                {"control_input": ControlInput, "controller_status": ControllerStatus})
-    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
-                    f"state subscription; {proc.describe()}")
+    proc, peer = start_controller_with_peer(processes, ros_env, rclpy_context,
+                                            name="safety_peer", wait_s=WAIT_S)
     setup = load_run("case1_climb", "bstc")
     x0 = setup.plant.x[0].copy()
     plan = (["good"] * 50 + ["nan_state"] * 300 + ["good"] * 20 + ["roll"] * 20
@@ -102,14 +53,15 @@ def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env
             ref[3] = np.nan
         peer.pub["reference"].publish(reference_to_msg(ref, t_ns, k))
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
-        peer.spin_until(lambda t=t_ns: t in peer.got["controller_status"], 10.0,
+        peer.spin_until(lambda t=t_ns: t in peer.by_stamp["controller_status"], 10.0,
                         f"the answer to step {k}; {proc.describe()}")
         if kind == "nan_state":
             time.sleep(0.005)  # 300 NaN steps over ~2 s of wall time: the throttle is 1 s
     bad_wall = time.monotonic() - t0
     code = proc.stop(10.0)
-    modes = [peer.got["controller_status"][(k + 1) * 1_000_000].mode for k in range(len(plan))]
-    u = np.array([[m.u1, m.u2, m.u3, m.u4] for m in peer.got["control_input"].values()])
+    status = peer.by_stamp["controller_status"]
+    modes = [status[(k + 1) * 1_000_000].mode for k in range(len(plan))]
+    u = np.array([[m.u1, m.u2, m.u3, m.u4] for m in peer.by_stamp["control_input"].values()])
     errors = [ln for ln in proc.stderr_text.splitlines() if "fallback" in ln and "ERROR" in ln]
     firsts = [k for k in range(1, len(plan)) if plan[k] != "good" and plan[k - 1] == "good"]
     recov = [k for k in range(1, len(plan)) if plan[k] == "good" and plan[k - 1] != "good"]
@@ -128,40 +80,30 @@ def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env
 
 
 def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_context):
-    from quad_control.core.scenario import load_run, node_param_files
-    from quad_interfaces.msg import (
-        AttitudeAltitudeReference,
-        ControlInput,
-        ControllerStatus,
-        QuadState,
-    )
+    from quad_control.core.scenario import load_run
     from quad_sim.conversions import reference_to_msg, state_to_msg
 
     deadline = 0.05
-    proc = _start(processes, ros_env, "quad_control", "bstc_node",
-                  node_param_files("case1_climb", "bstc", "controller"),
-                  ["-p", "safety.watchdog:=true", "-p", f"safety.reference_deadline:={deadline}"])
-    peer = Peer(rclpy_context, {"state": QuadState, "reference": AttitudeAltitudeReference},
-                {"control_input": ControlInput, "controller_status": ControllerStatus})
-    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, WAIT_S,
-                    f"state subscription; {proc.describe()}")
+    proc, peer = start_controller_with_peer(
+        processes, ros_env, rclpy_context, name="safety_peer", wait_s=WAIT_S,
+        extra=["-p", "safety.watchdog:=true", "-p", f"safety.reference_deadline:={deadline}"])
     setup = load_run("case1_climb", "bstc")
     x = setup.plant.x[0].copy()
     for k in range(1, 6):  # good steps first (a safe U to hold)
         peer.pub["reference"].publish(reference_to_msg(setup.reference.sample(k / 1e3),
                                                        k * 1_000_000, k))
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), k * 1_000_000, k))
-        peer.spin_until(lambda k=k: k * 1_000_000 in peer.got["controller_status"], 10.0,
+        peer.spin_until(lambda k=k: k * 1_000_000 in peer.by_stamp["controller_status"], 10.0,
                         "a nominal answer")
     latencies = []
     for k in range(6, 11):  # states without references
         t_ns = k * 1_000_000
         sent = time.monotonic()
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
-        peer.spin_until(lambda t=t_ns: t in peer.got["controller_status"], 10.0,
+        peer.spin_until(lambda t=t_ns: t in peer.by_stamp["controller_status"], 10.0,
                         f"the watchdog's answer; {proc.describe()}")
         latencies.append(peer.when["controller_status"][t_ns] - sent)
-        st = peer.got["controller_status"][t_ns]
+        st = peer.by_stamp["controller_status"][t_ns]
         assert st.mode != 0
     code = proc.stop(10.0)
     print(f"\nwatchdog: a state without reference answered in fallback after "
@@ -188,10 +130,10 @@ def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env,
     run.write_text("plant_node:\n  ros__parameters:\n    mode: realtime\n    duration: 3.0\n"
                    "    lockstep:\n      state_subscribers: 1\n"
                    "    failsafe:\n      input_deadline: 0.2\n")
-    proc = _start(processes, ros_env, "quad_sim", "plant_node",
+    proc = start_node(processes, ros_env, "quad_sim", "plant_node",
                   [*node_param_files("case1_climb", "bstc", "plant_node"), run])
-    peer = Peer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
-                {"state": QuadState})
+    peer = TopicPeer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
+                     {"state": QuadState}, name="safety_peer")
     u = np.array([0.65 * 9.81, 1e-4, 0.0, 0.0])
     silent = (1.0e9, 2.0e9)
 
@@ -205,8 +147,8 @@ def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env,
     while proc.alive() and time.monotonic() < end:
         peer.ex.spin_once(timeout_sec=0.01)
     code = proc.wait(10.0)
-    stamps = np.array(sorted(peer.got["state"]))
-    p = np.array([peer.got["state"][t].body_rates[0] for t in stamps])
+    stamps = np.array(sorted(peer.by_stamp["state"]))
+    p = np.array([peer.by_stamp["state"][t].body_rates[0] for t in stamps])
     t = stamps / 1e9
     mid = (t[1:] + t[:-1]) / 2
     pdot = np.diff(p) / np.diff(t)
