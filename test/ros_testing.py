@@ -267,8 +267,9 @@ class ProcessGroup:
 ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 
 
-def node_command(pkg: str, exe: str, files: Sequence[Path | str] = (),
-                 extra: Sequence[str] = ()) -> list[str]:
+def node_command(
+    pkg: str, exe: str, files: Sequence[Path | str] = (), extra: Sequence[str] = ()
+) -> list[str]:
     """``scripts/ros2run PKG EXE --ros-args --params-file F ... EXTRA...``."""
     args = [ROS2RUN, pkg, exe, "--ros-args"]
     for f in files:
@@ -276,8 +277,14 @@ def node_command(pkg: str, exe: str, files: Sequence[Path | str] = (),
     return [*args, *extra]
 
 
-def start_node(processes: ProcessGroup, ros_env: dict, pkg: str, exe: str,
-               files: Sequence[Path | str] = (), extra: Sequence[str] = ()) -> ManagedProcess:
+def start_node(
+    processes: ProcessGroup,
+    ros_env: dict,
+    pkg: str,
+    exe: str,
+    files: Sequence[Path | str] = (),
+    extra: Sequence[str] = (),
+) -> ManagedProcess:
     """Start one node process through :func:`node_command` (name = the executable)."""
     return processes.start(node_command(pkg, exe, files, extra), env=ros_env, name=exe)
 
@@ -325,9 +332,14 @@ class TopicPeer:
             self.ex.spin_once(timeout_sec=0.005)
 
 
-def start_controller_with_peer(processes: ProcessGroup, ros_env: dict, context: object,
-                               extra: Sequence[str] = (), name: str = "test_peer",
-                               wait_s: float = 60.0) -> tuple[ManagedProcess, TopicPeer]:
+def start_controller_with_peer(
+    processes: ProcessGroup,
+    ros_env: dict,
+    context: object,
+    extra: Sequence[str] = (),
+    name: str = "test_peer",
+    wait_s: float = 60.0,
+) -> tuple[ManagedProcess, TopicPeer]:
     """A ``bstc_node`` on case 1's params files (plus ``extra`` ROS args) and a TopicPeer that
     publishes its ``state`` / ``reference`` and records its ``control_input`` /
     ``controller_status``, returned once the node's state subscription is matched."""
@@ -339,11 +351,35 @@ def start_controller_with_peer(processes: ProcessGroup, ros_env: dict, context: 
         QuadState,
     )
 
-    proc = start_node(processes, ros_env, "quad_control", "bstc_node",
-                      node_param_files("case1_climb", "bstc", "controller"), extra)
-    peer = TopicPeer(context, {"state": QuadState, "reference": AttitudeAltitudeReference},
-                     {"control_input": ControlInput, "controller_status": ControllerStatus},
-                     name=name)
-    peer.spin_until(lambda: peer.pub["state"].get_subscription_count() >= 1, wait_s,
-                    f"bstc_node's state subscription; {proc.describe()}")
+    proc = start_node(
+        processes,
+        ros_env,
+        "quad_control",
+        "bstc_node",
+        node_param_files("case1_climb", "bstc", "controller"),
+        extra,
+    )
+    peer = TopicPeer(
+        context,
+        {"state": QuadState, "reference": AttitudeAltitudeReference},
+        {"control_input": ControlInput, "controller_status": ControllerStatus},
+        name=name,
+    )
+    peer.spin_until(
+        lambda: peer.pub["state"].get_subscription_count() >= 1,
+        wait_s,
+        f"bstc_node's state subscription; {proc.describe()}",
+    )
     return proc, peer
+
+
+def run_refused(args: Sequence[str], env: dict, timeout: float) -> str:
+    """Run a node command that must refuse its configuration at start: exit 2, exactly one
+    non-empty stderr line and no traceback. Returns that line (for the caller's words)."""
+    proc = subprocess.run(
+        list(args), env=env, capture_output=True, text=True, timeout=timeout, check=False
+    )
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    return lines[0]

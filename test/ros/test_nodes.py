@@ -16,11 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ros_testing import REPO_ROOT, wait_until
+from ros_testing import REPO_ROOT, node_command, run_refused, start_node, wait_until
 
 pytestmark = pytest.mark.ros
 
-ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 CONFIG = REPO_ROOT / "config"
 CASE = "case1_climb"
 WAIT_S = 60.0  # generous: CI and the dev machine are 2 cores, often shared
@@ -92,28 +91,9 @@ def test_invalid_parameters_file_exits_2_with_one_line(
     (or the file) and, for values, the allowed range; no traceback."""
     pkg, exe, make, words = BAD_PARAMS[case]
     bad = make(tmp_path)
-    proc = subprocess.run(
-        [
-            ROS2RUN,
-            pkg,
-            exe,
-            "--ros-args",
-            "--params-file",
-            str(CONFIG / "vehicle.yaml"),
-            "--params-file",
-            str(bad),
-        ],
-        env=ros_env,
-        capture_output=True,
-        text=True,
-        timeout=WAIT_S,
-        check=False,
-    )
-    lines = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert proc.returncode == 2, proc.stderr
-    assert len(lines) == 1, proc.stderr
+    line = run_refused(node_command(pkg, exe, [CONFIG / "vehicle.yaml", bad]), ros_env, WAIT_S)
     for word in words:
-        assert word in lines[0], lines[0]
+        assert word in line, line
 
 
 class FakePlant:
@@ -185,13 +165,10 @@ def test_rejected_live_gain_change_keeps_the_old_gain(
     from quad_control.core.scenario import load_run, node_param_files
 
     files = node_param_files(CASE, "bstc", "controller")
-    args = [ROS2RUN, "quad_control", "bstc_node", "--ros-args"]
-    for f in files:
-        args += ["--params-file", str(f)]
     sim = run_closed_loop(load_run(CASE, "bstc"), duration=0.003)
     ref_ctrl = load_run(CASE, "bstc").controller
     plant = FakePlant(rclpy_context)
-    node = processes.start(args, env=ros_env, name="bstc_node")
+    node = start_node(processes, ros_env, "quad_control", "bstc_node", files)
     plant.spin_until(
         lambda: plant.state_pub.get_subscription_count() >= 1,
         WAIT_S,
@@ -254,10 +231,7 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
 
     def start(pkg: str, exe: str, node: str) -> object:
         files = node_param_files(CASE, "bstc", node) if node != "recorder_node" else []
-        args = [ROS2RUN, pkg, exe, "--ros-args"]
-        for f in [*files, run]:
-            args += ["--params-file", str(f)]
-        return processes.start(args, env=ros_env, name=exe)
+        return start_node(processes, ros_env, pkg, exe, [*files, run])
 
     recorder = start("quad_control", "recorder_node", "recorder_node")
     start("quad_control", "reference_node", "reference_node")
@@ -296,8 +270,7 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     assert data.x.shape == (kept, 16)
     np.testing.assert_array_equal(data.t_ns, np.arange(kept) * 1_000_000)
     assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
-        ("state", "reference", "disturbance", "control_input", "controller_status",
-         "plant_status")
+        ("state", "reference", "disturbance", "control_input", "controller_status", "plant_status")
     )
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
 

@@ -23,12 +23,11 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_testing import REPO_ROOT, finish_run, make_ros_env, wait_until
+from ros_testing import REPO_ROOT, finish_run, make_ros_env, node_command, run_refused, wait_until
 
 pytestmark = pytest.mark.ros
 
 RUN_CASE = str(REPO_ROOT / "scripts" / "run_case.sh")
-ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
 PERIOD_NS = 1_000_000  # control_period of the configs, 1 ms
 STATUS_NS = 100_000_000  # status_period default, 0.1 s
@@ -245,16 +244,10 @@ def test_invalid_status_period_is_refused_at_start(ros_env, value: str, words) -
     """plant_node with status_period 0, negative, or not a whole multiple of the 1 ms
     control period: exit 2 before any DDS traffic, exactly one stderr line naming
     status_period and the allowed range, no traceback."""
-    proc = subprocess.run(
-        [ROS2RUN, "quad_sim", "plant_node", "--ros-args", "-p", f"status_period:={value}"],
-        env=ros_env,
-        capture_output=True,
-        text=True,
-        timeout=RUN_TIMEOUT_S,
-        check=False,
+    line = run_refused(
+        node_command("quad_sim", "plant_node", extra=["-p", f"status_period:={value}"]),
+        ros_env,
+        RUN_TIMEOUT_S,
     )
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert all(w in lines[0] for w in words), lines[0]
-    print(f"\nstatus_period {value}: {lines[0]}")
+    assert all(w in line for w in words), line
+    print(f"\nstatus_period {value}: {line}")
