@@ -499,53 +499,65 @@ class BagRecorder:
     def _segment_summary(self, seg: _Segment, name: str) -> dict[str, Any]:
         """What :func:`_summarize_file` would read back from the closed segment file, from
         what this recorder wrote (no re-read: a segment close stays cheap in the loop)."""
-        count = sum(seg.counts.values())
         topics = []
         for topic in seg.connections:
             msgtype, qos = self._types[topic]
             topics.append(
-                {
-                    "name": topic,
-                    "type": msgtype,
-                    "digest": self._msgdefs[msgtype][1],
-                    "count": seg.counts[topic],
-                    "serialization_format": "cdr",
-                    "qos": list(qos),
-                }
+                _topic_summary(
+                    topic, msgtype, self._msgdefs[msgtype][1], seg.counts[topic], "cdr", qos
+                )
             )
-        return {
-            "path": name,
-            "start": seg.t_min if count else 0,
-            "duration": seg.t_max - seg.t_min if count else 0,
-            "count": count,
-            "topics": topics,
-        }
+        count = sum(seg.counts.values())
+        return _file_summary(name, seg.t_min, seg.t_max - seg.t_min, count, topics)
+
+
+def _topic_summary(
+    name: str, msgtype: str, digest: str, count: int, serialization_format: str, qos: Sequence[Qos]
+) -> dict[str, Any]:
+    """One topic of a segment summary (the metadata.yaml ``topics_with_message_count``)."""
+    return {
+        "name": name,
+        "type": msgtype,
+        "digest": digest,
+        "count": count,
+        "serialization_format": serialization_format,
+        "qos": list(qos),
+    }
+
+
+def _file_summary(
+    path_name: str, start: int, duration: int, count: int, topics: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """Summary of one segment file: time range (ns; 0 when empty), message count, topics."""
+    return {
+        "path": path_name,
+        "start": start if count else 0,
+        "duration": duration if count else 0,
+        "count": count,
+        "topics": topics,
+    }
 
 
 def _summarize_file(path: Path) -> dict[str, Any]:
     """Time range, counts and connections of one storage file (raises ReaderError)."""
     with Reader(path) as reader:
-        count = reader.message_count
         topics = []
         for c in reader.connections:
             assert isinstance(c.ext, ConnectionExtRosbag2)
             topics.append(
-                {
-                    "name": c.topic,
-                    "type": c.msgtype,
-                    "digest": c.digest or _digest(c),
-                    "count": c.msgcount,
-                    "serialization_format": c.ext.serialization_format,
-                    "qos": list(c.ext.offered_qos_profiles),
-                }
+                _topic_summary(
+                    c.topic,
+                    c.msgtype,
+                    c.digest or _digest(c),
+                    c.msgcount,
+                    c.ext.serialization_format,
+                    c.ext.offered_qos_profiles,
+                )
             )
-        return {
-            "path": path.name,
-            "start": reader.start_time if count else 0,
-            "duration": max(reader.end_time - 1 - reader.start_time, 0) if count else 0,
-            "count": count,
-            "topics": topics,
-        }
+        count = reader.message_count
+        start = reader.start_time if count else 0
+        duration = max(reader.end_time - 1 - reader.start_time, 0) if count else 0
+        return _file_summary(path.name, start, duration, count, topics)
 
 
 def _digest(conn: Any) -> str:
