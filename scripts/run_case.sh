@@ -3,10 +3,13 @@
 #
 #   scripts/run_case.sh CASE CONTROLLER [--out DIR] [--mode lockstep|realtime]
 #                       [--duration S] [--domain-id N] [--namespace NS]
-#                       [--storage mcap|sqlite3] [--overlay NAME]... [--no-record]
-#                       [--topics LIST]
+#                       [--storage mcap|sqlite3] [--profile paper|physical]
+#                       [--overlay NAME]... [--no-record] [--topics LIST]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: bstc|bsmc|pid.
+# --profile: the plant profile config/profiles/<NAME>.yaml (default paper: the paper's own
+# model; physical: air drag, drag-borne gust, rotor limits). --overlay NAME|FILE.yaml: applied
+# after the profile (repeatable).
 # Every node gets the params files quad_control.core.scenario lists for it (the same files
 # the in-process runner reads). Start order: recorder, reference, disturbance, controller,
 # plant last; the script waits for the plant to finish, then SIGINTs the others (recorder
@@ -22,7 +25,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
-usage() { usage_lines 3 7; }
+usage() { usage_lines 3 8; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -36,6 +39,7 @@ storage="mcap"
 record=1
 topics=""
 overlays=()
+profile=paper
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -45,6 +49,7 @@ while (($#)); do
         --namespace) namespace="${2:?--namespace needs a name}"; shift 2 ;;
         --storage) storage="${2:?--storage needs mcap|sqlite3}"; shift 2 ;;
         --overlay) overlays+=("${2:?--overlay needs a name}"); shift 2 ;;
+        --profile) profile="${2:?--profile needs paper|physical}"; shift 2 ;;
         --no-record) record=0; shift ;;
         --topics) topics="${2:?--topics needs a comma-separated list}"; shift 2 ;;
         -h | --help) usage ;;
@@ -79,7 +84,7 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" "$topics" ${overlays[@]+"${overlays[@]}"} <<'PY'
+    "$subscribers" "$duration" "$topics" "$profile" ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
 
@@ -90,11 +95,12 @@ from quad_control.core.controllers.base import load_params
 from quad_control.core.scenario import node_param_files
 from quad_sim.core.schema import ConfigError
 
-case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, *overlays = sys.argv[1:]
+case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, *overlays = (
+    sys.argv[1:])
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
-    files = {n: node_param_files(case, law, n, overlays=overlays)
+    files = {n: node_param_files(case, law, n, overlays=overlays, profile=profile)
              for n in ("plant_node", "reference_node", "disturbance_node", ctrl)}
     period = load_params(controller_class(law), files[ctrl]).control_period
 except ConfigError as exc:
@@ -105,6 +111,7 @@ run = {
     "reference_node": {"control_period": period},
     "disturbance_node": {"control_period": period},
     "recorder_node": {"output": out, "storage": storage},
+    "/**": {"graph": {"run_id": __import__("uuid").uuid4().hex}},  # this run's messages only
 }
 if duration:
     run["plant_node"]["duration"] = float(duration)

@@ -2,9 +2,9 @@
 # attitude sinusoids and the same 0 -> 20 m move as case1_climb, but z_d follows a smoothed
 # bang-bang plan that the rotor limits allow (shape shaped_climb), instead of a step.
 # The reference.shaping.{mass, gravity, max_thrust, drag_*} keys are the planner's vertical
-# model, printed from config/vehicle.yaml and config/plant.yaml by
+# model, printed from config/vehicle.yaml, plant.yaml and profiles/physical.yaml by
 #   python -m quad_control.core.shaping model
-# (test_shaping.py checks they match). Use with --overlay rotor_limited.
+# (test_shaping.py checks they match). Use with --profile physical (rotor limits and drag).
 reference_node:
   ros__parameters:
     reference:

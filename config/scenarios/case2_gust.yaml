@@ -1,7 +1,9 @@
 # Case 2 of the paper (Table 4): the references of case 1 held unchanged (z_d = 20 m, the
 # attitude sinusoids keep running through the gust), plus
-#  - a vertical step gust of 2 m/s at t = 8 s, modelled as air velocity (0, 0, -2) m/s (a
-#    downdraft: the paper reports a dip) acting through the plant's drag model on v - wind;
+#  - a vertical step gust of 2 m/s at t = 8 s: air velocity (0, 0, -2) m/s (a downdraft: the
+#    paper reports a dip). How it acts is the plant's wind_coupling: in the paper profile the
+#    vehicle's vertical velocity steps by -2 m/s at t = 8 s (advection, no drag); in the
+#    physical profile it acts through the drag on v - wind;
 #  - the lumped Delta(t) = sin(t) + 1.5 cos(t + pi/4) added to all four channels
 #    (m/s^2 on z, rad/s^2 on p, q, r) for the whole run.
 reference_node:

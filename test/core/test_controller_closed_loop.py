@@ -55,7 +55,7 @@ plant_node:
 
 def make_setup(tmp_path: Path, name: str, mode: str, shape: str, initial, final,
                step_time: float = 0.0, duration: float = 5.0, anti_windup: bool = True,
-               case: str = "test_case"):
+               case: str = "test_case", profile: str = "paper"):
     """Copy config/ to tmp_path, set the actuator mode (and anti_windup), add a scenario."""
     root = tmp_path / "config"
     if not root.exists():
@@ -71,7 +71,7 @@ def make_setup(tmp_path: Path, name: str, mode: str, shape: str, initial, final,
     (root / "scenarios" / f"{case}.yaml").write_text(SCENARIO.format(
         shape=shape, initial=[float(v) for v in initial], final=[float(v) for v in final],
         step_time=float(step_time), duration=float(duration)))
-    return load_run(case, name, root=root)
+    return load_run(case, name, root=root, profile=profile)
 
 
 def perturbed_hover_state(setup, z: float) -> np.ndarray:
@@ -178,15 +178,15 @@ def test_sliding_mode_reaches_and_keeps_the_boundary_layer(tmp_path, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_rotor_limited_climb_stays_in_control_with_anti_windup(tmp_path, name):
-    """Case 1's 20 m step with rotor limits (T/W = 2): the request saturates U1 for the
-    whole climb. With anti-windup the integrators do not wind up: the vehicle settles at
-    20 m (error < 1 cm after 15 s) with less overshoot than without anti-windup, and the
-    attitude errors stay below 0.05 rad."""
+    """Case 1's 20 m step on the physical vehicle (drag, rotor limits T/W = 2): the request
+    saturates U1 for the whole climb. With anti-windup the integrators do not wind up: the
+    vehicle settles at 20 m (error < 1 cm after 15 s) with less overshoot than without
+    anti-windup, and the attitude errors stay below 0.05 rad."""
     over = {}
     for aw in (True, False):
         setup = make_setup(tmp_path, name, "rotor_limited", "step", [0.0] * 4,
                            [20.0, 0, 0, 0], duration=20.0, anti_windup=aw,
-                           case=f"climb_{aw}")
+                           case=f"climb_{aw}", profile="physical")
         res = run_closed_loop(setup)
         assert_allclose(res.u[:100, 0], setup.vehicle.max_thrust, rtol=1e-9)
         over[aw] = res.x[:, Z].max() - 20.0

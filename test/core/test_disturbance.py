@@ -84,12 +84,15 @@ def test_sample_many_equals_consecutive_samples_with_turbulence():
 
 
 def test_downdraft_makes_the_hovering_vehicle_sink():
-    """Hover thrust in the 2 m/s downdraft: initial z_ddot = -(0.47*2 + 0.037*4)/0.65
-    = -1.674 m/s^2, so after 0.1 s (velocity still small) z ~ -0.5 * 1.674 * 0.01 = -8.4 mm.
-    The vertical drag slope at v_rel = 2 m/s is 0.47 + 2*0.037*2 = 0.618 N*s/m, so the sink rate
-    decays the acceleration by ~ 0.618/0.65 * 0.1 / 3 = 3 % over the first 0.1 s."""
+    """Physical profile (drag coupling). Hover thrust in the 2 m/s downdraft: initial
+    z_ddot = -(0.47*2 + 0.037*4)/0.65 = -1.674 m/s^2, so after 0.1 s (velocity still small)
+    z ~ -0.5 * 1.674 * 0.01 = -8.4 mm. The vertical drag slope at v_rel = 2 m/s is
+    0.47 + 2*0.037*2 = 0.618 N*s/m, so the sink rate decays the acceleration by
+    ~ 0.618/0.65 * 0.1 / 3 = 3 % over the first 0.1 s."""
     veh = make_vehicle()
-    plant = Plant(veh, make_plant_params())
+    drag = {"wind_coupling": "drag", "drag_linear": [0.22, 0.22, 0.47],
+            "drag_quadratic": [0.009, 0.009, 0.037]}  # the physical profile's plant
+    plant = Plant(veh, make_plant_params(drag))
     dist = Disturbance(make_disturbance_params({"gust_enabled": True, "gust_start_time": 0.0}))
     u = np.array([[veh.weight, 0.0, 0.0, 0.0]])
     for k in range(100):

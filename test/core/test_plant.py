@@ -23,6 +23,8 @@ from quad_sim.core.vehicle import V_MASS, load_vehicle, make_vehicle, vehicle_ba
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = [REPO / "config" / "vehicle.yaml", REPO / "config" / "plant.yaml"]
+# The physical profile's plant: air drag on v - wind, the wind acting only through it.
+DRAG = load_plant([*CONFIG, REPO / "config" / "profiles" / "physical.yaml"])
 VEH = make_vehicle()
 LIMITED = make_vehicle({"vehicle.actuator_mode": "rotor_limited"})
 NO_DRAG = make_plant_params({"drag_linear": [0.0, 0.0, 0.0], "drag_quadratic": [0.0, 0.0, 0.0]})
@@ -187,7 +189,7 @@ def _busy_state() -> np.ndarray:
 def test_kernel_step_equals_rk4_of_derivative(tau):
     """One Plant.step is one classical RK4 step of derivative() (same model, same stages),
     up to rounding: the kernel evaluates stage sines by the addition theorem."""
-    params = make_plant_params({"motor_time_constant": tau})
+    params = dataclasses.replace(DRAG, motor_time_constant=tau)
     u = np.array([7.0, 0.02, -0.03, 0.004])
     d = np.array([0.3, -0.5, 0.2, 0.1, 2.0, -1.0, -2.0])
     x0 = _busy_state()
@@ -210,7 +212,7 @@ def test_rk4_fourth_order_convergence(tau):
     d = np.array([[0.3, -0.5, 0.2, 0.1, 2.0, -1.0, -2.0]])
 
     def final(dt: float) -> np.ndarray:
-        params = make_plant_params({"dt": dt, "motor_time_constant": tau})
+        params = dataclasses.replace(DRAG, dt=dt, motor_time_constant=tau)
         plant = Plant(VEH, params)
         plant.reset(x0)
         plant.step(u, d, n_substeps=round(0.4 / dt))
@@ -244,7 +246,7 @@ def test_drag_terminal_velocity_in_steady_wind():
     vz -> -2 - 8.2321 m/s. The slowest time constant is the horizontal one near v_rel = 0,
     m / k_lin = 2.95 s, so after 40 s |vx - 3| <= 3 exp(-40 k_lin / m) = 4e-6 (the quadratic
     term only speeds it up)."""
-    params = make_plant_params()
+    params = DRAG
     kl, kq = params.drag_linear[2], params.drag_quadratic[2]
     v_t = (-kl + math.sqrt(kl * kl + 4 * kq * VEH.weight)) / (2 * kq)
     assert_allclose(v_t, 8.2321, rtol=1e-4)
@@ -264,8 +266,36 @@ def test_gust_onset_force():
     0.037 * 4) = -1.088 N -> z_ddot = -1.6738 m/s^2 (the dip the paper reports)."""
     d = np.zeros(L.DIST_SIZE)
     d[L.WIND_Z] = -2.0
-    dx = derivative(0.0, _hover_state(), HOVER_U[0], d, VEH, make_plant_params())
+    dx = derivative(0.0, _hover_state(), HOVER_U[0], d, VEH, DRAG)
     assert_allclose(dx[L.VZ], -(0.47 * 2 + 0.037 * 4) / 0.65, rtol=1e-13)
+
+
+def test_advection_steps_the_velocity_by_the_change_of_the_air_velocity():
+    """The paper profile (wind_coupling advection, no drag): hovering at rest, a 2 m/s
+    downdraft from step 3 on changes vz by -2 m/s at once and nothing afterwards (the wind is
+    constant); a wind back to zero steps it back. Each step is the RK4 step of derivative()
+    from the stepped state."""
+    params = make_plant_params()
+    assert params.wind_coupling == "advection" and params.drag_linear == (0.0, 0.0, 0.0)
+    plant = Plant(VEH, params)
+    plant.reset(_hover_state())
+    d = np.zeros((1, L.DIST_SIZE))
+    vz = []
+    for k in range(8):
+        d[0, L.WIND_Z] = -2.0 if 3 <= k < 6 else 0.0
+        before = plant.x[0].copy()
+        plant.step(HOVER_U, d)
+        if k == 3:
+            before[L.VZ] -= 2.0
+            expected = _manual_rk4(before, HOVER_U[0], d[0], VEH, params, 0.001)
+            assert_allclose(plant.x[0], expected, rtol=1e-13, atol=1e-13)
+        vz.append(plant.x[0, L.VZ])
+    assert_allclose(vz, [0.0] * 3 + [-2.0] * 3 + [0.0] * 2, atol=1e-12)
+    drag = Plant(VEH, DRAG)
+    drag.reset(_hover_state())
+    d[0, L.WIND_Z] = -2.0
+    drag.step(HOVER_U, d)
+    assert -0.01 < drag.x[0, L.VZ] < 0.0  # through drag only: 1.67 m/s^2 for 1 ms
 
 
 def test_lumped_disturbance_enters_accelerations():

@@ -83,7 +83,9 @@ def test_scenario_cli_prints_the_files_and_refuses_unknown_cases():
         text=True,
         check=True,
     ).stdout.split()
-    assert [p.rsplit("/", 1)[-1] for p in out] == ["vehicle.yaml", "bstc.yaml", "case1_climb.yaml"]
+    assert [p.rsplit("/", 1)[-1] for p in out] == [
+        "vehicle.yaml", "bstc.yaml", "paper.yaml", "case1_climb.yaml"
+    ]
     assert out == [str(p) for p in node_param_files("case1_climb", "bstc", "bstc_node")]
     bad = subprocess.run(
         [
@@ -108,3 +110,32 @@ def test_rotor_limited_overlay_reaches_plant_and_controller():
     res = run_closed_loop(setup, duration=1.0)
     assert res.saturated.any()
     assert res.u[:, 0].max() <= setup.vehicle.max_thrust * (1 + 1e-12)
+
+
+def test_profiles_paper_by_default_physical_by_name_unknown_refused():
+    """paper (default): no drag, advection gust, ideal actuators; physical: drag, drag gust,
+    rotor limits; physical + ideal_actuators: drag with ideal actuators. An unknown profile is
+    refused in one line listing the allowed names, by load_run and by the CLI."""
+    paper = load_run("case2_gust", "bstc")
+    assert paper.profile == "paper"
+    assert paper.plant_params.drag_linear == (0.0, 0.0, 0.0)
+    assert paper.plant_params.drag_quadratic == (0.0, 0.0, 0.0)
+    assert paper.plant_params.wind_coupling == "advection"
+    assert paper.vehicle.actuator_mode == "ideal"
+    phys = load_run("case2_gust", "bstc", profile="physical")
+    assert phys.plant_params.drag_linear[2] > 0.0 and phys.plant_params.wind_coupling == "drag"
+    assert phys.vehicle.actuator_mode == "rotor_limited"
+    assert phys.controller.vehicle.actuator_mode == "rotor_limited"
+    ideal = load_run("case2_gust", "bstc", profile="physical", overlays=("ideal_actuators",))
+    assert ideal.vehicle.actuator_mode == "ideal" and ideal.plant_params == phys.plant_params
+    with pytest.raises(ConfigError, match=r"^profile: 'wind' is not allowed; allowed one of "
+                                          r"paper\|physical$"):
+        load_run("case1_climb", "bstc", profile="wind")
+    bad = subprocess.run(
+        [sys.executable, "-m", "quad_control.core.scenario", "files", "case1_climb", "bstc",
+         "bstc_node", "--profile", "wind"],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr == "error: profile: 'wind' is not allowed; allowed one of paper|physical\n"

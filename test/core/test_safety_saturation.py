@@ -32,7 +32,7 @@ Z_REF, DELTA, T_ON, T_OFF, T_END, BAND = 10.0, -15.0, 1.0, 3.0, 10.0, 0.05
 
 
 def saturation_run(controller: str, anti_windup: bool) -> dict[str, float]:
-    setup = load_run("case1_climb", controller, overlays=("rotor_limited",))
+    setup = load_run("case1_climb", controller, profile="physical")
     ctrl = setup.controller
     ctrl.set_gains(dataclasses.replace(ctrl.params, anti_windup=anti_windup))
     ref = Reference(make_reference_params({"reference.shape": "hover",

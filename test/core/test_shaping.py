@@ -127,10 +127,12 @@ def test_levels_must_bracket_hover():
 
 def test_scenario_model_is_the_generated_one():
     """config/scenarios/case1_shaped.yaml's planner model is what
-    ``python -m quad_control.core.shaping model`` derives from vehicle.yaml and plant.yaml."""
+    ``python -m quad_control.core.shaping model`` derives from vehicle.yaml, plant.yaml and the
+    physical profile (the vehicle the shaped climb is planned for)."""
     p = load_reference_params([CONFIG / "scenarios" / "case1_shaped.yaml"])
     assert p.vertical_model() == model_from_files(str(CONFIG / "vehicle.yaml"),
-                                                  str(CONFIG / "plant.yaml"))
+                                                  str(CONFIG / "plant.yaml"),
+                                                  str(CONFIG / "profiles" / "physical.yaml"))
 
 
 @pytest.mark.slow

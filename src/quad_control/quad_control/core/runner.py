@@ -139,6 +139,7 @@ def run(
     meta = {
         "case": setup.case,
         "controller": setup.controller_name,
+        "profile": setup.profile,
         "overlays": list(setup.overlays),
         "actuator_mode": setup.vehicle.actuator_mode,
         "control_period": setup.control_period,

@@ -27,6 +27,8 @@ from quad_sim.core.schema import ConfigError
 from quad_sim.core.vehicle import VehicleParams, load_vehicle
 
 CONFIG_ENV = "QUAD_CONFIG_DIR"
+#: The plant profile of every run unless one is named: the paper's own model.
+DEFAULT_PROFILE = "paper"
 NODES = ("plant_node", "reference_node", "disturbance_node", "controller")
 
 
@@ -50,11 +52,36 @@ def scenario_names(root: Path | None = None) -> tuple[str, ...]:
     return tuple(sorted(p.stem for p in (root / "scenarios").glob("*.yaml")))
 
 
+def profile_names(root: Path | None = None) -> tuple[str, ...]:
+    """Plant profiles available under ``config/profiles`` (paper, physical)."""
+    root = config_dir() if root is None else root
+    return tuple(sorted(p.stem for p in (root / "profiles").glob("*.yaml")))
+
+
+def profile_file(profile: str, root: Path | None = None) -> Path:
+    """The params file ``config/profiles/<profile>.yaml``; ConfigError listing the allowed
+    names for an unknown one."""
+    root = config_dir() if root is None else root
+    path = root / "profiles" / f"{profile}.yaml"
+    if not isinstance(profile, str) or not profile.isidentifier() or not path.is_file():
+        raise ConfigError(
+            f"profile: {profile!r} is not allowed; allowed one of {'|'.join(profile_names(root))}"
+        )
+    return path
+
+
 def overlay_files(overlays: Sequence[str], root: Path | None = None) -> list[Path]:
-    """Overlay params files ``config/overlays/<name>.yaml`` (e.g. ``rotor_limited``)."""
+    """Overlay params files ``config/overlays/<name>.yaml`` (e.g. ``rotor_limited``); an entry
+    ending in ``.yaml`` is taken as the path of a params file of the user's own."""
     root = config_dir() if root is None else root
     files = []
     for name in overlays:
+        if str(name).endswith(".yaml"):
+            path = Path(name)
+            if not path.is_file():
+                raise ConfigError(f"overlay: {str(name)!r} is not a readable file")
+            files.append(path)
+            continue
         path = root / "overlays" / f"{name}.yaml"
         if not path.is_file():
             known = "|".join(sorted(p.stem for p in (root / "overlays").glob("*.yaml")))
@@ -63,14 +90,78 @@ def overlay_files(overlays: Sequence[str], root: Path | None = None) -> list[Pat
     return files
 
 
+#: --actuators choices: the profile's own actuator mode, one mode, or both modes.
+ACTUATOR_CHOICES = ("profile", "ideal", "rotor_limited", "both")
+#: The overlay that selects each actuator mode whatever the profile says.
+ACTUATOR_OVERLAYS = {"ideal": "ideal_actuators", "rotor_limited": "rotor_limited"}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One plant configuration of a study: a profile plus the overlay of an actuator mode.
+    ``name`` is the profile's name when the profile's own actuators are used, else
+    ``<profile>_<actuator_mode>`` (e.g. physical_ideal)."""
+
+    name: str
+    profile: str
+    actuator_mode: str
+    overlays: tuple[str, ...]
+
+
+def profile_actuator_mode(profile: str, root: Path | None = None) -> str:
+    """The actuator mode the profile gives the plant (vehicle.yaml then the profile)."""
+    root = config_dir() if root is None else root
+    files = [root / "vehicle.yaml", profile_file(profile, root)]
+    return load_vehicle(files, node_name="plant_node").actuator_mode
+
+
+def variants(
+    profiles: Sequence[str] = (DEFAULT_PROFILE,),
+    actuators: str = "profile",
+    root: Path | None = None,
+) -> list[Variant]:
+    """The variants of ``profiles`` x ``actuators`` (ACTUATOR_CHOICES), in that order."""
+    if actuators not in ACTUATOR_CHOICES:
+        raise ConfigError(
+            f"actuators: {actuators!r} is not allowed; allowed one of {'|'.join(ACTUATOR_CHOICES)}"
+        )
+    out = []
+    for profile in profiles:
+        own = profile_actuator_mode(profile, root)
+        modes = {"profile": (own,), "both": ("ideal", "rotor_limited")}.get(
+            actuators, (actuators,)
+        )
+        for mode in modes:
+            name = profile if mode == own else f"{profile}_{mode}"
+            extra = () if mode == own else (ACTUATOR_OVERLAYS[mode],)
+            out.append(Variant(name, profile, mode, extra))
+    return out
+
+
+def profile_arg(value: str, root: Path | None = None) -> tuple[str, ...]:
+    """A --profile argument: one profile name, or ``all`` for every profile (paper first)."""
+    names = profile_names(root)
+    if value == "all":
+        return tuple(sorted(names, key=lambda n: (n != DEFAULT_PROFILE, n)))
+    profile_file(value, root)
+    return (value,)
+
+
 def node_param_files(
-    case: str, controller: str, node: str, root: Path | None = None, overlays: Sequence[str] = ()
+    case: str,
+    controller: str,
+    node: str,
+    root: Path | None = None,
+    overlays: Sequence[str] = (),
+    profile: str = DEFAULT_PROFILE,
 ) -> list[Path]:
     """Params files of ``node`` (plant_node, reference_node, disturbance_node, or the
     controller node ``<controller>_node``/``controller``) for scenario ``case``, in order.
-    The ``overlays`` (config/overlays/*.yaml: vehicle, plant and controller parameters, e.g.
-    ``rotor_limited``) come last for the plant and controller nodes, so they override."""
+    The plant ``profile`` (config/profiles/*.yaml: paper, physical) follows the base files of
+    the plant and controller nodes; the ``overlays`` (config/overlays/*.yaml: vehicle, plant and
+    controller parameters, e.g. ``rotor_limited``) come last, so they override."""
     root = config_dir() if root is None else root
+    prof = profile_file(profile, root)
     extra = overlay_files(overlays, root)
     controller_class(controller)
     scenario = root / "scenarios" / f"{case}.yaml"
@@ -80,9 +171,9 @@ def node_param_files(
         )
     vehicle = root / "vehicle.yaml"
     if node == "plant_node":
-        return [vehicle, root / "plant.yaml", scenario, *extra]
+        return [vehicle, root / "plant.yaml", prof, scenario, *extra]
     if node in ("controller", f"{controller}_node"):
-        return [vehicle, root / f"{controller}.yaml", scenario, *extra]
+        return [vehicle, root / f"{controller}.yaml", prof, scenario, *extra]
     if node in ("reference_node", "disturbance_node"):
         return [scenario]
     allowed = "|".join(("plant_node", "reference_node", "disturbance_node", f"{controller}_node"))
@@ -95,6 +186,7 @@ class RunSetup:
 
     case: str
     controller_name: str
+    profile: str
     overlays: tuple[str, ...]
     vehicle: VehicleParams  # the plant's vehicle
     plant_params: PlantParams
@@ -108,12 +200,17 @@ class RunSetup:
 
 
 def load_run(
-    case: str, controller: str, n: int = 1, root: Path | None = None, overlays: Sequence[str] = ()
+    case: str,
+    controller: str,
+    n: int = 1,
+    root: Path | None = None,
+    overlays: Sequence[str] = (),
+    profile: str = DEFAULT_PROFILE,
 ) -> RunSetup:
     """Build plant, controller, reference, disturbance and sensor noise for one run."""
-    plant_files = node_param_files(case, controller, "plant_node", root, overlays)
-    ctrl_files = node_param_files(case, controller, "controller", root, overlays)
-    scen_files = node_param_files(case, controller, "reference_node", root, overlays)
+    plant_files = node_param_files(case, controller, "plant_node", root, overlays, profile)
+    ctrl_files = node_param_files(case, controller, "controller", root, overlays, profile)
+    scen_files = node_param_files(case, controller, "reference_node", root, overlays, profile)
     vehicle = load_vehicle(plant_files, node_name="plant_node")
     plant_params = load_plant(plant_files)
     model = load_vehicle(ctrl_files, node_name=f"{controller}_node")
@@ -122,7 +219,8 @@ def load_run(
     return RunSetup(
         case=case,
         controller_name=controller,
-        overlays=tuple(overlays),
+        profile=profile,
+        overlays=tuple(str(o) for o in overlays),
         vehicle=vehicle,
         plant_params=plant_params,
         plant=Plant(vehicle, plant_params, n=n),
@@ -143,6 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     files.add_argument("case")
     files.add_argument("controller", choices=sorted(CONTROLLERS))
     files.add_argument("node")
+    files.add_argument("--profile", default=DEFAULT_PROFILE, help="plant profile (paper|physical)")
     files.add_argument(
         "--overlay",
         action="append",
@@ -150,13 +249,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="config/overlays/<name>.yaml to apply last (repeatable)",
     )
     sub.add_parser("cases", help="list the scenarios")
+    sub.add_parser("profiles", help="list the plant profiles")
+    var = sub.add_parser("variants", help="name, profile, actuator mode and overlays per line")
+    var.add_argument("--profile", default=DEFAULT_PROFILE, help="a profile or all")
+    var.add_argument("--actuators", default="profile", help="|".join(ACTUATOR_CHOICES))
     args = parser.parse_args(argv)
     try:
         if args.command == "cases":
             print("\n".join(scenario_names()))
+        elif args.command == "profiles":
+            print("\n".join(profile_names()))
+        elif args.command == "variants":
+            for v in variants(profile_arg(args.profile), args.actuators):
+                print("\t".join((v.name, v.profile, v.actuator_mode, *v.overlays)))
         else:
             for path in node_param_files(
-                args.case, args.controller, args.node, overlays=args.overlay
+                args.case, args.controller, args.node, overlays=args.overlay, profile=args.profile
             ):
                 print(path)
     except ConfigError as exc:

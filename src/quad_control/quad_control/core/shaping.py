@@ -361,29 +361,31 @@ def drag_free_minimum_time(height: float, accel_up: float, decel: float) -> tupl
     return ts, math.sqrt(2.0 * height * (accel_up + decel) / (accel_up * decel))
 
 
-def model_from_files(vehicle_file: str, plant_file: str) -> VerticalModel:
-    """The planner's vertical model from a vehicle.yaml and a plant.yaml (world-z drag)."""
+def model_from_files(vehicle_file: str, plant_file: str, *more: str) -> VerticalModel:
+    """The planner's vertical model from a vehicle.yaml, a plant.yaml and further params files
+    (e.g. a plant profile; later files override), world-z drag."""
     from quad_sim.core.plant import load_plant
     from quad_sim.core.vehicle import load_vehicle
 
-    files = [vehicle_file, plant_file]
+    files = [vehicle_file, plant_file, *more]
     v = load_vehicle(files, node_name="plant_node")
     p = load_plant(files)
     return VerticalModel(v.mass, v.gravity, v.max_thrust, p.drag_linear[2], p.drag_quadratic[2])
 
 
 def closed_loop_table(case: str = "case1_shaped", controllers: tuple[str, ...] = ("pid", "bsmc",
-                      "bstc"), duration: float = 20.0, band: float = 0.05) -> list[dict]:
-    """Band entry (first, and last entry with no exit) of each controller on ``case`` with
-    the ``rotor_limited`` overlay, m and s."""
+                      "bstc"), duration: float = 20.0, band: float = 0.05,
+                      profile: str = "physical") -> list[dict]:
+    """Band entry (first, and last entry with no exit) of each controller on ``case`` in the
+    plant ``profile`` with the ``rotor_limited`` overlay, m and s."""
     from quad_control.core.metrics import compute_metrics
     from quad_control.core.runner import run_closed_loop
     from quad_control.core.scenario import load_run
 
     rows = []
     for ctrl in controllers:
-        res = run_closed_loop(load_run(case, ctrl, overlays=("rotor_limited",)),
-                              duration=duration)
+        res = run_closed_loop(load_run(case, ctrl, overlays=("rotor_limited",),
+                                       profile=profile), duration=duration)
         m = compute_metrics(res.t, res.x, res.ref, res.u, band=band)
         rows.append({"controller": ctrl, "first_entry_s": m["z_band_first_entry_s"],
                      "entry_to_stay_s": m["z_band_entry_s"], "overshoot_m": m["z_overshoot_m"],
@@ -400,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    from quad_control.core.scenario import config_dir
+    from quad_control.core.scenario import config_dir, profile_file
 
     ap = argparse.ArgumentParser(prog="python -m quad_control.core.shaping",
                                  description=main.__doc__)
@@ -408,9 +410,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--height", type=float, default=20.0, help="climb height, m")
     ap.add_argument("--band", type=float, default=0.05, help="band half-width, m")
     ap.add_argument("--case", default="case1_shaped", help="scenario of the report")
+    ap.add_argument("--profile", default="physical",
+                    help="plant profile of the vertical model and the closed loop (the "
+                         "shaped climb is planned for the physical vehicle)")
     args = ap.parse_args(argv)
     root = config_dir()
-    model = model_from_files(str(root / "vehicle.yaml"), str(root / "plant.yaml"))
+    try:
+        prof = profile_file(args.profile, root)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    model = model_from_files(str(root / "vehicle.yaml"), str(root / "plant.yaml"), str(prof))
     if args.command == "model":
         sys.stdout.write(
             "      shaping:\n"
@@ -444,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| controller | first entry (s) | entry, no exit after (s) | / rest-to-rest min | "
           "/ band-entry min | overshoot (m) | saturated steps | max attitude error (rad) |")
     print("|---|---|---|---|---|---|---|---|")
-    for row in closed_loop_table(args.case, band=band):
+    for row in closed_loop_table(args.case, band=band, profile=args.profile):
         stay = row["entry_to_stay_s"]
         print(f"| {row['controller']} | {row['first_entry_s']:.3f} | {stay:.3f} | "
               f"{stay / mt.rest_to_rest:.3f} | {stay / mt.band_entry:.3f} | "

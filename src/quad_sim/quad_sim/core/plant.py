@@ -4,7 +4,12 @@ State layout and frames: :mod:`quad_sim.core.layout` (world ENU, body FLU, ZYX E
 Equations (docs/model.md):
 
 * translation: m v_dot = U1 R(phi, theta, psi) e_z - m g e_z + F_drag, plus Delta_z on z_ddot;
-  F_drag = -(k_lin * v_rel + k_quad * |v_rel| * v_rel) per world axis, v_rel = v - wind;
+  F_drag = -(k_lin * v_rel + k_quad * |v_rel| * v_rel) per world axis, v_rel = v - wind
+  (k = 0 in the paper profile);
+* wind coupling: ``drag`` = the air velocity acts only through F_drag; ``advection`` = at the
+  start of each :meth:`Plant.step` the change of the air velocity since the previous step
+  (zero before the first) is added to the vehicle's velocity: a step gust of 2 m/s changes the
+  vertical velocity by 2 m/s at once (the paper profile's reading of its gust);
 * rotation (U2..U4 are torques, N*m; the paper's l/Ixx * U2 counts l twice):
   p_dot = (Iyy-Izz)/Ixx q r + Jr/Ixx q Omega + U2/Ixx + Delta_phi,
   q_dot = (Izz-Ixx)/Iyy p r - Jr/Iyy p Omega + U3/Iyy + Delta_theta,
@@ -73,6 +78,8 @@ from quad_sim.core.vehicle import (
 )
 
 PLANT_NODE = "plant_node"
+#: Values of the plant's ``wind_coupling`` parameter (see PLANT_SCHEMA).
+WIND_COUPLINGS = ("advection", "drag")
 
 PLANT_SCHEMA: tuple[Field, ...] = (
     Field(
@@ -112,9 +119,18 @@ PLANT_SCHEMA: tuple[Field, ...] = (
         high=1.0,
     ),
     Field(
+        "wind_coupling",
+        str,
+        "advection",
+        "how the air velocity (wind, gust) acts on the vehicle: advection = every change of "
+        "the air velocity is added to the vehicle's velocity at the start of the step (the "
+        "paper profile: no drag), drag = only through the drag terms on v - wind (physical)",
+        choices=WIND_COUPLINGS,
+    ),
+    Field(
         "drag_linear",
         list,
-        [0.22, 0.22, 0.47],
+        [0.0, 0.0, 0.0],
         "linear air drag k_lin per world axis x, y, z on v - wind, N*s/m",
         low=0.0,
         high=100.0,
@@ -123,7 +139,7 @@ PLANT_SCHEMA: tuple[Field, ...] = (
     Field(
         "drag_quadratic",
         list,
-        [0.009, 0.009, 0.037],
+        [0.0, 0.0, 0.0],
         "quadratic air drag k_quad per world axis x, y, z on |v - wind|(v - wind), N*s^2/m^2",
         low=0.0,
         high=100.0,
@@ -167,6 +183,7 @@ class PlantParams:
     motor_time_constant: float  # rotor lag tau, s (0 = none)
     rotor_rate_limit: float  # |rotor acceleration| limit, rad/s^2 (0 = none)
     input_delay: float  # control-loop delay of U, s (0 = none)
+    wind_coupling: str  # advection (velocity follows air-velocity changes) | drag
     drag_linear: tuple[float, float, float]  # N*s/m per world axis
     drag_quadratic: tuple[float, float, float]  # N*s^2/m^2 per world axis
     duration: float  # s
@@ -800,6 +817,7 @@ class Plant:
         self._work = work_block()
         self.t_ns = 0
         self._delay_ns = round(plant_params.input_delay * 1e9)
+        self._advection = plant_params.wind_coupling == "advection"
         self._queue: np.ndarray | None = None  # [L, N, 4] requested U in flight (FIFO ring)
         self._queue_pos = 0
         self.reset()
@@ -845,6 +863,7 @@ class Plant:
         self.w_sq[...] = w * np.abs(w)
         mix_kernel(self.w_sq, self.vparams, self.u_applied)
         self.saturated[...] = False
+        self._wind = np.zeros((self.n, 3))  # air velocity of the previous step, world, m/s
         self.t_ns = 0
         self._queue = None
         self._queue_pos = 0
@@ -859,6 +878,8 @@ class Plant:
             d = self._coerce(d, DIST_SIZE, "d")
         if self._delay_ns:
             u_des = self._delayed(u_des, n_substeps)
+        if self._advection:
+            self._advect(d)
         step_kernel(
             self.x,
             u_des,
@@ -873,6 +894,14 @@ class Plant:
         )
         self.t_ns += n_substeps * self.dt_ns
         return self.x
+
+    def _advect(self, d: np.ndarray) -> None:
+        """wind_coupling advection: add the air-velocity change since the last step (d [N,7],
+        world m/s) to the vehicle's velocity."""
+        wind = d[:, WIND_X : WIND_Z + 1]
+        if np.any(wind != self._wind):
+            self.x[:, VX : VZ + 1] += wind - self._wind
+            self._wind[...] = wind
 
     def _delayed(self, u_des: np.ndarray, n_substeps: int) -> np.ndarray:
         """Queue u_des [N,4]; return the request of input_delay earlier (FIFO ring)."""
