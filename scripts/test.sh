@@ -3,7 +3,8 @@
 #
 #   scripts/test.sh [PYTEST ARGS...]      e.g. scripts/test.sh -m "not slow" -x
 #
-# Exits non-zero on any failure, and also when no test ran (pytest exit code 5).
+# Exits non-zero on any failure, and also when no test ran (pytest exit code 5). Skipped
+# tests are listed with their reasons (-rs), e.g. the multi-host tests without root.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -13,7 +14,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 
 rc=0
-python -m pytest --strict-markers "$@" || rc=$?
+python -m pytest --strict-markers -rs "$@" || rc=$?
 if ((rc == 5)); then
     echo "test.sh: pytest ran no test (exit code 5): failing" >&2
     exit 1

@@ -16,6 +16,11 @@ Expected values:
   the link; the allowance of 1 % of the link's packets is for unrelated traffic of the
   machine, a leak of DDS traffic would exceed it many times over.
 - Teardown: the namespaces are gone after a run, also after a failing one.
+
+Privilege: creating network namespaces needs root (CAP_NET_ADMIN and CAP_SYS_ADMIN) and
+iproute2. Without them the tests skip with the reason (scripts/test.sh prints skip reasons),
+except where ``QUAD_REQUIRE_NETNS=1`` (``.ci/run`` sets it): there they fail, so CI cannot
+pass without having run them.
 """
 
 from __future__ import annotations
@@ -53,7 +58,20 @@ def _namespaces_refused() -> str | None:
 
 REFUSED = _namespaces_refused() if Path("/usr/sbin/ip").exists() or Path("/sbin/ip").exists() \
     else "iproute2 ('ip') is not installed"
-needs_netns = pytest.mark.skipif(REFUSED is not None, reason=str(REFUSED))
+REQUIRED = os.environ.get("QUAD_REQUIRE_NETNS") == "1"
+
+
+@pytest.fixture
+def netns() -> None:
+    """Skip (or, with QUAD_REQUIRE_NETNS=1, fail) when network namespaces are refused."""
+    if REFUSED is None:
+        return
+    if REQUIRED:
+        pytest.fail(f"QUAD_REQUIRE_NETNS=1 but {REFUSED}", pytrace=False)
+    pytest.skip(f"{REFUSED} (QUAD_REQUIRE_NETNS=1 makes this a failure)")
+
+
+needs_netns = pytest.mark.usefixtures("netns")
 
 
 def _host_counters() -> dict[str, tuple[int, int]]:
