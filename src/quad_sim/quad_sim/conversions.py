@@ -13,6 +13,7 @@ dtype and size; the generated field checks cost more than the conversion itself)
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import struct
 from collections.abc import Mapping
@@ -317,9 +318,18 @@ def _format(items: tuple[tuple[str, int], ...]) -> struct.Struct:
     return struct.Struct("".join(fmt))
 
 
-@functools.cache
+#: Odometry after its two strings: pose (3 + 4), pose covariance 36, twist 6, covariance 36.
+_ODOM_DOUBLES = 7 + 36 + 6 + 36
+
+
+@functools.lru_cache(maxsize=4096)  # bounded: check_raw caps string lengths at MAX_STRING
 def _layout(kind: str, frame_len: int, name_len: int = 0) -> struct.Struct:
-    head = (("i", 1), ("I", 1), ("s", frame_len), ("Q", 1))
+    stamp = (("i", 1), ("I", 1))
+    if kind == "clock":  # rosgraph_msgs/Clock: just a builtin_interfaces/Time
+        return _format(stamp)
+    if kind == "odom":  # nav_msgs/Odometry: header, child_frame_id, pose, twist
+        return _format(stamp + (("s", frame_len), ("s", name_len), ("d", _ODOM_DOUBLES)))
+    head = stamp + (("s", frame_len), ("Q", 1))
     body = {
         "state": (("d", 19),),
         "reference": (("d", REF_SIZE),),
@@ -329,6 +339,121 @@ def _layout(kind: str, frame_len: int, name_len: int = 0) -> struct.Struct:
         "plant_status": (("B", 1), ("Q", len(PLANT_COUNTERS)), ("?", 1), ("d", 1)),
     }[kind]
     return _format(head + body)
+
+
+# -- validation of received buffers (issue 14) ------------------------------------------
+#: Topic (relative name) -> layout kind, for every topic a node of the graph takes raw.
+TOPIC_KINDS = {
+    "state": "state",
+    "reference": "reference",
+    "disturbance": "disturbance",
+    "control_input": "input",
+    "controller_status": "status",
+    "plant_status": "plant_status",
+    "odom": "odom",
+    "/clock": "clock",
+}
+#: Longest string (``frame_id``, ``controller``, ``child_frame_id``) a buffer may announce,
+#: bytes with the NUL: longer ones are refused (and the struct cache stays bounded).
+MAX_STRING = 256
+#: Bytes of the run tag a publisher with a ``graph.run_id`` appends after the CDR payload.
+RUN_TAG_SIZE = 8
+
+
+class BadBuffer(ValueError):
+    """A received buffer that must not be used; ``foreign``: well formed but not from this
+    run's publishers (no run tag, or another run's)."""
+
+    def __init__(self, reason: str, foreign: bool = False) -> None:
+        super().__init__(reason)
+        self.foreign = foreign
+
+
+def run_tag(run_id: str) -> bytes:
+    """The :data:`RUN_TAG_SIZE` bytes appended to every message of run ``run_id`` (b"" for
+    the empty id: no tag written, every well-formed message accepted)."""
+    if not run_id:
+        return b""
+    return hashlib.blake2b(run_id.encode(), digest_size=RUN_TAG_SIZE, person=b"quad-run").digest()
+
+
+def _string_len(raw: bytes | memoryview, off: int, n: int, what: str) -> int:
+    """Length (incl. NUL) of the CDR string whose uint32 length is at body offset ``off`` of
+    the ``n``-byte buffer ``raw``; BadBuffer if it cannot be one."""
+    if n < off + 8:
+        raise BadBuffer(f"{n} bytes: truncated before the end of {what}")
+    length = int.from_bytes(raw[4 + off : 8 + off], "little")
+    if not 1 <= length <= MAX_STRING:
+        raise BadBuffer(f"{what} length {length} is outside [1, {MAX_STRING}]")
+    end = 8 + off + length
+    if end > n:
+        raise BadBuffer(f"{n} bytes: truncated inside {what} ({length} bytes)")
+    if raw[end - 1] != 0:
+        raise BadBuffer(f"{what} is not NUL-terminated")
+    return length
+
+
+def _name_offset(kind: str, frame_len: int) -> int:
+    """Body offset of the second string (``controller`` / ``child_frame_id``), -1 if none."""
+    off = 12 + frame_len  # stamp (8), frame_id length (4), frame_id
+    if kind == "odom":
+        return off + (-off % 4)
+    if kind == "status":  # after the sequence
+        return off + (-off % 8) + 8
+    if kind == "input":  # after the sequence and u1..u4
+        return off + (-off % 8) + 8 + 8 * INPUT_SIZE
+    return -1
+
+
+def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
+    """Validate a received serialized message of layout ``kind`` (:data:`TOPIC_KINDS`) before
+    anything unpacks it; returns its length without the run tag (what to record).
+
+    Accepted: the encapsulation this codec and rmw_fastrtps write (``00 01 00 00``, CDR
+    little endian, no options); string lengths in [1, :data:`MAX_STRING`], inside the buffer
+    and NUL-terminated; then exactly the CDR length L the layout gives for those strings, or
+    L padded with zeros to a multiple of 4 (Fast DDS pads payloads between processes), or
+    that plus a :data:`RUN_TAG_SIZE`-byte run tag (:func:`with_run_tag`). With ``tag`` (this
+    node's :func:`run_tag`) the message must carry exactly that tag, else
+    BadBuffer(foreign=True). Any other buffer: BadBuffer naming what is wrong (one line)."""
+    n = len(raw)
+    if raw[:4] != _ENCAPSULATION:
+        if n < 4:
+            raise BadBuffer(f"{n} bytes: shorter than the 4-byte encapsulation header")
+        raise BadBuffer(
+            f"encapsulation {bytes(raw[:4]).hex(' ')}: only 00 01 00 00 (CDR little endian) "
+            "is read"
+        )
+    frame_len = name_len = 0
+    if kind != "clock":
+        frame_len = _string_len(raw, 8, n, "frame_id")
+        name_off = _name_offset(kind, frame_len)
+        if name_off >= 0:
+            name_len = _string_len(
+                raw, name_off, n, "child_frame_id" if kind == "odom" else "controller"
+            )
+    size = _layout(kind, frame_len, name_len).size
+    padded = size + (-size % 4)
+    if n == size or (n == padded and not any(raw[size:])):
+        if tag:
+            raise BadBuffer("no run tag: not from this run's publishers", foreign=True)
+        return n
+    if n == padded + RUN_TAG_SIZE and not any(raw[size:padded]):
+        if tag and raw[padded:] != tag:
+            raise BadBuffer("run tag of another run", foreign=True)
+        return padded
+    raise BadBuffer(
+        f"{n} bytes; this {kind} layout has {size} ({padded} padded, +{RUN_TAG_SIZE} with a "
+        "run tag)"
+    )
+
+
+def with_run_tag(raw: bytes, tag: bytes) -> bytes:
+    """``raw`` (a serialized message) padded with zeros to a multiple of 4 bytes, then
+    ``tag`` (:func:`run_tag`); ``raw`` itself for the empty tag."""
+    if not tag:
+        return raw
+    return raw + bytes(-len(raw) % 4) + tag
 
 
 def _frame(raw: bytes | memoryview) -> int:

@@ -64,6 +64,7 @@ from quad_sim.conversions import (
     seconds,
     unpack_reference,
     unpack_state,
+    with_run_tag,
 )
 from quad_sim.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
 from quad_sim.core.schema import Field
@@ -124,6 +125,7 @@ class ControllerNode(GraphNode):
         self.safe.reset()
         self.rng = self.noise.make_rng()
         graph = self.par.params["graph"]
+        self.join_run(graph["graph.run_id"])
 
         self.input_pub = self.create_publisher(ControlInput, "control_input", LOOP_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "controller_status", LOOP_QOS)
@@ -151,11 +153,11 @@ class ControllerNode(GraphNode):
             [
                 (
                     "topic 'reference': no publisher matched (reference_node not running?)",
-                    lambda: self.ref_sub.get_publisher_count() >= 1,
+                    lambda: self.run_publishers(self.ref_sub) >= 1,
                 ),
                 (
                     "topic 'control_input': no subscriber matched (plant_node not running?)",
-                    lambda: self.input_pub.get_subscription_count() >= 1,
+                    lambda: self.run_subscriptions(self.input_pub) >= 1,
                 ),
             ],
             timeout=graph["graph.match_timeout"],
@@ -171,7 +173,7 @@ class ControllerNode(GraphNode):
             f"safety: {self.safe.fallback_entries} fallbacks, {self.safe.recoveries} "
             f"recoveries, events {ev or 'none'}, bad stamps {self.bad_stamps}, time resets "
             f"{self.time_resets}, dropped by fault injection {self.faults.dropped} of "
-            f"{self.faults.offered}"
+            f"{self.faults.offered}; refused {self.refused_text()}"
         )
 
     def _set_gains(self, params: Any) -> None:
@@ -187,6 +189,8 @@ class ControllerNode(GraphNode):
         self.get_logger().info("reference and control_input matched; following state")
 
     def _on_reference(self, raw: bytes) -> None:
+        if not self.admit("reference", "reference", raw):
+            return
         t_ns, ref = unpack_reference(raw)
         if self.faults.active:
             now = time.monotonic()
@@ -196,6 +200,8 @@ class ControllerNode(GraphNode):
             self._take_reference(t_ns, ref)
 
     def _on_state(self, raw: bytes) -> None:
+        if not self.admit("state", "state", raw):
+            return
         t_ns, x = unpack_state(raw)
         now = time.monotonic()
         if self.faults.active:
@@ -321,18 +327,18 @@ class ControllerNode(GraphNode):
         saturated = bool(safe.saturated[0])
         seq = self.sequence
         self.sequence += 1
-        self.input_pub.publish(pack_input(u, t_ns, seq, self.law, saturated))
-        self.status_pub.publish(
-            pack_status(
-                self.law,
-                {k: v[0] for k, v in safe.status.items()},
-                t_ns,
-                seq,
-                compute_us,
-                saturated,
-                mode,
-            )
+        tag = self.run_tag
+        self.input_pub.publish(with_run_tag(pack_input(u, t_ns, seq, self.law, saturated), tag))
+        status = pack_status(
+            self.law,
+            {k: v[0] for k, v in safe.status.items()},
+            t_ns,
+            seq,
+            compute_us,
+            saturated,
+            mode,
         )
+        self.status_pub.publish(with_run_tag(status, tag))
 
 
 def main(args: list[str] | None = None, law: str = "bstc") -> int:

@@ -47,7 +47,7 @@ from quad_interfaces.msg import (
     PlantStatus,
     QuadState,
 )
-from quad_sim.conversions import header_ns
+from quad_sim.conversions import TOPIC_KINDS, header_ns
 from quad_sim.core.schema import ConfigError, Field
 from quad_sim.nodes.common import GRAPH_SCHEMA, GraphNode, graph_group, main_for
 from quad_sim.qos import RECORDER_QOS
@@ -142,6 +142,7 @@ class RecorderNode(GraphNode):
             self, [ParamGroup("recorder", RECORDER_SCHEMA, check_recorder), graph_group()]
         )
         cfg, graph = self.par.params["recorder"], self.par.params["graph"]
+        self.join_run(graph["graph.run_id"])
         self.drain_time = cfg["drain_time"]
         try:
             self.bag = BagRecorder(
@@ -166,7 +167,7 @@ class RecorderNode(GraphNode):
                 [
                     (
                         f"topic '{t}': no publisher matched",
-                        lambda s=s: s.get_publisher_count() >= 1,
+                        lambda s=s: self.run_publishers(s) >= 1,
                     )
                     for t, s in self.subs.items()
                 ],
@@ -185,17 +186,20 @@ class RecorderNode(GraphNode):
         for pub in node.publishers:
             bag_type = self._tapped.get(pub.topic_name)
             if bag_type is not None:
-                pub.publish = self._recording(pub, bag_type)
+                pub.publish = self._recording(pub, bag_type, getattr(node, "run_tag", b""))
                 tapped += 1
         return tapped
 
-    def _recording(self, pub: Any, bag_type: str) -> Any:
-        """``pub.publish`` that also writes the message (CDR bytes) into the bag."""
+    def _recording(self, pub: Any, bag_type: str, tag: bytes = b"") -> Any:
+        """``pub.publish`` that also writes the message (CDR bytes, without the publishing
+        node's run ``tag``) into the bag."""
         publish, topic, write = pub.publish, pub.topic_name, self.bag.write_raw
 
         def publish_and_record(msg: Any) -> None:
             publish(msg)
             data = msg if isinstance(msg, bytes) else serialize_message(msg)
+            if tag and data.endswith(tag):  # the bag holds the payload without the run tag
+                data = data[: -len(tag)]
             write(topic, bag_type, header_ns(data), data)
 
         return publish_and_record
@@ -205,7 +209,17 @@ class RecorderNode(GraphNode):
         resolved = self.resolve_topic_name(topic)
         self.bag.add_topic(resolved, bag_type)
 
+        kind, admit = TOPIC_KINDS[topic], self.admit
+        tagged = topic != "/clock"  # a fixed-size type: no room for a run tag
+
         def on_raw(data: bytes) -> None:
+            # Validated first (malformed / foreign: counted, never recorded); the bag holds
+            # the CDR payload without the run tag, as any ROS 2 writer sends it.
+            size = admit(topic, kind, data, tagged)
+            if not size:
+                return
+            if size != len(data):  # without the run tag
+                data = data[:size]
             self.bag.write_raw(resolved, bag_type, header_ns(data), data)
             self._last_msg = time.monotonic()
 
@@ -225,7 +239,7 @@ class RecorderNode(GraphNode):
     def before_exit(self, ack_timeout: float) -> None:
         path = self.bag.close()
         counts = " ".join(f"{t}={n}" for t, n in self.bag.counts.items())
-        print(f"[{NODE_NAME}] bag {path}: {counts}", flush=True)
+        print(f"[{NODE_NAME}] bag {path}: {counts}; refused {self.refused_text()}", flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from quad_sim.conversions import header_ns
+from quad_sim.conversions import BadBuffer, check_raw, header_ns, run_tag, with_run_tag
 from quad_sim.core.schema import ConfigError, Field
 from quad_sim.ros_params import NodeParameters, ParamGroup, check_params_files
 
@@ -70,6 +70,15 @@ GRAPH_SCHEMA: tuple[Field, ...] = (
         high=600.0,
         read_only=True,
     ),
+    Field(
+        "graph.run_id",
+        str,
+        "",
+        "identity of this run (scripts/run_case.sh sets a fresh one): messages are tagged with "
+        "it and only this run's are taken (others counted as foreign); empty: no tag, every "
+        "well-formed message taken (other stacks)",
+        read_only=True,
+    ),
 )
 
 
@@ -88,6 +97,78 @@ class GraphNode(Node):
         self.finished: Future = Future()
         self.wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_publishers: list[Any] = []
+        self.run_tag = b""  # join_run(): appended to what we publish, required on what we take
+        self._run_topic = ""
+        self.malformed: dict[str, int] = {}  # topic -> refused buffers (check_raw)
+        self.foreign: dict[str, int] = {}  # topic -> well-formed messages of another run
+
+    # -- input validation and run membership (issue 14) ----------------------------------
+    def join_run(self, run_id: str) -> None:
+        """Tag what this node publishes with ``run_id`` (``graph.run_id``) and take only
+        messages so tagged. Membership is visible in the graph: every node of the run holds a
+        publisher on the hidden topic ``/_quad_run_<tag>``, so the start-up gates count only
+        the run's own endpoints (:meth:`run_subscriptions`, :meth:`run_publishers`)."""
+        from std_msgs.msg import Empty
+
+        self.run_tag = run_tag(run_id)
+        if self.run_tag:
+            self._run_topic = f"/_quad_run_{self.run_tag.hex()}"
+            self._run_marker = self.create_publisher(Empty, self._run_topic, 1)
+
+    def admit(self, topic: str, kind: str, raw: bytes, tagged: bool = True) -> int:
+        """Length of ``raw`` without its run tag if it may be used (:func:`check_raw` with
+        this run's tag; ``tagged=False``: a topic that cannot carry one, /clock); else 0:
+        counted in ``malformed`` / ``foreign``, logged (throttled)."""
+        try:
+            return check_raw(kind, raw, self.run_tag if tagged else b"")
+        except BadBuffer as exc:
+            counts, what = (
+                (self.foreign, "foreign") if exc.foreign else (self.malformed, "malformed")
+            )
+            counts[topic] = counts.get(topic, 0) + 1
+            self.get_logger().error(
+                f"{topic}: {what} message refused: {exc} ({counts[topic]} {what} so far)",
+                throttle_duration_sec=1.0,
+            )
+            return 0
+
+    def refused_text(self) -> str:
+        """``malformed N (topic:n ...), foreign M (...)`` for the exit lines."""
+
+        def part(name: str, counts: dict[str, int]) -> str:
+            detail = " ".join(f"{t}:{n}" for t, n in sorted(counts.items()))
+            return f"{name} {sum(counts.values())}" + (f" ({detail})" if detail else "")
+
+        return f"{part('malformed', self.malformed)}, {part('foreign', self.foreign)}"
+
+    def _run_members(self) -> set[bytes]:
+        """GUID prefixes (participants: one per process) of this run's nodes."""
+        infos = self.get_publishers_info_by_topic(self._run_topic)
+        return {bytes(i.endpoint_gid[:12]) for i in infos}
+
+    def run_subscriptions(self, publisher: Any) -> int:
+        """Matched subscriptions of ``publisher`` held by this run's nodes (all matched ones
+        without a run id). With a run id, 0 until every subscription discovered is matched."""
+        matched = publisher.get_subscription_count()
+        if not self.run_tag:
+            return matched
+        infos = self.get_subscriptions_info_by_topic(publisher.topic_name)
+        if matched < len(infos):
+            return 0
+        members = self._run_members()
+        return sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
+
+    def run_publishers(self, subscription: Any) -> int:
+        """Matched publishers of ``subscription`` held by this run's nodes (see
+        :meth:`run_subscriptions`)."""
+        matched = subscription.get_publisher_count()
+        if not self.run_tag:
+            return matched
+        infos = self.get_publishers_info_by_topic(subscription.topic_name)
+        if matched < len(infos):
+            return 0
+        members = self._run_members()
+        return sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
 
     # -- callback timing (issue 6: worst callback time, reported at exit) -----------------
     def _timed(self, callback: Callable[..., Any]) -> Callable[..., Any]:
@@ -275,6 +356,9 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
 
 #: A state stamp further ahead of a schedule publisher than this is ignored, s (issue 6).
 MAX_AHEAD_S = 10.0
+#: History of the polled state probe: every state queued since the last poll is looked at,
+#: so a flood of malformed or foreign states cannot hide this run's newest one (issue 14).
+PROBE_DEPTH = 64
 
 
 class SchedulePublisher(GraphNode):
@@ -283,8 +367,9 @@ class SchedulePublisher(GraphNode):
     has published every t_j with j < (k // B + 2) * B, once and in order (so seeded
     sequences come out as in the in-process runner), 1 to 2 blocks ahead of the plant.
 
-    The state is *polled* (a depth-1 subscription on a helper node outside the executor,
-    looked at every ``poll_period``) instead of taken per message: the node needs only the
+    The state is *polled* (a subscription of depth ``PROBE_DEPTH`` on a helper node outside
+    the executor, emptied every ``poll_period``; only this run's well-formed states count,
+    the newest one wins) instead of taken per message: the node needs only the
     plant's progress, and a Python wake-up per state costs this 2-core machine ~0.2 ms of
     CPU per step and process (docs/performance.md). The probe is RELIABLE: in lockstep the
     plant publishes state(t_k) only once, and a probe that missed state(t_0) would never
@@ -309,6 +394,7 @@ class SchedulePublisher(GraphNode):
         self.par = NodeParameters(self, [ParamGroup(group, schema, make),
                                          ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
                                          graph_group()])
+        self.join_run(self.par.params["graph"]["graph.run_id"])
         return self.par.params[group]
 
     def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
@@ -341,7 +427,7 @@ class SchedulePublisher(GraphNode):
                 QuadState,
                 self.resolve_topic_name("state"),
                 lambda _msg: None,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+                QoSProfile(depth=PROBE_DEPTH, reliability=ReliabilityPolicy.RELIABLE),
                 raw=True,
             )
             self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
@@ -351,7 +437,7 @@ class SchedulePublisher(GraphNode):
             [
                 (
                     f"topic '{topic}': no subscriber matched",
-                    lambda: self.publisher.get_subscription_count() >= 1,
+                    lambda: self.run_subscriptions(self.publisher) >= 1,
                 )
             ],
             timeout=graph["graph.match_timeout"],
@@ -363,11 +449,18 @@ class SchedulePublisher(GraphNode):
         """Take the newest state (if any) and publish the blocks it calls for."""
         if self._probe is None:
             return
-        with self._probe.handle:
-            taken = self._probe.handle.take_message(self._probe.msg_type, True)
-        if taken is None:
+        t_ns = None  # newest stamp of this run's well-formed states queued since the last poll
+        handle, msg_type, admit = self._probe.handle, self._probe.msg_type, self.admit
+        while True:
+            with handle:
+                taken = handle.take_message(msg_type, True)
+            if taken is None:
+                break
+            if admit("state", "state", taken[0]):
+                stamp = header_ns(taken[0])
+                t_ns = stamp if t_ns is None else max(t_ns, stamp)
+        if t_ns is None:
             return
-        t_ns = header_ns(taken[0])
         k, off = divmod(t_ns, self.period_ns)
         if off:
             self.get_logger().error(
@@ -386,9 +479,10 @@ class SchedulePublisher(GraphNode):
             return
         self.newest_k = max(self.newest_k, k)
         limit = (self.newest_k // self.lookahead + 2) * self.lookahead
+        tag = self.run_tag
         while self.next_j < limit:
             j = self.next_j
-            self.publisher.publish(self.message(j, j * self.period_ns))
+            self.publisher.publish(with_run_tag(self.message(j, j * self.period_ns), tag))
             self.next_j += 1
 
     def drain(self, executor: Any) -> None:

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
@@ -47,6 +48,7 @@ from quad_sim.conversions import (
     state_to_odometry,
     unpack_disturbance,
     unpack_input,
+    with_run_tag,
 )
 from quad_sim.core.layout import DIST_SIZE
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
@@ -184,6 +186,7 @@ class PlantNode(GraphNode):
         )
         vehicle, pparams = self.par.params["vehicle"], self.par.params["plant"]
         node, graph = self.par.params["node"], self.par.params["graph"]
+        self.join_run(graph["graph.run_id"])
         self.mode = node["mode"]
         # Compile the numba kernels on a throwaway plant, before the run starts.
         Plant(vehicle, pparams).step(np.zeros((1, 4)), np.zeros((1, DIST_SIZE)))
@@ -221,7 +224,8 @@ class PlantNode(GraphNode):
         self.stale_inputs = 0
         self.failsafe_steps = 0
         self._in_failsafe = False
-        self.rejected = 0
+        self.rejected = 0  # PlantStatus.rejected_messages: malformed + foreign + implausible
+        self.implausible = 0
         self._u_stamp = -1
         self._deadline_ns = round(node["failsafe.input_deadline"] * 1e9)
         self._failsafe_u = np.array(
@@ -241,15 +245,15 @@ class PlantNode(GraphNode):
                 (
                     f"topic 'state': fewer than {need} matched subscribers "
                     "(controller, reference, disturbance, recorder)",
-                    lambda: self.state_pub.get_subscription_count() >= need,
+                    lambda: self.run_subscriptions(self.state_pub) >= need,
                 ),
                 (
                     "topic 'control_input': no publisher matched (controller not running?)",
-                    lambda: self.input_sub.get_publisher_count() >= 1,
+                    lambda: self.run_publishers(self.input_sub) >= 1,
                 ),
                 (
                     "topic 'disturbance': no publisher matched (disturbance_node not running?)",
-                    lambda: self.dist_sub.get_publisher_count() >= 1,
+                    lambda: self.run_publishers(self.dist_sub) >= 1,
                 ),
             ],
             timeout=graph["graph.match_timeout"],
@@ -270,11 +274,14 @@ class PlantNode(GraphNode):
         msg = pack_state(self.plant.x[0], self.plant.euler_rates()[0], t_ns, self.published)
         self.published += 1
         self._published_at = time.perf_counter()
-        self.state_pub.publish(msg)
+        self.state_pub.publish(with_run_tag(msg, self.run_tag))
         if self.clock_pub is not None and self.clock_pub.get_subscription_count():
+            # Not tagged: Clock is a fixed-size type, Fast DDS refuses a longer payload.
             self.clock_pub.publish(clock_msg(t_ns))
         if self.odom_pub.get_subscription_count():
-            self.odom_pub.publish(state_to_odometry(self.plant.x[0], t_ns))
+            odom = state_to_odometry(self.plant.x[0], t_ns)
+            tag = self.run_tag
+            self.odom_pub.publish(with_run_tag(serialize_message(odom), tag) if tag else odom)
         if self.k >= self._next_status_k:  # one int comparison per step otherwise
             self._publish_status()
 
@@ -294,13 +301,16 @@ class PlantNode(GraphNode):
             self.rejected,
         )
         self.status_pub.publish(
-            pack_plant_status(
-                self._t_ns(self.k),
-                self.status_published,
-                self._mode_code,
-                counters,
-                self._in_failsafe,
-                rtf,
+            with_run_tag(
+                pack_plant_status(
+                    self._t_ns(self.k),
+                    self.status_published,
+                    self._mode_code,
+                    counters,
+                    self._in_failsafe,
+                    rtf,
+                ),
+                self.run_tag,
             )
         )
         self.status_published += 1
@@ -338,7 +348,11 @@ class PlantNode(GraphNode):
             )
         else:
             p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
-            extra = f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us"
+            extra = (
+                f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us, "
+                f"rejected messages {self.rejected}"
+            )
+        extra += f" ({self.refused_text()}, implausible {self.implausible})"
         self._end(
             EXIT_OK,
             f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
@@ -354,6 +368,7 @@ class PlantNode(GraphNode):
         if np.isfinite(values).all() and np.abs(values).max() <= limit:
             return True
         self.rejected += 1
+        self.implausible += 1
         self.get_logger().error(
             f"{topic}: non-finite or implausible values (|.| > {limit:g}) refused "
             f"({self.rejected} so far)",
@@ -374,7 +389,17 @@ class PlantNode(GraphNode):
         )
         return True
 
+    def _admitted(self, topic: str, kind: str, raw: bytes) -> bool:
+        """check_raw through GraphNode.admit; a refused buffer counts as a rejected message
+        (PlantStatus.rejected_messages) and is never unpacked."""
+        if self.admit(topic, kind, raw):
+            return True
+        self.rejected += 1
+        return False
+
     def _on_input(self, raw: bytes) -> None:
+        if not self._admitted("control_input", "input", raw):
+            return
         t_ns, u = unpack_input(raw)
         if not self._valid("control_input", u):
             return
@@ -390,6 +415,8 @@ class PlantNode(GraphNode):
             self._advance()
 
     def _on_dist(self, raw: bytes) -> None:
+        if not self._admitted("disturbance", "disturbance", raw):
+            return
         t_ns, d = unpack_disturbance(raw)
         if not self._valid("disturbance", d):
             return
