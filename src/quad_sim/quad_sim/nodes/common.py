@@ -101,6 +101,7 @@ class GraphNode(Node):
         self._run_topic = ""
         self.malformed: dict[str, int] = {}  # topic -> refused buffers (check_raw)
         self.foreign: dict[str, int] = {}  # topic -> well-formed messages of another run
+        self._logged: dict[str, float] = {}  # error_every(): key -> monotonic s of last line
 
     # -- input validation and run membership (issue 14) ----------------------------------
     def join_run(self, run_id: str) -> None:
@@ -126,11 +127,20 @@ class GraphNode(Node):
                 (self.foreign, "foreign") if exc.foreign else (self.malformed, "malformed")
             )
             counts[topic] = counts.get(topic, 0) + 1
-            self.get_logger().error(
+            self.error_every(
                 f"{topic}: {what} message refused: {exc} ({counts[topic]} {what} so far)",
-                throttle_duration_sec=1.0,
+                key=what,
             )
             return 0
+
+    def error_every(self, text: str, key: str, period: float = 1.0) -> None:
+        """Log ``text`` as an error unless a line of the same ``key`` went out less than
+        ``period`` s (wall) ago. rclpy's ``throttle_duration_sec`` costs ~1.5 ms per call
+        (it inspects the caller's frame): a flood of bad messages would stall the node."""
+        now = time.monotonic()
+        if now - self._logged.get(key, -period) >= period:
+            self._logged[key] = now
+            self.get_logger().error(text)
 
     def refused_text(self) -> str:
         """``malformed N (topic:n ...), foreign M (...)`` for the exit lines."""

@@ -369,10 +369,10 @@ class PlantNode(GraphNode):
             return True
         self.rejected += 1
         self.implausible += 1
-        self.get_logger().error(
+        self.error_every(
             f"{topic}: non-finite or implausible values (|.| > {limit:g}) refused "
-            f"({self.rejected} so far)",
-            throttle_duration_sec=1.0,
+            f"({self.implausible} so far)",
+            key="implausible",
         )
         return False
 
