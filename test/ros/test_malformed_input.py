@@ -40,12 +40,24 @@ pytestmark = pytest.mark.ros
 CASE, LAW = "case1_climb", "bstc"
 DURATION = 8.0  # s simulated: long enough for the attacker to get everything delivered
 RUN_TIMEOUT_S = 300.0
-TOPICS = ("control_input", "disturbance", "state", "reference", "controller_status",
-          "plant_status")
+TOPICS = (
+    "control_input",
+    "disturbance",
+    "state",
+    "reference",
+    "controller_status",
+    "plant_status",
+)
 #: Subscribers each attacked topic must have matched before the attack: plant / controller
 #: / recorder / the two schedule nodes' state probes.
-SUBSCRIBERS = {"control_input": 2, "disturbance": 2, "state": 4, "reference": 2,
-               "controller_status": 1, "plant_status": 1}
+SUBSCRIBERS = {
+    "control_input": 2,
+    "disturbance": 2,
+    "state": 4,
+    "reference": 2,
+    "controller_status": 1,
+    "plant_status": 1,
+}
 PER_TOPIC = 1100
 SEED = 14
 
@@ -67,8 +79,9 @@ def _valid(topic: str) -> bytes:
     if topic == "reference":
         return c.pack_reference(np.full(12, 0.3), t_ns, 7)
     if topic == "controller_status":
-        return c.pack_status("evil", {k: np.ones(4) for k in c.STATUS_FIELDS}, t_ns, 7, 1.0,
-                             False, 0)
+        return c.pack_status(
+            "evil", {k: np.ones(4) for k in c.STATUS_FIELDS}, t_ns, 7, 1.0, False, 0
+        )
     return c.pack_plant_status(t_ns, 7, 0, (1, 2, 3, 4, 5), False, 0.0)
 
 
@@ -77,6 +90,7 @@ def malformed_buffers(topic: str, rng: random.Random) -> list[bytes]:
     raw = _valid(topic)
     size = len(raw)
     padded = size + (-size % 4)
+
     # Fast DDS pads every payload with zeros to a multiple of 4 bytes on the way, so a buffer
     # whose padded length is the message's own (a truncation by less than 4 bytes at the
     # end) or the message's plus 8 with nothing to check in between (it reads as a run tag)
@@ -85,24 +99,38 @@ def malformed_buffers(topic: str, rng: random.Random) -> list[bytes]:
         return n + (-n % 4)
 
     out = [raw[:i] for i in range(1, size) if arrives(i) != padded]  # every truncation
-    out += [raw + b"\xab" * k for k in range(1, 301)  # oversized by non-zero bytes
-            if not (padded == size and arrives(size + k) == padded + 8)]
-    ids = (b"\x00\x00", b"\x00\x02", b"\x00\x03", b"\x00\x06", b"\x00\x07", b"\x00\x0a",
-           b"\x00\x0b", b"\x01\x00", b"\x01\x01", b"\xff\xff", b"\x00\x01")
+    out += [
+        raw + b"\xab" * k
+        for k in range(1, 301)  # oversized by non-zero bytes
+        if not (padded == size and arrives(size + k) == padded + 8)
+    ]
+    ids = (
+        b"\x00\x00",
+        b"\x00\x02",
+        b"\x00\x03",
+        b"\x00\x06",
+        b"\x00\x07",
+        b"\x00\x0a",
+        b"\x00\x0b",
+        b"\x01\x00",
+        b"\x01\x01",
+        b"\xff\xff",
+        b"\x00\x01",
+    )
     options = (b"\x00\x00", b"\x00\x01", b"\x00\x03", b"\x80\x00", b"\xff\xff")
     out += [i + o + raw[4:] for i in ids for o in options if i + o != b"\x00\x01\x00\x00"]
 
     def with_u32(buf: bytes, at: int, value: int) -> bytes:
-        return buf[:at] + value.to_bytes(4, "little") + buf[at + 4:]
+        return buf[:at] + value.to_bytes(4, "little") + buf[at + 4 :]
 
     frame_len = int.from_bytes(raw[12:16], "little")
     for value in (0, 257, 10_000, 2**31, 2**32 - 1, size):  # frame_id length
         out.append(with_u32(raw, 12, value))
-    out.append(raw[: 15 + frame_len] + b"x" + raw[16 + frame_len:])  # frame_id without NUL
+    out.append(raw[: 15 + frame_len] + b"x" + raw[16 + frame_len :])  # frame_id without NUL
     if topic in ("control_input", "controller_status"):
         name_at = 16 + frame_len
         name_at += -(name_at - 4) % 8 + 8 + (32 if topic == "control_input" else 0)
-        name_len = int.from_bytes(raw[name_at: name_at + 4], "little")
+        name_len = int.from_bytes(raw[name_at : name_at + 4], "little")
         for value in (0, 257, 2**32 - 1, size):
             out.append(with_u32(raw, name_at, value))
         end = name_at + 4 + name_len
@@ -160,10 +188,23 @@ def attack() -> int:
 # -- the test ---------------------------------------------------------------------------------
 def _run_case(out: Path, domain_id: int, log_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [str(REPO_ROOT / "scripts" / "run_case.sh"), CASE, LAW, "--duration", str(DURATION),
-         "--domain-id", str(domain_id), "--out", str(out)],
-        env=make_ros_env(domain_id, log_dir), stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        [
+            str(REPO_ROOT / "scripts" / "run_case.sh"),
+            CASE,
+            LAW,
+            "--duration",
+            str(DURATION),
+            "--domain-id",
+            str(domain_id),
+            "--out",
+            str(out),
+        ],
+        env=make_ros_env(domain_id, log_dir),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def bag_messages(bag: Path) -> dict[str, list[tuple[int, bytes, object]]]:
@@ -176,7 +217,8 @@ def bag_messages(bag: Path) -> dict[str, list[tuple[int, bytes, object]]]:
     with AnyReader([bag], default_typestore=typestore()) as reader:
         for conn, t_ns, raw in reader.messages():
             out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append(
-                (t_ns, bytes(raw), reader.deserialize(raw, conn.msgtype)))
+                (t_ns, bytes(raw), reader.deserialize(raw, conn.msgtype))
+            )
     return out
 
 
@@ -220,8 +262,13 @@ def test_malformed_buffers_are_refused_counted_and_change_nothing(tmp_path):
         env = make_ros_env(ids[1], tmp_path / "log_attacker")
         env["PYTHONPATH"] = f"{REPO_ROOT / 'test'}:{env.get('PYTHONPATH', '')}"
         attacker = subprocess.Popen(
-            [sys.executable, __file__], env=env, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+            [sys.executable, __file__],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         out_attacker = finish_run(attacker, "attacker", RUN_TIMEOUT_S)
         out_attacked = finish_run(attacked, "attacked run_case.sh", RUN_TIMEOUT_S)
         finish_run(clean, "clean run_case.sh", RUN_TIMEOUT_S)
@@ -237,12 +284,15 @@ def test_malformed_buffers_are_refused_counted_and_change_nothing(tmp_path):
     plant = refused(plant_log, r"done: ")
     controller = refused(controller_log, r"safety: ")
     recorder = refused(out_attacked, r"\[recorder_node\] bag ")
-    print(f"\nsent {sent}\nplant {plant}, final plant_status.rejected_messages "
-          f"{final.rejected_messages}\ncontroller {controller}\nrecorder {recorder}")
+    print(
+        f"\nsent {sent}\nplant {plant}, final plant_status.rejected_messages "
+        f"{final.rejected_messages}\ncontroller {controller}\nrecorder {recorder}"
+    )
     assert plant == {t: sent[t] for t in ("control_input", "disturbance")}
     assert final.rejected_messages == sent["control_input"] + sent["disturbance"]
-    assert re.search(rf"rejected messages {final.rejected_messages} .*foreign 0, implausible 0",
-                     plant_log)
+    assert re.search(
+        rf"rejected messages {final.rejected_messages} .*foreign 0, implausible 0", plant_log
+    )
     assert controller == {t: sent[t] for t in ("state", "reference")}
     assert recorder == sent
     assert "foreign 0" in out_attacked
