@@ -1,0 +1,601 @@
+"""Reproduction audit of what the paper leaves open (issue 11, item 4).
+
+    python -m quad_control.reproduce [--out DIR] [--readings A,B,...] [--duration S]
+                                     [--workers N] [--list]
+
+For every open detail (attitude references, BSMC/PID gains, solver and control rate, how Delta
+and the gust enter, sat vs sign, and the tables' measures) the named readings of
+:mod:`quad_control.reproduce_readings` are run, each as one change from the baseline (the
+paper profile as configured), plus a few named combinations, on the batch simulator
+(:mod:`quad_control.reproduce_sim`: vehicles sharing a plant and controller configuration
+are stepped together; groups run on ``--workers`` processes). For each reading: Table 3
+(case 1, band entry per law) and Table 4 (case 2, max |attitude error| per law and channel)
+against the paper with relative errors, whether all are within 10 % and whether the paper's
+ranking (BSTC < BSMC < PID) holds. Writes DIR/reproduce.md, DIR/reproduce.json and
+DIR/reproduce.png (default DIR: runs/reproduce_<YYYYmmdd-HHMMSS> under the current folder).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any, NoReturn
+
+from quad_control.core.controllers import controller_class
+from quad_control.core.controllers.base import load_params
+from quad_control.core.reference import load_reference_params
+from quad_control.core.scenario import config_dir, node_param_files
+from quad_control.paper_tables import LABELS, PAPER_MAX_ERROR_RAD, PAPER_RISE_TIME_S
+from quad_control.parallel import parallel_map
+from quad_control.reproduce_readings import (
+    LAWS,
+    OPEN_DETAILS,
+    READINGS,
+    TRANSFORMS,
+    Variant,
+    params_yaml_text,
+    variants,
+)
+from quad_control.reproduce_sim import GroupJob, VehicleJob, simulate_group
+from quad_sim.core.disturbance import load_disturbance_params, make_disturbance_params
+from quad_sim.core.plant import load_plant
+from quad_sim.core.schema import ConfigError
+
+CASES = ("case1_climb", "case2_gust")
+ANGLES = ("phi", "theta", "psi")
+TOLERANCE = 0.10  # "within 10 %"
+_PER_VEHICLE_NODES = ("reference_node", "disturbance_node")
+
+
+# -- planning: variants -> groups of vehicles -------------------------------------------------
+
+
+def _write(tmp: Path, params: Mapping[str, Any], header: str) -> str:
+    text = params_yaml_text(dict(params), header)
+    path = tmp / f"overlay_{hashlib.sha1(text.encode()).hexdigest()[:12]}.yaml"
+    if not path.exists():
+        path.write_text(text)
+    return str(path)
+
+
+def _canonical(dist):
+    """The disturbance with the fields of a disabled part at their defaults (so readings that
+    only change a part the scenario does not use dedupe to one run)."""
+    default = make_disturbance_params()
+    names = []
+    if not dist.lumped_enabled:
+        names += [
+            f.name
+            for f in fields(dist)
+            if f.name.startswith("lumped_") and f.name != "lumped_enabled"
+        ]
+    if not dist.gust_enabled:
+        names += ["gust_start_time", "gust_velocity"]
+    return replace(dist, **{n: getattr(default, n) for n in names})
+
+
+def _relevant(transforms: tuple[str, ...], dist) -> tuple[str, ...]:
+    """Drop transforms with nothing to act on (no lumped Delta / no gust in the scenario)."""
+    keep = {"delta_on_u": dist.lumped_enabled, "gust_as_acceleration": dist.gust_enabled}
+    return tuple(t for t in transforms if keep[t])
+
+
+def plan(chosen: Sequence[Variant], root: Path, tmp: Path, duration: float | None):
+    """(group jobs, index {(variant, case, law): (job number, vehicle number)}, overlays
+    {variant: params})."""
+    groups: dict[tuple, dict[str, Any]] = {}
+    index: dict[tuple[str, str, str], tuple[tuple, int]] = {}
+    overlays: dict[str, Any] = {}
+    loaded: dict[tuple, tuple] = {}  # parsed params files (YAML parsing is slow)
+    for var in chosen:
+        params = var.params(root)
+        overlays[var.name] = params
+        vehicle_part = {k: v for k, v in params.items() if k in _PER_VEHICLE_NODES}
+        vehicle_file = _write(tmp, vehicle_part, "reproduction audit: reference and disturbance")
+        for case in CASES:
+            scenario = node_param_files(case, "bstc", "reference_node", root)[0]
+            if (case, vehicle_file) not in loaded:
+                loaded[(case, vehicle_file)] = (
+                    load_reference_params([scenario, vehicle_file]),
+                    _canonical(load_disturbance_params([scenario, vehicle_file])),
+                )
+            ref, dist = loaded[(case, vehicle_file)]
+            vjob = VehicleJob(case, ref, dist, _relevant(var.transforms(), dist))
+            for law in LAWS:
+                part = {
+                    k: v for k, v in params.items() if k in ("/**", "plant_node", f"{law}_node")
+                }
+                path = _write(tmp, part, f"reproduction audit: plant and {law}")
+                if (case, law, path) not in loaded:
+                    plant = load_plant(node_param_files(case, law, "plant_node", root, [path]))
+                    ctrl_files = node_param_files(case, law, "controller", root, [path])
+                    period = load_params(controller_class(law), ctrl_files).control_period
+                    loaded[(case, law, path)] = (plant, period)
+                plant, period = loaded[(case, law, path)]
+                key = (law, json.dumps(part, sort_keys=True), repr(plant))
+                g = groups.setdefault(
+                    key,
+                    {
+                        "law": law,
+                        "path": path,
+                        "vehicles": [],
+                        "period": period,
+                        "dt": plant.dt,
+                        "duration": duration or plant.duration,
+                    },
+                )
+                if vjob not in g["vehicles"]:
+                    g["vehicles"].append(vjob)
+                index[(var.name, case, law)] = (key, g["vehicles"].index(vjob))
+    keys = list(groups)
+    jobs = []
+    for key in keys:
+        g = groups[key]
+        steps = g["duration"] / g["period"]
+        cost = steps * (1.0 + 0.15 * g["period"] / g["dt"]) * (1.0 + 0.2 * len(g["vehicles"]))
+        jobs.append(GroupJob(g["law"], g["path"], str(root), duration, tuple(g["vehicles"]), cost))
+    pos = {key: i for i, key in enumerate(keys)}
+    return jobs, {k: (pos[key], i) for k, (key, i) in index.items()}, overlays
+
+
+# -- evaluation --------------------------------------------------------------------------------
+
+
+def rel_error(ours: float | None, paper: float) -> float | None:
+    """(ours - paper) / paper; None when ours is undefined."""
+    if ours is None or not math.isfinite(ours):
+        return None
+    return (ours - paper) / paper
+
+
+def _ranked(values: Sequence[float | None]) -> bool:
+    """values in LAWS order (pid, bsmc, bstc): the paper's ranking bstc < bsmc < pid."""
+    if any(v is None for v in values):
+        return False
+    pid, bsmc, bstc = values
+    return bstc < bsmc < pid
+
+
+def evaluate(var: Variant, runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> dict:
+    """Table 3 and Table 4 of one variant against the paper (runs[case][law] = metrics)."""
+    measure = var.measure()
+    key3 = {"stay": "z_band_entry_s", "first": "z_band_first_entry_s"}[measure["table3"]]
+    suffix = {"whole": "", "after_gust": "_after_gust"}[measure["table4"]]
+    t3 = {}
+    for law in LAWS:
+        ours = runs["case1_climb"][law][key3]
+        t3[law] = {
+            "ours": ours,
+            "paper": PAPER_RISE_TIME_S[law],
+            "rel": rel_error(ours, PAPER_RISE_TIME_S[law]),
+            "diverged": not runs["case1_climb"][law]["finite"],
+        }
+    t4: dict[str, dict[str, Any]] = {}
+    for law in LAWS:
+        t4[law] = {}
+        for ch in ANGLES:
+            ours = runs["case2_gust"][law][f"{ch}_max_abs_error{suffix}"]
+            paper = PAPER_MAX_ERROR_RAD[law][ch]
+            t4[law][ch] = {
+                "ours": ours,
+                "paper": paper,
+                "rel": rel_error(ours, paper),
+                "diverged": not runs["case2_gust"][law]["finite"],
+            }
+    rels3 = [t3[law]["rel"] for law in LAWS]
+    rels4 = [t4[law][ch]["rel"] for law in LAWS for ch in ANGLES]
+    return {
+        "measure": measure,
+        "table3": t3,
+        "table3_within": all(r is not None and abs(r) <= TOLERANCE for r in rels3),
+        "table3_ranking": _ranked([t3[law]["ours"] for law in LAWS]),
+        "table3_max_abs_rel": _max_abs(rels3),
+        "table4": t4,
+        "table4_within": all(r is not None and abs(r) <= TOLERANCE for r in rels4),
+        "table4_ranking": all(_ranked([t4[law][ch]["ours"] for law in LAWS]) for ch in ANGLES),
+        "table4_max_abs_rel": _max_abs(rels4),
+    }
+
+
+def _max_abs(rels: Sequence[float | None]) -> float | None:
+    return None if any(r is None for r in rels) else max(abs(r) for r in rels)
+
+
+def run_audit(
+    chosen: Sequence[Variant],
+    root: Path | None = None,
+    duration: float | None = None,
+    workers: int = 1,
+) -> dict[str, Any]:
+    """Plan, simulate and evaluate ``chosen``; the JSON-able result (without timing)."""
+    root = config_dir() if root is None else Path(root)
+    with tempfile.TemporaryDirectory(prefix="reproduce_") as tmp:
+        jobs, index, overlays = plan(chosen, root, Path(tmp), duration)
+        order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
+        done = parallel_map(simulate_group, [jobs[i] for i in order], workers)
+    results = [None] * len(jobs)
+    for i, res in zip(order, done, strict=True):
+        results[i] = res
+    out_variants = []
+    for var in chosen:
+        runs: dict[str, dict[str, Any]] = {}
+        timing = {}
+        for case in CASES:
+            runs[case] = {}
+            for law in LAWS:
+                j, v = index[(var.name, case, law)]
+                runs[case][law] = results[j]["vehicles"][v]
+                timing[law] = {
+                    "plant_dt": results[j]["dt"],
+                    "control_period": results[j]["control_period"],
+                }
+        out_variants.append(
+            {
+                "name": var.name,
+                "kind": var.kind,
+                "description": var.description,
+                "changed": [{"detail": r.detail, "reading": r.name} for r in var.changed],
+                "overlay": overlays[var.name],
+                "transforms": list(var.transforms()),
+                "timing": timing,
+                "runs": runs,
+                **evaluate(var, runs),
+            }
+        )
+    return {
+        "paper": {"table3_s": PAPER_RISE_TIME_S, "table4_rad": PAPER_MAX_ERROR_RAD},
+        "tolerance": TOLERANCE,
+        "duration_s": duration,
+        "groups": len(jobs),
+        "vehicles": sum(len(j.vehicles) for j in jobs),
+        "readings": [
+            {
+                "name": r.name,
+                "detail": r.detail,
+                "quote": r.quote,
+                "how": r.how,
+                "baseline": r.baseline,
+                "transforms": list(r.transforms),
+                "skip": r.skip,
+            }
+            for r in READINGS
+        ],
+        "variants": out_variants,
+        "summary": summary(out_variants),
+    }
+
+
+def summary(out_variants: Sequence[Mapping[str, Any]]) -> dict[str, list[str]]:
+    """Names of the variants meeting each criterion."""
+
+    def names(pred) -> list[str]:
+        return [v["name"] for v in out_variants if pred(v)]
+
+    return {
+        "table3_within": names(lambda v: v["table3_within"]),
+        "table3_ranking": names(lambda v: v["table3_ranking"]),
+        "table3_both": names(lambda v: v["table3_within"] and v["table3_ranking"]),
+        "table4_within": names(lambda v: v["table4_within"]),
+        "table4_ranking": names(lambda v: v["table4_ranking"]),
+        "table4_both": names(lambda v: v["table4_within"] and v["table4_ranking"]),
+    }
+
+
+# -- output --------------------------------------------------------------------------------
+
+
+def _f(x: float | None, fmt: str) -> str:
+    return "n/a" if x is None else format(x, fmt)
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100.0 * x:+.1f} %"
+
+
+def _abs_pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100.0 * x:.1f} %"
+
+
+def _ours(entry: Mapping[str, Any], fmt: str) -> str:
+    """A measured value, "diverged" for a run that blew up, n/a when undefined."""
+    return "diverged" if entry["diverged"] else _f(entry["ours"], fmt)
+
+
+def _diverged(v: Mapping[str, Any]) -> list[str]:
+    """Labels of the laws whose case-2 run diverged."""
+    return [LABELS[law] for law in LAWS if v["table4"][law]["phi"]["diverged"]]
+
+
+def _yn(b: bool) -> str:
+    return "yes" if b else "no"
+
+
+def _t4max(v: Mapping[str, Any]) -> str:
+    gone = _diverged(v)
+    return f"{' and '.join(gone)} diverged" if gone else _abs_pct(v["table4_max_abs_rel"])
+
+
+def _list(names: Sequence[str]) -> str:
+    return ", ".join(f"`{n}`" for n in names) if names else "none"
+
+
+def render(audit: Mapping[str, Any], command: str) -> str:
+    """reproduce.md: summary, the readings, then Tables 3 and 4 per variant."""
+    s = audit["summary"]
+    vs = audit["variants"]
+    lines = [
+        "# Reproduction audit: readings of what the paper leaves open",
+        "",
+        f"Command: `{command}`",
+        "",
+        f"Wall time: {audit['wall_s']:.1f} s ({audit['groups']} batch groups, "
+        f"{audit['vehicles']} simulated vehicles, {audit['workers']} worker(s)); simulated "
+        f"duration per run: {audit['duration_s'] or 'the scenario default'} s.",
+        "",
+        "## Summary",
+        "",
+        f"- Table 3 within 10 % (all three laws): {_list(s['table3_within'])}",
+        f"- Table 3 ranking BSTC < BSMC < PID: {_list(s['table3_ranking'])}",
+        f"- Table 3 both: {_list(s['table3_both'])}",
+        f"- Table 4 within 10 % (all nine entries): {_list(s['table4_within'])}",
+        f"- Table 4 ranking BSTC < BSMC < PID on every channel: {_list(s['table4_ranking'])}",
+        f"- Table 4 both: {_list(s['table4_both'])}",
+        "",
+        "| variant | kind | T3 PID | T3 BSMC | T3 BSTC | T3 max abs rel | T3 within 10 % | "
+        "T3 ranking | T4 max abs rel | T4 within 10 % | T4 ranking |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for v in vs:
+        t3 = v["table3"]
+        lines.append(
+            f"| `{v['name']}` | {v['kind']} | "
+            + " | ".join(_pct(t3[law]["rel"]) for law in LAWS)
+            + f" | {_abs_pct(v['table3_max_abs_rel'])} | {_yn(v['table3_within'])} | "
+            f"{_yn(v['table3_ranking'])} | {_t4max(v)} | "
+            f"{_yn(v['table4_within'])} | {_yn(v['table4_ranking'])} |"
+        )
+    lines += [
+        "",
+        "Relative error = (ours - paper) / paper. T3: band entry (s) of case 1; T4: "
+        "max |attitude error| (rad) of case 2.",
+        "",
+        "## Readings",
+        "",
+        "| reading | open detail | how it is applied | paper sentence | status |",
+        "|---|---|---|---|---|",
+    ]
+    for r in audit["readings"]:
+        status = f"not run: {r['skip']}" if r["skip"] else ("baseline" if r["baseline"] else "run")
+        how = r["how"] + (f" [transform: {', '.join(r['transforms'])}]" if r["transforms"] else "")
+        lines.append(
+            f'| `{r["name"]}` | {OPEN_DETAILS[r["detail"]]} | {how} | "{r["quote"]}" | {status} |'
+        )
+    lines += ["", "Transforms (not expressible as parameters):", ""]
+    lines += [f"- `{k}`: {v}" for k, v in TRANSFORMS.items()]
+    lines += ["", "## Tables per variant", ""]
+    for v in vs:
+        m = v["measure"]
+        lines += [
+            f"### `{v['name']}` ({v['kind']})",
+            "",
+            v["description"],
+            "",
+            f"Table 3 (band entry, measure `{m['table3']}`):",
+            "",
+            "| law | paper (s) | ours (s) | rel. error |",
+            "|---|---|---|---|",
+        ]
+        for law in LAWS:
+            e = v["table3"][law]
+            lines.append(
+                f"| {LABELS[law]} | {e['paper']:.3f} | {_ours(e, '.3f')} | {_pct(e['rel'])} |"
+            )
+        lines += [
+            "",
+            f"Ranking restored: {_yn(v['table3_ranking'])}; within 10 %: "
+            f"{_yn(v['table3_within'])}.",
+            "",
+            f"Table 4 (max abs attitude error, window `{m['table4']}`, rad):",
+            "",
+            "| law | phi | paper | rel. | theta | paper | rel. | psi | paper | rel. |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for law in LAWS:
+            cells = []
+            for ch in ANGLES:
+                e = v["table4"][law][ch]
+                cells += [_ours(e, ".3e"), f"{e['paper']:.2e}", _pct(e["rel"])]
+            lines.append(f"| {LABELS[law]} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            f"Ranking restored: {_yn(v['table4_ranking'])}; within 10 %: "
+            f"{_yn(v['table4_within'])}.",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def plot(audit: Mapping[str, Any], path: Path) -> None:
+    """|relative error| of Table 3 and Table 4 per variant (log scale), 10 % line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    vs = audit["variants"]
+    names = [v["name"] for v in vs]
+    y = list(range(len(vs)))
+    colors = {"pid": "tab:blue", "bsmc": "tab:orange", "bstc": "tab:green"}
+    markers = {"phi": "o", "theta": "s", "psi": "^"}
+    fig, axes = plt.subplots(1, 2, figsize=(12, 1.5 + 0.32 * len(vs)), sharey=True)
+    for law in LAWS:
+        xs = [v["table3"][law]["rel"] for v in vs]
+        pts = [(abs(x), yy) for x, yy in zip(xs, y, strict=True) if x is not None and x != 0]
+        if pts:
+            axes[0].scatter(*zip(*pts, strict=True), color=colors[law], label=LABELS[law])
+        for ch in ANGLES:
+            xs = [v["table4"][law][ch]["rel"] for v in vs]
+            pts = [(abs(x), yy) for x, yy in zip(xs, y, strict=True) if x is not None and x != 0]
+            if pts:
+                axes[1].scatter(
+                    *zip(*pts, strict=True),
+                    color=colors[law],
+                    marker=markers[ch],
+                    s=18,
+                    label=f"{LABELS[law]} {ch}",
+                )
+    for ax, key, title in (
+        (axes[0], "table3_ranking", "Table 3: |rel. error| of band entry"),
+        (axes[1], "table4_ranking", "Table 4: |rel. error| of max |e|"),
+    ):
+        ax.axvline(TOLERANCE, color="k", ls="--", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_title(title)
+        ax.grid(True, which="both", axis="x", alpha=0.3)
+        for yy, v in zip(y, vs, strict=True):
+            if v[key]:
+                ax.annotate(
+                    "ranking",
+                    (1.0, yy),
+                    xycoords=("axes fraction", "data"),
+                    ha="right",
+                    va="center",
+                    fontsize=7,
+                    color="tab:red",
+                )
+            gone = _diverged(v) if key == "table4_ranking" else []
+            if gone:
+                ax.annotate(
+                    f"{', '.join(gone)} diverged",
+                    (0.0, yy),
+                    xycoords=("axes fraction", "data"),
+                    ha="left",
+                    va="center",
+                    fontsize=7,
+                    color="tab:purple",
+                )
+    axes[0].set_yticks(y, names, fontsize=8)
+    axes[0].invert_yaxis()
+    axes[0].legend(fontsize=7, loc="lower left")
+    axes[1].legend(fontsize=6, ncol=3, loc="lower left")
+    fig.suptitle(
+        "Reproduction audit: relative error vs the paper (dashed: 10 %; 'ranking': "
+        "BSTC < BSMC < PID holds)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# -- CLI -----------------------------------------------------------------------------------
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        """One line and exit 2, instead of usage + message."""
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _fail(prog: str, message: str) -> int:
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry, see the module docstring."""
+    prog = "python -m quad_control.reproduce"
+    ap = _Parser(prog=prog, description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default runs/reproduce_<YYYYmmdd-HHMMSS>)",
+    )
+    ap.add_argument(
+        "--readings", default="all", help="comma-separated variant names, or all (see --list)"
+    )
+    ap.add_argument(
+        "--duration",
+        default=None,
+        help="simulated seconds per run (default: the scenario's, 20 s)",
+    )
+    ap.add_argument(
+        "--workers", default=str(min(2, os.cpu_count() or 1)), help="worker processes (>= 1)"
+    )
+    ap.add_argument("--list", action="store_true", help="print the variants and exit")
+    args = ap.parse_args(argv)
+    every = variants()
+    names = [v.name for v in every]
+    if args.list:
+        for v in every:
+            print(f"{v.name}\t{v.kind}\t{v.description}")
+        return 0
+    if args.readings == "all":
+        chosen = every
+    else:
+        wanted = [w for w in args.readings.split(",") if w]
+        bad = [w for w in wanted if w not in names]
+        if bad or not wanted:
+            return _fail(
+                prog,
+                f"argument --readings: {(bad or [''])[0]!r} is not allowed; "
+                f"allowed all or a comma-separated list of {'|'.join(names)}",
+            )
+        chosen = [v for v in every if v.name in wanted]
+    try:
+        workers = int(args.workers)
+        if workers < 1:
+            raise ValueError
+    except ValueError:
+        return _fail(
+            prog, f"argument --workers: {args.workers!r} is not allowed; allowed an integer >= 1"
+        )
+    duration = None
+    if args.duration is not None:
+        try:
+            duration = float(args.duration)
+            if not (math.isfinite(duration) and duration > 0.0):
+                raise ValueError
+        except ValueError:
+            return _fail(
+                prog,
+                f"argument --duration: {args.duration!r} is not allowed; "
+                "allowed a number of seconds > 0",
+            )
+    out = args.out or Path("runs") / f"reproduce_{time.strftime('%Y%m%d-%H%M%S')}"
+    t0 = time.perf_counter()
+    try:
+        audit = run_audit(chosen, duration=duration, workers=workers)
+    except ConfigError as exc:
+        return _fail(prog, str(exc))
+    audit["wall_s"] = time.perf_counter() - t0
+    audit["workers"] = workers
+    command = " ".join([prog, *(sys.argv[1:] if argv is None else argv)])
+    audit["command"] = command
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "reproduce.json").write_text(json.dumps(audit, indent=1, sort_keys=True))
+    (out / "reproduce.md").write_text(render(audit, command) + "\n")
+    plot(audit, out / "reproduce.png")
+    s = audit["summary"]
+    print(
+        f"Table 3 within 10 % and ranked: {_list(s['table3_both'])}; "
+        f"Table 4 within 10 % and ranked: {_list(s['table4_both'])}"
+    )
+    print(
+        f"wrote {out}/reproduce.md, reproduce.json, reproduce.png ({audit['wall_s']:.1f} s wall)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

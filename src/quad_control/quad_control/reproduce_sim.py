@@ -1,0 +1,164 @@
+"""Batch simulation for the reproduction audit: vehicles that share a plant and a controller
+configuration are stepped together (one Plant and one Controller with N vehicles), each with
+its own reference and disturbance arrays.
+
+The loop is :func:`quad_control.core.runner.run`'s step order (reference, disturbance,
+measurement, controller, plant step), with two differences ``run`` cannot express: the
+reference and the disturbance are per vehicle ([K, N, 12], [K, N, 7]; ``run`` broadcasts one
+to all), and an optional additive input disturbance ``du`` [K, N, 4] is added to the
+controller's output before the plant (the ``delta_on_u`` reading). For a vehicle with no
+transform the result equals ``run``'s bit for bit (test_reproduce).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quad_control.core.metrics import (
+    band_entry_to_stay,
+    band_first_entry,
+    max_abs_error,
+    wrap_angle,
+)
+from quad_control.core.reference import Reference, ReferenceParams
+from quad_control.core.scenario import load_run
+from quad_sim.core import layout
+from quad_sim.core.disturbance import Disturbance, DisturbanceParams
+
+BAND_M = 0.05  # the paper's 5 cm band
+ESCAPE_M = 1.0e3  # |position| beyond this: the run diverged
+_COLS = (layout.Z, layout.PHI, layout.THETA, layout.PSI)
+
+
+@dataclass(frozen=True)
+class VehicleJob:
+    """One vehicle of a group: its scenario, reference, disturbance and transforms."""
+
+    case: str
+    reference: ReferenceParams
+    disturbance: DisturbanceParams
+    transforms: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class GroupJob:
+    """Vehicles sharing ``controller`` and the plant/controller overlay file ``overlay``."""
+
+    controller: str
+    overlay: str  # path of the generated params file
+    root: str | None
+    duration: float | None
+    vehicles: tuple[VehicleJob, ...]
+
+    cost: float = 1.0  # relative run time, for ordering the jobs
+
+
+def _root(root: str | None) -> Path | None:
+    return None if root is None else Path(root)
+
+
+def transformed_inputs(
+    d: np.ndarray, transforms: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """(d [K,7], du [K,4]) after the audit's transforms (reproduce_readings.TRANSFORMS)."""
+    d = d.copy()
+    du = np.zeros((d.shape[0], layout.INPUT_SIZE))
+    for name in transforms:
+        if name == "gust_as_acceleration":
+            d[:, layout.DZ] += d[:, layout.WIND_Z]
+            d[:, layout.WIND_X : layout.WIND_Z + 1] = 0.0
+        elif name == "delta_on_u":
+            du[:, :] = d[:, layout.DZ : layout.DZ + 4]
+            d[:, layout.DZ : layout.DZ + 4] = 0.0
+        else:
+            raise ValueError(f"transform: {name!r} is not allowed")
+    return d, du
+
+
+def simulate_group(job: GroupJob) -> dict[str, Any]:
+    """Run the group's vehicles together; returns t [K] and, per vehicle, z, the attitude
+    errors [K,3], and the gust start (s, or None)."""
+    n = len(job.vehicles)
+    setup = load_run(
+        job.vehicles[0].case, job.controller, n=n, root=_root(job.root), overlays=[job.overlay]
+    )
+    plant, ctrl = setup.plant, setup.controller
+    duration = setup.duration if job.duration is None else float(job.duration)
+    substeps = plant.substeps_for(setup.control_period)
+    period_ns = substeps * plant.dt_ns
+    steps = int(round(duration * 1e9)) // period_ns
+    t_all = (np.arange(steps, dtype=np.int64) * period_ns) / 1e9
+    refs = np.empty((steps, n, layout.REF_SIZE))
+    dists = np.empty((steps, n, layout.DIST_SIZE))
+    du = np.zeros((steps, n, layout.INPUT_SIZE))
+    for i, v in enumerate(job.vehicles):
+        refs[:, i] = Reference(v.reference).sample_many(t_all)
+        dists[:, i], du[:, i] = transformed_inputs(
+            Disturbance(v.disturbance).sample_many(t_all), v.transforms
+        )
+    any_du = bool(np.any(du))
+    rng = setup.noise.make_rng(None)
+    noisy = setup.noise.enabled  # no reading adds noise; then the measurement is x itself
+    plant.reset()
+    ctrl.reset()
+    rec = np.empty((steps, n, 4))
+    d_k = np.empty((n, layout.DIST_SIZE))
+    escaped = np.zeros(n, dtype=bool)
+    for k in range(steps):
+        d_k[:] = dists[k]
+        y_k = setup.noise.apply(plant.x, rng) if noisy else plant.x
+        u_k = ctrl.update(t_all[k], y_k, refs[k])
+        rec[k] = plant.x[:, _COLS]
+        if any_du:
+            u_k += du[k]
+        plant.step(u_k, d_k, substeps)
+        if k % 1000 == 0:
+            escaped |= ~np.all(np.isfinite(plant.x), axis=1)
+            escaped |= np.max(np.abs(plant.x[:, :3]), axis=1) > ESCAPE_M
+            if escaped.all():
+                rec[k + 1 :] = np.nan
+                break
+    out = []
+    for i, v in enumerate(job.vehicles):
+        e = np.empty((steps, 3))
+        for j, ch in enumerate((layout.CH_PHI, layout.CH_THETA, layout.CH_PSI)):
+            with np.errstate(invalid="ignore"):  # a diverged run's NaN stays NaN
+                e[:, j] = wrap_angle(refs[:, i, layout.ref_index(ch, 0)] - rec[:, i, j + 1])
+        gust = v.disturbance.gust_start_time if v.disturbance.gust_enabled else None
+        out.append(metrics(t_all, rec[:, i, 0], float(refs[-1, i, 0]), e, gust))
+    return {
+        "control_period": setup.control_period,
+        "dt": setup.plant_params.dt,
+        "steps": steps,
+        "vehicles": out,
+    }
+
+
+def _clean(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def metrics(
+    t: np.ndarray, z: np.ndarray, z_target: float, e: np.ndarray, gust_start: float | None
+) -> dict[str, Any]:
+    """Table 3 and Table 4 measures of one vehicle (None where undefined)."""
+    finite = bool(np.all(np.isfinite(z)) and np.all(np.isfinite(e)))
+    out: dict[str, Any] = {
+        "finite": finite,
+        "z_band_entry_s": _clean(band_entry_to_stay(t, z, z_target, BAND_M)) if finite else None,
+        "z_band_first_entry_s": _clean(band_first_entry(t, z, z_target, BAND_M))
+        if finite
+        else None,
+    }
+    for j, ch in enumerate(("phi", "theta", "psi")):
+        out[f"{ch}_max_abs_error"] = _clean(max_abs_error(t, e[:, j])) if finite else None
+        after = None
+        if finite and gust_start is not None and gust_start < t[-1]:
+            after = _clean(max_abs_error(t, e[:, j], gust_start, None))
+        out[f"{ch}_max_abs_error_after_gust"] = after
+    return out
