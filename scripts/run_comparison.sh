@@ -4,17 +4,21 @@
 #
 #   scripts/run_comparison.sh [--case case1_climb|case2_gust|all] [--out DIR]
 #                             [--mode lockstep|realtime] [--duration S]
-#                             [--actuators ideal|rotor_limited|both] [--domain-ids A,B,C]
-#                             [--jobs 1|2|3]
+#                             [--profile paper|physical|all]
+#                             [--actuators profile|ideal|rotor_limited|both]
+#                             [--domain-ids A,B,C] [--jobs 1|2|3]
 #
 # Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
-# (20 s), --actuators ideal, --jobs 3. Bootstraps the workspace (scripts/setup.sh, a no-op
-# when up to date), then per actuator mode and case runs the three controllers, --jobs at
+# (20 s), --profile paper (the paper's own model: no drag, ideal U1..U4), --actuators profile
+# (the profile's own: paper ideal, physical rotor_limited), --jobs 3. A profile with an
+# actuator mode is a variant (paper, physical, physical_ideal, paper_rotor_limited).
+# Bootstraps the workspace (scripts/setup.sh, a no-op
+# when up to date), then per variant and case runs the three controllers, --jobs at
 # once (3 = all at once; use fewer where cores are short: an overloaded recorder loses
 # messages and the report then fails the run), with scripts/run_case.sh, each on its own
 # ROS_DOMAIN_ID (three ids locked like the test fixtures do, or the --domain-ids given), one
-# bag each in DIR/<case>/<controller>/ (with --actuators both:
-# DIR/<actuators>/<case>/<controller>/), the run's output in <controller>.log and its node
+# bag each in DIR/<case>/<controller>/ (with more than one variant:
+# DIR/<variant>/<case>/<controller>/), the run's output in <controller>.log and its node
 # logs in <controller>.logs/ beside it. Shows the simulated time recorded so far of every
 # run. Then writes DIR/report.md (and report.json, per-case metrics and plots in
 # <case>/analysis/) from the bags only: python -m quad_control.analysis.comparison report DIR.
@@ -30,7 +34,7 @@ controllers=(pid bsmc bstc)
 all_cases=(case1_climb case2_gust)
 
 usage() {
-    sed -n '5,8p' "$0" | sed 's/^# \{0,1\}//' >&2
+    sed -n '5,9p' "$0" | sed 's/^# \{0,1\}//' >&2
     exit 2
 }
 die() {
@@ -43,7 +47,8 @@ case_arg=all
 out=""
 mode=lockstep
 duration=""
-actuators=ideal
+actuators=profile
+profile=paper
 domain_ids=""
 jobs=3
 while (($#)); do
@@ -52,7 +57,9 @@ while (($#)); do
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
         --mode) mode="${2:?--mode needs lockstep|realtime}"; shift 2 ;;
         --duration) duration="${2:?--duration needs seconds}"; shift 2 ;;
-        --actuators) actuators="${2:?--actuators needs ideal|rotor_limited|both}"; shift 2 ;;
+        --actuators) actuators="${2:?--actuators needs profile|ideal|rotor_limited|both}"
+            shift 2 ;;
+        --profile) profile="${2:?--profile needs paper|physical|all}"; shift 2 ;;
         --domain-ids) domain_ids="${2:?--domain-ids needs three ids A,B,C}"; shift 2 ;;
         --jobs) jobs="${2:?--jobs needs 1|2|3}"; shift 2 ;;
         -h | --help) usage ;;
@@ -67,16 +74,19 @@ esac
 case "$mode" in lockstep | realtime) ;; *)
     die "--mode: '$mode' is not allowed; allowed lockstep|realtime" ;;
 esac
-case "$actuators" in
-    ideal | rotor_limited) modes=("$actuators") ;;
-    both) modes=(ideal rotor_limited) ;;
-    *) die "--actuators: '$actuators' is not allowed; allowed ideal|rotor_limited|both" ;;
-esac
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] && [[ ! "$duration" =~ ^0*\.?0*$ ]] ||
         die "--duration: '$duration' is not allowed; allowed a number of seconds > 0"
 fi
 [[ "$jobs" =~ ^[123]$ ]] || die "--jobs: '$jobs' is not allowed; allowed 1|2|3"
+# Profiles are the files config/profiles/*.yaml; checked here so that a typo fails before the
+# set-up (quad_control.core.scenario checks both again when it resolves the variants).
+profiles="$(cd "$root/config/profiles" && ls -- *.yaml | sed 's/\.yaml$//' | paste -sd'|')"
+[[ "$profile" == all || "|$profiles|" == *"|$profile|"* ]] ||
+    die "profile: '$profile' is not allowed; allowed one of $profiles"
+case "$actuators" in profile | ideal | rotor_limited | both) ;; *)
+    die "actuators: '$actuators' is not allowed; allowed one of profile|ideal|rotor_limited|both"
+esac
 ids=()
 if [[ -n "$domain_ids" ]]; then
     IFS=, read -r -a ids <<<"$domain_ids"
@@ -91,6 +101,17 @@ t_script=$EPOCHREALTIME
 "$root/scripts/setup.sh" >&2
 # shellcheck source=env.sh
 . "$root/scripts/env.sh"
+
+# The variants (name, profile, actuator mode, overlays), one per line, checked by the core.
+variant_lines="$(python -m quad_control.core.scenario variants --profile "$profile" \
+    --actuators "$actuators" 2>&1)" || die "${variant_lines#error: }"
+modes=()
+declare -A variant_profile=() variant_overlays=()
+while IFS=$'\t' read -r name prof _ extra; do
+    modes+=("$name")
+    variant_profile[$name]="$prof"
+    variant_overlays[$name]="$extra"
+done <<<"$variant_lines"
 
 stamp="$(date +%Y%m%d-%H%M%S)"
 out="${out:-$root/runs/$stamp}"
@@ -170,7 +191,7 @@ sim_seconds() {
 
 manifest="$out/runs.tsv"
 printf '%s\n' "$command_line" >"$out/command.txt"
-printf '# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand\n' \
+printf '# variant\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand\n' \
     >"$manifest"
 failed=()
 t_start=$EPOCHREALTIME
@@ -179,8 +200,8 @@ tty=0
 echo "run_comparison.sh: output in $out (domains ${ids[*]}, mode $mode)" >&2
 
 for act in "${modes[@]}"; do
-    overlay=()
-    [[ "$act" == rotor_limited ]] && overlay=(--overlay rotor_limited)
+    overlay=(--profile "${variant_profile[$act]}")
+    [[ -n "${variant_overlays[$act]}" ]] && overlay+=(--overlay "${variant_overlays[$act]}")
     for c in "${cases[@]}"; do
         base="$out/$c"
         ((${#modes[@]} > 1)) && base="$out/$act/$c"
@@ -276,7 +297,7 @@ t_report=$EPOCHREALTIME
 report_rc=0
 loss_flag=()
 [[ "$mode" == lockstep ]] && loss_flag=(--fail-on-loss)  # lockstep must record everything
-python -m quad_control.analysis.comparison report "$out" --actuators "${modes[0]}" \
+python -m quad_control.analysis.comparison report "$out" --variant "${modes[0]}" \
     --started "$t_start" ${loss_flag[@]+"${loss_flag[@]}"} || report_rc=$?
 wall="$(awk -v s="$t_script" -v a="$t_start" -v r="$t_report" -v b="$EPOCHREALTIME" \
     'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s)", \

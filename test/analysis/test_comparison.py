@@ -39,7 +39,7 @@ def _layout(root, controllers=("pid", "bsmc", "bstc"), case="case2_gust"):
 
 def _manifest(root, rows):
     lines = [
-        "# actuators\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand"
+        "# variant\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand"
     ]
     lines += ["\t".join(str(c) for c in row) for row in rows]
     (root / comparison.MANIFEST).write_text("\n".join(lines) + "\n")
@@ -102,21 +102,21 @@ def test_failed_and_missing_runs_are_named(tmp_path):
     _manifest(
         tmp_path,
         [
-            ("ideal", "case2_gust", "pid", 11, 0, 12.5, K, cmd.format("pid")),
-            ("ideal", "case2_gust", "bsmc", 12, 1, 3.0, K, cmd.format("bsmc")),
-            ("ideal", "case2_gust", "bstc", 13, 2, 4.0, K, cmd.format("bstc")),
+            ("paper", "case2_gust", "pid", 11, 0, 12.5, K, cmd.format("pid")),
+            ("paper", "case2_gust", "bsmc", 12, 1, 3.0, K, cmd.format("bsmc")),
+            ("paper", "case2_gust", "bstc", 13, 2, 4.0, K, cmd.format("bstc")),
         ],
     )
     (tmp_path / comparison.COMMAND).write_text("scripts/run_comparison.sh --case case2_gust\n")
     assert comparison.main(["report", str(tmp_path), "--no-plots"]) == 1
     doc = json.loads((tmp_path / "report.json").read_text())
-    assert doc["failed"] == ["ideal/case2_gust/bsmc", "ideal/case2_gust/bstc"]
+    assert doc["failed"] == ["paper/case2_gust/bsmc", "paper/case2_gust/bstc"]
     assert [r["controller"] for r in doc["runs"]] == ["pid", "bstc"]
     text = (tmp_path / "report.md").read_text()
-    assert "**Failed runs:** ideal/case2_gust/bsmc, ideal/case2_gust/bstc" in text
-    assert "| ideal | case2_gust | BSMC | FAILED (exit 1) |" in text
-    assert "| ideal | case2_gust | BSTC | FAILED (exit 2) |" in text
-    assert "| ideal | case2_gust | PID | ok | 2.999 | 3000 | 12.5 |" in text
+    assert "**Failed runs:** paper/case2_gust/bsmc, paper/case2_gust/bstc" in text
+    assert "| paper | case2_gust | BSMC | FAILED (exit 1) |" in text
+    assert "| paper | case2_gust | BSTC | FAILED (exit 2) |" in text
+    assert "| paper | case2_gust | PID | ok | 2.999 | 3000 | 12.5 |" in text
     assert "scripts/run_comparison.sh --case case2_gust" in text
     assert cmd.format("bsmc") in text
 
@@ -134,42 +134,42 @@ def test_lost_and_missing_tail_messages_fail_with_fail_on_loss(tmp_path):
     _manifest(
         tmp_path,
         [
-            ("ideal", "case1_climb", "pid", 11, 0, 1.0, K, cmd.format("pid")),
-            ("ideal", "case1_climb", "bstc", 12, 0, 1.0, K + 500, cmd.format("bstc")),
+            ("paper", "case1_climb", "pid", 11, 0, 1.0, K, cmd.format("pid")),
+            ("paper", "case1_climb", "bstc", 12, 0, 1.0, K + 500, cmd.format("bstc")),
         ],
     )
     assert comparison.main(["report", str(tmp_path), "--no-plots"]) == 0
     text = (tmp_path / "report.md").read_text()
-    assert "| ideal | case1_climb | PID | 3000 (0 lost) | 2990 (10 lost) |" in text
+    assert "| paper | case1_climb | PID | 3000 (0 lost) | 2990 (10 lost) |" in text
     assert "missing sequence numbers 100-109" in text
     assert comparison.main(["report", str(tmp_path), "--no-plots", "--fail-on-loss"]) == 1
     doc = json.loads((tmp_path / "report.json").read_text())
-    assert doc["failed"] == ["ideal/case1_climb/bstc", "ideal/case1_climb/pid"]
+    assert doc["failed"] == ["paper/case1_climb/bstc", "paper/case1_climb/pid"]
     text = (tmp_path / "report.md").read_text()
     assert "| PID | INCOMPLETE (10 messages lost: /reference 10) |" in text
     assert "| BSTC | INCOMPLETE (3000 of 3500 states) |" in text
 
 
 def test_two_level_and_three_level_layouts(tmp_path):
-    """DIR/<case>/<ctrl>/ is labelled with --actuators; DIR/<act>/<case>/<ctrl>/ by folder."""
+    """DIR/<case>/<ctrl>/ is labelled with --variant; DIR/<variant>/<case>/<ctrl>/ by folder."""
     _layout(tmp_path / "flat", controllers=("pid",), case="case1_climb")
     _layout(tmp_path / "both" / "ideal", controllers=("pid",), case="case1_climb")
     _layout(tmp_path / "both" / "rotor_limited", controllers=("bstc",), case="case1_climb")
     assert (
         comparison.main(
-            ["report", str(tmp_path / "flat"), "--actuators", "rotor_limited", "--no-plots"]
+            ["report", str(tmp_path / "flat"), "--variant", "rotor_limited", "--no-plots"]
         )
         == 0
     )
     (run,) = json.loads((tmp_path / "flat" / "report.json").read_text())["runs"]
-    assert (run["actuators"], run["case"], run["controller"]) == (
+    assert (run["variant"], run["case"], run["controller"]) == (
         "rotor_limited",
         "case1_climb",
         "pid",
     )
     assert comparison.main(["report", str(tmp_path / "both"), "--no-plots"]) == 0
     runs = json.loads((tmp_path / "both" / "report.json").read_text())["runs"]
-    assert [(r["actuators"], r["controller"]) for r in runs] == [
+    assert [(r["variant"], r["controller"]) for r in runs] == [
         ("ideal", "pid"),
         ("rotor_limited", "bstc"),
     ]

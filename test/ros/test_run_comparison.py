@@ -66,7 +66,11 @@ def _row(text: str, after: str, first_cell: str) -> list[str]:
             ["--case", "case3"],
             "--case: 'case3' is not allowed; allowed case1_climb|case2_gust|all",
         ),
-        (["--actuators", "fast"], "--actuators: 'fast' is not allowed"),
+        (
+            ["--actuators", "fast"],
+            "actuators: 'fast' is not allowed; allowed one of profile|ideal|rotor_limited|both",
+        ),
+        (["--profile", "windy"], "profile: 'windy' is not allowed; allowed one of paper|physical"),
         (["--mode", "turbo"], "--mode: 'turbo' is not allowed; allowed lockstep|realtime"),
         (["--duration", "0"], "--duration: '0' is not allowed"),
         (["--domain-ids", "1,2"], "--domain-ids: '1,2' is not allowed; allowed A,B,C"),

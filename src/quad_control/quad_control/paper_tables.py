@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from typing import Any
 
 CONTROLLER_ORDER = ("pid", "bsmc", "bstc")
+AFTER_GUST = "/after_gust"  # metrics key suffix: max-error window from the gust to the end
 LABELS = {"pid": "PID", "bsmc": "BSMC", "bstc": "BSTC"}
 
 # Table 3: altitude, time to reach the 5 cm band of 20 m (case 1), s.
@@ -28,21 +29,37 @@ def _num(value: Any, fmt: str) -> str:
     return "n/a" if value is None else format(value, fmt)
 
 
-def _ordered(runs: Mapping[str, Any]) -> list[str]:
+def ordered(runs: Mapping[str, Any]) -> list[str]:
+    """Controller names of ``runs`` in the paper's order (PID, BSMC, BSTC), others after."""
     known = [c for c in CONTROLLER_ORDER if c in runs]
     return known + sorted(c for c in runs if c not in CONTROLLER_ORDER)
 
 
-def table3(metrics: Metrics, case: str = "case1_climb") -> str:
-    """Table 3 (altitude band entry) beside the paper; both rise-time definitions."""
+def relative_error(measured: float | None, paper: float | None) -> float | None:
+    """(measured - paper) / paper, or None when either is missing."""
+    if measured is None or paper is None or paper == 0.0:
+        return None
+    return (measured - paper) / paper
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None else f"{100.0 * value:+.1f} %"
+
+
+def table3(metrics: Metrics, case: str = "case1_climb", bound_s: float | None = None) -> str:
+    """Table 3 (altitude band entry) beside the paper with the relative error of the paper's
+    definition (entry to stay); both rise-time definitions. ``bound_s``: the least band entry
+    time the vehicle allows (s), shown as a column when given."""
     runs = metrics.get(case, {})
+    bound_head = " physical minimum (s) |" if bound_s is not None else ""
     lines = [
-        "| Controller | paper: 5 cm band (s) | first entry (s) | entry to stay (s) | "
-        "10-90 % rise (s) | overshoot (%) | improvement vs PID (stay) | paper improvement |",
-        "|---|---|---|---|---|---|---|---|",
+        "| Controller | paper: 5 cm band (s) | entry to stay (s) | rel. error |"
+        f"{bound_head} first entry (s) | 10-90 % rise (s) | overshoot (%) | "
+        "improvement vs PID (stay) | paper improvement |",
+        "|---|---|---|---|" + ("---|" if bound_s is not None else "") + "---|---|---|---|---|",
     ]
     pid_stay = runs.get("pid", {}).get("z_band_entry_s")
-    for ctrl in _ordered(runs):
+    for ctrl in ordered(runs):
         m = runs[ctrl]
         stay = m.get("z_band_entry_s")
         improve = "–"
@@ -53,9 +70,11 @@ def table3(metrics: Metrics, case: str = "case1_climb") -> str:
         paper_improve = "–"
         if ctrl != "pid" and paper is not None:
             paper_improve = f"{100.0 * (1.0 - paper / PAPER_RISE_TIME_S['pid']):.1f} % faster"
+        bound = f" {bound_s:.3f} |" if bound_s is not None else ""
         lines.append(
-            f"| {LABELS.get(ctrl, ctrl)} | {_num(paper, '.3f')} | "
-            f"{_num(m.get('z_band_first_entry_s'), '.3f')} | {_num(stay, '.3f')} | "
+            f"| {LABELS.get(ctrl, ctrl)} | {_num(paper, '.3f')} | {_num(stay, '.3f')} | "
+            f"{_pct(relative_error(stay, paper))} |{bound} "
+            f"{_num(m.get('z_band_first_entry_s'), '.3f')} | "
             f"{_num(m.get('z_rise_10_90_s'), '.3f')} | {_num(m.get('z_overshoot_pct'), '.2f')} | "
             f"{improve} | {paper_improve} |"
         )
@@ -63,20 +82,23 @@ def table3(metrics: Metrics, case: str = "case1_climb") -> str:
 
 
 def table4(metrics: Metrics, case: str = "case2_gust") -> str:
-    """Table 4 (max |attitude error| under disturbance) beside the paper, rad."""
+    """Table 4 (max |attitude error| under disturbance) beside the paper, rad, with the
+    relative error of each channel."""
     runs = metrics.get(case, {})
     lines = [
-        "| Controller | max abs phi err | paper | max abs theta err | paper | "
-        "max abs psi err | paper |",
-        "|---|---|---|---|---|---|---|",
+        "| Controller | max abs phi err | paper | rel. error | max abs theta err | paper | "
+        "rel. error | max abs psi err | paper | rel. error |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for ctrl in _ordered(runs):
+    for ctrl in ordered(runs):
         m = runs[ctrl]
         paper = PAPER_MAX_ERROR_RAD.get(ctrl, {})
         cells = []
         for ch in ("phi", "theta", "psi"):
-            cells.append(_num(m.get(f"{ch}_max_abs_error"), ".3e"))
+            ours = m.get(f"{ch}_max_abs_error")
+            cells.append(_num(ours, ".3e"))
             cells.append(_num(paper.get(ch), ".2e"))
+            cells.append(_pct(relative_error(ours, paper.get(ch))))
         lines.append(f"| {LABELS.get(ctrl, ctrl)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -90,7 +112,7 @@ def chattering_table(metrics: Metrics, case: str) -> str:
         "HF fraction U1 | HF fraction U2 | HF fraction U3 | HF fraction U4 |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for ctrl in _ordered(runs):
+    for ctrl in ordered(runs):
         m = runs[ctrl]
         tv = [_num(m.get(f"{u}_tv_per_s"), ".3g") for u in ("u1", "u2", "u3", "u4")]
         hf = [_num(m.get(f"{u}_hf_fraction"), ".2e") for u in ("u1", "u2", "u3", "u4")]
@@ -106,7 +128,7 @@ def gust_table(metrics: Metrics, case: str = "case2_gust") -> str:
         "| Controller | window (s) | max abs z err (m) | final z err (m) |",
         "|---|---|---|---|",
     ]
-    for ctrl in _ordered(runs):
+    for ctrl in ordered(runs):
         m = runs[ctrl]
         window = f"{m.get('window_t0_s', 0.0):.1f}–{m.get('window_t1_s', 0.0):.1f}"
         lines.append(

@@ -1,25 +1,28 @@
 """The main job's report: the paper's comparison built from the recorded bags only.
 
-    python -m quad_control.analysis.comparison report DIR [--actuators NAME] [--cutoff HZ]
+    python -m quad_control.analysis.comparison report DIR [--variant NAME] [--cutoff HZ]
                                                    [--band M] [--started EPOCH_S]
                                                    [--fail-on-loss] [--no-plots]
     python -m quad_control.analysis.comparison plan CASE CONTROLLER... [--overlay NAME]
 
 ``report`` finds every bag under ``DIR`` laid out as ``DIR/<case>/<controller>/`` (one
-actuator mode, named by ``--actuators``) or ``DIR/<actuators>/<case>/<controller>/``, and
+actuator mode, named by ``--variant``) or ``DIR/<variant>/<case>/<controller>/``, and
 writes
 
 - per case, ``<case>/analysis/``: exactly what ``quad-analyze --out <that dir> <the case's
   bags>`` writes (metrics.md/.csv/.json and the PNGs; the same code);
 - ``DIR/report.json``: every metric of every run (whole run, and for a run with a gust the
   metrics windowed from the gust to the end, as ``quad-analyze --window T0 T1``);
-- ``DIR/report.md``: Tables 3 and 4 beside the paper's values, chattering, altitude after
-  the gust (the tables of :mod:`quad_control.paper_tables`), message loss per topic, the
+- ``DIR/report.md``: per variant the paper's claims checked, Tables 3 and 4 beside the
+  paper's values with relative errors, chattering, altitude after the gust (the tables of
+  :mod:`quad_control.paper_tables`), message loss per topic, the
   plots, the run status and the exact commands (``DIR/runs.tsv`` and ``DIR/command.txt``,
   written by ``scripts/run_comparison.sh``).
 
-Every number comes from the bags; the config files are not read. The gust start is the first
-state sample at which the recorded wind velocity (Disturbance topic) is non-zero.
+Every number comes from the bags; the config files are read only to name each variant's
+profile and for the physical minimum of Table 3 (a property of the model, not of a run). The
+gust start is the first state sample at which the recorded wind velocity (Disturbance topic)
+is non-zero.
 ``plan`` prints the scenario's simulated duration and each controller's control period, s,
 on one line (for the progress display: simulated time = state messages x control period).
 Exit codes: 0 ok, 1 some expected run has no readable bag, 2 bad input.
@@ -44,12 +47,12 @@ import numpy as np
 from quad_control.analysis.cli import write_outputs
 from quad_control.analysis.report import RunReport, analyze, plant_health_section
 from quad_control.bagio import ROLES, BagError
-from quad_control.paper_tables import CONTROLLER_ORDER, LABELS
+from quad_control.paper_tables import LABELS, ordered
 from quad_control.study import AFTER_GUST, render
 from quad_sim.core import layout
 from quad_sim.core.schema import ConfigError
 
-MANIFEST = "runs.tsv"  # actuators, case, controller, domain id, exit code, wall s,
+MANIFEST = "runs.tsv"  # variant, case, controller, domain id, exit code, wall s,
 #                        expected state messages, command
 COMMAND = "command.txt"  # the run_comparison.sh command line
 ANALYSIS_DIR = "analysis"
@@ -62,7 +65,7 @@ _WIND = slice(layout.DIST_SIZE - 3, layout.DIST_SIZE)  # wind velocity x, y, z i
 class ManifestRow:
     """One run as ``scripts/run_comparison.sh`` started it."""
 
-    actuators: str
+    variant: str
     case: str
     controller: str
     domain_id: str
@@ -74,9 +77,9 @@ class ManifestRow:
 
 @dataclass
 class CaseResult:
-    """The analysed runs of one (actuators, case): reports keyed by controller."""
+    """The analysed runs of one (variant, case): reports keyed by controller."""
 
-    actuators: str
+    variant: str
     case: str
     folder: Path
     reports: dict[str, RunReport] = field(default_factory=dict)
@@ -90,8 +93,8 @@ def _is_bag(path: Path) -> bool:
     return path.is_dir() and (path / "metadata.yaml").is_file()
 
 
-def find_runs(root: Path, actuators: str = "ideal") -> dict[tuple[str, str], dict[str, Path]]:
-    """``{(actuators, case): {controller: run dir}}`` of the layouts in the module docstring.
+def find_runs(root: Path, variant: str = "paper") -> dict[tuple[str, str], dict[str, Path]]:
+    """``{(variant, case): {controller: run dir}}`` of the layouts in the module docstring.
 
     A run directory counts when it is a controller directory (a bag, or the place of one
     that a failed run did not write: those are listed in the manifest).
@@ -99,7 +102,7 @@ def find_runs(root: Path, actuators: str = "ideal") -> dict[tuple[str, str], dic
     found: dict[tuple[str, str], dict[str, Path]] = {}
     for meta in sorted(root.glob("*/*/metadata.yaml")):
         bag = meta.parent
-        found.setdefault((actuators, bag.parent.name), {})[bag.name] = bag
+        found.setdefault((variant, bag.parent.name), {})[bag.name] = bag
     for meta in sorted(root.glob("*/*/*/metadata.yaml")):
         bag = meta.parent
         found.setdefault((bag.parent.parent.name, bag.parent.name), {})[bag.name] = bag
@@ -149,13 +152,8 @@ def gust_start(report: RunReport) -> float | None:
     return float(report.run.t[hit[0]]) if hit.size else None
 
 
-def _ordered(names: Sequence[str]) -> list[str]:
-    known = [c for c in CONTROLLER_ORDER if c in names]
-    return known + sorted(c for c in names if c not in CONTROLLER_ORDER)
-
-
 def analyze_case(
-    actuators: str,
+    variant: str,
     case: str,
     bags: dict[str, Path],
     folder: Path,
@@ -169,10 +167,10 @@ def analyze_case(
     The bags are analysed together (one figure per quantity, all controllers overlaid) into
     ``folder/analysis``; a bag that cannot be read is reported in ``bad`` instead.
     """
-    res = CaseResult(actuators, case, folder)
+    res = CaseResult(variant, case, folder)
     good: list[tuple[str, Path]] = []
     reports: list[RunReport] = []
-    for ctrl in _ordered(list(bags)):
+    for ctrl in ordered(list(bags)):
         try:  # one bag at a time, so one bad bag does not hide the others
             # (labels are the controller names: the same as analyze() of all bags at once)
             reports += analyze([bags[ctrl]], band=band, cutoff_hz=cutoff_hz)
@@ -198,10 +196,10 @@ def analyze_case(
 
 
 def _study_dict(results: Sequence[CaseResult]) -> dict[str, Any]:
-    """``{actuators: {case: {ctrl: metrics}, case/after_gust: {...}}}`` (study.py's keys)."""
+    """``{variant: {case: {ctrl: metrics}, case/after_gust: {...}}}`` (study.py's keys)."""
     out: dict[str, Any] = {}
     for r in results:
-        mode = out.setdefault(r.actuators, {})
+        mode = out.setdefault(r.variant, {})
         mode[r.case] = {c: rep.metrics for c, rep in r.reports.items()}
         if r.after_gust:
             mode[f"{r.case}{AFTER_GUST}"] = {c: rep.metrics for c, rep in r.after_gust.items()}
@@ -229,7 +227,7 @@ def _loss_table(results: Sequence[CaseResult]) -> list[str]:
     the missing sequence numbers of any topic that lost messages in a list below."""
     roles = list(ROLES)
     lines = [
-        "| actuators | case | controller | " + " | ".join(roles) + " |",
+        "| variant | case | controller | " + " | ".join(roles) + " |",
         "|---|---|---|" + "---|" * len(roles),
     ]
     gaps_lines = []
@@ -247,11 +245,11 @@ def _loss_table(results: Sequence[CaseResult]) -> list[str]:
                 if lo.lost:
                     gaps = ", ".join(f"{a}-{b}" if a != b else str(a) for a, b in lo.gaps())
                     gaps_lines.append(
-                        f"- {r.actuators}/{r.case}/{ctrl} {lo.topic}: missing "
+                        f"- {r.variant}/{r.case}/{ctrl} {lo.topic}: missing "
                         f"sequence numbers {gaps}"
                     )
             lines.append(
-                f"| {r.actuators} | {r.case} | {LABELS.get(ctrl, ctrl)} | "
+                f"| {r.variant} | {r.case} | {LABELS.get(ctrl, ctrl)} | "
                 + " | ".join(cells)
                 + " |"
             )
@@ -262,16 +260,16 @@ def _runs_table(
     results: Sequence[CaseResult], manifest: Sequence[ManifestRow], root: Path
 ) -> list[str]:
     lines = [
-        "| actuators | case | controller | status | sim time in bag (s) | state samples | "
+        "| variant | case | controller | status | sim time in bag (s) | state samples | "
         "wall (s) | bag |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    by_key = {(m.actuators, m.case, m.controller): m for m in manifest}
+    by_key = {(m.variant, m.case, m.controller): m for m in manifest}
     seen = set()
     for r in results:
-        for ctrl in _ordered(list(r.reports) + list(r.bad)):
-            m = by_key.get((r.actuators, r.case, ctrl))
-            seen.add((r.actuators, r.case, ctrl))
+        for ctrl in ordered(list(r.reports) + list(r.bad)):
+            m = by_key.get((r.variant, r.case, ctrl))
+            seen.add((r.variant, r.case, ctrl))
             rep = r.reports.get(ctrl)
             status = _status(m, ctrl in r.reports)
             if ctrl in r.incomplete and status == "ok":
@@ -285,14 +283,14 @@ def _runs_table(
             if m is not None and m.exit_code != 0:
                 status += "".join(f"<br>{why}" for why in _run_errors(r.folder / f"{ctrl}.log"))
             lines.append(
-                f"| {r.actuators} | {r.case} | {LABELS.get(ctrl, ctrl)} | {status} | "
+                f"| {r.variant} | {r.case} | {LABELS.get(ctrl, ctrl)} | {status} | "
                 f"{sim} | {samples} | {wall} | {bag} |"
             )
     for m in manifest:
-        if (m.actuators, m.case, m.controller) not in seen:
+        if (m.variant, m.case, m.controller) not in seen:
             wall = f"{m.wall_s:.1f}" if m.wall_s is not None else "–"
             lines.append(
-                f"| {m.actuators} | {m.case} | {LABELS.get(m.controller, m.controller)}"
+                f"| {m.variant} | {m.case} | {LABELS.get(m.controller, m.controller)}"
                 f" | {_status(m, False)} | – | – | {wall} | no bag |"
             )
     return lines
@@ -319,13 +317,13 @@ def _status(m: ManifestRow | None, has_bag: bool) -> str:
 
 
 def failed_runs(results: Sequence[CaseResult], manifest: Sequence[ManifestRow]) -> list[str]:
-    """``actuators/case/controller`` of every run that failed, left no readable bag or (with
+    """``variant/case/controller`` of every run that failed, left no readable bag or (with
     ``fail_on_loss``) lost messages."""
-    bad = {f"{r.actuators}/{r.case}/{c}" for r in results for c in (*r.bad, *r.incomplete)}
-    have = {(r.actuators, r.case, c) for r in results for c in r.reports}
+    bad = {f"{r.variant}/{r.case}/{c}" for r in results for c in (*r.bad, *r.incomplete)}
+    have = {(r.variant, r.case, c) for r in results for c in r.reports}
     for m in manifest:
-        if m.exit_code != 0 or (m.actuators, m.case, m.controller) not in have:
-            bad.add(f"{m.actuators}/{m.case}/{m.controller}")
+        if m.exit_code != 0 or (m.variant, m.case, m.controller) not in have:
+            bad.add(f"{m.variant}/{m.case}/{m.controller}")
     return sorted(bad)
 
 
@@ -364,17 +362,19 @@ def render_report(
             f"**Failed runs:** {', '.join(failed)} (see the run table and their "
             "logs next to the bag folders).",
         ]
-    lines += ["", "## Runs", ""] + _runs_table(results, manifest, root)
     lines += [
         "",
         "## Results",
         "",
-        "Tables 3 and 4 with the paper's values beside the measured ones (whole run); "
-        "the altitude table of case 2 is windowed from the gust start (read from the "
-        "recorded wind velocity) to the end.",
+        "Per variant (plant profile and actuators; the paper's own model first): the paper's "
+        "claims checked by fixed rules, then Tables 3 and 4 with the paper's values and the "
+        "relative error beside the measured ones (whole run); the altitude table of case 2 is "
+        "windowed from the gust start (read from the recorded wind velocity) to the end. The "
+        "physical minimum of Table 3 is computed from config/, everything else from the bags.",
         "",
     ]
     lines.append(render_results(_study_dict(results)))
+    lines += ["## Runs", ""] + _runs_table(results, manifest, root) + [""]
     lines += [
         "## Message loss per topic",
         "",
@@ -385,7 +385,7 @@ def render_report(
     ]
     lines += _loss_table(results)
     lines += [""] + plant_health_section(
-        [dataclasses.replace(rep, label=f"{r.actuators}/{r.case}/{ctrl}")
+        [dataclasses.replace(rep, label=f"{r.variant}/{r.case}/{ctrl}")
          for r in results for ctrl, rep in r.reports.items()]
     )
     lines += ["## Plots", ""]
@@ -393,7 +393,7 @@ def render_report(
         if not r.reports:
             continue
         out = r.folder / ANALYSIS_DIR
-        lines.append(f"### {r.actuators}, {r.case}")
+        lines.append(f"### {r.variant}, {r.case}")
         lines.append("")
         for name in PNG_NAMES:
             if (out / name).is_file():
@@ -454,7 +454,7 @@ def report_json(
             after = r.after_gust.get(ctrl)
             runs.append(
                 {
-                    "actuators": r.actuators,
+                    "variant": r.variant,
                     "case": r.case,
                     "controller": ctrl,
                     "bag": rep.run.path,
@@ -475,7 +475,7 @@ def report_json(
 def build_report(
     root: Path,
     *,
-    actuators: str = "ideal",
+    variant: str = "paper",
     band: float = 0.05,
     cutoff_hz: float = 20.0,
     started: float | None = None,
@@ -491,16 +491,16 @@ def build_report(
     if not root.is_dir():
         raise ConfigError(f"DIR: {root} is not a directory")
     manifest = read_manifest(root)
-    runs = find_runs(root, actuators)
+    runs = find_runs(root, variant)
     for m in manifest:  # runs that left no bag at all still get their row
-        runs.setdefault((m.actuators, m.case), {})
+        runs.setdefault((m.variant, m.case), {})
     results = []
     for (act, case), bags in sorted(runs.items()):
         folder = root / act / case if (root / act / case).is_dir() else root / case
         expected = {
             m.controller: m.expected_states
             for m in manifest
-            if (m.actuators, m.case) == (act, case)
+            if (m.variant, m.case) == (act, case)
         }
         res = analyze_case(act, case, bags, folder, band=band, cutoff_hz=cutoff_hz, plots=plots)
         for ctrl in set(expected) - set(bags):
@@ -523,7 +523,7 @@ def build_report(
     if not any(r.reports for r in results) and not manifest:
         raise ConfigError(
             f"DIR: no bags under {root} (expected <case>/<controller>/ or "
-            "<actuators>/<case>/<controller>/)"
+            "<variant>/<case>/<controller>/)"
         )
     cmd_file = root / COMMAND
     command = cmd_file.read_text(encoding="utf-8").strip() if cmd_file.is_file() else None
@@ -538,7 +538,7 @@ def build_report(
 
 
 def run_plan(
-    case: str, controllers: Sequence[str], overlays: Sequence[str] = ()
+    case: str, controllers: Sequence[str], overlays: Sequence[str] = (), profile: str = "paper"
 ) -> tuple[float, list[float]]:
     """(simulated duration of ``case``, s; control period of each controller, s), as the
     plant and controller nodes read them from the config files (for the progress display)."""
@@ -547,12 +547,14 @@ def run_plan(
     from quad_control.core.scenario import node_param_files
     from quad_sim.core.plant import load_plant
 
-    duration = load_plant(node_param_files(case, "pid", "plant_node", overlays=overlays))
+    duration = load_plant(
+        node_param_files(case, "pid", "plant_node", overlays=overlays, profile=profile)
+    )
     periods = [
         float(
             load_params(
                 controller_class(law),
-                node_param_files(case, law, "controller", overlays=overlays),
+                node_param_files(case, law, "controller", overlays=overlays, profile=profile),
             ).control_period
         )
         for law in controllers
@@ -569,9 +571,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     rep = sub.add_parser("report", help="write DIR/report.md and DIR/report.json from the bags")
     rep.add_argument("dir", type=Path, metavar="DIR")
     rep.add_argument(
+        "--variant",
         "--actuators",
-        default="ideal",
-        help="actuator-mode name of a DIR/<case>/<controller>/ layout",
+        dest="variant",
+        default="paper",
+        help="variant name (profile[_actuators], e.g. paper, physical_ideal) of a "
+        "DIR/<case>/<controller>/ layout",
     )
     rep.add_argument("--band", type=float, default=0.05, help="altitude band, m")
     rep.add_argument("--cutoff", type=float, default=20.0, help="chattering cut-off, Hz")
@@ -593,17 +598,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     plan.add_argument("case")
     plan.add_argument("controllers", nargs="+", metavar="CONTROLLER")
     plan.add_argument("--overlay", action="append", default=[])
+    plan.add_argument("--profile", default="paper")
     args = p.parse_args(argv)
     try:
         if args.command == "plan":
-            duration, periods = run_plan(args.case, args.controllers, args.overlay)
+            duration, periods = run_plan(args.case, args.controllers, args.overlay, args.profile)
             print(" ".join(repr(v) for v in (duration, *periods)))
             return 0
         if not (math.isfinite(args.band) and args.band > 0):
             raise ConfigError(f"--band: {args.band!r} is not allowed; allowed > 0 (m)")
         path, failed = build_report(
             args.dir,
-            actuators=args.actuators,
+            variant=args.variant,
             band=args.band,
             cutoff_hz=args.cutoff,
             started=args.started,

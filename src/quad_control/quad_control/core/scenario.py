@@ -128,14 +128,24 @@ def variants(
     out = []
     for profile in profiles:
         own = profile_actuator_mode(profile, root)
-        modes = {"profile": (own,), "both": ("ideal", "rotor_limited")}.get(
-            actuators, (actuators,)
-        )
+        other = "rotor_limited" if own == "ideal" else "ideal"
+        modes = {"profile": (own,), "both": (own, other)}.get(actuators, (actuators,))
         for mode in modes:
             name = profile if mode == own else f"{profile}_{mode}"
             extra = () if mode == own else (ACTUATOR_OVERLAYS[mode],)
             out.append(Variant(name, profile, mode, extra))
     return out
+
+
+def variant_named(name: str, root: Path | None = None) -> Variant:
+    """The variant called ``name`` (every profile x both actuator modes); ConfigError else."""
+    every = variants(profile_arg("all", root), "both", root)
+    for v in every:
+        if v.name == name:
+            return v
+    raise ConfigError(
+        f"variant: {name!r} is not allowed; allowed one of {'|'.join(v.name for v in every)}"
+    )
 
 
 def profile_arg(value: str, root: Path | None = None) -> tuple[str, ...]:
