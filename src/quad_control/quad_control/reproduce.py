@@ -255,6 +255,7 @@ def run_audit(
         "paper": {"table3_s": PAPER_RISE_TIME_S, "table4_rad": PAPER_MAX_ERROR_RAD},
         "tolerance": TOLERANCE,
         "duration_s": duration,
+        "simulated_s": sorted({round(r["steps"] * r["control_period"], 9) for r in results}),
         "groups": len(jobs),
         "vehicles": sum(len(j.vehicles) for j in jobs),
         "readings": [
@@ -339,7 +340,7 @@ def render(audit: Mapping[str, Any], command: str) -> str:
         "",
         f"Wall time: {audit['wall_s']:.1f} s ({audit['groups']} batch groups, "
         f"{audit['vehicles']} simulated vehicles, {audit['workers']} worker(s)); simulated "
-        f"duration per run: {audit['duration_s'] or 'the scenario default'} s.",
+        f"duration per run: {', '.join(f'{d:g}' for d in audit['simulated_s'])} s.",
         "",
         "## Summary",
         "",
@@ -476,17 +477,19 @@ def plot(audit: Mapping[str, Any], path: Path) -> None:
             if gone:
                 ax.annotate(
                     f"{', '.join(gone)} diverged",
-                    (0.0, yy),
+                    (1.0, yy),
                     xycoords=("axes fraction", "data"),
-                    ha="left",
+                    ha="right",
                     va="center",
                     fontsize=7,
                     color="tab:purple",
                 )
     axes[0].set_yticks(y, names, fontsize=8)
     axes[0].invert_yaxis()
-    axes[0].legend(fontsize=7, loc="lower left")
-    axes[1].legend(fontsize=6, ncol=3, loc="lower left")
+    for ax, ncol in ((axes[0], 3), (axes[1], 3)):
+        ax.legend(
+            fontsize=7, ncol=ncol, loc="upper center", bbox_to_anchor=(0.5, -0.04 * 20 / len(vs))
+        )
     fig.suptitle(
         "Reproduction audit: relative error vs the paper (dashed: 10 %; 'ranking': "
         "BSTC < BSMC < PID holds)",
