@@ -141,11 +141,14 @@ def test_relative_errors_and_flags_by_hand():
     assert res["table3_within"] and res["table3_ranking"]
     assert res["table4_within"] and res["table4_ranking"]
     assert res["table4_max_abs_rel"] == pytest.approx(0.09)
+    assert res["table3_pairs"] == 3 and res["table4_pairs"] == 9
     swapped = dict(near, bstc=1.6)  # BSTC slower than BSMC: ranking lost, outside 10 %
     res = reproduce.evaluate(variants()[0], runs(swapped, {"pid": 1.0, "bsmc": 3.0, "bstc": 1.0}))
     assert not res["table3_ranking"] and not res["table3_within"]
     assert res["table3"]["bstc"]["rel"] == pytest.approx(1.6 / 0.972 - 1.0)
     assert not res["table4_within"] and not res["table4_ranking"]  # BSMC above PID
+    assert res["table3_pairs"] == 2  # BSMC < PID and BSTC < PID hold, BSTC < BSMC not
+    assert res["table4_pairs"] == 6  # BSMC > PID on each channel, the other two hold
     after = next(v for v in variants() if v.name == "table4_after_gust")
     res = reproduce.evaluate(after, runs(near, {"pid": 1.0, "bsmc": 1.0, "bstc": 1.0}))
     assert res["table4"]["pid"]["phi"]["rel"] == pytest.approx(-0.9)

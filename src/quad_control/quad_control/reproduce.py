@@ -165,6 +165,13 @@ def _ranked(values: Sequence[float | None]) -> bool:
     return bstc < bsmc < pid
 
 
+def _pairs(values: Sequence[float | None]) -> int:
+    """How many of the paper's three pairs (bstc < bsmc, bsmc < pid, bstc < pid) hold."""
+    pid, bsmc, bstc = values
+    pairs = ((bstc, bsmc), (bsmc, pid), (bstc, pid))
+    return sum(a is not None and b is not None and a < b for a, b in pairs)
+
+
 def evaluate(var: Variant, runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> dict:
     """Table 3 and Table 4 of one variant against the paper (runs[case][law] = metrics)."""
     measure = var.measure()
@@ -199,10 +206,12 @@ def evaluate(var: Variant, runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) 
         "table3_within": all(r is not None and abs(r) <= TOLERANCE for r in rels3),
         "table3_ranking": _ranked([t3[law]["ours"] for law in LAWS]),
         "table3_max_abs_rel": _max_abs(rels3),
+        "table3_pairs": _pairs([t3[law]["ours"] for law in LAWS]),
         "table4": t4,
         "table4_within": all(r is not None and abs(r) <= TOLERANCE for r in rels4),
         "table4_ranking": all(_ranked([t4[law][ch]["ours"] for law in LAWS]) for ch in ANGLES),
         "table4_max_abs_rel": _max_abs(rels4),
+        "table4_pairs": sum(_pairs([t4[law][ch]["ours"] for law in LAWS]) for ch in ANGLES),
     }
 
 
@@ -352,7 +361,7 @@ def render(audit: Mapping[str, Any], command: str) -> str:
         f"- Table 4 both: {_list(s['table4_both'])}",
         "",
         "| variant | kind | T3 PID | T3 BSMC | T3 BSTC | T3 max abs rel | T3 within 10 % | "
-        "T3 ranking | T4 max abs rel | T4 within 10 % | T4 ranking |",
+        "T3 ranking (pairs) | T4 max abs rel | T4 within 10 % | T4 ranking (pairs) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for v in vs:
@@ -361,13 +370,14 @@ def render(audit: Mapping[str, Any], command: str) -> str:
             f"| `{v['name']}` | {v['kind']} | "
             + " | ".join(_pct(t3[law]["rel"]) for law in LAWS)
             + f" | {_abs_pct(v['table3_max_abs_rel'])} | {_yn(v['table3_within'])} | "
-            f"{_yn(v['table3_ranking'])} | {_t4max(v)} | "
-            f"{_yn(v['table4_within'])} | {_yn(v['table4_ranking'])} |"
+            f"{_yn(v['table3_ranking'])} ({v['table3_pairs']}/3) | {_t4max(v)} | "
+            f"{_yn(v['table4_within'])} | {_yn(v['table4_ranking'])} ({v['table4_pairs']}/9) |"
         )
     lines += [
         "",
         "Relative error = (ours - paper) / paper. T3: band entry (s) of case 1; T4: "
-        "max |attitude error| (rad) of case 2.",
+        "max |attitude error| (rad) of case 2. Ranking: BSTC < BSMC < PID (on every channel "
+        "for T4); pairs: how many of its pairwise orders hold (3 for T3, 3 per channel for T4).",
         "",
         "## Readings",
         "",
