@@ -153,11 +153,11 @@ class ControllerNode(GraphNode):
             [
                 (
                     "topic 'reference': no publisher matched (reference_node not running?)",
-                    lambda: self.run_publishers(self.ref_sub) >= 1,
+                    lambda: self.run_publishers(self.ref_sub, 1),
                 ),
                 (
                     "topic 'control_input': no subscriber matched (plant_node not running?)",
-                    lambda: self.run_subscriptions(self.input_pub) >= 1,
+                    lambda: self.run_subscriptions(self.input_pub, 1),
                 ),
             ],
             timeout=graph["graph.match_timeout"],

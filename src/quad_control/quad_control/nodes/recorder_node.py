@@ -167,7 +167,7 @@ class RecorderNode(GraphNode):
                 [
                     (
                         f"topic '{t}': no publisher matched",
-                        lambda s=s: self.run_publishers(s) >= 1,
+                        lambda s=s: self.run_publishers(s, 1),
                     )
                     for t, s in self.subs.items()
                 ],

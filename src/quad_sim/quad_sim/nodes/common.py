@@ -102,6 +102,7 @@ class GraphNode(Node):
         self.malformed: dict[str, int] = {}  # topic -> refused buffers (check_raw)
         self.foreign: dict[str, int] = {}  # topic -> well-formed messages of another run
         self._logged: dict[str, float] = {}  # error_every(): key -> monotonic s of last line
+        self._run_checked: dict[tuple[str, bool], tuple[float, bool]] = {}  # _run_count cache
 
     # -- input validation and run membership (issue 14) ----------------------------------
     def join_run(self, run_id: str) -> None:
@@ -156,29 +157,40 @@ class GraphNode(Node):
         infos = self.get_publishers_info_by_topic(self._run_topic)
         return {bytes(i.endpoint_gid[:12]) for i in infos}
 
-    def run_subscriptions(self, publisher: Any) -> int:
-        """Matched subscriptions of ``publisher`` held by this run's nodes (all matched ones
-        without a run id). With a run id, 0 until every subscription discovered is matched."""
-        matched = publisher.get_subscription_count()
+    def _run_count(self, topic: str, matched: int, need: int, subscriptions: bool) -> bool:
+        """At least ``need`` endpoints on ``topic`` of this run's nodes, and every endpoint
+        discovered there matched. The graph queries cost ~1 ms: only once the cheap matched
+        count suffices, and at most every 0.1 s per topic (start-up gates poll every 10 ms)."""
+        if matched < need:
+            return False
         if not self.run_tag:
-            return matched
-        infos = self.get_subscriptions_info_by_topic(publisher.topic_name)
-        if matched < len(infos):
-            return 0
+            return True
+        now = time.monotonic()
+        key = (topic, subscriptions)
+        cached = self._run_checked.get(key)
+        if cached is not None and now - cached[0] < 0.1:
+            return cached[1]
+        if subscriptions:
+            infos = self.get_subscriptions_info_by_topic(topic)
+        else:
+            infos = self.get_publishers_info_by_topic(topic)
         members = self._run_members()
-        return sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
+        own = sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
+        ok = matched >= len(infos) and own >= need
+        self._run_checked[key] = (now, ok)
+        return ok
 
-    def run_publishers(self, subscription: Any) -> int:
-        """Matched publishers of ``subscription`` held by this run's nodes (see
+    def run_subscriptions(self, publisher: Any, need: int) -> bool:
+        """``publisher`` has ``need`` matched subscriptions held by this run's nodes (any
+        matched ones without a run id; with one, all those discovered must be matched)."""
+        matched = publisher.get_subscription_count()
+        return self._run_count(publisher.topic_name, matched, need, True)
+
+    def run_publishers(self, subscription: Any, need: int) -> bool:
+        """``subscription`` has ``need`` matched publishers held by this run's nodes (see
         :meth:`run_subscriptions`)."""
         matched = subscription.get_publisher_count()
-        if not self.run_tag:
-            return matched
-        infos = self.get_publishers_info_by_topic(subscription.topic_name)
-        if matched < len(infos):
-            return 0
-        members = self._run_members()
-        return sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
+        return self._run_count(subscription.topic_name, matched, need, False)
 
     # -- callback timing (issue 6: worst callback time, reported at exit) -----------------
     def _timed(self, callback: Callable[..., Any]) -> Callable[..., Any]:
@@ -447,7 +459,7 @@ class SchedulePublisher(GraphNode):
             [
                 (
                     f"topic '{topic}': no subscriber matched",
-                    lambda: self.run_subscriptions(self.publisher) >= 1,
+                    lambda: self.run_subscriptions(self.publisher, 1),
                 )
             ],
             timeout=graph["graph.match_timeout"],

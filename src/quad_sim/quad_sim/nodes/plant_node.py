@@ -245,15 +245,15 @@ class PlantNode(GraphNode):
                 (
                     f"topic 'state': fewer than {need} matched subscribers "
                     "(controller, reference, disturbance, recorder)",
-                    lambda: self.run_subscriptions(self.state_pub) >= need,
+                    lambda: self.run_subscriptions(self.state_pub, need),
                 ),
                 (
                     "topic 'control_input': no publisher matched (controller not running?)",
-                    lambda: self.run_publishers(self.input_sub) >= 1,
+                    lambda: self.run_publishers(self.input_sub, 1),
                 ),
                 (
                     "topic 'disturbance': no publisher matched (disturbance_node not running?)",
-                    lambda: self.run_publishers(self.dist_sub) >= 1,
+                    lambda: self.run_publishers(self.dist_sub, 1),
                 ),
             ],
             timeout=graph["graph.match_timeout"],
