@@ -2,8 +2,9 @@
 
 Each run is plant + reference + disturbance + controller + recorder as separate processes
 on its own ROS_DOMAIN_ID, recorded to a bag in tmp. The three controllers run at the same
-time (the "three runs at once" use of run_case.sh); bstc runs a second time for the
-determinism check.
+time (the "three runs at once" use of run_case.sh) in the default paper profile; bstc runs
+a second time for the determinism check, and a third time in the physical profile (drag,
+rotor limits) against the runner in that profile.
 
 Why the expected values are exact: the lockstep protocol feeds every node the same float64
 values, in the same order, as ``quad_control.core.runner.run`` (state x_k, reference and
@@ -29,12 +30,20 @@ DURATION = 0.5  # s of simulated time per run (500 lockstep steps at 1 kHz)
 STEPS = 500
 LAWS = ("bstc", "bsmc", "pid")
 RUN_TIMEOUT_S = 120.0
-TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status",
-          "plant_status")
+TOPICS = (
+    "state",
+    "reference",
+    "disturbance",
+    "control_input",
+    "controller_status",
+    "plant_status",
+)
 STATUS_EVERY = 100  # steps: plant_status every status_period = 0.1 s, plus one at the end
 
 
-def _start_run(law: str, out: Path, domain_id: int, log_dir: Path) -> subprocess.Popen:
+def _start_run(
+    law: str, out: Path, domain_id: int, log_dir: Path, profile: str = "paper"
+) -> subprocess.Popen:
     return subprocess.Popen(
         [
             str(REPO_ROOT / "scripts" / "run_case.sh"),
@@ -46,6 +55,8 @@ def _start_run(law: str, out: Path, domain_id: int, log_dir: Path) -> subprocess
             str(domain_id),
             "--out",
             str(out),
+            "--profile",
+            profile,
         ],
         env=make_ros_env(domain_id, log_dir),
         stdout=subprocess.PIPE,
@@ -70,7 +81,11 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         }
         outputs = {law: _finish(p, law) for law, p in procs.items()}
         again = _start_run("bstc", root / "bstc_again", ids[0], root / "log_again")
+        physical = _start_run(
+            "bstc", root / "bstc_physical", ids[1], root / "log_physical", profile="physical"
+        )
         outputs["bstc_again"] = _finish(again, "bstc again")
+        outputs["bstc_physical"] = _finish(physical, "bstc physical")
     finally:
         for d in ids:
             ALLOCATOR.release(d)
@@ -80,22 +95,28 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("law", LAWS)
-def test_lockstep_run_equals_in_process_runner(bags: dict[str, Path], law: str) -> None:
+@pytest.mark.parametrize("law, profile", [*((law, "paper") for law in LAWS), ("bstc", "physical")])
+def test_lockstep_run_equals_in_process_runner(
+    bags: dict[str, Path], law: str, profile: str
+) -> None:
     """Every state, input, reference, disturbance and controller-status value of the ROS run
-    equals the in-process runner's for the same config files (max abs difference 0 <= 1e-9)."""
+    equals the in-process runner's for the same config files (max abs difference 0 <= 1e-9),
+    in both plant profiles."""
     from quad_control.bagio import read_run
     from quad_control.core.runner import run_closed_loop
     from quad_control.core.scenario import load_run
 
-    sim = run_closed_loop(load_run(CASE, law), duration=DURATION)
-    ros = read_run(bags[law])
+    setup = load_run(CASE, law, profile=profile)
+    sim = run_closed_loop(setup, duration=DURATION)
+    ros = read_run(bags[law if profile == "paper" else f"{law}_{profile}"])
     assert ros.controller == law
     np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
     for name, got, want in (
         ("x", ros.x, sim.x),
         ("ref", ros.ref, sim.ref),
-        ("u", ros.u, sim.u_cmd),
+        # ControlInput: the request after the controller's actuator model (= the plant's
+        # applied U when both models agree; = the raw request with ideal actuators).
+        ("u", ros.u, sim.u),
         ("dist", ros.dist, sim.dist),
         ("euler_rates", ros.euler_rates, sim.euler_rates),
         *((f"status.{k}", ros.status[k], sim.status[k]) for k in sim.status),
@@ -104,6 +125,10 @@ def test_lockstep_run_equals_in_process_runner(bags: dict[str, Path], law: str) 
         np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=name)
     # The climb really happened: 0.5 s into a 20 m step the vehicle is well off the ground.
     assert ros.x[-1, 2] > 0.1
+    # The physical profile's rotor limits act (the paper's ideal U1 is ~100x the weight).
+    limited = profile == "physical"
+    assert bool(sim.saturated.any()) == limited
+    assert (ros.u[:, 0].max() <= setup.vehicle.max_thrust + 1e-9) == limited
 
 
 def _messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
