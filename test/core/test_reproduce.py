@@ -142,6 +142,7 @@ def test_relative_errors_and_flags_by_hand():
     assert res["table4_within"] and res["table4_ranking"]
     assert res["table4_max_abs_rel"] == pytest.approx(0.09)
     assert res["table3_pairs"] == 3 and res["table4_pairs"] == 9
+    assert res["table4_max_factor"] == pytest.approx(1.09)
     swapped = dict(near, bstc=1.6)  # BSTC slower than BSMC: ranking lost, outside 10 %
     res = reproduce.evaluate(variants()[0], runs(swapped, {"pid": 1.0, "bsmc": 3.0, "bstc": 1.0}))
     assert not res["table3_ranking"] and not res["table3_within"]
@@ -231,3 +232,20 @@ def test_bad_argument_exits_2_with_one_line(argv, names, capsys, tmp_path):
     for name in names:
         assert name in err
     assert not (tmp_path / "x").exists()
+
+
+def test_factorial_has_one_reading_per_detail():
+    from quad_control.reproduce_readings import FACTORIAL_EXCLUDED, factorial_variants
+
+    fact = factorial_variants()
+    expected = 1
+    for detail in OPEN_DETAILS:
+        expected *= sum(
+            1
+            for r in READINGS
+            if r.detail == detail and not r.skip and r.name not in FACTORIAL_EXCLUDED
+        )
+    assert len(fact) == expected
+    assert len({v.name for v in fact}) == len(fact)
+    assert all(set(v.readings) == set(OPEN_DETAILS) for v in fact)
+    assert fact[0].name == "baseline"

@@ -37,11 +37,13 @@ from quad_control.core.scenario import config_dir, node_param_files
 from quad_control.paper_tables import LABELS, PAPER_MAX_ERROR_RAD, PAPER_RISE_TIME_S
 from quad_control.parallel import parallel_map
 from quad_control.reproduce_readings import (
+    FACTORIAL_EXCLUDED,
     LAWS,
     OPEN_DETAILS,
     READINGS,
     TRANSFORMS,
     Variant,
+    factorial_variants,
     params_yaml_text,
     variants,
 )
@@ -59,12 +61,18 @@ _PER_VEHICLE_NODES = ("reference_node", "disturbance_node")
 # -- planning: variants -> groups of vehicles -------------------------------------------------
 
 
+_WRITTEN: dict[tuple[str, str, str], str] = {}
+
+
 def _write(tmp: Path, params: Mapping[str, Any], header: str) -> str:
-    text = params_yaml_text(dict(params), header)
-    path = tmp / f"overlay_{hashlib.sha1(text.encode()).hexdigest()[:12]}.yaml"
-    if not path.exists():
+    """The params file of ``params`` in ``tmp`` (one file per content)."""
+    key = (str(tmp), json.dumps(params, sort_keys=True), header)
+    if key not in _WRITTEN:
+        text = params_yaml_text(dict(params), header)
+        path = tmp / f"overlay_{hashlib.sha1(text.encode()).hexdigest()[:12]}.yaml"
         path.write_text(text)
-    return str(path)
+        _WRITTEN[key] = str(path)
+    return _WRITTEN[key]
 
 
 def _canonical(dist):
@@ -212,7 +220,18 @@ def evaluate(var: Variant, runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) 
         "table4_ranking": all(_ranked([t4[law][ch]["ours"] for law in LAWS]) for ch in ANGLES),
         "table4_max_abs_rel": _max_abs(rels4),
         "table4_pairs": sum(_pairs([t4[law][ch]["ours"] for law in LAWS]) for ch in ANGLES),
+        "table4_max_factor": _max_factor(
+            [(t4[law][ch]["ours"], t4[law][ch]["paper"]) for law in LAWS for ch in ANGLES]
+        ),
     }
+
+
+def _max_factor(pairs: Sequence[tuple[float | None, float]]) -> float | None:
+    """Largest max(ours/paper, paper/ours) over the entries (a log-scale distance; 1.1 is
+    about 10 %); None if any entry is undefined or zero."""
+    if any(o is None or o <= 0.0 for o, _ in pairs):
+        return None
+    return max(max(o / p, p / o) for o, p in pairs)
 
 
 def _max_abs(rels: Sequence[float | None]) -> float | None:
@@ -235,6 +254,7 @@ def run_audit(
     for i, res in zip(order, done, strict=True):
         results[i] = res
     out_variants = []
+    factorial = []
     for var in chosen:
         runs: dict[str, dict[str, Any]] = {}
         timing = {}
@@ -247,6 +267,9 @@ def run_audit(
                     "plant_dt": results[j]["dt"],
                     "control_period": results[j]["control_period"],
                 }
+        if var.kind == "factorial":  # compact: the runs are those of the other entries
+            factorial.append({"name": var.name, **evaluate(var, runs)})
+            continue
         out_variants.append(
             {
                 "name": var.name,
@@ -281,6 +304,8 @@ def run_audit(
         ],
         "variants": out_variants,
         "summary": summary(out_variants),
+        "factorial": factorial,
+        "factorial_summary": summary(factorial) if factorial else None,
     }
 
 
@@ -361,8 +386,9 @@ def render(audit: Mapping[str, Any], command: str) -> str:
         f"- Table 4 both: {_list(s['table4_both'])}",
         "",
         "| variant | kind | T3 PID | T3 BSMC | T3 BSTC | T3 max abs rel | T3 within 10 % | "
-        "T3 ranking (pairs) | T4 max abs rel | T4 within 10 % | T4 ranking (pairs) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "T3 ranking (pairs) | T4 max abs rel | T4 max factor | T4 within 10 % | "
+        "T4 ranking (pairs) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for v in vs:
         t3 = v["table3"]
@@ -371,13 +397,16 @@ def render(audit: Mapping[str, Any], command: str) -> str:
             + " | ".join(_pct(t3[law]["rel"]) for law in LAWS)
             + f" | {_abs_pct(v['table3_max_abs_rel'])} | {_yn(v['table3_within'])} | "
             f"{_yn(v['table3_ranking'])} ({v['table3_pairs']}/3) | {_t4max(v)} | "
+            f"{_f(v['table4_max_factor'], '.1f')} | "
             f"{_yn(v['table4_within'])} | {_yn(v['table4_ranking'])} ({v['table4_pairs']}/9) |"
         )
     lines += [
         "",
         "Relative error = (ours - paper) / paper. T3: band entry (s) of case 1; T4: "
         "max |attitude error| (rad) of case 2. Ranking: BSTC < BSMC < PID (on every channel "
-        "for T4); pairs: how many of its pairwise orders hold (3 for T3, 3 per channel for T4).",
+        "for T4); pairs: how many of its pairwise orders hold (3 for T3, 3 per channel for T4). "
+        "T4 max factor: the largest of ours/paper and paper/ours over the nine entries (log "
+        "scale; 1.11 is 10 % below, 1.10 is 10 % above).",
         "",
         "## Readings",
         "",
@@ -392,6 +421,8 @@ def render(audit: Mapping[str, Any], command: str) -> str:
         )
     lines += ["", "Transforms (not expressible as parameters):", ""]
     lines += [f"- `{k}`: {v}" for k, v in TRANSFORMS.items()]
+    if audit.get("factorial"):
+        lines += render_factorial(audit["factorial"], audit["factorial_summary"])
     lines += ["", "## Tables per variant", ""]
     for v in vs:
         m = v["measure"]
@@ -433,6 +464,49 @@ def render(audit: Mapping[str, Any], command: str) -> str:
             "",
         ]
     return "\n".join(lines)
+
+
+def _names(names: Sequence[str], most: int = 12) -> str:
+    more = len(names) - most
+    return _list(names[:most]) + (f" ... ({more} more, see reproduce.json)" if more > 0 else "")
+
+
+def render_factorial(fact: Sequence[Mapping[str, Any]], s: Mapping[str, list[str]]) -> list:
+    """The factorial section: how many combinations meet each criterion, the closest ones."""
+    lines = [
+        "",
+        "## Factorial: every combination of one reading per detail",
+        "",
+        f"{len(fact)} combinations (every runnable reading of every open detail except "
+        f"{', '.join(f'`{n}`' for n in sorted(FACTORIAL_EXCLUDED))}: a 0.1 ms plant step "
+        "costs 10x and moves no table entry by more than 0.3 percentage points as a single "
+        "reading).",
+        "",
+    ]
+    for key, what in (
+        ("table3_within", "Table 3 within 10 %"),
+        ("table3_ranking", "Table 3 ranking"),
+        ("table3_both", "Table 3 within 10 % and ranked"),
+        ("table4_within", "Table 4 within 10 %"),
+        ("table4_ranking", "Table 4 ranking on every channel"),
+        ("table4_both", "Table 4 within 10 % and ranked"),
+    ):
+        lines.append(f"- {what}: {len(s[key])} of {len(fact)}: {_names(s[key])}")
+    for key, title in (("table3_max_abs_rel", "Table 3"), ("table4_max_abs_rel", "Table 4")):
+        best = sorted((v for v in fact if v[key] is not None), key=lambda v: v[key])[:8]
+        lines += [
+            "",
+            f"Closest to the paper's {title} (smallest max abs relative error):",
+            "",
+            "| combination | T3 max abs rel | T3 pairs | T4 max abs rel | T4 pairs |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| `{v['name']}` | {_abs_pct(v['table3_max_abs_rel'])} | {v['table3_pairs']}/3 | "
+            f"{_t4max(v)} | {v['table4_pairs']}/9 |"
+            for v in best
+        ]
+    return lines
 
 
 def plot(audit: Mapping[str, Any], path: Path) -> None:
@@ -545,6 +619,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--workers", default=str(min(2, os.cpu_count() or 1)), help="worker processes (>= 1)"
     )
+    ap.add_argument(
+        "--factorial",
+        action="store_true",
+        help="also run every combination of one reading per detail (summary only)",
+    )
     ap.add_argument("--list", action="store_true", help="print the variants and exit")
     args = ap.parse_args(argv)
     every = variants()
@@ -565,6 +644,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"allowed all or a comma-separated list of {'|'.join(names)}",
             )
         chosen = [v for v in every if v.name in wanted]
+    if args.factorial:
+        have = {v.name for v in chosen}
+        chosen = chosen + [v for v in factorial_variants() if v.name not in have]
     try:
         workers = int(args.workers)
         if workers < 1:

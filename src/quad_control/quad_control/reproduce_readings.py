@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
+from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -455,9 +456,14 @@ class Variant:
         for detail in OPEN_DETAILS:
             r = self.readings[detail]
             if r.params is not None:
-                for node, values in r.params(root).items():
+                for node, values in _reading_params(r.name, root).items():
                     out.setdefault(node, {}).update(values)
         return out
+
+
+@lru_cache(maxsize=256)
+def _reading_params(name: str, root: Path) -> Params:
+    return BY_NAME[name].params(root)
 
 
 def baseline_readings() -> dict[str, Reading]:
@@ -477,6 +483,27 @@ def variants() -> list[Variant]:
         for part in spec.split("+"):
             chosen[BY_NAME[part].detail] = BY_NAME[part]
         out.append(Variant(name, "combination", f"{desc} ({spec})", chosen))
+    return out
+
+
+#: Left out of the factorial (--factorial), with the reason: a 0.1 ms plant step multiplies
+#: the cost by 10 (0.1 ms control: 10x the steps), and as single readings they move no table
+#: entry by more than 0.3 percentage points (docs/reproduction_audit.md).
+FACTORIAL_EXCLUDED = frozenset({"rk4_0.1ms_ctrl_1ms", "rk4_0.1ms_ctrl_0.1ms"})
+
+
+def factorial_variants() -> list[Variant]:
+    """Every combination of one runnable reading per open detail (FACTORIAL_EXCLUDED left
+    out), named by its non-baseline readings joined with '+'."""
+    per_detail = [
+        [r for r in READINGS if r.detail == d and not r.skip and r.name not in FACTORIAL_EXCLUDED]
+        for d in OPEN_DETAILS
+    ]
+    out = []
+    for combo in product(*per_detail):
+        changed = [r.name for r in combo if not r.baseline]
+        name = "+".join(changed) or "baseline"
+        out.append(Variant(name, "factorial", name, {r.detail: r for r in combo}))
     return out
 
 
