@@ -1,6 +1,7 @@
 """Published numbers cannot drift: docs/results and the README block are what the code gives.
 
-Regenerate with ``python -m quad_control.study --out docs/results --readme README.md``.
+Regenerate with ``python -m quad_control.study --out docs/results --readme README.md
+--readme docs/results.md``.
 """
 
 from __future__ import annotations
@@ -57,9 +58,10 @@ def test_study_md_and_readme_block_are_generated_from_study_json(committed):
     md = (RESULTS / "study.md").read_text(encoding="utf-8")
     assert md == render(committed), f"docs/results/study.md is stale: {REGENERATE}"
     bounds = {name: band_entry_bound(variant_named(name)) for name in committed}
-    assert current_block(REPO / "README.md") == excerpt(committed, bounds), (
-        f"README.md's generated block is stale: {REGENERATE}"
-    )
+    for doc in ("README.md", "docs/results.md"):
+        assert current_block(REPO / doc) == excerpt(committed, bounds), (
+            f"{doc}: generated block is stale: {REGENERATE}"
+        )
 
 
 def test_drift_is_detected(committed):

@@ -229,9 +229,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--readme",
         type=Path,
-        default=None,
-        help="rewrite the generated results block of this README (needs the paper and "
-        "physical variants)",
+        action="append",
+        default=[],
+        help="rewrite the generated results block of this markdown file (repeatable; needs "
+        "the paper and physical variants)",
     )
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
@@ -247,10 +248,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "study.json").write_text(json.dumps(study, indent=1, sort_keys=True))
         (args.out / "study.md").write_text(text)
-    if args.readme is not None:
+    if args.readme:
         try:
             block = excerpt(study, {n: band_entry_bound(variant_named(n)) for n in study})
-            args.readme.write_text(replace_block(args.readme.read_text(), block))
+            for path in args.readme:
+                path.write_text(replace_block(path.read_text(), block))
         except (KeyError, ValueError, OSError) as exc:
             print(f"error: --readme: {exc}", file=sys.stderr)
             return 2
