@@ -492,18 +492,22 @@ def render_factorial(fact: Sequence[Mapping[str, Any]], s: Mapping[str, list[str
         ("table4_both", "Table 4 within 10 % and ranked"),
     ):
         lines.append(f"- {what}: {len(s[key])} of {len(fact)}: {_names(s[key])}")
-    for key, title in (("table3_max_abs_rel", "Table 3"), ("table4_max_abs_rel", "Table 4")):
+    for key, title in (
+        ("table3_max_abs_rel", "Table 3 (smallest max abs relative error)"),
+        ("table4_max_factor", "Table 4 (smallest max factor ours/paper or paper/ours)"),
+    ):
         best = sorted((v for v in fact if v[key] is not None), key=lambda v: v[key])[:8]
         lines += [
             "",
-            f"Closest to the paper's {title} (smallest max abs relative error):",
+            f"Closest to the paper's {title}:",
             "",
-            "| combination | T3 max abs rel | T3 pairs | T4 max abs rel | T4 pairs |",
-            "|---|---|---|---|---|",
+            "| combination | T3 max abs rel | T3 pairs | T4 max abs rel | T4 max factor | "
+            "T4 pairs |",
+            "|---|---|---|---|---|---|",
         ]
         lines += [
             f"| `{v['name']}` | {_abs_pct(v['table3_max_abs_rel'])} | {v['table3_pairs']}/3 | "
-            f"{_t4max(v)} | {v['table4_pairs']}/9 |"
+            f"{_t4max(v)} | {_f(v['table4_max_factor'], '.1f')} | {v['table4_pairs']}/9 |"
             for v in best
         ]
     return lines
