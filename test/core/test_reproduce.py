@@ -116,24 +116,26 @@ def test_transforms_move_delta_to_u_and_read_the_gust_as_acceleration():
     assert np.all(d3[:, layout.WIND_X :] == 0.0) and not du3.any()
 
 
+def runs(t3, scale4):
+    """Fake metrics: Table 3 times t3, Table 4 the paper's values times scale4[law]."""
+    out = {"case1_climb": {}, "case2_gust": {}}
+    for law in ("pid", "bsmc", "bstc"):
+        out["case1_climb"][law] = {
+            "finite": True,
+            "z_band_entry_s": t3[law],
+            "z_band_first_entry_s": 0.1,
+        }
+        out["case2_gust"][law] = {"finite": True}
+        for ch in ("phi", "theta", "psi"):
+            value = PAPER_MAX_ERROR_RAD[law][ch] * scale4[law]
+            out["case2_gust"][law][f"{ch}_max_abs_error"] = value
+            out["case2_gust"][law][f"{ch}_max_abs_error_after_gust"] = value / 10
+    return out
+
+
 def test_relative_errors_and_flags_by_hand():
     assert reproduce.rel_error(1.5, 2.84) == pytest.approx(-0.4718309859, rel=1e-9)
     assert reproduce.rel_error(None, 2.84) is None
-
-    def runs(t3, scale4):
-        out = {"case1_climb": {}, "case2_gust": {}}
-        for law in ("pid", "bsmc", "bstc"):
-            out["case1_climb"][law] = {
-                "finite": True,
-                "z_band_entry_s": t3[law],
-                "z_band_first_entry_s": 0.1,
-            }
-            out["case2_gust"][law] = {"finite": True}
-            for ch in ("phi", "theta", "psi"):
-                value = PAPER_MAX_ERROR_RAD[law][ch] * scale4[law]
-                out["case2_gust"][law][f"{ch}_max_abs_error"] = value
-                out["case2_gust"][law][f"{ch}_max_abs_error_after_gust"] = value / 10
-        return out
 
     near = {k: 1.05 * v for k, v in PAPER_RISE_TIME_S.items()}
     res = reproduce.evaluate(variants()[0], runs(near, {"pid": 1.0, "bsmc": 0.95, "bstc": 1.09}))
@@ -249,3 +251,19 @@ def test_factorial_has_one_reading_per_detail():
     assert len({v.name for v in fact}) == len(fact)
     assert all(set(v.readings) == set(OPEN_DETAILS) for v in fact)
     assert fact[0].name == "baseline"
+
+
+def test_factorial_section_groups_equal_outcomes():
+    near = {k: 1.05 * v for k, v in PAPER_RISE_TIME_S.items()}
+    base = variants()[0]
+    fact = [
+        {"name": name, **reproduce.evaluate(base, runs(near, scale))}
+        for name, scale in (
+            ("a", {"pid": 1.0, "bsmc": 1.0, "bstc": 1.0}),
+            ("b", {"pid": 1.0, "bsmc": 1.0, "bstc": 1.0}),
+            ("c", {"pid": 2.0, "bsmc": 1.0, "bstc": 1.0}),
+        )
+    ]
+    text = "\n".join(reproduce.render_factorial(fact, reproduce.summary(fact)))
+    assert "Table 4 within 10 %: 2 of 3: `a`, `b`" in text
+    assert "| `a` | 2 |" in text and "| `c` | 1 |" in text  # a and b: one outcome

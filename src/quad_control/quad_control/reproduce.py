@@ -496,20 +496,26 @@ def render_factorial(fact: Sequence[Mapping[str, Any]], s: Mapping[str, list[str
         ("table3_max_abs_rel", "Table 3 (smallest max abs relative error)"),
         ("table4_max_factor", "Table 4 (smallest max factor ours/paper or paper/ours)"),
     ):
-        best = sorted((v for v in fact if v[key] is not None), key=lambda v: v[key])[:8]
+        table = "table3" if key.startswith("table3") else "table4"
+        outcomes: dict[str, list[Mapping[str, Any]]] = {}
+        for v in sorted((v for v in fact if v[key] is not None), key=lambda v: v[key]):
+            outcomes.setdefault(json.dumps(v[table], sort_keys=True), []).append(v)
         lines += [
             "",
-            f"Closest to the paper's {title}:",
+            f"Closest to the paper's {title}; combinations with the same {table} values are "
+            "one row (the first named, the count after it):",
             "",
-            "| combination | T3 max abs rel | T3 pairs | T4 max abs rel | T4 max factor | "
+            "| combination | same | T3 max abs rel | T3 pairs | T4 max abs rel | T4 max factor | "
             "T4 pairs |",
-            "|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|",
         ]
-        lines += [
-            f"| `{v['name']}` | {_abs_pct(v['table3_max_abs_rel'])} | {v['table3_pairs']}/3 | "
-            f"{_t4max(v)} | {_f(v['table4_max_factor'], '.1f')} | {v['table4_pairs']}/9 |"
-            for v in best
-        ]
+        for group in list(outcomes.values())[:8]:
+            v = group[0]
+            lines.append(
+                f"| `{v['name']}` | {len(group)} | {_abs_pct(v['table3_max_abs_rel'])} | "
+                f"{v['table3_pairs']}/3 | {_t4max(v)} | {_f(v['table4_max_factor'], '.1f')} | "
+                f"{v['table4_pairs']}/9 |"
+            )
     return lines
 
 
