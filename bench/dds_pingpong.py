@@ -60,7 +60,7 @@ def side(role: str, raw: bool, steps: int) -> None:
         sub = node.create_subscription(ControlInput, "pong", on_pong, LOOP_QOS, raw=raw)
         while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
             executor.spin_once(timeout_sec=0.01)
-        time.sleep(0.5)  # settle after matching (TOOLCHAIN.md); not on the measured path
+        time.sleep(0.5)  # settle after matching; not on the measured path
         start[:] = [time.perf_counter(), time.process_time()]
         pub.publish(out)
     else:

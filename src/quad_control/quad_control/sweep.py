@@ -9,7 +9,7 @@ Two engines, one job list (case x controller x overlays x Monte Carlo seed):
 * ROS (``ros``): each job is one lockstep graph (``scripts/run_composed.sh``, or
   ``scripts/run_case.sh`` with ``--graph multi``) recorded to a bag. ``workers`` graphs run
   at once, each on its own ROS_DOMAIN_ID (CLI: ``--domain-base`` + worker index) so
-  concurrent graphs never see each other (TOOLCHAIN.md: separate domain ids do not cross-talk).
+  concurrent graphs never see each other (separate domain ids do not cross-talk).
 
 ``--compare-serial`` runs the same jobs again with one worker and prints both wall times and
 the speed-up. ``python -m quad_control.sweep {inprocess|ros} --help`` for the options.

@@ -291,7 +291,7 @@ def plant_status_to_msg(
 
 # -- raw CDR (hot path) -------------------------------------------------------------------
 # The nodes on the lockstep path publish and take serialized bytes (rclpy ``raw=True`` and
-# ``publish(bytes)``): that halves rclpy's per-message CPU (TOOLCHAIN.md, docs/performance.md).
+# ``publish(bytes)``): that halves rclpy's per-message CPU (docs/performance.md).
 # Layout: XCDR1 little endian as rmw_fastrtps writes it: a 4-byte encapsulation header, then
 # the fields, each aligned to its size relative to the end of that header; a string is a
 # uint32 length (with the NUL) and the bytes plus NUL. Padding is written as zeros (rmw

@@ -1,6 +1,7 @@
 """In-process closed loop: the same core objects the ROS nodes wrap, stepped in one process.
 
-Step semantics (the ROS lockstep graph follows exactly the same order, see DESIGN.md "Time"):
+Step semantics (the ROS lockstep graph follows exactly the same order, docs/interfaces.md, time
+modes):
 for k = 0 .. K-1, with t_ns = k * period_ns and t = t_ns / 1e9 (s)::
 
     x_k   = plant.x                                  true state at t_k

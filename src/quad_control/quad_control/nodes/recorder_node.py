@@ -9,7 +9,7 @@ metadata), MCAP by default, sqlite3 as option.
 
 Stop: SIGINT/SIGTERM set a flag; the node keeps taking messages until none has arrived for
 ``drain_time`` (wall s), then closes the bag normally and prints one line of per-topic
-counts. Lives in quad_control (not quad_sim as DESIGN.md first said) because the bag code
+counts. Lives in quad_control (not quad_sim, where the first design put it) because the bag code
 does, and quad_sim must not depend on quad_control.
 
 Start-up: the recorder subscribes to ``state`` last, once every other recorded topic has a
