@@ -350,6 +350,11 @@ def _diverged(v: Mapping[str, Any]) -> list[str]:
     return [LABELS[law] for law in LAWS if v["table4"][law]["phi"]["diverged"]]
 
 
+def _cell(text: str) -> str:
+    """Text for a markdown table cell (a bare | would split the cell)."""
+    return text.replace("|", "\\|")
+
+
 def _yn(b: bool) -> str:
     return "yes" if b else "no"
 
@@ -417,7 +422,8 @@ def render(audit: Mapping[str, Any], command: str) -> str:
         status = f"not run: {r['skip']}" if r["skip"] else ("baseline" if r["baseline"] else "run")
         how = r["how"] + (f" [transform: {', '.join(r['transforms'])}]" if r["transforms"] else "")
         lines.append(
-            f'| `{r["name"]}` | {OPEN_DETAILS[r["detail"]]} | {how} | "{r["quote"]}" | {status} |'
+            f"| `{r['name']}` | {_cell(OPEN_DETAILS[r['detail']])} | {_cell(how)} | "
+            f'"{_cell(r["quote"])}" | {_cell(status)} |'
         )
     lines += ["", "Transforms (not expressible as parameters):", ""]
     lines += [f"- `{k}`: {v}" for k, v in TRANSFORMS.items()]
