@@ -9,6 +9,7 @@ name other directories' conftest files share). Nothing here imports rclpy.
 - :func:`wait_until`: bounded polling for a condition (e.g. a publisher's match count).
 - :class:`ManagedProcess` / :class:`ProcessGroup`: child processes with collected output,
   bounded waits, SIGINT-then-SIGKILL stop and reaping.
+- :func:`realtime_prefix`: ``chrt`` prefix for the node commands of real-time measurements.
 """
 
 from __future__ import annotations
@@ -265,6 +266,27 @@ class ProcessGroup:
 
 
 ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
+#: Round-robin real-time priority given to the processes of real-time measurements.
+RT_PRIORITY = 10
+
+
+def realtime_prefix() -> list[str]:
+    """``["chrt", "-r", RT_PRIORITY]`` where this process may set a real-time scheduling
+    policy (root, or CAP_SYS_NICE), else ``[]``: prefix of a real-time graph's node commands,
+    so that ordinary load on the machine (other test runs, other jobs) cannot deschedule the
+    1 kHz loop for long (a real deployment runs its control loop so, too). The RT time of the
+    machine stays throttled by the kernel (sched_rt_runtime_us)."""
+    import shutil
+
+    if shutil.which("chrt") is None:
+        return []
+    try:
+        probe = subprocess.run(
+            ["chrt", "-r", str(RT_PRIORITY), "true"], capture_output=True, check=False
+        )
+    except OSError:
+        return []
+    return ["chrt", "-r", str(RT_PRIORITY)] if probe.returncode == 0 else []
 
 
 def node_command(
