@@ -17,12 +17,15 @@
 
 from __future__ import annotations
 
+import json
 import re
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import TopicPeer, start_controller_with_peer, start_node
+from ros_testing import node_command, realtime_prefix, start_controller_with_peer
 
 pytestmark = pytest.mark.ros
 
@@ -114,42 +117,41 @@ def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_co
     peer.node.destroy_node()
 
 
-def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env,
-                                                            rclpy_context, tmp_path):
-    """The test answers every state with U = (m g, 1e-4 N m, 0, 0): a constant roll torque,
-    so the roll rate grows at p_dot = 1e-4 / Ixx = 0.01333 rad/s^2; the failsafe (m g, no
-    torque) holds p constant (p_dot = 0: the gyroscopic terms vanish with q = r = 0 and equal
-    rotor speeds). Inputs are silent for t in [1, 2) s; failsafe.input_deadline = 0.2 s
-    (longer than most late ticks of a real-time plant on this loaded machine). From the
-    states: p_dot ~ 0 for t in [1.3, 2) s (failsafe), ~ 0.0133 after 2.1 s (recovered)."""
+def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env, tmp_path):
+    """The test's controller (test/ros/state_answerer.py, its own process) answers every
+    state with U = (m g, 1e-4 N m, 0, 0): a constant roll torque, so the roll rate grows at
+    p_dot = 1e-4 / Ixx = 0.01333 rad/s^2; the failsafe (m g, no torque) holds p constant
+    (p_dot = 0: the gyroscopic terms vanish with q = r = 0 and equal rotor speeds). Inputs
+    are silent for t in [1, 2) s; failsafe.input_deadline = 0.2 s (longer than most late
+    ticks of a real-time plant on this loaded machine). From the states: p_dot ~ 0 for t in
+    [1.3, 2) s (failsafe), ~ 0.0133 before 1 s and after 2.1 s (inputs fresh). The plant and
+    the answerer run at real-time priority where allowed (``realtime_prefix``): answers
+    delayed past the deadline by other load on the machine would be failsafe steps the test
+    did not ask for (seen before, under load: torque on in only 32 % of 0.3-1.0 s)."""
     from quad_control.core.scenario import node_param_files
-    from quad_interfaces.msg import ControlInput, Disturbance, QuadState
-    from quad_sim.conversions import disturbance_to_msg, input_to_msg
 
     run = tmp_path / "run.yaml"
     run.write_text("plant_node:\n  ros__parameters:\n    mode: realtime\n    duration: 3.0\n"
                    "    lockstep:\n      state_subscribers: 1\n"
                    "    failsafe:\n      input_deadline: 0.2\n")
-    proc = start_node(processes, ros_env, "quad_sim", "plant_node",
-                  [*node_param_files("case1_climb", "bstc", "plant_node"), run])
-    peer = TopicPeer(rclpy_context, {"control_input": ControlInput, "disturbance": Disturbance},
-                     {"state": QuadState}, name="safety_peer")
-    u = np.array([0.65 * 9.81, 1e-4, 0.0, 0.0])
-    silent = (1.0e9, 2.0e9)
-
-    def answer(t_ns, _msg):
-        peer.pub["disturbance"].publish(disturbance_to_msg(np.zeros(7), t_ns, 0))
-        if not silent[0] <= t_ns < silent[1]:
-            peer.pub["control_input"].publish(input_to_msg(u, t_ns, 0, "test", False))
-
-    peer.hooks["state"] = answer
-    end = time.monotonic() + WAIT_S
-    while proc.alive() and time.monotonic() < end:
-        peer.ex.spin_once(timeout_sec=0.01)
-    code = proc.wait(10.0)
-    stamps = np.array(sorted(peer.by_stamp["state"]))
-    p = np.array([peer.by_stamp["state"][t].body_rates[0] for t in stamps])
-    t = stamps / 1e9
+    out = tmp_path / "states.json"
+    u = (0.65 * 9.81, 1e-4, 0.0, 0.0)
+    answerer = processes.start(
+        [*realtime_prefix(), sys.executable, str(Path(__file__).with_name("state_answerer.py")),
+         "--u", *map(str, u), "--silent", "1.0", "2.0", "--out", str(out)],
+        env=ros_env, name="state_answerer")
+    proc = processes.start(
+        [*realtime_prefix(), *node_command(
+            "quad_sim", "plant_node", [*node_param_files("case1_climb", "bstc", "plant_node"),
+                                       run])],
+        env=ros_env, name="plant_node")
+    answerer.wait_for_line("READY", WAIT_S)
+    code = proc.wait(WAIT_S)
+    assert answerer.stop(10.0) == 0, answerer.describe()
+    got = json.loads(out.read_text())
+    order = np.argsort(got["t_ns"])
+    t = np.asarray(got["t_ns"])[order] / 1e9
+    p = np.asarray(got["body_rates"])[order, 0]
     mid = (t[1:] + t[:-1]) / 2
     pdot = np.diff(p) / np.diff(t)
     torque_on = pdot > 0.5 * 1e-4 / 7.5e-3
@@ -157,13 +159,12 @@ def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env,
     after = mid > 2.1
     before = (mid > 0.3) & (mid < 1.0)
     m = re.search(r"failsafe steps (\d+)", proc.stderr_text)
+    done = re.search(r"done: .*", proc.stderr_text)
     print(f"\nplant_node real time, inputs silent 1.0-2.0 s, deadline 0.2 s: failsafe (no "
           f"torque) in {100 * (~torque_on[inside]).mean():.0f} % of 1.3-2.0 s; torque back in "
           f"{100 * torque_on[after].mean():.0f} % after 2.1 s and "
           f"{100 * torque_on[before].mean():.0f} % before 1.0 s; plant failsafe steps "
-          f"{m.group(1) if m else '?'}; "
-          f"{re.search(r'done: .*', proc.stderr_text).group(0)}")
+          f"{m.group(1) if m else '?'}; {done.group(0) if done else proc.describe()}")
     assert code == 0, proc.describe()
     assert (~torque_on[inside]).mean() > 0.9
     assert torque_on[after].mean() > 0.7 and torque_on[before].mean() > 0.7
-    peer.node.destroy_node()
