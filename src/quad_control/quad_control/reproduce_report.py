@@ -227,7 +227,16 @@ def plot(audit: Mapping[str, Any], path: Path) -> None:
     y = list(range(len(vs)))
     colors = {"pid": "tab:blue", "bsmc": "tab:orange", "bstc": "tab:green"}
     markers = {"phi": "o", "theta": "s", "psi": "^"}
-    fig, axes = plt.subplots(1, 2, figsize=(12, 1.5 + 0.32 * len(vs)), sharey=True)
+    rows = 1.0 + 0.32 * len(vs)  # inches of the data panels; the legends get 0.9 in below
+    fig, grid = plt.subplots(
+        2,
+        2,
+        figsize=(12, rows + 1.5),
+        gridspec_kw={"height_ratios": [rows, 0.9]},
+        squeeze=False,
+    )
+    axes, legend_axes = grid[0], grid[1]
+    axes[1].sharey(axes[0])
     for law in LAWS:
         xs = [v["table3"][law]["rel"] for v in vs]
         pts = [(abs(x), yy) for x, yy in zip(xs, y, strict=True) if x is not None and x != 0]
@@ -250,6 +259,8 @@ def plot(audit: Mapping[str, Any], path: Path) -> None:
     ):
         ax.axvline(TOLERANCE, color="k", ls="--", lw=0.8)
         ax.set_xscale("log")
+        low, high = ax.get_xlim()
+        ax.set_xlim(low, high * 10.0)  # room for the labels at the right edge
         ax.set_title(title)
         ax.grid(True, which="both", axis="x", alpha=0.3)
         for yy, v in zip(y, vs, strict=True):
@@ -276,10 +287,12 @@ def plot(audit: Mapping[str, Any], path: Path) -> None:
                 )
     axes[0].set_yticks(y, names, fontsize=8)
     axes[0].invert_yaxis()
-    for ax, ncol in ((axes[0], 3), (axes[1], 3)):
-        ax.legend(
-            fontsize=7, ncol=ncol, loc="upper center", bbox_to_anchor=(0.5, -0.04 * 20 / len(vs))
-        )
+    axes[1].tick_params(labelleft=False)
+    for ax, lax in zip(axes, legend_axes, strict=True):
+        lax.axis("off")
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            lax.legend(handles, labels, fontsize=7, ncol=3, loc="upper center")
     fig.suptitle(
         "Reproduction audit: relative error vs the paper (dashed: 10 %; 'ranking': "
         "BSTC < BSMC < PID holds)",
