@@ -215,10 +215,10 @@ class ControllerNode(GraphNode):
         the buffers (a restarted plant)."""
         if not 0 <= t_ns <= MAX_STAMP_NS:
             self.bad_stamps += 1
-            self.get_logger().error(
+            self.error_every(
                 f"{topic}: stamp {t_ns} ns is not a simulation time; "
                 f"dropped ({self.bad_stamps} so far)",
-                throttle_duration_sec=1.0,
+                key="bad stamp",
             )
             return False
         if self._last_ns - t_ns > RESET_NS:
@@ -318,11 +318,12 @@ class ControllerNode(GraphNode):
         mode = int(safe.mode[0])
         compute_us = (time.perf_counter() - start) * 1e6
         if mode != MODE_NOMINAL:
-            self.get_logger().error(
+            # error_every, not rclpy's throttle (~1.5 ms a call, on every fallback step)
+            self.error_every(
                 f"fallback {MODE_NAMES[mode]} at stamp {t_ns} ns: "
                 f"{reason_text(int(safe.reasons[0]))} ({safe.fallback_entries} fallbacks so "
                 "far)",
-                throttle_duration_sec=1.0,
+                key="fallback",
             )
         saturated = bool(safe.saturated[0])
         seq = self.sequence
