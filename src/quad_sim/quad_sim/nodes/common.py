@@ -511,6 +511,12 @@ class SchedulePublisher(GraphNode):
         """At a stop signal: one last look, so the tail does not depend on timing."""
         self.poll()
 
+    def before_exit(self, ack_timeout: float) -> None:
+        """Flush (GraphNode), then one line: the states the probe refused."""
+        super().before_exit(ack_timeout)
+        published = getattr(self, "next_j", 0)
+        self.get_logger().info(f"{published} published; state refused {self.refused_text()}")
+
     def destroy_node(self) -> None:
         if getattr(self, "_probe_node", None) is not None:
             self._probe_node.destroy_node()
