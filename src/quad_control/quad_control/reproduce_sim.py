@@ -2,12 +2,10 @@
 configuration are stepped together (one Plant and one Controller with N vehicles), each with
 its own reference and disturbance arrays.
 
-The loop is :func:`quad_control.core.runner.run`'s step order (reference, disturbance,
-measurement, controller, plant step), with two differences ``run`` cannot express: the
-reference and the disturbance are per vehicle ([K, N, 12], [K, N, 7]; ``run`` broadcasts one
-to all), and an optional additive input disturbance ``du`` [K, N, 4] is added to the
-controller's output before the plant (the ``delta_on_u`` reading). For a vehicle with no
-transform the result equals ``run``'s bit for bit (test_reproduce).
+The loop is :func:`quad_control.core.runner.run` with per-vehicle references and
+disturbances ([K, N, 12], [K, N, 7]) and, for the ``delta_on_u`` reading, an additive input
+disturbance [K, N, 4] on the controller's output. A vehicle with no transform gives exactly
+the numbers of a single run (test_reproduce).
 """
 
 from __future__ import annotations
@@ -26,6 +24,7 @@ from quad_control.core.metrics import (
     wrap_angle,
 )
 from quad_control.core.reference import Reference, ReferenceParams
+from quad_control.core.runner import run
 from quad_control.core.scenario import load_run
 from quad_sim.core import layout
 from quad_sim.core.disturbance import Disturbance, DisturbanceParams
@@ -81,16 +80,16 @@ def transformed_inputs(
 
 
 def simulate_group(job: GroupJob) -> dict[str, Any]:
-    """Run the group's vehicles together; returns t [K] and, per vehicle, z, the attitude
-    errors [K,3], and the gust start (s, or None)."""
+    """Run the group's vehicles together on :func:`quad_control.core.runner.run` (each with
+    its own reference and disturbance); returns t [K] and, per vehicle, the metrics of z and
+    the attitude errors [K,3] (a diverged vehicle's non-finite values give None)."""
     n = len(job.vehicles)
     setup = load_run(
         job.vehicles[0].case, job.controller, n=n, root=_root(job.root), overlays=[job.overlay]
     )
-    plant, ctrl = setup.plant, setup.controller
     duration = setup.duration if job.duration is None else float(job.duration)
-    substeps = plant.substeps_for(setup.control_period)
-    period_ns = substeps * plant.dt_ns
+    substeps = setup.plant.substeps_for(setup.control_period)
+    period_ns = substeps * setup.plant.dt_ns
     steps = int(round(duration * 1e9)) // period_ns
     t_all = (np.arange(steps, dtype=np.int64) * period_ns) / 1e9
     refs = np.empty((steps, n, layout.REF_SIZE))
@@ -101,36 +100,30 @@ def simulate_group(job: GroupJob) -> dict[str, Any]:
         dists[:, i], du[:, i] = transformed_inputs(
             Disturbance(v.disturbance).sample_many(t_all), v.transforms
         )
-    any_du = bool(np.any(du))
-    rng = setup.noise.make_rng(None)
-    noisy = setup.noise.enabled  # no reading adds noise; then the measurement is x itself
-    plant.reset()
-    ctrl.reset()
-    rec = np.empty((steps, n, 4))
-    d_k = np.empty((n, layout.DIST_SIZE))
-    escaped = np.zeros(n, dtype=bool)
-    for k in range(steps):
-        d_k[:] = dists[k]
-        y_k = setup.noise.apply(plant.x, rng) if noisy else plant.x
-        u_k = ctrl.update(t_all[k], y_k, refs[k])
-        rec[k] = plant.x[:, _COLS]
-        if any_du:
-            u_k += du[k]
-        plant.step(u_k, d_k, substeps)
-        if k % 1000 == 0:
-            escaped |= ~np.all(np.isfinite(plant.x), axis=1)
-            escaped |= np.max(np.abs(plant.x[:, :3]), axis=1) > ESCAPE_M
-            if escaped.all():
-                rec[k + 1 :] = np.nan
-                break
+    with np.errstate(all="ignore"):  # a diverging reading runs on to NaN; its metrics say so
+        res = run(
+            setup,
+            duration=duration,
+            refs=refs,
+            dists=dists,
+            input_disturbance=du if np.any(du) else None,
+        )
+    rec = res.x[:, :, _COLS]
+    escaped = ~np.all(np.isfinite(res.x), axis=2) | (
+        np.abs(res.x[:, :, :3]).max(axis=2) > ESCAPE_M
+    )
+    first = np.where(escaped.any(axis=0), escaped.argmax(axis=0), steps)
     out = []
     for i, v in enumerate(job.vehicles):
+        z = rec[:, i, 0].copy()
+        z[first[i] :] = np.nan
         e = np.empty((steps, 3))
         for j, ch in enumerate((layout.CH_PHI, layout.CH_THETA, layout.CH_PSI)):
             with np.errstate(invalid="ignore"):  # a diverged run's NaN stays NaN
                 e[:, j] = wrap_angle(refs[:, i, layout.ref_index(ch, 0)] - rec[:, i, j + 1])
+        e[first[i] :] = np.nan
         gust = v.disturbance.gust_start_time if v.disturbance.gust_enabled else None
-        out.append(metrics(t_all, rec[:, i, 0], float(refs[-1, i, 0]), e, gust))
+        out.append(metrics(t_all, z, float(refs[-1, i, 0]), e, gust))
     return {
         "control_period": setup.control_period,
         "dt": setup.plant_params.dt,

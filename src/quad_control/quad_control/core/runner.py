@@ -88,9 +88,17 @@ def run(
     seed: int | None = None,
     x0: np.ndarray | None = None,
     record_every: int = 1,
+    refs: np.ndarray | None = None,
+    dists: np.ndarray | None = None,
+    input_disturbance: np.ndarray | None = None,
 ) -> BatchResult:
     """Close the loop for ``duration`` s (default: the scenario's) and record every
-    ``record_every``-th control step. ``seed`` overrides the sensor-noise seed."""
+    ``record_every``-th control step. ``seed`` overrides the sensor-noise seed.
+
+    By default every vehicle follows the setup's reference and disturbance. ``refs``
+    [K, N, 12] and ``dists`` [K, N, 7] give each vehicle its own instead (K control steps);
+    ``input_disturbance`` [K, N, 4] (N, N*m) is added to the controller's output before the
+    plant (an additive input disturbance; ``u_cmd`` records the controller's request)."""
     duration = setup.duration if duration is None else float(duration)
     if not np.isfinite(duration) or duration <= 0.0:
         raise ConfigError(f"duration: {duration!r} is out of range; allowed (0, inf)")
@@ -103,8 +111,23 @@ def run(
     steps = int(round(duration * 1e9)) // period_ns
     t_ns_all = np.arange(steps, dtype=np.int64) * period_ns
     t_all = t_ns_all / 1e9
-    refs = setup.reference.sample_many(t_all)
-    dists = setup.disturbance.sample_many(t_all)
+    per_vehicle_ref = refs is not None
+    per_vehicle_dist = dists is not None
+    if refs is None:
+        refs = setup.reference.sample_many(t_all)[:, None, :]
+    if dists is None:
+        dists = setup.disturbance.sample_many(t_all)[:, None, :]
+    for name, a, width in (
+        ("refs", refs, REF_SIZE),
+        ("dists", dists, DIST_SIZE),
+        ("input_disturbance", input_disturbance, INPUT_SIZE),
+    ):
+        if a is not None and (
+            a.shape[0] != steps or a.shape[1] not in (1, n) or a.shape[2] != width
+        ):
+            raise ValueError(
+                f"{name}: shape {a.shape} not allowed; allowed ({steps}, {n} or 1, {width})"
+            )
     rng = setup.noise.make_rng(seed)
 
     plant.reset(x0)
@@ -118,14 +141,16 @@ def run(
     rates_rec = np.empty((k_rec, n, 3))
     status_rec = {name: np.empty((k_rec, n, 4)) for name in STATUS_NAMES}
     d_k = np.empty((n, DIST_SIZE))
-    ref_k = np.empty((1, REF_SIZE))
+    ref_k = np.empty((refs.shape[1], REF_SIZE))
     j = 0
     for k in range(steps):
         t = t_all[k]
-        ref_k[0] = refs[k]
+        ref_k[:] = refs[k]
         d_k[:] = dists[k]
         y_k = setup.noise.apply(plant.x, rng)
         u_k = ctrl.update(t, y_k, ref_k)
+        if input_disturbance is not None:
+            u_k = u_k + input_disturbance[k]
         if k % record_every == 0:
             x_rec[j] = plant.x
             rates_rec[j] = plant.euler_rates()
@@ -153,10 +178,12 @@ def run(
     return BatchResult(
         t_ns=t_ns_all[kept],
         x=x_rec,
-        ref=np.broadcast_to(refs[kept][:, None, :], (k_rec, n, REF_SIZE)),
+        ref=refs[kept] if per_vehicle_ref else np.broadcast_to(refs[kept], (k_rec, n, REF_SIZE)),
         u=u_rec,
         u_cmd=ucmd_rec,
-        dist=np.broadcast_to(dists[kept][:, None, :], (k_rec, n, DIST_SIZE)),
+        dist=dists[kept]
+        if per_vehicle_dist
+        else np.broadcast_to(dists[kept], (k_rec, n, DIST_SIZE)),
         saturated=sat_rec,
         status=status_rec,
         controller=setup.controller_name,
