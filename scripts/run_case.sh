@@ -5,6 +5,7 @@
 #                       [--duration S] [--domain-id N] [--namespace NS]
 #                       [--storage mcap|sqlite3] [--profile paper|physical]
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
+#                       [--run-id ID]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: bstc|bsmc|pid.
 # --profile: the plant profile config/profiles/<NAME>.yaml (default paper: the paper's own
@@ -17,9 +18,17 @@
 # EXIT/INT/TERM stops whatever is still running: no process is ever left behind.
 # Prints the bag path and the recorded counts. Exit code: the plant's (0 ok, 1 runtime
 # failure such as a lockstep timeout, 2 bad configuration), or 1 if a node failed.
-# Runs are isolated by --domain-id (default: $ROS_DOMAIN_ID or 0) and/or --namespace, so
-# three runs can go at once. --topics: the recorder's comma-separated topics (default: the
-# recorder_node default: the five loop topics and plant_status; e.g. add odom).
+# Isolation: every run takes a free ROS_DOMAIN_ID, locked (scripts/lib/common.sh, the lock
+# files of test/ros_testing.py) for as long as its processes live; --domain-id N uses N and
+# refuses (exit 2, one line) when another live run holds it (a domain its parent locked,
+# run_comparison.sh or a test, is accepted). Prints "domain: N". Every node is watched: one
+# that exits before the plant is done stops the run (exit 1, one line naming the node and its
+# exit status); the bag is closed (after a recorder death: recovered from its closed
+# segments). In lockstep a bag with lost, duplicated or foreign messages fails the run
+# (python -m quad_control.bagcheck). An --out that cannot be written is refused (exit 2)
+# before any node starts. --topics: the recorder's comma-separated topics (default: the
+# recorder_node default: the five loop topics and plant_status; e.g. add odom). --run-id:
+# the run's graph.run_id (default: a fresh one), for observers that must take its messages.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -33,7 +42,8 @@ shift 2
 out=""
 mode="lockstep"
 duration=""
-domain_id="${ROS_DOMAIN_ID:-0}"
+domain_id=""
+run_id=""
 namespace=""
 storage="mcap"
 record=1
@@ -52,6 +62,7 @@ while (($#)); do
         --profile) profile="${2:?--profile needs paper|physical}"; shift 2 ;;
         --no-record) record=0; shift ;;
         --topics) topics="${2:?--topics needs a comma-separated list}"; shift 2 ;;
+        --run-id) run_id="${2:?--run-id needs an id}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -59,7 +70,7 @@ done
 case "$mode" in lockstep | realtime) ;; *)
     echo "run_case.sh: --mode: '$mode' is not allowed; allowed lockstep|realtime" >&2; exit 2 ;;
 esac
-check_domain_id run_case.sh "$domain_id"
+[[ -z "$domain_id" ]] || check_domain_id run_case.sh "$domain_id"
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || {
         echo "run_case.sh: --duration: '$duration' is not a number of seconds" >&2; exit 2
@@ -67,16 +78,24 @@ if [[ -n "$duration" ]]; then
     [[ "$duration" == *.* ]] || duration="$duration.0"  # ROS needs a float literal
 fi
 
-ensure_ros_env
-export_ros_run_env "$domain_id"
-
 stamp="$(date +%Y%m%d-%H%M%S)"
 out="${out:-$root/runs/${case_name}_${law}_${mode}_${stamp}}"
 out="$(realpath -m "$out")"
 log_dir="${out}.logs"
-mkdir -p "$(dirname "$out")" "$log_dir"
+check_out_dir run_case.sh "$out" "$record"
+
+ensure_ros_env
+if [[ -n "$domain_id" ]]; then
+    lock_domain run_case.sh "$domain_id"
+else
+    lock_free_domain run_case.sh
+    domain_id="$LOCKED_DOMAIN"
+fi
+echo "domain: $domain_id"
+export_ros_run_env "$domain_id"
 export ROS_LOG_DIR="$log_dir/ros"
 subscribers=$((3 + record))
+[[ -n "$run_id" ]] || run_id="$(python -c 'import uuid; print(uuid.uuid4().hex)')"
 
 # Params files per node, from quad_control.core.scenario (the in-process runner's list), plus
 # one generated run.yaml with this run's node-specific settings, last. A '-p' override would
@@ -84,7 +103,8 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" "$topics" "$profile" ${overlays[@]+"${overlays[@]}"} <<'PY'
+    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" \
+    ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
 
@@ -95,8 +115,8 @@ from quad_control.core.controllers.base import load_params
 from quad_control.core.scenario import node_param_files
 from quad_sim.core.schema import ConfigError
 
-case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, *overlays = (
-    sys.argv[1:])
+(case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
+ record, *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -105,13 +125,26 @@ try:
     period = load_params(controller_class(law), files[ctrl]).control_period
 except ConfigError as exc:
     sys.exit(f"run_case.sh: {exc}")
+# The plant starts once these nodes (names relative to its namespace) hold matched state
+# subscriptions: named, so that an observer on the domain (echo_state, a second recorder)
+# can neither stand in for one of them nor hold the start back. The schedule publishers
+# follow state through their <node>_state_probe helper node.
+peers = [ctrl, "reference_node_state_probe", "disturbance_node_state_probe"]
+recorded = record == "1" and "state" in (topics or "state").split(",")
+if recorded:
+    peers.insert(0, "recorder_node")
+lockstep = {"state_subscribers": int(subscribers), "state_peers": ",".join(peers)}
+if recorded and mode == "lockstep":
+    # Back-pressure: state(t_k) waits until the recorder has stored all but recorder_lag
+    # of the states before it (it reports every progress_every states), so an overloaded
+    # recorder holds the loop back instead of falling behind (docs/reliability.md).
+    lockstep["recorder_lag"] = 1000
 run = {
-    "plant_node": {"mode": mode, "control_period": period,
-                   "lockstep": {"state_subscribers": int(subscribers)}},
+    "plant_node": {"mode": mode, "control_period": period, "lockstep": lockstep},
     "reference_node": {"control_period": period},
     "disturbance_node": {"control_period": period},
-    "recorder_node": {"output": out, "storage": storage},
-    "/**": {"graph": {"run_id": __import__("uuid").uuid4().hex}},  # this run's messages only
+    "recorder_node": {"output": out, "storage": storage, "progress": recorded},
+    "/**": {"graph": {"run_id": run_id}},  # this run's messages only
 }
 if duration:
     run["plant_node"]["duration"] = float(duration)
@@ -155,33 +188,42 @@ ros_args() {
 ns_args=()
 [[ -n "$namespace" ]] && ns_args=(-r "__ns:=/${namespace#/}")
 
-pids=()
+pids=()   # started nodes, in start order ("" once reaped)
 names=()
-cleanup() {
-    local i pid
-    for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
-        pid="${pids[$i]}"
-        kill -0 "$pid" 2>/dev/null && kill -INT "$pid" 2>/dev/null || true
-    done
-    for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
-        stop_pid "${pids[$i]}" "${names[$i]}" || true
-    done
+quiet=0   # failure path: only the one stderr line naming the failure; the rest to the log
+note() {
+    if ((quiet)); then echo "run_case.sh: $*" >>"$log_dir/run_case.log"; else echo "run_case.sh: $*" >&2; fi
 }
-# stop_pid PID NAME: SIGINT (repeated each second: a node still importing has not installed
-# its handler yet), up to 10 s, then SIGKILL; returns the exit code.
+cleanup() {
+    local i
+    for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
+        [[ -n "${pids[$i]}" ]] && kill -0 "${pids[$i]}" 2>/dev/null &&
+            kill -INT "${pids[$i]}" 2>/dev/null || true
+    done
+    for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
+        [[ -n "${pids[$i]}" ]] && { stop_pid "${pids[$i]}" "${names[$i]}" 20 || true; }
+    done
+    wait 2>/dev/null || true  # the plant log's tee (a process substitution) too
+    return 0
+}
+# stop_pid PID NAME [TERM_AFTER]: SIGINT (repeated each second: a node still importing has not
+# installed its handler yet), after TERM_AFTER tenths of a second SIGTERM (a stopping node
+# then gives up waiting for acknowledgements: a dead peer never sends them), up to 10 s in
+# all, then SIGKILL; returns the exit code.
 stop_pid() {
-    local pid="$1" t=0
+    local pid="$1" t=0 term_after="${3:-0}"
     while kill -0 "$pid" 2>/dev/null && ((t < 100)); do
         ((t % 10 == 0)) && kill -INT "$pid" 2>/dev/null
+        ((term_after && t == term_after)) && kill -TERM "$pid" 2>/dev/null
         sleep 0.1
         t=$((t + 1))
     done
     if kill -0 "$pid" 2>/dev/null; then
-        echo "run_case.sh: $2 did not stop after SIGINT; killing it" >&2
+        note "$2 did not stop after SIGINT; killing it"
         kill -KILL "$pid" 2>/dev/null || true
     fi
     local rc=0
-    wait "$pid" 2>/dev/null || rc=$?
+    { wait "$pid" || rc=$?; } 2>/dev/null
     return "$rc"
 }
 trap cleanup EXIT
@@ -197,6 +239,64 @@ start() {
     nice -n "$niceness" "$root/scripts/ros2run" "$@" >"$log_dir/$name.log" 2>&1 &
     pids+=($!)
     names+=("$name")
+}
+
+# status_text RC: "status 1", or "status 137 (SIGKILL)" for a death by signal.
+status_text() {
+    if (($1 > 128)) && sig="$(kill -l "$(($1 - 128))" 2>/dev/null)"; then
+        echo "status $1 (SIG$sig)"
+    else
+        echo "status $1"
+    fi
+}
+# last_error NAME: the last error line of that node's log (the text after the logger prefix).
+last_error() {
+    local f="$log_dir/$1.log"
+    [[ "$1" == plant ]] && f="$log_dir/plant.log"
+    grep -E '^\[ERROR\]|^error: ' "$f" 2>/dev/null | tail -n 1 | sed -E 's/^\[ERROR\] \[[^]]*\] \[[^]]*\]: //; s/^error: //' |
+        cut -c1-300 || true
+}
+# stop_nodes TERM_AFTER: stop every node still running: the publishers all at once (plant,
+# controller, disturbance, reference: each waits for its last messages to be acknowledged;
+# SIGINT repeated each second, SIGTERM after TERM_AFTER tenths of a second if not 0, SIGKILL
+# after 10 s), then the recorder (it drains, closes the bag and prints its counts), the same
+# way. Sets rec_rc; returns 1 if a publisher failed.
+stop_nodes() {
+    local i t node_rc failed=0 alive
+    for ((t = 0; t <= 100; t++)); do
+        alive=0
+        for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
+            [[ -z "${pids[$i]}" || "${names[$i]}" == recorder ]] && continue
+            kill -0 "${pids[$i]}" 2>/dev/null || continue
+            alive=1
+            if ((t == 100)); then
+                note "${names[$i]} did not stop after SIGINT; killing it"
+                kill -KILL "${pids[$i]}" 2>/dev/null || true
+            elif (($1 && t == $1)); then
+                kill -TERM "${pids[$i]}" 2>/dev/null || true
+            elif ((t % 10 == 0)); then
+                kill -INT "${pids[$i]}" 2>/dev/null || true
+            fi
+        done
+        ((alive)) || break
+        sleep 0.1
+    done
+    for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
+        [[ -z "${pids[$i]}" || "${names[$i]}" == recorder ]] && continue
+        node_rc=0
+        { wait "${pids[$i]}" || node_rc=$?; } 2>/dev/null
+        pids[i]=""
+        if ((node_rc != 0)); then
+            note "${names[$i]} exited with $(status_text "$node_rc") (log: $log_dir/${names[$i]}.log)"
+            failed=1
+        fi
+    done
+    rec_rc=0
+    if ((record)) && [[ -n "${pids[0]}" ]]; then
+        stop_pid "${pids[0]}" recorder "$1" || rec_rc=$?
+        pids[0]=""
+    fi
+    return "$failed"
 }
 
 mapfile -t plant_files < <(ros_args plant)
@@ -217,34 +317,71 @@ start controller 0 quad_control "${law}_node" --ros-args ${ns_args[@]+"${ns_args
     "${ctrl_files[@]}"
 "$root/scripts/ros2run" quad_sim plant_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${plant_files[@]}" > >(tee "$log_dir/plant.log") 2>&1 &
-plant_pid=$!
-pids+=("$plant_pid")
+pids+=($!)
 names+=(plant)
-plant_rc=0
-wait "$plant_pid" || plant_rc=$?
-unset 'pids[-1]' 'names[-1]'
+t_run=$EPOCHREALTIME
 
-# Stop the publishers first (each waits for its last messages to be acknowledged), the
-# recorder last (it drains, closes the bag and prints its counts).
-rc=$plant_rc
-for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
-    [[ "${names[$i]}" == recorder ]] && continue
-    node_rc=0
-    stop_pid "${pids[$i]}" "${names[$i]}" || node_rc=$?
-    if ((node_rc != 0 && rc == 0)); then
-        echo "run_case.sh: ${names[$i]} exited with $node_rc (log: $log_dir/${names[$i]}.log)" >&2
+# Watch every node: the first one to exit ends the wait at once (wait -n, no polling).
+dead=""
+dead_rc=0
+while [[ -z "$dead" ]]; do
+    live=()
+    for pid in "${pids[@]}"; do [[ -n "$pid" ]] && live+=("$pid"); done
+    dead_rc=0
+    # (stderr: bash's own "Killed" job notice would be a second line)
+    { wait -n -p dead "${live[@]}" || dead_rc=$?; } 2>/dev/null
+done
+for i in "${!pids[@]}"; do [[ "${pids[$i]}" == "$dead" ]] && dead_i=$i; done
+dead_name="${names[$dead_i]}"
+pids[dead_i]=""
+t_dead="$(awk -v a="$t_run" -v b="$EPOCHREALTIME" 'BEGIN {printf "%.1f", b - a}')"
+
+if [[ "$dead_name" != plant || "$dead_rc" != 0 ]]; then
+    # A node died (or the plant failed): stop the rest at once, close the bag, one line.
+    echo "run_case.sh: $dead_name exited with $(status_text "$dead_rc") after ${t_dead} s" \
+        "wall; stopping the run"
+    quiet=1
+    why="$(last_error "$dead_name")"
+    stop_nodes 10 || true
+    if [[ "$dead_name" == recorder ]] && ((dead_rc > 128)) && [[ -d "$out" ]]; then
+        # Killed: the open segment is lost; rebuild the metadata from the closed ones.
+        python -m quad_control.bagio recover "$out" >>"$log_dir/run_case.log" 2>&1 || true
+    fi
+    if [[ "$dead_name" == plant ]]; then
+        what="plant exited with $(status_text "$dead_rc") after ${t_dead} s wall"
+    else
+        what="$dead_name exited with $(status_text "$dead_rc") ${t_dead} s into the run, before the plant finished; run stopped"
+    fi
+    ((record)) && what+=", bag closed up to the failure: $out"
+    echo "run_case.sh: $what${why:+ ($why)} (log: $log_dir/$dead_name.log)" >&2
+    # The plant's own code (1 runtime failure, 2 bad configuration); any other death: 1.
+    [[ "$dead_name" == plant ]] && ((dead_rc <= 2)) && exit "$dead_rc"
+    exit 1
+fi
+
+# The plant is done: stop the publishers first (each waits for its last messages to be
+# acknowledged), the recorder last (it drains, closes the bag and prints its counts).
+rc=0
+stop_nodes 0 || rc=1
+if ((record)); then
+    grep -E '^\[recorder_node\] (bag|error)' "$log_dir/recorder.log" || true
+    if ((rec_rc != 0)); then
+        why="$(last_error recorder)"
+        note "recorder exited with $(status_text "$rec_rc")${why:+ ($why)} (log: $log_dir/recorder.log)"
         rc=1
     fi
-done
-if ((record)); then
-    rec_rc=0
-    stop_pid "${pids[0]}" recorder || rec_rc=$?
-    cat "$log_dir/recorder.log" | grep -E '^\[recorder_node\] (bag|error)' || true
-    if ((rec_rc != 0)); then
-        echo "run_case.sh: recorder exited with $rec_rc (log: $log_dir/recorder.log)" >&2
-        ((rc == 0)) && rc=1
-    fi
     echo "bag: $out"
+    if ((rc == 0)) && [[ "$mode" == lockstep ]]; then
+        # Lockstep records every message: a lost, duplicated or foreign one fails the run.
+        states="$(sed -nE 's/.*\] done: ([0-9]+) steps.*/\1/p' "$log_dir/plant.log" | tail -n 1)"
+        check_rc=0
+        check="$(python -m quad_control.bagcheck "$out" ${states:+--states "$states"} 2>&1)" ||
+            check_rc=$?
+        if ((check_rc != 0)); then
+            echo "run_case.sh: ${check#bagcheck: }" >&2
+            rc=1
+        fi
+    fi
 fi
 pids=()
 names=()

@@ -30,6 +30,8 @@ set -euo pipefail
 set -m  # every run in its own process group: signals reach it, its nodes can be stopped
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# shellcheck source=lib/common.sh
+. "$root/scripts/lib/common.sh"
 controllers=(pid bsmc bstc)
 all_cases=(case1_climb case2_gust)
 
@@ -127,23 +129,17 @@ for act in "${modes[@]}"; do
     done
 done
 
-# Three ROS_DOMAIN_IDs, each an exclusive flock on <temp dir>/quad-bstc-ros-domains/<id>.lock,
-# the scheme of test/ros_testing.py, so concurrent comparisons and test runs never share one.
+# Three ROS_DOMAIN_IDs, each an exclusive flock on <temp dir>/quad-bstc-ros-domains/<id>.lock
+# (scripts/lib/common.sh, the scheme of test/ros_testing.py), so concurrent comparisons and
+# test runs never share one; --domain-ids given: each must be free (or this run's parent's).
+# The runs inherit the locked descriptors: run_case.sh --domain-id accepts them as its own.
 if ((${#ids[@]} == 0)); then
-    lock_dir="$(python -c 'import tempfile; print(tempfile.gettempdir())')/quad-bstc-ros-domains"
-    mkdir -p "$lock_dir"
-    next=$(($$ % 232))
-    for ((tries = 0; tries < 232 && ${#ids[@]} < 3; tries++)); do
-        id=$((next + 1))
-        next=$(((next + 1) % 232))
-        exec {fd}>>"$lock_dir/$id.lock"
-        if flock -n "$fd"; then
-            ids+=("$id")
-        else
-            exec {fd}>&-
-        fi
+    for _ in 1 2 3; do
+        lock_free_domain run_comparison.sh
+        ids+=("$LOCKED_DOMAIN")
     done
-    ((${#ids[@]} == 3)) || { echo "run_comparison.sh: no free ROS domain id" >&2; exit 1; }
+else
+    for id in "${ids[@]}"; do lock_domain run_comparison.sh "$id"; done
 fi
 
 run_pids=()

@@ -37,10 +37,12 @@ present, :attr:`RunData.plant_status` holds its final message (the run's health 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
 import shutil
+import sqlite3
 import struct
 import sys
 import time
@@ -330,6 +332,12 @@ class BagRecorder:
     to rotate while no messages arrive). ``segment_seconds=None`` writes one file.
     ``close()`` leaves one multi-file bag. Use as a context manager: an exception inside
     the block still closes the bag normally (nothing written is dropped).
+
+    Write errors (a full disk: ENOSPC, a file size limit: EFBIG, any OSError or sqlite3
+    error while writing) raise :class:`BagError` naming the errno, once; ``error`` keeps
+    that text and every later ``write_raw`` raises it again. ``close()`` then drops the open
+    (partial) segment and keeps the closed ones: metadata.yaml, rewritten atomically after
+    every closed segment, lists exactly those, so the bag stays readable up to the failure.
     """
 
     def __init__(
@@ -351,7 +359,11 @@ class BagRecorder:
             )
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise BagError(f"{self.path}: exists and is not an empty directory, not overwriting")
-        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot create: {_errno_text(exc)}") from None
+        self.error: str | None = None  # set by the first write error (see class docstring)
         self.storage = storage
         self.segment_ns = None if segment_seconds is None else int(round(segment_seconds * 1e9))
         self.segment_seconds = segment_seconds
@@ -363,7 +375,10 @@ class BagRecorder:
         self._next_index = 0
         self._segment: _Segment | None = None
         self._closed = False
-        self._open_segment()
+        try:
+            self._open_segment()
+        except (OSError, sqlite3.Error, WriterError) as exc:
+            raise BagError(f"{self.path}: cannot open segment: {_errno_text(exc)}") from None
 
     # -- topics ---------------------------------------------------------------------------
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> None:
@@ -397,8 +412,25 @@ class BagRecorder:
         return conn
 
     # -- writing --------------------------------------------------------------------------
+    def _write_failed(self, exc: BaseException) -> BagError:
+        """Record the first write error (``error``) and return the BagError to raise."""
+        if self.error is None:
+            self.error = (
+                f"{self.path}: write failed: {_errno_text(exc)}; the bag keeps its "
+                f"{len(self._summaries)} closed segments"
+            )
+        return BagError(self.error)
+
     def write_raw(self, topic: str, msgtype: str, t_ns: int, data: bytes | memoryview) -> None:
         """Store one serialized (CDR) message received at ``t_ns`` (int, ns)."""
+        if self.error is not None:
+            raise BagError(self.error)
+        try:
+            self._write_raw(topic, msgtype, t_ns, data)
+        except (OSError, sqlite3.Error, WriterError) as exc:
+            raise self._write_failed(exc) from None
+
+    def _write_raw(self, topic: str, msgtype: str, t_ns: int, data: bytes | memoryview) -> None:
         if self._closed:
             raise BagError(f"{self.path}: recorder is closed")
         if topic not in self._types or self._types[topic][0] != msgtype:
@@ -442,15 +474,26 @@ class BagRecorder:
             or seg.t0_ns is None
             or self.segment_seconds is None
             or time.monotonic() - seg.wall0 < self.segment_seconds
+            or self.error is not None
         ):
             return False
-        self._close_segment()
+        try:
+            self._close_segment()
+        except (OSError, sqlite3.Error, WriterError) as exc:
+            raise self._write_failed(exc) from None
         return True
 
     def close(self) -> Path:
-        """Close the open segment and write the final metadata.yaml; returns the bag path."""
-        if not self._closed:
-            self._closed = True
+        """Close the open segment and write the final metadata.yaml; returns the bag path.
+        After a write error (now or before): the closed segments only (BagError if the
+        error happened here)."""
+        if self._closed:
+            return self.path
+        self._closed = True
+        if self.error is not None:
+            self._drop_open_segment()
+            return self.path
+        try:
             seg = self._segment
             if seg is not None and (seg.t0_ns is not None or not self._summaries):
                 self._close_segment()
@@ -459,7 +502,27 @@ class BagRecorder:
                 seg.writer.close()
                 shutil.rmtree(seg.writer.path)
             _write_metadata(self.path, self.storage, self._summaries, self.custom_data)
+        except (OSError, sqlite3.Error, WriterError) as exc:
+            error = self._write_failed(exc)
+            self._drop_open_segment()
+            raise error from None
         return self.path
+
+    def _drop_open_segment(self) -> None:
+        """After a write error: discard the open segment (its file is incomplete), then try
+        once more to write the metadata of the closed ones (if that fails too, the previous
+        metadata.yaml, written atomically at the last segment close, still lists them)."""
+        seg, self._segment = self._segment, None
+        if seg is not None:
+            try:
+                seg.writer.close()
+            except Exception:  # noqa: BLE001, S110 - the disk is full: nothing to save here
+                pass
+            shutil.rmtree(seg.writer.path, ignore_errors=True)
+        try:
+            _write_metadata(self.path, self.storage, self._summaries, self.custom_data)
+        except (OSError, sqlite3.Error):
+            (self.path / "metadata.yaml.tmp").unlink(missing_ok=True)
 
     def __enter__(self) -> BagRecorder:
         return self
@@ -476,22 +539,20 @@ class BagRecorder:
             version=9,
             storage_plugin=STORAGES[self.storage],
         )
-        try:
-            writer.open()
-        except WriterError as exc:
-            raise BagError(f"{self.path}: cannot open segment: {exc}") from None
+        writer.open()  # WriterError / OSError: __init__ and write_raw report them
         self._segment = _Segment(index, writer, {}, None, time.monotonic())
         for topic in self._types:  # every segment declares every known topic
             self._connect(self._segment, topic)
         return self._segment
 
     def _close_segment(self) -> None:
-        seg, self._segment = self._segment, None
+        seg = self._segment
         assert seg is not None
         seg.writer.close()
         part_dir = seg.writer.path
         name = f"{self.path.name}_{seg.index}{_SUFFIX[self.storage]}"
         os.replace(part_dir / f"{part_dir.name}{_SUFFIX[self.storage]}", self.path / name)
+        self._segment = None  # complete: a write error from here on keeps it
         shutil.rmtree(part_dir)
         self._summaries.append(self._segment_summary(seg, name))
         _write_metadata(self.path, self.storage, self._summaries, self.custom_data)
@@ -509,6 +570,20 @@ class BagRecorder:
             )
         count = sum(seg.counts.values())
         return _file_summary(name, seg.t_min, seg.t_max - seg.t_min, count, topics)
+
+
+def _errno_text(exc: BaseException) -> str:
+    """``ENOSPC (No space left on device)`` for an OSError; sqlite3's "database or disk is
+    full" as ENOSPC too; otherwise the exception's type and text."""
+    if isinstance(exc, OSError) and exc.errno:
+        return f"{errno.errorcode.get(exc.errno, exc.errno)} ({exc.strerror})"
+    text = " ".join(str(exc).split())
+    if isinstance(exc, sqlite3.Error) and "full" in text:
+        return f"ENOSPC ({text})"
+    cause = exc.__cause__ or exc.__context__
+    if isinstance(cause, OSError) and cause.errno:
+        return _errno_text(cause)
+    return f"{type(exc).__name__}: {text}"
 
 
 def _topic_summary(

@@ -1,8 +1,11 @@
 """``quad-analyze BAG [BAG ...]``: metrics, tables and plots of recorded runs.
 
-Exit codes: 0 success, 2 bad input (one line on stderr, never a traceback). Warnings about
-partial bags (missing optional topics, lost messages) go to stderr and do not change the
-exit code.
+Exit codes: 0 success, 2 bad input (one line on stderr, never a traceback), 3 a lockstep
+bag (its plant_status says lockstep) with lost or duplicated messages, or foreign ones
+(``quad_control.bagcheck``: sequence gaps, fewer states / inputs than the plant's steps, a
+sequence number twice), one line per bag on stderr; the metrics and plots are still written.
+``--allow-loss`` reports those as warnings and exits 0. Other warnings about partial bags
+(missing optional topics, real-time loss) go to stderr and do not change the exit code.
 """
 
 from __future__ import annotations
@@ -17,6 +20,9 @@ from typing import Any, NoReturn
 
 from quad_control.bagio import BagError
 from quad_sim.core.schema import ConfigError
+
+#: Exit code of a lockstep bag with lost, duplicated or foreign messages (= bagcheck's).
+EXIT_INCOMPLETE = 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="vehicle namespace when a bag holds several",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--allow-loss",
+        action="store_true",
+        help="a lockstep bag with lost, duplicated or foreign messages is a warning, not "
+        f"exit code {EXIT_INCOMPLETE}",
+    )
     return p
 
 
@@ -117,6 +129,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     for r in reports:
         for w in r.run.warnings:
             print(f"quad-analyze: warning: {w}", file=sys.stderr)
+    incomplete = []
+    for bag in args.bags:
+        from quad_control.bagcheck import check_bag
+
+        try:
+            checked = check_bag(bag, namespace=args.namespace)
+        except BagError as exc:
+            print(f"quad-analyze: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return 2
+        if checked.lockstep and checked.problems:
+            incomplete.append(checked.summary())
+    for line in incomplete:
+        level = "warning" if args.allow_loss else "error"
+        print(f"quad-analyze: {level}: {line}", file=sys.stderr)
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -136,7 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. piped into head: the files are written, that is enough
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     print("quad-analyze: wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
-    return 0
+    return EXIT_INCOMPLETE if incomplete and not args.allow_loss else 0
 
 
 if __name__ == "__main__":

@@ -15,6 +15,14 @@ does, and quad_sim must not depend on quad_control.
 Start-up: the recorder subscribes to ``state`` last, once every other recorded topic has a
 matched publisher (see ``quad_sim.nodes.common``), so a plant waiting for its state
 subscribers knows the recorder is connected to everything.
+
+Back-pressure (``progress: true``, set by scripts/run_case.sh in lockstep): every
+:data:`PROGRESS_EVERY` states stored it publishes the number stored (std_msgs/UInt64) on the
+run's progress topic; the plant (``lockstep.recorder_lag``) publishes no state further ahead.
+
+Write errors (full disk, file size limit; :class:`quad_control.bagio.BagRecorder`): the
+recorder stops recording at once, closes the bag with the segments closed before the error
+(readable), logs ``bag write error: BAG: write failed: ENOSPC (...)`` and exits 1.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from typing import Any
 from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import UInt64
 
 from quad_control.bagio import (
     CLOCK_T,
@@ -49,8 +58,8 @@ from quad_interfaces.msg import (
 )
 from quad_sim.conversions import TOPIC_KINDS, header_ns
 from quad_sim.core.schema import ConfigError, Field
-from quad_sim.nodes.common import GRAPH_SCHEMA, GraphNode, graph_group, main_for
-from quad_sim.qos import RECORDER_QOS
+from quad_sim.nodes.common import EXIT_FAILURE, GRAPH_SCHEMA, GraphNode, graph_group, main_for
+from quad_sim.qos import LOOP_QOS, RECORDER_QOS
 from quad_sim.ros_params import NodeParameters, ParamGroup
 
 NODE_NAME = "recorder_node"
@@ -67,6 +76,8 @@ TOPIC_TYPES: dict[str, tuple[Any, str]] = {
     "/clock": (Clock, CLOCK_T),
 }
 DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
+#: States stored between two progress reports (``progress: true``).
+PROGRESS_EVERY = 100
 
 RECORDER_SCHEMA: tuple[Field, ...] = (
     Field(
@@ -99,6 +110,14 @@ RECORDER_SCHEMA: tuple[Field, ...] = (
         "after a stop signal, keep recording until no message arrived for this long, s",
         low=0.0,
         high=60.0,
+        read_only=True,
+    ),
+    Field(
+        "progress",
+        bool,
+        False,
+        "report the number of states stored every 100 states on the run's progress topic "
+        "(lockstep back-pressure: plant_node lockstep.recorder_lag)",
         read_only=True,
     ),
 )
@@ -151,6 +170,12 @@ class RecorderNode(GraphNode):
         except BagError as exc:
             raise ConfigError(f"output: {exc}") from None
         self.subs: dict[str, Any] = {}
+        self.states = 0  # state messages stored
+        self.progress_pub = (
+            self.create_publisher(UInt64, self.progress_topic(), LOOP_QOS)
+            if cfg["progress"] and subscribe
+            else None
+        )
         self._last_msg = time.monotonic()
         self.subscribing = subscribe
         self._tapped: dict[str, str] = {}  # resolved topic -> bag type, for tap()
@@ -161,7 +186,7 @@ class RecorderNode(GraphNode):
                 self.bag.add_topic(resolved, self._tapped[resolved])
             elif topic != "state":
                 self._subscribe(topic)
-        self.flush_timer = self.wall_timer(0.25, self.bag.flush_if_due)
+        self.flush_timer = self.wall_timer(0.25, self._flush_if_due)
         if subscribe and "state" in cfg["topics"]:
             self.when_connected(
                 [
@@ -204,6 +229,22 @@ class RecorderNode(GraphNode):
 
         return publish_and_record
 
+    def _flush_if_due(self) -> None:
+        if self.bag.error is not None:
+            return
+        try:
+            self.bag.flush_if_due()
+        except BagError as exc:
+            self._write_failed(exc)
+
+    def _write_failed(self, exc: BagError) -> None:
+        """A write error: stop recording (the bag refuses every later message), end with exit
+        1 (once); main_for then closes the bag with what it holds."""
+        self.finish(
+            EXIT_FAILURE,
+            f"bag write error: {exc}; recording stopped, the bag holds what was written before",
+        )
+
     def _subscribe(self, topic: str) -> None:
         msg_type, bag_type = TOPIC_TYPES[topic]
         resolved = self.resolve_topic_name(topic)
@@ -211,6 +252,8 @@ class RecorderNode(GraphNode):
 
         kind, admit = TOPIC_KINDS[topic], self.admit
         tagged = topic != "/clock"  # a fixed-size type: no room for a run tag
+        progress = self.progress_pub if topic == "state" else None
+        report = UInt64()
 
         def on_raw(data: bytes) -> None:
             # Validated first (malformed / foreign: counted, never recorded); the bag holds
@@ -220,8 +263,17 @@ class RecorderNode(GraphNode):
                 return
             if size != len(data):  # without the run tag
                 data = data[:size]
-            self.bag.write_raw(resolved, bag_type, header_ns(data), data)
+            try:
+                self.bag.write_raw(resolved, bag_type, header_ns(data), data)
+            except BagError as exc:
+                self._write_failed(exc)
+                return
             self._last_msg = time.monotonic()
+            if progress is not None:
+                self.states += 1
+                if self.states % PROGRESS_EVERY == 0:
+                    report.data = self.states
+                    progress.publish(report)
 
         self.subs[topic] = self.create_subscription(
             msg_type, topic, on_raw, RECORDER_QOS, raw=True
@@ -237,7 +289,12 @@ class RecorderNode(GraphNode):
             executor.spin_once(timeout_sec=0.05)
 
     def before_exit(self, ack_timeout: float) -> None:
-        path = self.bag.close()
+        try:
+            path = self.bag.close()
+        except BagError as exc:  # the error happened while closing: the closed segments stay
+            self.finish(EXIT_FAILURE)
+            self.get_logger().error(f"bag write error: {exc}")
+            path = self.bag.path
         counts = " ".join(f"{t}={n}" for t, n in self.bag.counts.items())
         print(f"[{NODE_NAME}] bag {path}: {counts}; refused {self.refused_text()}", flush=True)
 

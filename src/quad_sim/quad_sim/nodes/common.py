@@ -5,13 +5,20 @@ ExternalShutdownException``, ``finally`` destroy + ``try_shutdown``) with one ch
 own signal handlers are off and SIGINT/SIGTERM set a flag instead. rclpy's handler shuts the
 context down at once, so a node could no longer wait for its last messages to be
 acknowledged (the recorder would lose them) or close its bag normally. The executor is
-``rclpy.experimental.EventsExecutor`` (TOOLCHAIN.md: ~2x the default executor's rate),
-spun in slices of at most 0.1 s so the flag is seen promptly.
+``rclpy.experimental.EventsExecutor`` (measured ~2x the default executor's rate,
+docs/performance.md), spun in slices of at most 0.1 s so the flag is seen promptly.
 
-Start-up (DESIGN.md "Time", lockstep): a node subscribes to ``state`` only after all its
-other endpoints are matched (plus a settle time: data can be lost right after matching), so
-the plant, which waits for its ``state`` publisher to have the expected number of matched
-subscriptions, knows the whole graph is connected before it publishes step 0.
+Start-up (docs/interfaces.md, time modes, lockstep): a node subscribes to ``state`` only after
+all its other endpoints are matched (plus a settle time: data can be lost right after matching), so
+the plant, which waits for its ``state`` publisher to have matched subscriptions of its named
+peers (:meth:`GraphNode.subscribed_peers`; or, without names, the expected number of them),
+knows the whole graph is connected before it publishes step 0.
+
+Stop: the first SIGINT/SIGTERM stops the node; publishers then wait (``graph.ack_timeout``)
+until their last messages are acknowledged. A SIGTERM that comes while the node waits for
+those acknowledgements, or after an earlier stop signal, ends the wait at once: a peer that
+died (SIGKILL) never acknowledges, and DDS notices its death only when its lease expires
+(~20 s); ``scripts/run_case.sh`` sends it 2 s after SIGINT when a run fails.
 """
 
 from __future__ import annotations
@@ -101,6 +108,7 @@ class GraphNode(Node):
         self._run_topic = ""
         self.malformed: dict[str, int] = {}  # topic -> refused buffers (check_raw)
         self.foreign: dict[str, int] = {}  # topic -> well-formed messages of another run
+        self._peers_checked: dict[str, tuple[float, set[str]]] = {}  # subscribed_peers()
         self._logged: dict[str, float] = {}  # error_every(): key -> monotonic s of last line
         self._run_checked: dict[tuple[str, bool], tuple[float, bool]] = {}  # _run_count cache
 
@@ -151,6 +159,41 @@ class GraphNode(Node):
             return f"{name} {sum(counts.values())}" + (f" ({detail})" if detail else "")
 
         return f"{part('malformed', self.malformed)}, {part('foreign', self.foreign)}"
+
+    def progress_topic(self) -> str:
+        """Topic of the recorder's progress reports (lockstep back-pressure): one per run
+        (the run tag in a hidden name, so no other run's recorder can answer), or the
+        relative ``recorder_progress`` without a run id."""
+        return f"/_quad_progress_{self.run_tag.hex()}" if self.run_tag else "recorder_progress"
+
+    def peer_name(self, name: str) -> str:
+        """Full node name of a peer given relative to this node's namespace (or absolute)."""
+        if name.startswith("/"):
+            return name
+        return f"{self.get_namespace().rstrip('/')}/{name}"
+
+    def subscribed_peers(self, publisher: Any, need: int = 1) -> set[str]:
+        """Full names (``/ns/node``) of the nodes of this run (all nodes without a run id)
+        that hold a subscription of ``publisher``'s topic; empty until ``need`` and every
+        subscription discovered there are matched (graph API: node name and namespace per
+        endpoint). Queried at most every 0.1 s (a query costs ~1 ms, see _run_count)."""
+        matched = publisher.get_subscription_count()
+        if matched < need:
+            return set()
+        now = time.monotonic()
+        cached = self._peers_checked.get(publisher.topic_name)
+        if cached is not None and now - cached[0] < 0.1:
+            return cached[1]
+        infos = self.get_subscriptions_info_by_topic(publisher.topic_name)
+        names: set[str] = set()
+        if matched >= len(infos):
+            members = self._run_members() if self.run_tag else None
+            for info in infos:
+                if members is not None and bytes(info.endpoint_gid[:12]) not in members:
+                    continue
+                names.add(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
+        self._peers_checked[publisher.topic_name] = (now, names)
+        return names
 
     def _run_members(self) -> set[bytes]:
         """GUID prefixes (participants: one per process) of this run's nodes."""
@@ -231,14 +274,23 @@ class GraphNode(Node):
         """Publishers whose last messages must be acknowledged before the process exits."""
         self._flush_publishers.extend(publishers)
 
+    #: Set (by main_for's signal handler) when the wait for acknowledgements must end now.
+    abandon_acks = False
+
     def before_exit(self, ack_timeout: float) -> None:
-        """Wait (bounded) until every subscriber acknowledged what we published."""
+        """Wait (bounded by ``ack_timeout`` in all, in slices of 0.1 s) until every subscriber
+        acknowledged what we published; a SIGTERM meanwhile (``abandon_acks``) ends it."""
+        deadline = time.monotonic() + ack_timeout
         for pub in self._flush_publishers:
-            if not pub.wait_for_all_acked(Duration(seconds=ack_timeout)):
-                self.get_logger().warning(
-                    f"{pub.topic_name}: not every subscriber acknowledged the last messages "
-                    f"within {ack_timeout:g} s"
-                )
+            while not pub.wait_for_all_acked(Duration(seconds=0.1)):
+                left = deadline - time.monotonic()
+                if left <= 0.0 or self.abandon_acks:
+                    why = "SIGTERM" if self.abandon_acks else f"within {ack_timeout:g} s"
+                    self.get_logger().warning(
+                        f"{pub.topic_name}: not every subscriber acknowledged the last "
+                        f"messages ({why}); not waiting any longer"
+                    )
+                    return
 
     def drain(self, executor: Any) -> None:
         """Called after a stop signal, before ``before_exit`` (the recorder drains here)."""
@@ -290,10 +342,14 @@ def main_for(
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return EXIT_CONFIG
-    stop = {"signal": None}
+    stop: dict[str, Any] = {"signal": None, "exiting": False, "node": None}
 
     def on_signal(signum: int, _frame: Any) -> None:
-        stop["signal"] = signum
+        if signum == signal.SIGTERM and (stop["signal"] is not None or stop["exiting"]):
+            if stop["node"] is not None:  # a second stop: do not wait for acks any more
+                stop["node"].abandon_acks = True
+        if stop["signal"] is None:
+            stop["signal"] = signum
 
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
@@ -306,6 +362,7 @@ def main_for(
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
+        stop["node"] = node
         executor = EventsExecutor()
         executor.add_node(node)
         cpu0, wall0 = time.process_time(), time.monotonic()
@@ -331,7 +388,10 @@ def main_for(
         if node is not None:
             # Always: publishers wait for their last acks, the recorder closes its bag
             # (an exception must not cost the data of the open segment).
+            stop["exiting"] = True
             node.before_exit(node.get_parameter("graph.ack_timeout").value)
+            if code == EXIT_OK and node.finished.done():  # e.g. the recorder's bag close failed
+                code = node.finished.result()
             node.destroy_node()
         rclpy.try_shutdown()
         # The work is done: a repeated stop signal during interpreter teardown (which

@@ -9,8 +9,15 @@ publish state(t_k); wait until control_input and disturbance stamped t_k are bot
 integrate to t_{k+1} with them held (zero-order hold, control_period / dt RK4 substeps).
 This is the in-process runner's step order, so the trajectory is the same to the bit.
 No input within ``lockstep.step_timeout`` (wall s) -> one error naming the missing topic,
-exit 1. Step 0 waits until ``lockstep.state_subscribers`` subscriptions to ``state`` are
-matched (every peer subscribes to ``state`` last, once its own endpoints are matched).
+exit 1. Step 0 waits until the nodes named in ``lockstep.state_peers`` (run_case.sh names
+them: recorder, controller, the schedule publishers' state probes) hold matched ``state``
+subscriptions, so observers on the domain (echo_state, a second recorder) neither stand in
+for a peer nor hold the start back; without names, until ``lockstep.state_subscribers``
+subscriptions of this run are matched (every peer subscribes to ``state`` last, once its own
+endpoints are matched). Back-pressure (``lockstep.recorder_lag`` > 0): state(t_k) is
+published only once the recorder has reported (on :meth:`GraphNode.progress_topic`) that it
+stored all but ``recorder_lag`` of the states before it, so a starved recorder holds the
+loop back instead of falling behind (the messages are the same, only their timing changes).
 
 Real time (``mode: realtime``): a wall timer at the control period; simulated time follows
 the wall clock from the first step on. Each tick integrates the elapsed period(s) with the
@@ -38,6 +45,7 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import UInt64
 
 from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
 from quad_sim.conversions import (
@@ -99,6 +107,24 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         "disturbance, + 1 per recorder)",
         low=0,
         high=1000,
+        read_only=True,
+    ),
+    Field(
+        "lockstep.state_peers",
+        str,
+        "",
+        "comma-separated nodes (relative to this node's namespace, or absolute) whose "
+        "matched state subscriptions step 0 waits for; empty: count state_subscribers instead",
+        read_only=True,
+    ),
+    Field(
+        "lockstep.recorder_lag",
+        int,
+        0,
+        "back-pressure: most states published ahead of what the recorder reported stored "
+        "(recorder_node progress: true); 0 = off",
+        low=0,
+        high=10_000_000,
         read_only=True,
     ),
     Field(
@@ -239,14 +265,49 @@ class PlantNode(GraphNode):
         self._waiting_since = 0.0
         self._wall_start = 0.0
 
+        # Back-pressure (lockstep): states the recorder reported stored.
+        self.recorder_lag = node["lockstep.recorder_lag"] if self.mode == "lockstep" else 0
+        self.recorded = 0
+        self._held = False  # state(t_k) integrated, not yet published: the recorder lags
+        self._progress_at = 0.0
+        self.progress_sub = None
+        if self.recorder_lag:
+            self.progress_sub = self.create_subscription(
+                UInt64, self.progress_topic(), self._on_progress, LOOP_QOS
+            )
+
         need = node["lockstep.state_subscribers"]
-        self.when_connected(
-            [
+        peers = [self.peer_name(p.strip()) for p in node["lockstep.state_peers"].split(",")]
+        peers = [p for p in peers if p.strip("/")]
+        if peers:
+            state_conditions = [
+                (
+                    f"topic 'state': no matched subscription of node {peer}",
+                    lambda peer=peer: peer in self.subscribed_peers(self.state_pub, len(peers)),
+                )
+                for peer in peers
+            ]
+            waiting_for = f"state subscriptions of {', '.join(peers)}"
+        else:
+            state_conditions = [
                 (
                     f"topic 'state': fewer than {need} matched subscribers "
                     "(controller, reference, disturbance, recorder)",
                     lambda: self.run_subscriptions(self.state_pub, need),
-                ),
+                )
+            ]
+            waiting_for = f"{need} state subscribers"
+        if self.progress_sub is not None:
+            state_conditions.append(
+                (
+                    f"topic '{self.progress_topic()}': no recorder progress publisher "
+                    "(recorder_node with progress: true not running?)",
+                    lambda: self.run_publishers(self.progress_sub, 1),
+                )
+            )
+        self.when_connected(
+            [
+                *state_conditions,
                 (
                     "topic 'control_input': no publisher matched (controller not running?)",
                     lambda: self.run_publishers(self.input_sub, 1),
@@ -262,7 +323,7 @@ class PlantNode(GraphNode):
         )
         self.get_logger().info(
             f"{self.mode}: {self.steps} steps of {self.period_ns / 1e9:g} s "
-            f"({self.substeps} RK4 substeps), waiting for {need} state subscribers"
+            f"({self.substeps} RK4 substeps), waiting for {waiting_for}"
         )
 
     # -- common ---------------------------------------------------------------------------
@@ -437,6 +498,18 @@ class PlantNode(GraphNode):
             if not self._integrate(self._u) or self._finished_last_step():
                 return
             self._waiting_since = time.monotonic()
+            if self.recorder_lag and self.published - self.recorded >= self.recorder_lag:
+                self._held = True  # published by _on_progress once the recorder caught up
+                return
+            self._publish_state()
+
+    def _on_progress(self, msg: UInt64) -> None:
+        """The recorder stored ``msg.data`` states: publish a held state if it may go now."""
+        self.recorded = max(self.recorded, int(msg.data))
+        self._progress_at = time.monotonic()
+        if self._held and self.running and self.published - self.recorded < self.recorder_lag:
+            self._held = False
+            self._waiting_since = time.monotonic()
             self._publish_state()
 
     def _integrate(self, u: np.ndarray) -> bool:
@@ -458,6 +531,17 @@ class PlantNode(GraphNode):
 
     def _watchdog(self) -> None:
         if not self.running or time.monotonic() - self._waiting_since <= self.step_timeout:
+            return
+        if self._held:  # waiting for the recorder: a timeout only while it makes no progress
+            if time.monotonic() - self._progress_at <= self.step_timeout:
+                return
+            self.running = False
+            self._end(
+                EXIT_FAILURE,
+                f"lockstep timeout: the recorder reported {self.recorded} of {self.published} "
+                f"states stored (lag {self.recorder_lag}) and no progress within "
+                f"{self.step_timeout:g} s wall (step {self.k}); is the recorder still running?",
+            )
             return
         t_ns = self._t_ns(self.k)
         missing = [

@@ -1,0 +1,178 @@
+"""Is a lockstep bag complete? ``python -m quad_control.bagcheck BAG [--states N]``.
+
+A lockstep run records every message (docs/reliability.md), so a bag of one is complete
+when, on every recorded topic with a ``sequence`` field (the quad_interfaces types), it has
+
+- no **lost** messages: no gap in the sequence numbers 0..max, and on ``state``,
+  ``control_input`` and ``controller_status`` exactly N messages, N the plant's steps (the
+  final ``plant_status`` counter ``steps`` or ``--states N``): a loss at the end leaves no gap;
+- no **duplicated** messages: a sequence number twice with the same bytes;
+- no **foreign** messages: a sequence number twice with different bytes (another publisher
+  on the topic; with graph.run_id the nodes refuse those, so only a run without one shows
+  them).
+
+Exit codes: 0 complete (or not a lockstep bag: nothing to check, said on stdout), 2 the bag
+cannot be read (one line), :data:`EXIT_INCOMPLETE` (3) incomplete: one line on stderr,
+``bagcheck: BAG: incomplete lockstep bag: /state lost 21 (2979 of 3000), ...``.
+``scripts/run_case.sh`` runs it after every lockstep recording; ``quad-analyze`` uses
+:func:`check_bag` for the same rule (its exit code 3, ``--allow-loss``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from quad_control.bagio import (
+    CONTROL_T,
+    PLANT_STATUS_T,
+    STATE_T,
+    STATUS_T,
+    BagError,
+    _open_reader,
+    codec,
+    loss_from_sequences,
+)
+
+EXIT_INCOMPLETE = 3
+#: Topics with exactly one message per plant step in lockstep (by type).
+ONE_PER_STEP = (STATE_T, CONTROL_T, STATUS_T)
+
+
+@dataclass
+class TopicCheck:
+    """One topic's accounting: messages, lost (gaps + missing tail), duplicated, foreign."""
+
+    topic: str
+    count: int
+    lost: int = 0
+    duplicated: int = 0
+    foreign: int = 0
+    expected: int | None = None
+
+    def problems(self) -> str:
+        parts = []
+        if self.lost:
+            of = f" ({self.count} of {self.expected})" if self.expected is not None else ""
+            parts.append(f"lost {self.lost}{of}")
+        if self.duplicated:
+            parts.append(f"duplicated {self.duplicated}")
+        if self.foreign:
+            parts.append(f"foreign {self.foreign}")
+        return f"{self.topic} {', '.join(parts)}" if parts else ""
+
+
+@dataclass
+class BagCheck:
+    """Result of :func:`check_bag`; ``lockstep`` None when the bag does not say."""
+
+    path: Path
+    lockstep: bool | None
+    steps: int | None
+    topics: list[TopicCheck] = field(default_factory=list)
+
+    @property
+    def problems(self) -> list[str]:
+        return [p for p in (t.problems() for t in self.topics) if p]
+
+    def summary(self) -> str:
+        """The one line: ``BAG: incomplete lockstep bag: ...`` or ``BAG: complete ...``."""
+        if self.problems:
+            return f"{self.path}: incomplete lockstep bag: {'; '.join(self.problems)}"
+        total = sum(t.count for t in self.topics)
+        return (
+            f"{self.path}: complete: {total} messages on {len(self.topics)} topics, "
+            f"no lost, duplicated or foreign ones"
+        )
+
+
+def check_bag(
+    path: str | Path, states: int | None = None, namespace: str | None = None
+) -> BagCheck:
+    """Count lost, duplicated and foreign messages per topic (see the module docstring);
+    ``states``: the plant's step count if known (else the final plant_status ``steps``).
+    Raises BagError for a bag that cannot be read."""
+    path = Path(path)
+    reader = _open_reader(path)
+    seqs: dict[str, dict[int, set[bytes]]] = {}
+    stamps: dict[str, list[tuple[int, int]]] = {}
+    types: dict[str, str] = {}
+    last_status: tuple[int, int, int] | None = None  # (sequence, mode, steps)
+    try:
+        conns = []
+        for c in reader.connections:
+            try:
+                cd = codec(c.msgtype)
+            except KeyError:
+                continue  # odom, /clock: no sequence field
+            if "sequence" not in cd.index:
+                continue
+            if namespace is not None and c.topic.rsplit("/", 1)[0].strip("/") != namespace:
+                continue
+            conns.append(c)
+            types[c.topic] = c.msgtype
+        try:
+            for conn, _, raw in reader.messages(connections=conns):
+                cd = codec(conn.msgtype)
+                v = cd.unpack(raw)
+                seq = int(v[cd.index["sequence"].start])
+                t_ns = v[cd.index["sec"].start] * 1_000_000_000 + v[cd.index["nanosec"].start]
+                digest = hashlib.blake2b(bytes(raw), digest_size=8).digest()
+                seqs.setdefault(conn.topic, {}).setdefault(seq, set()).add(digest)
+                stamps.setdefault(conn.topic, []).append((seq, t_ns))
+                if conn.msgtype == PLANT_STATUS_T and (
+                    last_status is None or seq >= last_status[0]
+                ):
+                    steps = int(v[cd.index["counters"].start])
+                    last_status = (seq, int(v[cd.index["mode"].start]), steps)
+        except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
+            raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
+    finally:
+        reader.close()
+    lockstep = None if last_status is None else last_status[1] == 0
+    steps = states if states is not None else (None if last_status is None else last_status[2])
+    result = BagCheck(path, lockstep, steps)
+    for topic in sorted(types):
+        by_seq = seqs.get(topic, {})
+        pairs = stamps.get(topic, [])
+        count = len(pairs)
+        loss = loss_from_sequences(topic, (s for s, _ in pairs), (t for _, t in pairs))
+        extra = count - len(by_seq)  # messages beyond one per sequence number
+        foreign = sum(len(d) - 1 for d in by_seq.values())  # distinct contents per number
+        check = TopicCheck(topic, count, loss.lost, max(extra - foreign, 0), foreign)
+        if steps is not None and types[topic] in ONE_PER_STEP:
+            check.expected = steps
+            check.lost = max(steps - len(by_seq), check.lost)
+        result.topics.append(check)
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bagcheck", description=__doc__.splitlines()[0])
+    p.add_argument("bag", metavar="BAG")
+    p.add_argument("--states", type=int, default=None, metavar="N", help="the plant's steps")
+    p.add_argument(
+        "--namespace", default=None, metavar="NS", help="vehicle namespace to check (default all)"
+    )
+    args = p.parse_args(argv)
+    try:
+        result = check_bag(args.bag, args.states, args.namespace)
+    except BagError as exc:
+        print(f"bagcheck: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    if result.lockstep is False:
+        print(f"bagcheck: {result.path}: a real-time bag: loss is not a failure there")
+        return 0
+    if result.problems:
+        print(f"bagcheck: {result.summary()}", file=sys.stderr)
+        return EXIT_INCOMPLETE
+    print(f"bagcheck: {result.summary()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
