@@ -36,6 +36,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
@@ -202,8 +203,9 @@ class GraphNode(Node):
 
     def _run_count(self, topic: str, matched: int, need: int, subscriptions: bool) -> bool:
         """At least ``need`` endpoints on ``topic`` of this run's nodes, and every endpoint
-        discovered there matched. The graph queries cost ~1 ms: only once the cheap matched
-        count suffices, and at most every 0.1 s per topic (start-up gates poll every 10 ms)."""
+        discovered there that can match ours (RELIABLE, VOLATILE) matched. The graph queries
+        cost ~1 ms: only once the cheap matched count suffices, and at most every 0.1 s per
+        topic (start-up gates poll every 10 ms)."""
         if matched < need:
             return False
         if not self.run_tag:
@@ -217,6 +219,14 @@ class GraphNode(Node):
             infos = self.get_subscriptions_info_by_topic(topic)
         else:
             infos = self.get_publishers_info_by_topic(topic)
+        # Never matched with our endpoints (so not waited for): a subscription asking for
+        # TRANSIENT_LOCAL, a BEST_EFFORT publisher.
+        if subscriptions:
+            never = DurabilityPolicy.TRANSIENT_LOCAL
+            infos = [i for i in infos if i.qos_profile.durability != never]
+        else:
+            never = ReliabilityPolicy.BEST_EFFORT
+            infos = [i for i in infos if i.qos_profile.reliability != never]
         members = self._run_members()
         own = sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
         ok = matched >= len(infos) and own >= need
