@@ -29,7 +29,7 @@ case_name="$1"
 law="$2"
 shift 2
 out=""
-domain_id="${ROS_DOMAIN_ID:-0}"
+domain_id=""
 common=()
 timing=()
 while (($#)); do
@@ -43,12 +43,21 @@ while (($#)); do
     esac
 done
 [[ -n "$out" ]] || { echo "netns_lockstep.sh: --out: missing; allowed a bag directory" >&2; exit 2; }
-check_domain_id netns_lockstep.sh "$domain_id"
+[[ -z "$domain_id" ]] || check_domain_id netns_lockstep.sh "$domain_id"
 if (($(id -u) != 0)); then
     echo "netns_lockstep.sh: needs root (network namespaces and a veth pair)" >&2
     exit 3
 fi
 ensure_ros_env
+# The two hosts share one domain id: locked here (a free one unless --domain-id), so both
+# run_composed.sh processes below accept it as their parent's, and no other graph on this
+# machine takes it meanwhile (the veth link isolates the traffic; the lock keeps the rule).
+if [[ -n "$domain_id" ]]; then
+    lock_domain netns_lockstep.sh "$domain_id"
+else
+    lock_free_domain netns_lockstep.sh
+    domain_id="$LOCKED_DOMAIN"
+fi
 
 addr_a="${QUAD_NETNS_ADDR_A:-192.0.2.1}"
 addr_b="${QUAD_NETNS_ADDR_B:-192.0.2.2}"

@@ -10,7 +10,8 @@
 #
 # Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
 # (20 s), --profile paper (the paper's own model: no drag, ideal U1..U4), --actuators profile
-# (the profile's own: paper ideal, physical rotor_limited), --jobs 3. A profile with an
+# (the profile's own: paper ideal, physical rotor_limited), --jobs from the machine: one
+# less than the cores (nproc), at least 1, at most 3 (2 cores: 1). A profile with an
 # actuator mode is a variant (paper, physical, physical_ideal, paper_rotor_limited).
 # Bootstraps the workspace (scripts/setup.sh, a no-op
 # when up to date), then per variant and case runs the three controllers, --jobs at
@@ -52,7 +53,7 @@ duration=""
 actuators=profile
 profile=paper
 domain_ids=""
-jobs=3
+jobs=""
 while (($#)); do
     case "$1" in
         --case) case_arg="${2:?--case needs case1_climb|case2_gust|all}"; shift 2 ;;
@@ -79,6 +80,15 @@ esac
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] && [[ ! "$duration" =~ ^0*\.?0*$ ]] ||
         die "--duration: '$duration' is not allowed; allowed a number of seconds > 0"
+fi
+if [[ -z "$jobs" ]]; then
+    # A graph is five processes and its plant <-> controller round trip is the critical
+    # path: with a core left over for the recorders and the rest of the machine, runs at
+    # once never starve each other (3 graphs on 2 cores did: a recorder 16 k messages behind).
+    cores="$(nproc 2>/dev/null || echo 1)"
+    jobs=$((cores - 1))
+    ((jobs < 1)) && jobs=1
+    ((jobs > 3)) && jobs=3
 fi
 [[ "$jobs" =~ ^[123]$ ]] || die "--jobs: '$jobs' is not allowed; allowed 1|2|3"
 # Profiles are the files config/profiles/*.yaml; checked here so that a typo fails before the

@@ -12,7 +12,8 @@
 # --nodes runs a subset in this process (e.g. plant,recorder here and
 # reference,disturbance,controller on another host; docs/deployment.md). A process without
 # the plant runs until SIGINT/SIGTERM. Exit code: 0 ok, 1 runtime failure, 2 bad
-# configuration. Prints "bag: DIR" when it recorded.
+# configuration. Prints "bag: DIR" when it recorded. Domain: as run_case.sh, a free one
+# locked for the run's lifetime unless --domain-id N (refused if another live run holds N).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -23,7 +24,7 @@ usage() { usage_lines 7 10; }
 case_name="$1"
 law="$2"
 shift 2
-domain_id="${ROS_DOMAIN_ID:-0}"
+domain_id=""
 out=""
 mode="lockstep"
 pass=()
@@ -39,8 +40,16 @@ while (($#)); do
         *) echo "run_composed.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
 done
-check_domain_id run_composed.sh "$domain_id"
+[[ -z "$domain_id" ]] || check_domain_id run_composed.sh "$domain_id"
 ensure_ros_env
+# A free locked domain unless --domain-id (refused when another live run holds it; a
+# domain this run's parent locked, netns_lockstep.sh or a test, is accepted).
+if [[ -n "$domain_id" ]]; then
+    lock_domain run_composed.sh "$domain_id"
+else
+    lock_free_domain run_composed.sh
+    domain_id="$LOCKED_DOMAIN"
+fi
 export_ros_run_env "$domain_id"
 out="${out:-$root/runs/${case_name}_${law}_${mode}_composed_$(date +%Y%m%d-%H%M%S)}"
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$(realpath -m "$out").logs/ros}"

@@ -405,3 +405,63 @@ def run_refused(args: Sequence[str], env: dict, timeout: float) -> str:
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     return lines[0]
+
+
+def group_pids(group: int) -> list[int]:
+    """pids of the live processes in process group ``group`` (e.g. a ManagedProcess's,
+    which leads its own session), zombies excluded."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == group and fields[0] != "Z":
+            found.append(int(entry.name))
+    return found
+
+
+def node_pid(group: int, exe: str) -> int:
+    """pid of the node process running executable ``exe`` (e.g. ``plant_node``, as installed
+    under ``lib/<pkg>/``) in process group ``group``; AssertionError unless exactly one."""
+    found = []
+    for pid in group_pids(group):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if any(a.endswith(b"/" + exe.encode()) for a in argv[:2]):
+            found.append(pid)
+    assert len(found) == 1, f"{exe} processes in group {group}: {found}"
+    return found[0]
+
+
+def bag_state_count(bag: Path) -> int:
+    """QuadState messages listed in a (live) bag's metadata.yaml (0 before the first closed
+    segment): how far a recording run has got."""
+    import yaml
+
+    try:
+        info = yaml.safe_load((Path(bag) / "metadata.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return 0
+    topics = (info or {}).get("rosbag2_bagfile_information", {}).get(
+        "topics_with_message_count", []
+    )
+    return sum(
+        t["message_count"]
+        for t in topics
+        if t["topic_metadata"]["type"] == "quad_interfaces/msg/QuadState"
+    )
+
+
+def run_case_command(
+    case: str, law: str, out: Path, *extra: str, domain_id: int | str | None = None
+) -> list[str]:
+    """``scripts/run_case.sh CASE LAW --out OUT [--domain-id N] EXTRA...``."""
+    args = [str(REPO_ROOT / "scripts" / "run_case.sh"), case, law, "--out", str(out)]
+    if domain_id is not None:
+        args += ["--domain-id", str(domain_id)]
+    return [*args, *extra]
