@@ -32,8 +32,9 @@ def test_discrete_observer_error_is_geometric_on_an_exact_model():
         bu = float(rng.normal(10.0, 2.0))
         p = dob_advance(p, L, v, f, bu, T)
         v += T * (f + bu + delta)
-        assert_allclose(dob_estimate(p, L, v) - delta, (1 - L * T) ** k * err0, rtol=1e-9,
-                        atol=1e-12)
+        assert_allclose(
+            dob_estimate(p, L, v) - delta, (1 - L * T) ** k * err0, rtol=1e-9, atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
@@ -88,7 +89,41 @@ def test_bandwidth_beyond_the_sampling_limit_is_refused():
     """L T <= 1 (no sign-alternating estimate error): at T = 1 ms, L = 1001 1/s is refused,
     naming the field and the range."""
     setup = load_run("case2_gust", "bstc", overlays=("dob",))
-    p = dataclasses.replace(setup.controller.params, observer_bandwidth=(20.0, 1001.0, 20.0,
-                                                                          20.0))
+    p = dataclasses.replace(setup.controller.params, observer_bandwidth=(20.0, 1001.0, 20.0, 20.0))
     with pytest.raises(ConfigError, match=r"observer.bandwidth\[1\].*\(0, 1000\]"):
         setup.controller.set_gains(p)
+
+
+def test_compare_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeypatch, capsys):
+    """``compare --profile physical`` loads every run in the physical profile (its plant has
+    the profile's drag; with and without the dob overlay) and names it in the header line;
+    an unknown profile is refused in one line listing the allowed names, exit 2. (compare
+    cut down to PID x 1 here to stay quick.)"""
+    from quad_control.core import observer, scenario
+
+    seen = []
+    real_load, real_compare = scenario.load_run, observer.compare
+
+    def spy(*args, **kw):
+        setup = real_load(*args, **kw)
+        seen.append(setup)
+        return setup
+
+    def small(case, overlays=(), profile="paper"):
+        return real_compare(case, ("pid",), (1.0,), overlays=overlays, profile=profile)
+
+    monkeypatch.setattr(scenario, "load_run", spy)
+    monkeypatch.setattr(observer, "compare", small)
+    assert observer.main(["compare", "--profile", "physical"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("case2_gust, profile physical, overlays none")
+    assert len(out) == 5 and out[3].startswith("| pid | ki x 1 | off |")
+    assert [s.overlays for s in seen] == [(), ("dob",)]
+    assert all(
+        s.profile == "physical" and s.plant_params.drag_linear == (0.22, 0.22, 0.47) for s in seen
+    )
+    seen.clear()
+    assert observer.main(["compare", "--profile", "nope"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and not seen
+    assert cap.err.count("\n") == 1 and "'nope'" in cap.err and "paper|physical" in cap.err

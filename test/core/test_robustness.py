@@ -114,3 +114,37 @@ def test_montecarlo_workers_equal_serial():
     assert parallel == serial
     with pytest.raises(ConfigError, match=r"workers: 0 is out of range"):
         montecarlo(**kw, workers=0)
+
+
+def test_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeypatch, capsys):
+    """``delay --profile physical``: every run of the sweep is loaded in the physical profile
+    (its plant has the profile's drag and rotor limits) and the header line names it; the
+    default is the paper profile (no drag); an unknown profile is refused in one line
+    listing the allowed names, exit 2, nothing on stdout."""
+    import quad_control.robustness as rob
+
+    seen = []
+
+    def spy(*args, **kw):
+        setup = load_run(*args, **kw)
+        seen.append(setup)
+        return setup
+
+    monkeypatch.setattr(rob, "load_run", spy)
+    argv = ["delay", "--case", "case2_gust", "--duration", "0.05"]
+    assert rob.main([*argv, "--profile", "physical"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0].startswith("case2_gust, profile physical, overlays rotor_limited")
+    assert len(seen) == 3 * len(rob.DELAYS)
+    assert all(s.profile == "physical" for s in seen)
+    assert all(s.plant_params.drag_linear == (0.22, 0.22, 0.47) for s in seen)
+    assert all(s.vehicle.actuator_mode == "rotor_limited" for s in seen)
+    seen.clear()
+    assert rob.main(argv) == 0
+    assert "profile paper" in capsys.readouterr().out.splitlines()[0]
+    assert seen and all(s.plant_params.drag_linear == (0.0, 0.0, 0.0) for s in seen)
+    seen.clear()
+    assert rob.main(["montecarlo", "--profile", "nope", "--n", "1"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and not seen
+    assert cap.err.count("\n") == 1 and "'nope'" in cap.err and "paper|physical" in cap.err

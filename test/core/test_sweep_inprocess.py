@@ -18,8 +18,13 @@ DURATION = 0.5  # s simulated per job
 
 
 def test_pool_equals_serial_and_seeds_matter() -> None:
-    jobs = jobs_grid(["case2_gust"], ["bstc", "pid"], seeds=[1, 2, 1],
-                     overlays=["sensor_noise"], duration=DURATION)
+    jobs = jobs_grid(
+        ["case2_gust"],
+        ["bstc", "pid"],
+        seeds=[1, 2, 1],
+        overlays=["sensor_noise"],
+        duration=DURATION,
+    )
     assert len(jobs) == 6
     serial = run_in_process(jobs, workers=1)
     pooled = run_in_process(jobs, workers=2)
@@ -41,3 +46,47 @@ def test_bad_job_reports_one_line_error() -> None:
     (out,) = run_in_process([Job("case9_none", "bstc", duration=DURATION)], workers=1)
     assert out.summary == {} and "case" in out.error and "case1_climb" in out.error
     assert "\n" not in out.error
+
+
+def test_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeypatch, capsys) -> None:
+    """``--profile physical``: the job is loaded in the physical profile (its plant has the
+    profile's drag), the header line and the run name say so; an unknown profile is refused
+    in one line listing the allowed names, exit 2, before any run."""
+    from quad_control import sweep
+    from quad_control.core import scenario
+
+    seen = []
+    real = scenario.load_run
+
+    def spy(*args, **kw):
+        setup = real(*args, **kw)
+        seen.append(setup)
+        return setup
+
+    monkeypatch.setattr(scenario, "load_run", spy)
+    argv = [
+        "inprocess",
+        "--cases",
+        "case2_gust",
+        "--controllers",
+        "pid",
+        "--duration",
+        "0.05",
+        "--workers",
+        "1",
+    ]
+    assert sweep.main([*argv, "--profile", "physical"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("sweep inprocess, profile physical, overlays none")
+    assert out[3].startswith("| case2_gust_pid@physical |")
+    (setup,) = [s for s in seen if s.case == "case2_gust"]  # (+ the kernels' warm-up runs)
+    assert setup.profile == "physical" and setup.plant_params.drag_linear == (0.22, 0.22, 0.47)
+    seen.clear()
+    assert sweep.main([*argv, "--profile", "nope"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and not seen
+    assert cap.err.count("\n") == 1 and "'nope'" in cap.err and "paper|physical" in cap.err
+    # the composed ROS graph has no --profile: refused in one line before any graph starts
+    assert sweep.main(["ros", "--out", "unused", "--profile", "physical"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "run_composed.sh" in cap.err

@@ -1,12 +1,16 @@
 """Monte Carlo robustness on the batch simulator: parameter mismatch + sensor noise.
 
     python -m quad_control.robustness montecarlo [--n 200 --seed 0 --case case1_climb]
-                                     [--workers 2]
+                                     [--profile paper|physical] [--workers 2]
                                      [--overlay rotor_limited --overlay sensor_noise]
                                      [--plot docs/img/robustness.png]
-    python -m quad_control.robustness tolerance [--case case1_climb]
-    python -m quad_control.robustness delay [--case case1_climb]
+    python -m quad_control.robustness tolerance [--case case1_climb] [--profile ...]
+    python -m quad_control.robustness delay [--case case1_climb] [--profile ...]
     python -m quad_control.robustness slew [--case case1_climb] [--overlay motor_lag ...]
+
+Every command runs in one plant profile (``--profile``, config/profiles/: ``paper``, the
+default, or ``physical``; the overlays stack on it) and names it in its header line (and in
+the plot's title); an unknown profile is refused in one line (exit 2).
 
 ``montecarlo``: N vehicles in one batch per controller. Each plant vehicle draws (seeded,
 ``numpy.random.default_rng(seed)``, the same draws for every controller) mass, Ixx, Iyy,
@@ -44,9 +48,10 @@ import numpy as np
 
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
-from quad_control.core.scenario import RunSetup, load_run
+from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
 from quad_control.parallel import parallel_map
 from quad_sim.core.plant import Plant, make_plant_params
+from quad_sim.core.schema import ConfigError
 from quad_sim.core.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
 
 CONTROLLERS = ("pid", "bsmc", "bstc")
@@ -115,18 +120,22 @@ def montecarlo(
     ct_spread: float = 0.1,
     controllers: Sequence[str] = CONTROLLERS,
     workers: int = 1,
+    profile: str = DEFAULT_PROFILE,
 ) -> dict[str, list[dict]]:
-    """Per-controller list of vehicle metrics (module docstring); ``workers`` processes."""
+    """Per-controller list of vehicle metrics (module docstring) in plant ``profile``;
+    ``workers`` processes."""
+    profile_file(profile)
     factors = draw_factors(n, seed, spread, ct_spread)
-    jobs = [(ctrl, case, overlays, factors, duration, seed) for ctrl in controllers]
+    jobs = [(ctrl, case, overlays, factors, duration, seed, profile) for ctrl in controllers]
     return dict(zip(controllers, parallel_map(_montecarlo_job, jobs, workers)))
 
 
 def _montecarlo_job(job: tuple) -> list[dict]:
     """One controller's Monte Carlo batch: (controller, case, overlays, factors [n, 5],
-    duration s, seed) -> vehicle metrics."""
-    ctrl, case, overlays, factors, duration, seed = job
-    setup = with_plant_factors(load_run(case, ctrl, n=len(factors), overlays=overlays), factors)
+    duration s, seed, profile) -> vehicle metrics."""
+    ctrl, case, overlays, factors, duration, seed, profile = job
+    setup = load_run(case, ctrl, n=len(factors), overlays=overlays, profile=profile)
+    setup = with_plant_factors(setup, factors)
     return vehicle_metrics(setup, duration, seed)
 
 
@@ -187,8 +196,10 @@ def tolerance(
     duration: float = 20.0,
     factors: Sequence[float] = FACTORS,
     controllers: Sequence[str] = CONTROLLERS,
+    profile: str = DEFAULT_PROFILE,
 ) -> dict[str, dict[str, list[bool]]]:
-    """{controller: {"mass": [pass per factor], "inertia": [...]}} (module docstring)."""
+    """{controller: {"mass": [pass per factor], "inertia": [...]}} (module docstring) in
+    plant ``profile``."""
     out: dict[str, dict[str, list[bool]]] = {}
     f = np.asarray(factors, dtype=float)
     for ctrl in controllers:
@@ -199,7 +210,8 @@ def tolerance(
                 fac[:, 0] = f
             else:
                 fac[:, 1:4] = f[:, None]
-            setup = with_plant_factors(load_run(case, ctrl, n=f.size, overlays=overlays), fac)
+            setup = load_run(case, ctrl, n=f.size, overlays=overlays, profile=profile)
+            setup = with_plant_factors(setup, fac)
             out[ctrl][which] = [passes(m) for m in vehicle_metrics(setup, duration, seed=0)]
     return out
 
@@ -238,12 +250,16 @@ def plant_sweep(
     overlays: Sequence[str] = ("rotor_limited",),
     duration: float = 20.0,
     controllers: Sequence[str] = CONTROLLERS,
+    profile: str = DEFAULT_PROFILE,
 ) -> dict[str, list[dict]]:
-    """{controller: [metrics per value of plant parameter ``name``]} (module docstring)."""
+    """{controller: [metrics per value of plant parameter ``name``]} (module docstring) in
+    plant ``profile``."""
     return {
         ctrl: [
             vehicle_metrics(
-                with_plant_value(load_run(case, ctrl, overlays=overlays), name, v),
+                with_plant_value(
+                    load_run(case, ctrl, overlays=overlays, profile=profile), name, v
+                ),
                 duration,
                 seed=0,
             )[0]
@@ -267,7 +283,7 @@ def passing_range(flags: Sequence[bool], factors: Sequence[float]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """CLI, see the module docstring."""
+    """CLI, see the module docstring; exit 2 with one line for a bad configuration."""
     ap = argparse.ArgumentParser(
         prog="python -m quad_control.robustness", description=__doc__.splitlines()[0]
     )
@@ -275,6 +291,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--case", default="case1_climb")
+    ap.add_argument(
+        "--profile",
+        default=DEFAULT_PROFILE,
+        help="plant profile config/profiles/<NAME>.yaml (paper|physical; default paper)",
+    )
     ap.add_argument("--overlay", action="append", default=None)
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument(
@@ -294,6 +315,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="montecarlo: worker processes, one controller each (1 = serial)",
     )
     args = ap.parse_args(argv)
+    try:
+        profile_file(args.profile)
+        return _run_command(args)
+    except ConfigError as exc:
+        print(f"robustness: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run_command(args: argparse.Namespace) -> int:
+    """The body of :func:`main` for parsed ``args`` (profile already validated)."""
     if args.command == "montecarlo":
         overlays = args.overlay or ["rotor_limited", "sensor_noise"]
         duration = args.duration or 10.0
@@ -307,10 +338,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.spread,
             args.ct_spread,
             workers=args.workers,
+            profile=args.profile,
         )
         wall = time.perf_counter() - t0
         print(
-            f"{args.case}, overlays {'+'.join(overlays)}, N = {args.n}, seed {args.seed}, "
+            f"{args.case}, profile {args.profile}, overlays {'+'.join(overlays)}, "
+            f"N = {args.n}, seed {args.seed}, "
             f"factors U(1 -+ {args.spread:g}) on m, Ixx, Iyy, Izz, U(1 -+ "
             f"{args.ct_spread:g}) on C_T, "
             f"{duration:g} s"
@@ -330,7 +363,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             plot_results(
                 res,
                 args.plot,
-                f"Monte Carlo {args.case} {'+'.join(overlays)}, N = {args.n}, seed {args.seed}",
+                f"Monte Carlo {args.case}, profile {args.profile}, {'+'.join(overlays)}, "
+                f"N = {args.n}, seed {args.seed}",
             )
             print(f"wrote {args.plot}")
         print(f"wall time {wall:.1f} s with {args.workers} worker(s)")
@@ -338,14 +372,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in PLANT_SWEEPS:
         default = ["rotor_limited"] if args.command == "delay" else ["motor_lag", "rotor_limited"]
         return print_plant_sweep(
-            args.command, args.case, args.overlay or default, args.duration or 20.0
+            args.command,
+            args.case,
+            args.overlay or default,
+            args.duration or 20.0,
+            args.profile,
         )
     overlays = args.overlay or ["rotor_limited"]
-    tol = tolerance(args.case, overlays, args.duration or 20.0)
+    tol = tolerance(args.case, overlays, args.duration or 20.0, profile=args.profile)
     print(
-        f"{args.case}, overlays {'+'.join(overlays)}: pass = settled in the 5 cm band at the "
-        f"end and max attitude error < {ATTITUDE_LIMIT:g} rad; factors "
-        f"{', '.join(f'{f:g}' for f in FACTORS)}"
+        f"{args.case}, profile {args.profile}, overlays {'+'.join(overlays)}: pass = settled "
+        f"in the 5 cm band at the end and max attitude error < {ATTITUDE_LIMIT:g} rad; "
+        f"factors {', '.join(f'{f:g}' for f in FACTORS)}"
     )
     print("| controller | plant mass / model mass | plant inertia / model inertia |")
     print("|---|---|---|")
@@ -357,14 +395,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def print_plant_sweep(command: str, case: str, overlays: Sequence[str], duration: float) -> int:
-    """The markdown table of a PLANT_SWEEPS command; returns the exit code 0."""
+def print_plant_sweep(
+    command: str,
+    case: str,
+    overlays: Sequence[str],
+    duration: float,
+    profile: str = DEFAULT_PROFILE,
+) -> int:
+    """The markdown table of a PLANT_SWEEPS command in plant ``profile``; returns the exit
+    code 0."""
     name, values, scale, unit, largest = PLANT_SWEEPS[command]
-    res = plant_sweep(name, values, case, overlays, duration)
+    res = plant_sweep(name, values, case, overlays, duration, profile=profile)
     print(
-        f"{case}, overlays {'+'.join(overlays)}, {duration:g} s: max attitude error (rad) "
-        f"per {name}; pass = settled in the 5 cm band at the end and max attitude error < "
-        f"{ATTITUDE_LIMIT:g} rad; x(z) = not settled, x(att) = attitude error too large"
+        f"{case}, profile {profile}, overlays {'+'.join(overlays)}, {duration:g} s: max "
+        f"attitude error (rad) per {name}; pass = settled in the 5 cm band at the end and max "
+        f"attitude error < {ATTITUDE_LIMIT:g} rad; x(z) = not settled, x(att) = attitude "
+        f"error too large"
     )
     best_name = "largest" if largest else "smallest"
     print(

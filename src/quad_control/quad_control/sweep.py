@@ -1,6 +1,8 @@
 """Parallel sweeps: many runs on every core, in-process or as ROS graphs.
 
-Two engines, one job list (case x controller x overlays x Monte Carlo seed):
+Two engines, one job list (case x controller x overlays x Monte Carlo seed), every job in
+one plant profile (``--profile paper|physical``, config/profiles/; default paper, the overlays
+stack on it; named in the header line the CLI prints, an unknown one refused in one line):
 
 * in-process (``inprocess``): each job is one ``quad_control.core.runner.run_closed_loop``
   in a worker process of a ``multiprocessing`` pool (one per core). No DDS. For very large
@@ -13,6 +15,9 @@ Two engines, one job list (case x controller x overlays x Monte Carlo seed):
 
 ``--compare-serial`` runs the same jobs again with one worker and prints both wall times and
 the speed-up. ``python -m quad_control.sweep {inprocess|ros} --help`` for the options.
+The ROS engine passes the profile to ``run_case.sh`` (``--graph multi``); the composed graph
+(``run_composed.sh``) has no profile option and runs the default profile only, so it refuses
+any other.
 """
 
 from __future__ import annotations
@@ -29,31 +34,38 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from quad_control.core.scenario import DEFAULT_PROFILE, profile_file
 from quad_control.parallel import parallel_map
 from quad_sim.core.schema import ConfigError
 
 #: Repo root (src/quad_control/quad_control/sweep.py -> ../../..), where scripts/ lives.
 REPO_ROOT = Path(__file__).resolve().parents[3]
 ROS_SCRIPTS = {"composed": "run_composed.sh", "multi": "run_case.sh"}
+#: The ROS engines whose script takes --profile (run_composed.sh does not: paper only).
+PROFILE_ENGINES = ("multi",)
 DOMAIN_MAX = 232
 
 
 @dataclass(frozen=True)
 class Job:
-    """One run: scenario, controller, overlays, noise seed (None: the files' seed), s."""
+    """One run: scenario, controller, overlays, noise seed (None: the files' seed), s, plant
+    profile."""
 
     case: str
     controller: str
     overlays: tuple[str, ...] = ()
     seed: int | None = None
     duration: float | None = None
+    profile: str = DEFAULT_PROFILE
 
     @property
     def name(self) -> str:
-        """Run name used for bag folders: ``case_controller[+overlay..][_sSEED]``."""
+        """Run name used for bag folders: ``case_controller[+overlay..][_sSEED]``, with
+        ``@PROFILE`` appended for a profile other than the default."""
         extra = "".join(f"+{o}" for o in self.overlays)
         seed = "" if self.seed is None else f"_s{self.seed}"
-        return f"{self.case}_{self.controller}{extra}{seed}"
+        prof = "" if self.profile == DEFAULT_PROFILE else f"@{self.profile}"
+        return f"{self.case}_{self.controller}{extra}{seed}{prof}"
 
 
 @dataclass
@@ -69,12 +81,23 @@ class Outcome:
     bag: str = ""
 
 
-def jobs_grid(cases: Sequence[str], controllers: Sequence[str],
-              seeds: Sequence[int | None] = (None,), overlays: Sequence[str] = (),
-              duration: float | None = None) -> list[Job]:
-    """Every case x controller x seed, in that nesting order."""
-    return [Job(c, law, tuple(overlays), s, duration)
-            for c in cases for law in controllers for s in seeds]
+def jobs_grid(
+    cases: Sequence[str],
+    controllers: Sequence[str],
+    seeds: Sequence[int | None] = (None,),
+    overlays: Sequence[str] = (),
+    duration: float | None = None,
+    profile: str = DEFAULT_PROFILE,
+) -> list[Job]:
+    """Every case x controller x seed, in that nesting order, in plant ``profile``
+    (ConfigError listing the allowed names for an unknown one)."""
+    profile_file(profile)
+    return [
+        Job(c, law, tuple(overlays), s, duration, profile)
+        for c in cases
+        for law in controllers
+        for s in seeds
+    ]
 
 
 def default_workers() -> int:
@@ -99,8 +122,8 @@ def run_job_in_process(job: Job) -> Outcome:
 
     start = time.perf_counter()
     try:
-        sim = run_closed_loop(load_run(job.case, job.controller, overlays=job.overlays),
-                              duration=job.duration, seed=job.seed)
+        setup = load_run(job.case, job.controller, overlays=job.overlays, profile=job.profile)
+        sim = run_closed_loop(setup, duration=job.duration, seed=job.seed)
         summary, error = summarize(sim), ""
     except ConfigError as exc:
         summary, error = {}, str(exc)
@@ -122,8 +145,17 @@ def run_in_process(jobs: Sequence[Job], workers: int) -> list[Outcome]:
 
 
 def _ros_command(job: Job, engine: str, out: Path, domain_id: int) -> list[str]:
-    cmd = [str(REPO_ROOT / "scripts" / ROS_SCRIPTS[engine]), job.case, job.controller,
-           "--out", str(out), "--domain-id", str(domain_id)]
+    cmd = [
+        str(REPO_ROOT / "scripts" / ROS_SCRIPTS[engine]),
+        job.case,
+        job.controller,
+        "--out",
+        str(out),
+        "--domain-id",
+        str(domain_id),
+    ]
+    if engine in PROFILE_ENGINES:
+        cmd += ["--profile", job.profile]
     if job.duration is not None:
         cmd += ["--duration", repr(float(job.duration))]
     for overlay in job.overlays:
@@ -131,21 +163,43 @@ def _ros_command(job: Job, engine: str, out: Path, domain_id: int) -> list[str]:
     return cmd
 
 
-def run_ros(jobs: Sequence[Job], domain_ids: Sequence[int], out_dir: Path,
-            engine: str = "composed", timeout: float = 600.0) -> list[Outcome]:
+def check_ros_profiles(jobs: Sequence[Job], engine: str) -> None:
+    """ConfigError (one line) when a job's profile cannot reach the ``engine``'s script:
+    run_composed.sh has no --profile, so the composed graph runs the default profile only."""
+    if engine in PROFILE_ENGINES:
+        return
+    other = sorted({j.profile for j in jobs if j.profile != DEFAULT_PROFILE})
+    if other:
+        raise ConfigError(
+            f"profile: {other[0]!r} is not allowed with the {engine} graph "
+            f"({ROS_SCRIPTS[engine]} has no --profile); allowed "
+            f"{DEFAULT_PROFILE}, or --graph multi for any profile"
+        )
+
+
+def run_ros(
+    jobs: Sequence[Job],
+    domain_ids: Sequence[int],
+    out_dir: Path,
+    engine: str = "composed",
+    timeout: float = 600.0,
+) -> list[Outcome]:
     """Run each job as a recorded lockstep graph, one graph per domain id at a time
     (``len(domain_ids)`` at once). Bags go to ``out_dir/<job name>``; results in job order."""
     if engine not in ROS_SCRIPTS:
-        raise ConfigError(f"engine: {engine!r} is not allowed; allowed "
-                          f"{'|'.join(ROS_SCRIPTS)}")
+        raise ConfigError(f"engine: {engine!r} is not allowed; allowed {'|'.join(ROS_SCRIPTS)}")
     bad = [d for d in domain_ids if not 0 <= d <= DOMAIN_MAX]
     if bad or not domain_ids or len(set(domain_ids)) != len(domain_ids):
-        raise ConfigError(f"domain ids: {list(domain_ids)} are not allowed; allowed distinct "
-                          f"ids in 0..{DOMAIN_MAX}, at least one")
+        raise ConfigError(
+            f"domain ids: {list(domain_ids)} are not allowed; allowed distinct "
+            f"ids in 0..{DOMAIN_MAX}, at least one"
+        )
     workers = len(domain_ids)
     if any(j.seed is not None for j in jobs):
-        raise ConfigError("seed: not allowed for ROS runs; allowed the params files' seeds "
-                          "(use an overlay)")
+        raise ConfigError(
+            "seed: not allowed for ROS runs; allowed the params files' seeds (use an overlay)"
+        )
+    check_ros_profiles(jobs, engine)
     ids: queue.Queue[int] = queue.Queue()
     for domain_id in domain_ids:
         ids.put(domain_id)
@@ -158,12 +212,20 @@ def run_ros(jobs: Sequence[Job], domain_ids: Sequence[int], out_dir: Path,
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
             env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
             start = time.perf_counter()
-            proc = subprocess.run(_ros_command(job, engine, bag, domain_id), env=env,
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                  timeout=timeout)
+            proc = subprocess.run(
+                _ros_command(job, engine, bag, domain_id),
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                timeout=timeout,
+            )
             wall = time.perf_counter() - start
-            error = "" if proc.returncode == 0 else \
-                f"exit {proc.returncode}: {proc.stdout.strip().splitlines()[-1:]}"
+            error = (
+                ""
+                if proc.returncode == 0
+                else f"exit {proc.returncode}: {proc.stdout.strip().splitlines()[-1:]}"
+            )
             return Outcome(job, wall, domain_id, {}, error, str(bag))
         finally:
             ids.put(domain_id)
@@ -198,20 +260,30 @@ def _table(outcomes: Iterable[Outcome]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI; exit 0 when every job succeeded, 1 otherwise, 2 for bad arguments."""
-    parser = argparse.ArgumentParser(prog="python -m quad_control.sweep",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m quad_control.sweep", description=__doc__.splitlines()[0]
+    )
     sub = parser.add_subparsers(dest="engine", required=True)
     for name in ("inprocess", "ros"):
         p = sub.add_parser(name)
         p.add_argument("--cases", default="case1_climb", help="comma-separated scenarios")
         p.add_argument("--controllers", default="bstc,bsmc,pid")
+        p.add_argument(
+            "--profile",
+            default=DEFAULT_PROFILE,
+            help="plant profile config/profiles/<NAME>.yaml (paper|physical; default paper)",
+        )
         p.add_argument("--overlay", action="append", default=[])
         p.add_argument("--duration", type=float, help="simulated s per run")
         p.add_argument("--workers", type=int, default=default_workers())
-        p.add_argument("--compare-serial", action="store_true",
-                       help="run the jobs again with one worker and print the speed-up")
-    sub.choices["inprocess"].add_argument("--seeds", default="",
-                                          help="noise seeds: 'A..B' or 'a,b,c'")
+        p.add_argument(
+            "--compare-serial",
+            action="store_true",
+            help="run the jobs again with one worker and print the speed-up",
+        )
+    sub.choices["inprocess"].add_argument(
+        "--seeds", default="", help="noise seeds: 'A..B' or 'a,b,c'"
+    )
     ros = sub.choices["ros"]
     ros.add_argument("--out", type=Path, required=True, help="folder for the bags")
     ros.add_argument("--graph", choices=sorted(ROS_SCRIPTS), default="composed")
@@ -219,16 +291,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         seeds = _parse_seeds(getattr(args, "seeds", ""))
-        jobs = jobs_grid(args.cases.split(","), args.controllers.split(","), seeds,
-                         args.overlay, args.duration)
+        jobs = jobs_grid(
+            args.cases.split(","),
+            args.controllers.split(","),
+            seeds,
+            args.overlay,
+            args.duration,
+            args.profile,
+        )
         if args.engine == "inprocess":
+
             def go(w: int) -> list[Outcome]:
                 return run_in_process(jobs, w)
         else:
+
             def go(w: int) -> list[Outcome]:
                 out = args.out / ("parallel" if w > 1 else "serial")
                 ids = range(args.domain_base, args.domain_base + w)
                 return run_ros(jobs, list(ids), out, args.graph)
+
+        if args.engine == "ros":
+            check_ros_profiles(jobs, args.graph)
+        overlays = "+".join(args.overlay) or "none"
+        print(
+            f"sweep {args.engine}, profile {args.profile}, overlays {overlays}, cases "
+            f"{args.cases}, controllers {args.controllers}"
+        )
         wall, outcomes = timed(lambda: go(args.workers))
         print(_table(outcomes))
         print(f"{len(jobs)} runs, {args.workers} workers: {wall:.2f} s wall")

@@ -27,11 +27,22 @@ from numba import njit
 from quad_sim.core.schema import Field
 
 OBSERVER_SCHEMA: tuple[Field, ...] = (
-    Field("observer.enabled", bool, False,
-          "add the disturbance observer's estimate as feed-forward (false: the paper's laws)"),
-    Field("observer.bandwidth", list, [20.0, 20.0, 20.0, 20.0],
-          "observer bandwidth L per channel z, phi, theta, psi, 1/s (L * control_period <= 1)",
-          low=0.0, low_open=True, high=1.0e4, length=4),
+    Field(
+        "observer.enabled",
+        bool,
+        False,
+        "add the disturbance observer's estimate as feed-forward (false: the paper's laws)",
+    ),
+    Field(
+        "observer.bandwidth",
+        list,
+        [20.0, 20.0, 20.0, 20.0],
+        "observer bandwidth L per channel z, phi, theta, psi, 1/s (L * control_period <= 1)",
+        low=0.0,
+        low_open=True,
+        high=1.0e4,
+        length=4,
+    ),
 )
 
 
@@ -52,12 +63,17 @@ def dob_advance(p: float, gain: float, rate: float, f: float, bu: float, dt: flo
 REJECTION_GAIN = {"bstc": "k2", "bsmc": "eta", "pid": "ki"}
 
 
-def compare(case: str = "case2_gust", controllers: tuple[str, ...] = ("bstc", "bsmc", "pid"),
-            scales: tuple[float, ...] = (1.0, 0.5, 0.25), overlays: tuple[str, ...] = (),
-            window: tuple[float, float] = (5.0, 20.0)) -> list[dict]:
-    """Max |error| per channel over ``window`` (s) on ``case``, for each controller with its
-    rejection gain (:data:`REJECTION_GAIN`, every channel) scaled, without and with the
-    ``dob`` overlay."""
+def compare(
+    case: str = "case2_gust",
+    controllers: tuple[str, ...] = ("bstc", "bsmc", "pid"),
+    scales: tuple[float, ...] = (1.0, 0.5, 0.25),
+    overlays: tuple[str, ...] = (),
+    window: tuple[float, float] = (5.0, 20.0),
+    profile: str = "paper",
+) -> list[dict]:
+    """Max |error| per channel over ``window`` (s) on ``case`` in plant ``profile``, for each
+    controller with its rejection gain (:data:`REJECTION_GAIN`, every channel) scaled,
+    without and with the ``dob`` overlay."""
     import dataclasses
 
     from quad_control.core.metrics import compute_metrics
@@ -68,38 +84,79 @@ def compare(case: str = "case2_gust", controllers: tuple[str, ...] = ("bstc", "b
     for ctrl in controllers:
         for scale in scales:
             for dob in (False, True):
-                setup = load_run(case, ctrl, overlays=(*overlays, *(("dob",) if dob else ())))
+                setup = load_run(
+                    case, ctrl, overlays=(*overlays, *(("dob",) if dob else ())), profile=profile
+                )
                 params = setup.controller.params
                 gain = REJECTION_GAIN[ctrl]
-                changes = {f"{ch}_{gain}": scale * getattr(params, f"{ch}_{gain}")
-                           for ch in ("z", "phi", "theta", "psi")}
+                changes = {
+                    f"{ch}_{gain}": scale * getattr(params, f"{ch}_{gain}")
+                    for ch in ("z", "phi", "theta", "psi")
+                }
                 setup.controller.set_gains(dataclasses.replace(params, **changes))
                 res = run_closed_loop(setup)
                 m = compute_metrics(res.t, res.x, res.ref, res.u, window=window)
-                rows.append({"controller": ctrl, "gain": gain, "scale": scale, "dob": dob,
-                             **{f"{ch}_max": m[f"{ch}_max_abs_error"]
-                                for ch in ("z", "phi", "theta", "psi")}})
+                rows.append(
+                    {
+                        "controller": ctrl,
+                        "gain": gain,
+                        "scale": scale,
+                        "dob": dob,
+                        "profile": profile,
+                        **{
+                            f"{ch}_max": m[f"{ch}_max_abs_error"]
+                            for ch in ("z", "phi", "theta", "psi")
+                        },
+                    }
+                )
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``compare [--overlay NAME]``: the docs/observer.md table (max |error| over 5-20 s of
-    case 2 with the rejection gain scaled, without and with the DOB)."""
+    """``compare [--profile paper|physical] [--overlay NAME]``: the docs/observer.md table
+    (max |error| over 5-20 s of case 2 with the rejection gain scaled, without and with the
+    DOB), after a header line naming case, profile and overlays. Exit 2 with one line for an
+    unknown profile, overlay or case."""
     import argparse
+    import sys
 
-    ap = argparse.ArgumentParser(prog="python -m quad_control.core.observer",
-                                 description=main.__doc__)
+    from quad_control.core.scenario import DEFAULT_PROFILE, profile_file
+    from quad_sim.core.schema import ConfigError
+
+    ap = argparse.ArgumentParser(
+        prog="python -m quad_control.core.observer", description=main.__doc__
+    )
     ap.add_argument("command", choices=("compare",))
     ap.add_argument("--case", default="case2_gust")
+    ap.add_argument(
+        "--profile",
+        default=DEFAULT_PROFILE,
+        help="plant profile config/profiles/<NAME>.yaml (paper|physical; default paper)",
+    )
     ap.add_argument("--overlay", action="append", default=[])
     args = ap.parse_args(argv)
-    print("| controller | gain x scale | DOB | max abs e_z (m) | e_phi (rad) | e_theta (rad) | "
-          "e_psi (rad) |")
+    try:
+        profile_file(args.profile)
+        rows = compare(args.case, overlays=tuple(args.overlay), profile=args.profile)
+    except ConfigError as exc:
+        print(f"observer: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"{args.case}, profile {args.profile}, overlays "
+        f"{'+'.join(args.overlay) or 'none'} (+ dob where DOB on), max abs error over "
+        f"5-20 s"
+    )
+    print(
+        "| controller | gain x scale | DOB | max abs e_z (m) | e_phi (rad) | e_theta (rad) | "
+        "e_psi (rad) |"
+    )
     print("|---|---|---|---|---|---|---|")
-    for r in compare(args.case, overlays=tuple(args.overlay)):
-        print(f"| {r['controller']} | {r['gain']} x {r['scale']:g} | "
-              f"{'on' if r['dob'] else 'off'} | {r['z_max']:.3e} | {r['phi_max']:.3e} | "
-              f"{r['theta_max']:.3e} | {r['psi_max']:.3e} |")
+    for r in rows:
+        print(
+            f"| {r['controller']} | {r['gain']} x {r['scale']:g} | "
+            f"{'on' if r['dob'] else 'off'} | {r['z_max']:.3e} | {r['phi_max']:.3e} | "
+            f"{r['theta_max']:.3e} | {r['psi_max']:.3e} |"
+        )
     return 0
 
 

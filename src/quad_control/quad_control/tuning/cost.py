@@ -1,8 +1,9 @@
 """The quad-tune cost: ITAE + effort + chattering, relative to the hand gains, rotor limits on.
 
 For a gain vector and a scenario ``s`` (run on the batch simulator, one particle per
-vehicle, ``rotor_limited`` overlay, ``duration`` s, states recorded every ``record_every``
-control steps)::
+vehicle, in one plant ``profile`` (config/profiles/: paper, the default, or physical; the
+committed config/tuned/*.yaml were made in physical) with the ``rotor_limited`` overlay,
+``duration`` s, states recorded every ``record_every`` control steps)::
 
     J_s = 1/4 sum_ch ITAE_ch / ITAE_ch^0
         + w_effort   * 1/4 sum_j  int u_j^2 dt   / (same)^0
@@ -34,7 +35,7 @@ from quad_control.core import metrics
 from quad_control.core.controllers import controller_class
 from quad_control.core.controllers.base import CHANNELS, sta_max_disturbance
 from quad_control.core.runner import run
-from quad_control.core.scenario import RunSetup, load_run
+from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
 from quad_control.parallel import check_workers, pool_context
 from quad_sim.core.disturbance import Disturbance
 from quad_sim.core.layout import PHI, THETA, Z
@@ -44,9 +45,18 @@ TRAIN = ("case1_climb", "case2_gust")
 HELD_OUT: dict[str, tuple[str, dict, float]] = {
     "case1_shaped": ("case1_shaped", {}, 20.0),
     "case2_gust_20s": ("case2_gust", {}, 20.0),
-    "case2_updraft": ("case2_gust", {"gust_start_time": 5.0, "gust_velocity": (0.0, 0.0, 1.5),
-                                     "lumped_a": 0.6, "lumped_b": 0.9, "lumped_omega": 2.0,
-                                     "lumped_phase": 0.3}, 20.0),
+    "case2_updraft": (
+        "case2_gust",
+        {
+            "gust_start_time": 5.0,
+            "gust_velocity": (0.0, 0.0, 1.5),
+            "lumped_a": 0.6,
+            "lumped_b": 0.9,
+            "lumped_omega": 2.0,
+            "lumped_phase": 0.3,
+        },
+        20.0,
+    ),
 }
 DELTA_DOT_BOUND = 1.0624  # case-2 lumped Delta_dot amplitude, rad/s^3 (m/s^3 on z)
 FIXED = {"boundary"}  # gains not searched
@@ -62,8 +72,9 @@ def searched_columns(law: str) -> list[int]:
 def hand_gains(setup: RunSetup) -> np.ndarray:
     """The loaded file's gain vector [G] (columns ``gain_vector_names()``)."""
     p = setup.controller.params
-    return np.array([getattr(p, n.replace(".", "_"))
-                     for n in setup.controller.gain_vector_names()])
+    return np.array(
+        [getattr(p, n.replace(".", "_")) for n in setup.controller.gain_vector_names()]
+    )
 
 
 def constraint_margins(law: str, gains: np.ndarray) -> np.ndarray:
@@ -81,13 +92,19 @@ def constraint_margins(law: str, gains: np.ndarray) -> np.ndarray:
     return out
 
 
-def make_setup(case: str, law: str, n: int, overrides: dict | None = None,
-               overlays: Sequence[str] = OVERLAYS) -> RunSetup:
-    """load_run plus optional disturbance overrides (held-out variants)."""
-    setup = load_run(case, law, n=n, overlays=overlays)
+def make_setup(
+    case: str,
+    law: str,
+    n: int,
+    overrides: dict | None = None,
+    overlays: Sequence[str] = OVERLAYS,
+    profile: str = DEFAULT_PROFILE,
+) -> RunSetup:
+    """load_run in plant ``profile`` plus optional disturbance overrides (held-out
+    variants)."""
+    setup = load_run(case, law, n=n, overlays=overlays, profile=profile)
     if overrides:
-        setup.disturbance = Disturbance(dataclasses.replace(setup.disturbance.params,
-                                                            **overrides))
+        setup.disturbance = Disturbance(dataclasses.replace(setup.disturbance.params, **overrides))
     return setup
 
 
@@ -101,8 +118,7 @@ class RunTerms:
     ok: np.ndarray
 
 
-def run_terms(setup: RunSetup, gains: np.ndarray, duration: float,
-              record_every: int) -> RunTerms:
+def run_terms(setup: RunSetup, gains: np.ndarray, duration: float, record_every: int) -> RunTerms:
     """Run ``setup`` (n = P vehicles) with per-vehicle gains [P, G]; raw cost terms."""
     setup.controller.set_gains_batch(gains)
     res = run(setup, duration=duration, record_every=record_every)
@@ -129,9 +145,11 @@ def run_terms(setup: RunSetup, gains: np.ndarray, duration: float,
 
 def combine(terms: RunTerms, base: RunTerms, w_effort: float, w_chatter: float) -> np.ndarray:
     """J_s [P] of the module docstring (inf where a run failed)."""
-    j = (np.mean(terms.itae / base.itae[0], axis=1)
-         + w_effort * np.mean(terms.effort / base.effort[0], axis=1)
-         + w_chatter * np.mean(terms.tv / base.tv[0], axis=1))
+    j = (
+        np.mean(terms.itae / base.itae[0], axis=1)
+        + w_effort * np.mean(terms.effort / base.effort[0], axis=1)
+        + w_chatter * np.mean(terms.tv / base.tv[0], axis=1)
+    )
     return np.where(terms.ok, j, np.inf)
 
 
@@ -150,22 +168,34 @@ def _forked_terms(job: tuple[int, np.ndarray]) -> RunTerms:
 class TuneProblem:
     """Batch objective over the training scenarios for ``particles`` gain vectors.
 
-    ``workers`` > 1: the scenarios' batch runs of one evaluation go to that many forked
+    Every scenario runs in plant ``profile`` (with :data:`OVERLAYS`). ``workers`` > 1: the
+    scenarios' batch runs of one evaluation go to that many forked
     worker processes (one scenario each, one per core), with results identical to the serial
     evaluation (every run resets its plant and controller and draws nothing random); call
     :meth:`close` (or use ``with``) to stop them.
     """
 
-    def __init__(self, law: str, particles: int, cases: Sequence[str] = TRAIN,
-                 duration: float = 12.0, record_every: int = 5, w_effort: float = 0.1,
-                 w_chatter: float = 0.1, workers: int = 1) -> None:
+    def __init__(
+        self,
+        law: str,
+        particles: int,
+        cases: Sequence[str] = TRAIN,
+        duration: float = 12.0,
+        record_every: int = 5,
+        w_effort: float = 0.1,
+        w_chatter: float = 0.1,
+        workers: int = 1,
+        profile: str = DEFAULT_PROFILE,
+    ) -> None:
+        profile_file(profile)
         self.law = law
+        self.profile = profile
         self.duration = duration
         self.record_every = record_every
         self.w_effort = w_effort
         self.w_chatter = w_chatter
         self.cases = tuple(cases)
-        self.setups = [make_setup(c, law, particles) for c in self.cases]
+        self.setups = [make_setup(c, law, particles, profile=profile) for c in self.cases]
         self.g0 = hand_gains(self.setups[0])
         self.columns = searched_columns(law)
         self.names = [controller_class(law).gain_vector_names()[i] for i in self.columns]
@@ -173,7 +203,7 @@ class TuneProblem:
         self.x0 = x0
         self.low = x0 - math.log10(4.0)
         self.high = x0 + math.log10(4.0)
-        one = [make_setup(c, law, 1) for c in self.cases]
+        one = [make_setup(c, law, 1, profile=profile) for c in self.cases]
         self.base = [run_terms(s, self.g0[None, :], duration, record_every) for s in one]
         self.workers = min(check_workers(workers), len(self.cases))
         self._pool = None
@@ -200,19 +230,19 @@ class TuneProblem:
         """Full gain matrix [P, G] of log10 positions x [P, D]."""
         x = np.atleast_2d(x)
         g = np.tile(self.g0, (x.shape[0], 1))
-        g[:, self.columns] = 10.0 ** x
+        g[:, self.columns] = 10.0**x
         return g
 
     def penalty(self, gains: np.ndarray) -> np.ndarray:
         """Constraint penalty [P]: 10 * sum_ch max(0, 1 - margin)."""
-        return 10.0 * np.sum(np.maximum(0.0, 1.0 - constraint_margins(self.law, gains)),
-                             axis=1)
+        return 10.0 * np.sum(np.maximum(0.0, 1.0 - constraint_margins(self.law, gains)), axis=1)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         g = self.gains(x)
         if self._pool is not None:
-            terms = self._pool.map(_forked_terms, [(i, g) for i in range(len(self.setups))],
-                                   chunksize=1)
+            terms = self._pool.map(
+                _forked_terms, [(i, g) for i in range(len(self.setups))], chunksize=1
+            )
         else:
             terms = [run_terms(s, g, self.duration, self.record_every) for s in self.setups]
         total = np.zeros(g.shape[0])
@@ -221,24 +251,35 @@ class TuneProblem:
         return total / len(self.setups) + self.penalty(g)
 
 
-def held_out_table(law: str, tuned: np.ndarray, hand: np.ndarray,
-                   names: Sequence[str] = tuple(HELD_OUT)) -> list[dict]:
-    """Metrics of the tuned and the hand gains [G] on the held-out scenarios (N = 2 batch)."""
+def held_out_table(
+    law: str,
+    tuned: np.ndarray,
+    hand: np.ndarray,
+    names: Sequence[str] = tuple(HELD_OUT),
+    profile: str = DEFAULT_PROFILE,
+) -> list[dict]:
+    """Metrics of the tuned and the hand gains [G] on the held-out scenarios (N = 2 batch)
+    in plant ``profile``."""
     rows = []
     for name in names:
         case, overrides, duration = HELD_OUT[name]
-        setup = make_setup(case, law, 2, overrides)
+        setup = make_setup(case, law, 2, overrides, profile=profile)
         setup.controller.set_gains_batch(np.stack([hand, tuned]))
         res = run(setup, duration=duration)
         for i, label in enumerate(("hand", "tuned")):
             v = res.vehicle(i)
             m = metrics.compute_metrics(v.t, v.x, v.ref, v.u)
-            rows.append({"scenario": name, "gains": label,
-                         "z_band_entry_s": m["z_band_entry_s"],
-                         "z_overshoot_m": m["z_overshoot_m"],
-                         **{f"{ch}_itae": m[f"{ch}_itae"] for ch in CHANNELS},
-                         "max_att_err_rad": max(m[f"{ch}_max_abs_error"]
-                                                for ch in CHANNELS[1:]),
-                         "tv_u2_u4": sum(m[f"u{j}_tv_per_s"] for j in (2, 3, 4)),
-                         "saturated": float(v.saturated.mean())})
+            rows.append(
+                {
+                    "scenario": name,
+                    "gains": label,
+                    "profile": profile,
+                    "z_band_entry_s": m["z_band_entry_s"],
+                    "z_overshoot_m": m["z_overshoot_m"],
+                    **{f"{ch}_itae": m[f"{ch}_itae"] for ch in CHANNELS},
+                    "max_att_err_rad": max(m[f"{ch}_max_abs_error"] for ch in CHANNELS[1:]),
+                    "tv_u2_u4": sum(m[f"u{j}_tv_per_s"] for j in (2, 3, 4)),
+                    "saturated": float(v.saturated.mean()),
+                }
+            )
     return rows

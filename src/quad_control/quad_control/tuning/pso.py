@@ -33,11 +33,20 @@ class PsoResult:
     evaluations: int = 0
 
 
-def pso(objective: Callable[[np.ndarray], np.ndarray], low: np.ndarray, high: np.ndarray,
-        particles: int = 30, iterations: int = 50, seed: int = 0,
-        x0: np.ndarray | None = None, inertia: float = 0.7298, c1: float = 1.49618,
-        c2: float = 1.49618, vmax_fraction: float = 0.2,
-        progress: Callable[[int, float], None] | None = None) -> PsoResult:
+def pso(
+    objective: Callable[[np.ndarray], np.ndarray],
+    low: np.ndarray,
+    high: np.ndarray,
+    particles: int = 30,
+    iterations: int = 50,
+    seed: int = 0,
+    x0: np.ndarray | None = None,
+    inertia: float = 0.7298,
+    c1: float = 1.49618,
+    c2: float = 1.49618,
+    vmax_fraction: float = 0.2,
+    progress: Callable[[int, float], None] | None = None,
+) -> PsoResult:
     """Minimise ``objective`` over the box [low, high] (module docstring).
 
     ``x0`` [D] optional: placed as particle 0 (e.g. the hand gains), so the result is never
@@ -48,8 +57,10 @@ def pso(objective: Callable[[np.ndarray], np.ndarray], low: np.ndarray, high: np
     if low.shape != high.shape or low.ndim != 1 or not np.all(low < high):
         raise ConfigError("bounds: low and high must be 1-D of equal length with low < high")
     if particles < 2 or iterations < 0:
-        raise ConfigError(f"particles: {particles!r}, iterations: {iterations!r}; allowed "
-                          "particles >= 2, iterations >= 0")
+        raise ConfigError(
+            f"particles: {particles!r}, iterations: {iterations!r}; allowed "
+            "particles >= 2, iterations >= 0"
+        )
     rng = np.random.default_rng(seed)
     d = low.size
     span = high - low
