@@ -447,9 +447,8 @@ def bag_state_count(bag: Path) -> int:
         info = yaml.safe_load((Path(bag) / "metadata.yaml").read_text())
     except (OSError, yaml.YAMLError):
         return 0
-    topics = (info or {}).get("rosbag2_bagfile_information", {}).get(
-        "topics_with_message_count", []
-    )
+    info = (info or {}).get("rosbag2_bagfile_information", {})
+    topics = info.get("topics_with_message_count", [])
     return sum(
         t["message_count"]
         for t in topics
