@@ -5,7 +5,7 @@
 #                       [--duration S] [--domain-id N] [--namespace NS]
 #                       [--storage mcap|sqlite3] [--profile paper|physical]
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
-#                       [--run-id ID]
+#                       [--run-id ID] [--recorder-lag N]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: bstc|bsmc|pid.
 # --profile: the plant profile config/profiles/<NAME>.yaml (default paper: the paper's own
@@ -29,6 +29,8 @@
 # before any node starts. --topics: the recorder's comma-separated topics (default: the
 # recorder_node default: the five loop topics and plant_status; e.g. add odom). --run-id:
 # the run's graph.run_id (default: a fresh one), for observers that must take its messages.
+# --recorder-lag N: lockstep back-pressure, the most states the plant publishes ahead of what
+# the recorder reported stored (default 1000; 0 = off).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -44,6 +46,7 @@ mode="lockstep"
 duration=""
 domain_id=""
 run_id=""
+recorder_lag=1000
 namespace=""
 storage="mcap"
 record=1
@@ -63,6 +66,7 @@ while (($#)); do
         --no-record) record=0; shift ;;
         --topics) topics="${2:?--topics needs a comma-separated list}"; shift 2 ;;
         --run-id) run_id="${2:?--run-id needs an id}"; shift 2 ;;
+        --recorder-lag) recorder_lag="${2:?--recorder-lag needs a number of states}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -71,6 +75,10 @@ case "$mode" in lockstep | realtime) ;; *)
     echo "run_case.sh: --mode: '$mode' is not allowed; allowed lockstep|realtime" >&2; exit 2 ;;
 esac
 [[ -z "$domain_id" ]] || check_domain_id run_case.sh "$domain_id"
+[[ "$recorder_lag" =~ ^[0-9]+$ ]] && ((recorder_lag == 0 || recorder_lag >= 200)) || {
+    echo "run_case.sh: --recorder-lag: '$recorder_lag' is not allowed; allowed 0 or >= 200" >&2
+    exit 2
+}
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || {
         echo "run_case.sh: --duration: '$duration' is not a number of seconds" >&2; exit 2
@@ -103,7 +111,7 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" \
+    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" \
     ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
@@ -116,7 +124,7 @@ from quad_control.core.scenario import node_param_files
 from quad_sim.core.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
- record, *overlays) = sys.argv[1:]
+ record, recorder_lag, *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -134,11 +142,11 @@ recorded = record == "1" and "state" in (topics or "state").split(",")
 if recorded:
     peers.insert(0, "recorder_node")
 lockstep = {"state_subscribers": int(subscribers), "state_peers": ",".join(peers)}
-if recorded and mode == "lockstep":
+if recorded and mode == "lockstep" and int(recorder_lag):
     # Back-pressure: state(t_k) waits until the recorder has stored all but recorder_lag
     # of the states before it (it reports every progress_every states), so an overloaded
     # recorder holds the loop back instead of falling behind (docs/reliability.md).
-    lockstep["recorder_lag"] = 1000
+    lockstep["recorder_lag"] = int(recorder_lag)
 run = {
     "plant_node": {"mode": mode, "control_period": period, "lockstep": lockstep},
     "reference_node": {"control_period": period},
