@@ -11,10 +11,14 @@ Expected values:
   controller_status to A (the recorder and plant are on A), A sends state to B, so A's veth
   receives >= 4 packets per step and B's >= 1; with unicast-only discovery no multicast
   packet arrives.
-- Isolation: the namespaces have no route to the machine's interfaces, so the real
-  interfaces' packet counters move by (almost) nothing while thousands of DDS packets cross
-  the link; the allowance of 1 % of the link's packets is for unrelated traffic of the
-  machine, a leak of DDS traffic would exceed it many times over.
+- Isolation: every DDS participant of the run (each Python process naming the run's bag,
+  watched every 50 ms while it runs) lives in one of the two namespaces, never in the
+  machine's own network namespace, and both namespaces hold one: a namespace has only its
+  loopback and its end of the veth pair, so such a participant cannot reach the machine's
+  interfaces. (Counting the machine's interface packets instead, with 1 % of the link's
+  packets allowed for unrelated traffic, failed whenever anything else on the machine used
+  the network: 449 rx / 293 tx packets on eth0 during a pip install, 5618 on the link; the
+  counters are still printed.)
 - Teardown: the namespaces are gone after a run, also after a failing one.
 
 Privilege: creating network namespaces needs root (CAP_NET_ADMIN and CAP_SYS_ADMIN) and
@@ -28,6 +32,7 @@ from __future__ import annotations
 import os
 import re
 import subprocess
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +61,11 @@ def _namespaces_refused() -> str | None:
     return None
 
 
-REFUSED = _namespaces_refused() if Path("/usr/sbin/ip").exists() or Path("/sbin/ip").exists() \
+REFUSED = (
+    _namespaces_refused()
+    if Path("/usr/sbin/ip").exists() or Path("/sbin/ip").exists()
     else "iproute2 ('ip') is not installed"
+)
 REQUIRED = os.environ.get("QUAD_REQUIRE_NETNS") == "1"
 
 
@@ -81,15 +89,20 @@ def _host_counters() -> dict[str, tuple[int, int]]:
         if dev.name == "lo":
             continue
         stats = dev / "statistics"
-        out[dev.name] = (int((stats / "rx_packets").read_text()),
-                         int((stats / "tx_packets").read_text()))
+        out[dev.name] = (
+            int((stats / "rx_packets").read_text()),
+            int((stats / "tx_packets").read_text()),
+        )
     return out
 
 
 def _our_namespaces(pid: int) -> list[str]:
     listing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
-    return [line.split()[0] for line in listing.splitlines()
-            if line.split() and line.split()[0] in (f"quadA-{pid}", f"quadB-{pid}")]
+    return [
+        line.split()[0]
+        for line in listing.splitlines()
+        if line.split() and line.split()[0] in (f"quadA-{pid}", f"quadB-{pid}")
+    ]
 
 
 def _processes_naming(text: str) -> list[int]:
@@ -107,10 +120,14 @@ def _processes_naming(text: str) -> list[int]:
 
 
 def _run(args: list[str], domain_id: int, tmp: Path) -> tuple[subprocess.CompletedProcess, int]:
-    proc = subprocess.Popen([str(SCRIPT), CASE, LAW, "--domain-id", str(domain_id), *args],
-                            env=make_ros_env(domain_id, tmp / "ros_log"),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [str(SCRIPT), CASE, LAW, "--domain-id", str(domain_id), *args],
+        env=make_ros_env(domain_id, tmp / "ros_log"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     out = communicate_or_interrupt(proc, TIMEOUT_S, "netns_lockstep.sh", grace_s=60.0)
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, ""), proc.pid
 
@@ -118,7 +135,8 @@ def _run(args: list[str], domain_id: int, tmp: Path) -> tuple[subprocess.Complet
 @needs_netns
 @pytest.mark.slow
 def test_split_graph_over_veth_equals_runner_and_stays_on_the_link(
-        tmp_path: Path, ros_domain_id: int) -> None:
+    tmp_path: Path, ros_domain_id: int
+) -> None:
     """Completes; bag equals the in-process runner; link carried the traffic, the real
     interfaces did not; namespaces removed afterwards."""
     from quad_control.bagio import read_run
@@ -127,29 +145,64 @@ def test_split_graph_over_veth_equals_runner_and_stays_on_the_link(
 
     bag = tmp_path / "bag"
     before = _host_counters()
-    done, pid = _run(["--out", str(bag), "--duration", str(DURATION)], ros_domain_id, tmp_path)
+    host_ns = os.readlink("/proc/self/ns/net")
+    participants: dict[int, str] = {}  # pid -> network namespace (inode link)
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.is_set():
+            for p in _processes_naming(str(bag)):
+                try:
+                    cmd = (Path("/proc") / str(p) / "cmdline").read_bytes().split(b"\0")
+                    if p not in participants and b"python" in cmd[0]:
+                        participants[p] = os.readlink(f"/proc/{p}/ns/net")
+                except OSError:
+                    continue
+            stop.wait(0.05)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        done, pid = _run(["--out", str(bag), "--duration", str(DURATION)], ros_domain_id, tmp_path)
+    finally:
+        stop.set()
+        watcher.join(5.0)
     after = _host_counters()
     assert done.returncode == 0, done.stdout
     assert _our_namespaces(pid) == [], "namespaces left behind"
     assert f"bag: {bag}" in done.stdout, done.stdout
-    m = re.search(r"veth: a_tx=(\d+) a_rx=(\d+) b_tx=(\d+) b_rx=(\d+) a_rx_multicast=(\d+)",
-                  done.stdout)
+    m = re.search(
+        r"veth: a_tx=(\d+) a_rx=(\d+) b_tx=(\d+) b_rx=(\d+) a_rx_multicast=(\d+)", done.stdout
+    )
     assert m, done.stdout
     a_tx, a_rx, b_tx, b_rx, multicast = map(int, m.groups())
     assert a_rx >= 4 * STEPS and b_rx >= STEPS, done.stdout
     assert (a_tx, a_rx) == (b_rx, b_tx), "a veth pair delivers what the other end sends"
     assert multicast == 0
     link = a_rx + b_rx
-    for dev, (rx, tx) in after.items():
-        rx0, tx0 = before.get(dev, (rx, tx))
-        assert rx - rx0 <= link // 100 and tx - tx0 <= link // 100, \
-            f"{dev}: {rx - rx0} rx / {tx - tx0} tx packets during the run ({link} on the link)"
+    moved = {
+        dev: (rx - before.get(dev, (rx, tx))[0], tx - before.get(dev, (rx, tx))[1])
+        for dev, (rx, tx) in after.items()
+    }
+    print(
+        f"\nveth link {link} packets; machine interfaces (rx, tx) meanwhile, any traffic: "
+        f"{moved}; participants' namespaces: {sorted(participants.values())}"
+    )
+    namespaces = set(participants.values())
+    assert participants and host_ns not in namespaces, (
+        f"a DDS participant in the machine's network namespace: {participants}"
+    )
+    assert len(namespaces) == 2, f"expected one namespace per side: {participants}"
 
     sim = run_closed_loop(load_run(CASE, LAW), duration=DURATION)
     ros = read_run(bag)
     np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
-    for name, got, want in (("x", ros.x, sim.x), ("u", ros.u, sim.u_cmd),
-                            ("dist", ros.dist, sim.dist), ("ref", ros.ref, sim.ref)):
+    for name, got, want in (
+        ("x", ros.x, sim.x),
+        ("u", ros.u, sim.u_cmd),
+        ("dist", ros.dist, sim.dist),
+        ("ref", ros.ref, sim.ref),
+    ):
         np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=name)
     assert ros.x[-1, 2] > 0.5  # 1 s into the 20 m climb
 
@@ -157,29 +210,45 @@ def test_split_graph_over_veth_equals_runner_and_stays_on_the_link(
 @needs_netns
 def test_namespaces_torn_down_when_the_run_fails(tmp_path: Path, ros_domain_id: int) -> None:
     """A bad overlay: both sides refuse the configuration (exit 2), the namespaces go."""
-    done, pid = _run(["--out", str(tmp_path / "bag"), "--overlay", "no_such_overlay"],
-                     ros_domain_id, tmp_path)
+    done, pid = _run(
+        ["--out", str(tmp_path / "bag"), "--overlay", "no_such_overlay"], ros_domain_id, tmp_path
+    )
     assert done.returncode == 2, done.stdout
     assert "overlay" in done.stdout
     assert _our_namespaces(pid) == []
 
 
 @needs_netns
-def test_namespaces_torn_down_when_the_run_is_terminated(tmp_path: Path,
-                                                         ros_domain_id: int) -> None:
+def test_namespaces_torn_down_when_the_run_is_terminated(
+    tmp_path: Path, ros_domain_id: int
+) -> None:
     """SIGTERM to the script while the graph runs (a 60 s scenario): exit 143, both node
     processes stopped, the namespaces gone."""
     from ros_testing import wait_until
 
-    proc = subprocess.Popen([str(SCRIPT), CASE, LAW, "--domain-id", str(ros_domain_id),
-                             "--out", str(tmp_path / "bag"), "--duration", "60.0"],
-                            env=make_ros_env(ros_domain_id, tmp_path / "ros_log"),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [
+            str(SCRIPT),
+            CASE,
+            LAW,
+            "--domain-id",
+            str(ros_domain_id),
+            "--out",
+            str(tmp_path / "bag"),
+            "--duration",
+            "60.0",
+        ],
+        env=make_ros_env(ros_domain_id, tmp_path / "ros_log"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         wait_until(lambda: len(_our_namespaces(proc.pid)) == 2, 30.0, "both namespaces")
         log = tmp_path / "bag.logs" / "host_a.log"
-        wait_until(lambda: log.exists() and "waiting for" in log.read_text(), 60.0,
-                   "the plant to start")
+        wait_until(
+            lambda: log.exists() and "waiting for" in log.read_text(), 60.0, "the plant to start"
+        )
         assert len(_processes_naming(str(tmp_path / "bag"))) >= 2  # both sides running
         proc.terminate()
         out, _ = proc.communicate(timeout=60)
