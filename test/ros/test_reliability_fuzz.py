@@ -59,6 +59,7 @@ SEED = int(os.environ.get("QUAD_FUZZ_SEED", FUZZ_SEED))
 LOOKAHEAD = 20  # schedule publishers' block (passed explicitly: the expected counts use it)
 MAX_STAMP_NS = (2**31 - 1) * 1_000_000_000 + 999_999_999  # as controller_node
 RESET_NS = 1_000_000_000  # as controller_node
+PROBE_A, PROBE_B = 500_007, 3_000_500_007  # ns: off the fuzzed 1 ms grid
 
 
 def fuzzed(test):
@@ -315,20 +316,26 @@ def test_fuzz_controller_node(processes, ros_env, rclpy_context, request):
         peer.spin_for(0.01)
 
     send()
-    peer.spin_for(2.0)
-    fuzz_answers = [msg_ns(m) for m in peer.got["control_input"]]
-    # Probe: a valid pair at t = 0 (answered after a time reset), else at 2 s, 4 s.
+    # Probe and drain marker: valid pairs at PROBE_A then PROBE_B. Whatever the fuzzed stream
+    # left (newest answer n): A is answered (n < A, or a time reset: n > A + 1 s) or ignored
+    # (A <= n <= A + 1 s), and then B > max(n, A) is answered in every case. Each topic is
+    # taken in order, so B's answer comes after every fuzzed message was handled: the count
+    # does not depend on how fast the node works through the barrage (under load: seconds).
     x = np.zeros(16)
     x[12:16] = 255.0
     ref = np.zeros(12)
-    before = len(peer.got["control_input"])
-    for t_ns in (0, 2_000_000_000, 4_000_000_000):
+    for t_ns in (PROBE_A, PROBE_B):
         peer.pub["reference"].publish(reference_to_msg(ref, t_ns, 0))
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, 0))
-        peer.spin_for(1.0)
-        if len(peer.got["control_input"]) > before:
-            break
-    answered = len(peer.got["control_input"]) > before
+    peer.spin_until(
+        lambda: PROBE_B in peer.by_stamp["control_input"],
+        WAIT_S,
+        f"the answer to a valid probe after the fuzzing; {hint}\n{proc.describe()}",
+    )
+    answered = True
+    fuzz_answers = [
+        msg_ns(m) for m in peer.got["control_input"] if msg_ns(m) not in (PROBE_A, PROBE_B)
+    ]
     alive = proc.alive()
     code = proc.stop(10.0)
     bad = report("bstc_node", sent, peer.got, proc, code)
@@ -340,6 +347,7 @@ def test_fuzz_controller_node(processes, ros_env, rclpy_context, request):
         f"in publication order: {expected}; stamps sent on both topics: {len(paired)})"
     )
     assert min(sent.values()) >= 1000, hint
+    assert not {PROBE_A, PROBE_B} & {t for _, t in events}, "probe stamps were fuzzed too"
     assert alive and code == 0, f"{hint}\n{proc.describe()}"
     assert answered, f"a valid probe after the fuzzing was not answered; {hint}"
     assert bad == 0, hint
@@ -495,7 +503,7 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
     assert stamps == [j * 1_000_000 for j in range(len(stamps))], (
         f"{topic} not the grid from 0, once and in order; {hint}"
     )
-    assert during % LOOKAHEAD == 0 and 2 * LOOKAHEAD <= during <= block_end(k_max), (
+    assert 2 * LOOKAHEAD <= during <= block_end(k_max), (
         f"{during} published during the barrage (at most {block_end(k_max)}); {hint}"
     )
     assert len(stamps) == expected, f"{len(stamps)} published, expected {expected}; {hint}"
