@@ -306,9 +306,11 @@ def start_node(
     exe: str,
     files: Sequence[Path | str] = (),
     extra: Sequence[str] = (),
+    prefix: Sequence[str] = (),
 ) -> ManagedProcess:
-    """Start one node process through :func:`node_command` (name = the executable)."""
-    return processes.start(node_command(pkg, exe, files, extra), env=ros_env, name=exe)
+    """Start one node process through :func:`node_command` (name = the executable), after
+    ``prefix`` (e.g. :func:`realtime_prefix`)."""
+    return processes.start([*prefix, *node_command(pkg, exe, files, extra)], env=ros_env, name=exe)
 
 
 class TopicPeer:
@@ -361,6 +363,7 @@ def start_controller_with_peer(
     extra: Sequence[str] = (),
     name: str = "test_peer",
     wait_s: float = 60.0,
+    prefix: Sequence[str] = (),
 ) -> tuple[ManagedProcess, TopicPeer]:
     """A ``bstc_node`` on case 1's params files (plus ``extra`` ROS args) and a TopicPeer that
     publishes its ``state`` / ``reference`` and records its ``control_input`` /
@@ -380,6 +383,7 @@ def start_controller_with_peer(
         "bstc_node",
         node_param_files("case1_climb", "bstc", "controller"),
         extra,
+        prefix,
     )
     peer = TopicPeer(
         context,

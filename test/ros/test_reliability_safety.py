@@ -83,13 +83,21 @@ def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env
 
 
 def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_context):
+    """States without references are answered in fallback by the watchdog, after the
+    deadline and within deadline + one period + 0.1 s. The latency is measured by the node's
+    clock: its log line of the fallback (system time, one per second at most, so the states
+    are 1.1 s apart) minus the test's send time; the node runs at real-time priority where
+    allowed (``realtime_prefix``). The test's own receive time is printed, not asserted: it
+    adds the pytest process's scheduling delay, which other load on the machine stretches
+    (109.9 ms measured at load 18, close to the bound)."""
     from quad_control.core.scenario import load_run
     from quad_sim.conversions import reference_to_msg, state_to_msg
 
     deadline = 0.05
     proc, peer = start_controller_with_peer(
         processes, ros_env, rclpy_context, name="safety_peer", wait_s=WAIT_S,
-        extra=["-p", "safety.watchdog:=true", "-p", f"safety.reference_deadline:={deadline}"])
+        extra=["-p", "safety.watchdog:=true", "-p", f"safety.reference_deadline:={deadline}"],
+        prefix=realtime_prefix())
     setup = load_run("case1_climb", "bstc")
     x = setup.plant.x[0].copy()
     for k in range(1, 6):  # good steps first (a safe U to hold)
@@ -98,22 +106,32 @@ def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_co
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), k * 1_000_000, k))
         peer.spin_until(lambda k=k: k * 1_000_000 in peer.by_stamp["controller_status"], 10.0,
                         "a nominal answer")
-    latencies = []
+    seen = []  # test-side latencies, s
+    sent_at = {}  # stamp -> system time of publication, s
     for k in range(6, 11):  # states without references
         t_ns = k * 1_000_000
         sent = time.monotonic()
+        sent_at[t_ns] = time.time()
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
         peer.spin_until(lambda t=t_ns: t in peer.by_stamp["controller_status"], 10.0,
                         f"the watchdog's answer; {proc.describe()}")
-        latencies.append(peer.when["controller_status"][t_ns] - sent)
+        seen.append(peer.when["controller_status"][t_ns] - sent)
         st = peer.by_stamp["controller_status"][t_ns]
         assert st.mode != 0
+        peer.spin_for(1.1)  # past the 1 s throttle of the node's fallback log line
     code = proc.stop(10.0)
+    logged = {int(m.group(2)): float(m.group(1)) for m in re.finditer(
+        r"\[ERROR\] \[(\d+\.\d+)\] \[bstc_node\]: fallback \w+ at stamp (\d+) ns",
+        proc.stderr_text)}
+    latencies = [logged[t] - sent_at[t] for t in sent_at if t in logged]
     print(f"\nwatchdog: a state without reference answered in fallback after "
-          f"{min(latencies) * 1e3:.1f} .. {max(latencies) * 1e3:.1f} ms (deadline "
-          f"{deadline * 1e3:.0f} ms + period 1 ms)")
+          f"{min(latencies) * 1e3:.1f} .. {max(latencies) * 1e3:.1f} ms by the node's log "
+          f"(deadline {deadline * 1e3:.0f} ms + period 1 ms); seen by the test after "
+          f"{min(seen) * 1e3:.1f} .. {max(seen) * 1e3:.1f} ms")
     assert code == 0
+    assert len(latencies) == len(sent_at), (logged, sent_at, proc.describe())
     assert all(deadline <= t <= deadline + 0.001 + 0.1 for t in latencies), latencies
+    assert all(t >= deadline for t in seen), seen
     peer.node.destroy_node()
 
 
