@@ -16,7 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ros_testing import REPO_ROOT, node_command, run_refused, start_node, wait_until
+from ros_testing import (
+    REPO_ROOT,
+    node_command,
+    realtime_prefix,
+    run_refused,
+    start_node,
+    wait_until,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -280,12 +287,15 @@ def test_realtime_mode_follows_the_wall_clock(ros_env: dict, tmp_path: Path) -> 
     """``--mode realtime``: 1 s simulated on a 1 kHz wall timer. Simulated time follows the
     wall clock (real-time factor ~1: the summary's wall time is the duration, within timer
     jitter), and the bookkeeping adds up: each tick publishes one state and integrates
-    1 + (late) periods, so the bag has 1000 - late_steps states, gapless, on the 1 ms grid."""
+    1 + (late) periods, so the bag has 1000 - late_steps states, gapless, on the 1 ms grid.
+    The graph runs at real-time priority where allowed (``realtime_prefix``): the wall-time
+    bound is about the plant's timer, not about other load on the machine."""
     from quad_control.bagio import read_run
 
     out = tmp_path / "rt"
     proc = subprocess.run(
         [
+            *realtime_prefix(),
             str(REPO_ROOT / "scripts" / "run_case.sh"),
             CASE,
             "pid",
