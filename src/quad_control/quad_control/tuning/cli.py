@@ -233,7 +233,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.write_text(tuned_yaml(law, gains, header))
     plot = args.plot or Path("docs") / "img" / f"tune_{law}.png"
     plot_convergence(
-        result, plot, f"quad-tune {law}: {args.particles} particles, seed {args.seed}"
+        result,
+        plot,
+        f"quad-tune {law}, profile {args.profile}: {args.particles} particles, seed {args.seed}",
     )
     print(
         f"{law}, profile {args.profile}: J hand {j_hand:.6f} -> tuned "
