@@ -1,0 +1,104 @@
+"""A recorder that cannot keep up holds the loop back (issue 14 item 9).
+
+``scripts/run_case.sh case1_climb pid`` (lockstep, 20 s simulated, back-pressure on:
+``lockstep.recorder_lag`` 1000). Once the plant is past 2 s, the recorder process is
+stopped (SIGSTOP) for HOLD_S: it stores nothing meanwhile, so the plant must stop publishing
+states at most 1000 + 100 (one progress report) ahead of what the recorder had stored:
+its progress (``plant_status.steps``, watched from this process) stays put while the
+recorder is stopped, at most 1000 states past the recorder's last progress report (watched
+too, on the run's progress topic: ``--run-id`` makes it known). After SIGCONT the
+run completes (exit 0; the plant's step timeout does not fire while held, because the wait
+is for the recorder and it reports again) and the bag is complete.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+from ros_testing import node_pid, run_case_command, wait_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+HOLD_S = 3.0
+LAG = 1000
+RUN_TIMEOUT_S = 300.0
+
+
+def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, tmp_path) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import UInt64
+
+    from quad_control.bagcheck import check_bag
+    from quad_interfaces.msg import PlantStatus
+    from quad_sim.conversions import run_tag
+    from quad_sim.qos import LOOP_QOS
+
+    out = tmp_path / "bag"
+    run = processes.start(
+        run_case_command(
+            "case1_climb",
+            "pid",
+            out,
+            "--duration",
+            "20.0",
+            "--run-id",
+            "backpressure-test",
+            domain_id=ros_env["ROS_DOMAIN_ID"],
+        ),
+        env=ros_env,
+        name="run_case.sh",
+    )
+    node = __import__("rclpy").create_node("backpressure_probe", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    newest = {"steps": -1, "stored": -1}
+
+    def on_status(msg: PlantStatus) -> None:
+        newest["steps"] = max(newest["steps"], int(msg.steps))
+
+    def on_progress(msg: UInt64) -> None:
+        newest["stored"] = max(newest["stored"], int(msg.data))
+
+    node.create_subscription(PlantStatus, "plant_status", on_status, LOOP_QOS)
+    topic = f"/_quad_progress_{run_tag('backpressure-test').hex()}"
+    node.create_subscription(UInt64, topic, on_progress, LOOP_QOS)
+
+    def spin_for(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+
+    def past(steps: int) -> bool:
+        executor.spin_once(timeout_sec=0.01)
+        assert run.alive(), run.describe()
+        return newest["steps"] >= steps
+
+    try:
+        wait_until(lambda: past(2000), RUN_TIMEOUT_S, "the plant past 2 s")
+        recorder = node_pid(run.popen.pid, "recorder_node")
+        os.kill(recorder, signal.SIGSTOP)
+        try:
+            at_stop = newest["steps"]
+            spin_for(1.0)  # in-flight messages and the last reports settle
+            held_from = newest["steps"]
+            spin_for(HOLD_S - 1.0)
+            held_to, stored = newest["steps"], newest["stored"]
+        finally:
+            os.kill(recorder, signal.SIGCONT)
+        spin_for(0.5)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    print(
+        f"\nrecorder stopped at plant step {at_stop}: plant at {held_from} after 1 s, "
+        f"{held_to} after {HOLD_S:g} s; the recorder had reported {stored} states stored "
+        f"(lag bound {LAG})"
+    )
+    assert held_to == held_from, "the plant ran on while the recorder was stopped"
+    assert 0 < stored and held_to <= stored + LAG, (stored, held_to)
+    assert run.wait(RUN_TIMEOUT_S) == 0, run.describe(60)
+    checked = check_bag(out, states=20000)
+    assert not checked.problems, checked.summary()
