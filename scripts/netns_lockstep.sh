@@ -14,6 +14,8 @@
 # address as the only interface, the other side's address as the only initial peer, unicast
 # metatraffic (no multicast at all).
 #
+# Domain: a free ROS_DOMAIN_ID locked for the run (scripts/lib/common.sh; both hosts' processes
+# inherit the lock) unless --domain-id N, refused (exit 2) when another live run holds N.
 # Needs root (CAP_NET_ADMIN): exit 3 with one line otherwise. The namespaces (and with them
 # the veth pair) are deleted on every exit path (trap). Prints the veth packet counters
 # ("veth: a_tx=.. a_rx=.. b_tx=.. b_rx=..") and "bag: DIR". Exit code: host A's (0 ok,
