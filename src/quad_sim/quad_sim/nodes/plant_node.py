@@ -74,6 +74,9 @@ from quad_sim.qos import CLOCK_QOS, LOOP_QOS
 from quad_sim.ros_params import NodeParameters, ParamGroup
 
 MODES = ("lockstep", "realtime")
+#: Held for the recorder (back-pressure): no progress report for this many step timeouts
+#: ends the run (lockstep timeout).
+RECORDER_WAIT_FACTOR = 6
 
 #: Plausibility limits of incoming values (issue 6): |U| in N / N*m (the ideal-actuator
 #: runs peak near 1e4 N), |Delta| in m/s^2 / rad/s^2 and |wind| in m/s.
@@ -533,14 +536,17 @@ class PlantNode(GraphNode):
         if not self.running or time.monotonic() - self._waiting_since <= self.step_timeout:
             return
         if self._held:  # waiting for the recorder: a timeout only while it makes no progress
-            if time.monotonic() - self._progress_at <= self.step_timeout:
+            # The recorder runs niced (off the critical path): on a loaded machine a progress
+            # report can take seconds; its death is seen by run_case.sh at once anyway.
+            if time.monotonic() - self._progress_at <= RECORDER_WAIT_FACTOR * self.step_timeout:
                 return
             self.running = False
             self._end(
                 EXIT_FAILURE,
                 f"lockstep timeout: the recorder reported {self.recorded} of {self.published} "
                 f"states stored (lag {self.recorder_lag}) and no progress within "
-                f"{self.step_timeout:g} s wall (step {self.k}); is the recorder still running?",
+                f"{RECORDER_WAIT_FACTOR * self.step_timeout:g} s wall (step {self.k}); is the "
+                "recorder still running?",
             )
             return
         t_ns = self._t_ns(self.k)
