@@ -103,7 +103,7 @@ echo "domain: $domain_id"
 export_ros_run_env "$domain_id"
 export ROS_LOG_DIR="$log_dir/ros"
 subscribers=$((3 + record))
-[[ -n "$run_id" ]] || run_id="$(python -c 'import uuid; print(uuid.uuid4().hex)')"
+[[ -n "$run_id" ]] || run_id="$(od -An -N16 -tx1 /dev/urandom | tr -d ' \n')"  # 128 random bits
 
 # Params files per node, from quad_control.core.scenario (the in-process runner's list), plus
 # one generated run.yaml with this run's node-specific settings, last. A '-p' override would
