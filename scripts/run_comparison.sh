@@ -109,6 +109,26 @@ if [[ -n "$domain_ids" ]]; then
     done
 fi
 
+# Three ROS_DOMAIN_IDs, each an exclusive flock on <temp dir>/quad-bstc-ros-domains/<id>.lock
+# (scripts/lib/common.sh, the scheme of test/ros_testing.py), so concurrent comparisons and
+# test runs never share one; --domain-ids given: each must be free (or this run's parent's).
+# The runs inherit the locked descriptors: run_case.sh --domain-id accepts them as its own.
+# Before the set-up: a refused id costs nothing and is the only line on stderr.
+if ((${#ids[@]} == 0)); then
+    for _ in 1 2 3; do
+        lock_free_domain run_comparison.sh
+        ids+=("$LOCKED_DOMAIN")
+    done
+else
+    for id in "${ids[@]}"; do lock_domain run_comparison.sh "$id"; done
+fi
+
+# The output folder, also before the set-up: one line (exit 2) if it cannot be written.
+out="${out:-$root/runs/$(date +%Y%m%d-%H%M%S)}"
+err="$(mkdir -p -- "$out" 2>&1)" || die "--out $out: cannot create it: ${err##*: }"
+err="$( (: >"$out/.write-test.$$") 2>&1)" || die "--out $out: cannot write in it: ${err##*: }"
+rm -f -- "$out/.write-test.$$"
+
 t_script=$EPOCHREALTIME
 "$root/scripts/setup.sh" >&2
 # shellcheck source=env.sh
@@ -125,9 +145,6 @@ while IFS=$'\t' read -r name prof _ extra; do
     variant_overlays[$name]="$extra"
 done <<<"$variant_lines"
 
-stamp="$(date +%Y%m%d-%H%M%S)"
-out="${out:-$root/runs/$stamp}"
-mkdir -p "$out"
 out="$(cd "$out" && pwd)"
 for act in "${modes[@]}"; do
     for c in "${cases[@]}"; do
@@ -138,19 +155,6 @@ for act in "${modes[@]}"; do
         done
     done
 done
-
-# Three ROS_DOMAIN_IDs, each an exclusive flock on <temp dir>/quad-bstc-ros-domains/<id>.lock
-# (scripts/lib/common.sh, the scheme of test/ros_testing.py), so concurrent comparisons and
-# test runs never share one; --domain-ids given: each must be free (or this run's parent's).
-# The runs inherit the locked descriptors: run_case.sh --domain-id accepts them as its own.
-if ((${#ids[@]} == 0)); then
-    for _ in 1 2 3; do
-        lock_free_domain run_comparison.sh
-        ids+=("$LOCKED_DOMAIN")
-    done
-else
-    for id in "${ids[@]}"; do lock_domain run_comparison.sh "$id"; done
-fi
 
 run_pids=()
 cleanup() {

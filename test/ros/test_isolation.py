@@ -9,7 +9,8 @@
   for ``run_composed.sh`` and ``run_comparison.sh --domain-ids``. A domain held by the caller
   (this pytest process, as for every other test) is accepted: the other tests show that.
 - An ``--out`` on a read-only file system (root: a read-only tmpfs; otherwise a directory
-  without write permission) is refused: exit 2, one stderr line naming it, no node started.
+  without write permission) is refused: exit 2, one stderr line naming it, no node started
+  (run_case.sh; run_comparison.sh too, before its set-up).
 """
 
 from __future__ import annotations
@@ -183,6 +184,11 @@ def test_an_unwritable_out_is_refused_before_any_node_starts(read_only_dir: Path
     print(f"\nrefused in {took:.2f} s: {line}")
     assert re.match(rf"run_case\.sh: --out {re.escape(str(out))}: cannot create ", line), line
     assert "Read-only file system" in line or "Permission denied" in line, line
+    cmp_out = read_only_dir / "cmp"
+    line, _ = _refused(
+        [str(REPO_ROOT / "scripts" / "run_comparison.sh"), "--out", str(cmp_out)], ros_env
+    )
+    assert line.startswith(f"run_comparison.sh: --out {cmp_out}: cannot create it: "), line
     # An existing, non-empty --out is refused the same way (the recorder would not write it).
     full = ros_env["ROS_LOG_DIR"] + "_full"
     Path(full).mkdir(parents=True)
