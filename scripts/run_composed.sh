@@ -6,7 +6,8 @@
 #
 #   scripts/run_composed.sh CASE CONTROLLER [--out DIR] [--mode lockstep|realtime]
 #                           [--duration S] [--domain-id N] [--storage mcap|sqlite3]
-#                           [--overlay NAME]... [--no-record] [--nodes LIST] [--timing FILE]
+#                           [--profile paper|physical] [--overlay NAME]... [--no-record]
+#                           [--nodes LIST] [--timing FILE]
 #                           [--recorder-thread] [--recorder-subscribe]
 #
 # --nodes runs a subset in this process (e.g. plant,recorder here and
@@ -19,7 +20,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
-usage() { usage_lines 7 10; }
+usage() { usage_lines 7 11; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -33,7 +34,7 @@ while (($#)); do
         --domain-id) domain_id="${2:?--domain-id needs a number}"; shift 2 ;;
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
         --mode) mode="${2:?--mode needs lockstep|realtime}"; pass+=("$1" "$2"); shift 2 ;;
-        --duration | --storage | --overlay | --nodes | --timing)
+        --duration | --storage | --profile | --overlay | --nodes | --timing)
             pass+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
         --no-record | --recorder-thread | --recorder-subscribe) pass+=("$1"); shift ;;
         -h | --help) usage ;;

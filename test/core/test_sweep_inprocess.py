@@ -48,7 +48,9 @@ def test_bad_job_reports_one_line_error() -> None:
     assert "\n" not in out.error
 
 
-def test_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeypatch, capsys) -> None:
+def test_profile_reaches_load_run_and_an_unknown_profile_exits_2(
+    monkeypatch, capsys, tmp_path
+) -> None:
     """``--profile physical``: the job is loaded in the physical profile (its plant has the
     profile's drag), the header line and the run name say so; an unknown profile is refused
     in one line listing the allowed names, exit 2, before any run."""
@@ -86,7 +88,8 @@ def test_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeypatch, ca
     cap = capsys.readouterr()
     assert cap.out == "" and not seen
     assert cap.err.count("\n") == 1 and "'nope'" in cap.err and "paper|physical" in cap.err
-    # the composed ROS graph has no --profile: refused in one line before any graph starts
-    assert sweep.main(["ros", "--out", "unused", "--profile", "physical"]) == 2
-    cap = capsys.readouterr()
-    assert cap.out == "" and cap.err.count("\n") == 1 and "run_composed.sh" in cap.err
+    # both ROS graphs' scripts get the profile
+    job = sweep.Job("case1_climb", "bstc", seed=None, profile="physical")
+    for engine in ("composed", "multi"):
+        cmd = sweep._ros_command(job, engine, tmp_path / "bag", 101)
+        assert cmd[cmd.index("--profile") + 1] == "physical"

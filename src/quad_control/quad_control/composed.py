@@ -68,7 +68,8 @@ def node_name(key: str, law: str) -> str:
     return f"{law}_node" if key == "controller" else f"{key}_node"
 
 
-def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), mode: str = "lockstep",
+def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), profile: str = "paper",
+                   mode: str = "lockstep",
                    duration: float | None = None, out: str = "", storage: str = "mcap",
                    record: bool = True, tap: bool = False) -> dict[str, dict[str, Any]]:
     """``{node name: {dotted parameter: value}}`` for every node of one run.
@@ -85,7 +86,7 @@ def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), mode: s
     if duration is not None and not (np.isfinite(duration) and duration > 0.0):
         raise ConfigError(f"duration: {duration!r} is out of range; allowed (0, inf) s")
     ctrl = node_name("controller", law)
-    files = {name: node_param_files(case, law, name, overlays=overlays)
+    files = {name: node_param_files(case, law, name, overlays=overlays, profile=profile)
              for name in ("plant_node", "reference_node", "disturbance_node", ctrl)}
     period = load_params(controller_class(law), files[ctrl]).control_period
     values = {name: params_for_node(paths, name) for name, paths in files.items()}
@@ -286,6 +287,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--mode", default="lockstep", help="lockstep|realtime")
     parser.add_argument("--duration", type=float, help="simulated time, s")
     parser.add_argument("--storage", default="mcap", help="mcap|sqlite3")
+    parser.add_argument("--profile", default="paper", help="plant profile: paper|physical")
     parser.add_argument("--overlay", action="append", default=[],
                         help="config/overlays/<name>.yaml applied last (repeatable)")
     parser.add_argument("--no-record", action="store_true", help="run without the recorder")
@@ -311,8 +313,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         tap = ("recorder" in keys and set(NODE_KEYS) <= set(keys)
                and not (args.recorder_thread or args.recorder_subscribe))
         values = run_parameters(args.case, args.controller, overlays=args.overlay,
-                                mode=args.mode, duration=args.duration, out=out,
-                                storage=args.storage, record=record, tap=tap)
+                                profile=args.profile, mode=args.mode, duration=args.duration,
+                                out=out, storage=args.storage, record=record, tap=tap)
     except ConfigError as exc:
         print(f"composed_run: {exc}", file=sys.stderr, flush=True)
         return 2

@@ -15,9 +15,7 @@ stack on it; named in the header line the CLI prints, an unknown one refused in 
 
 ``--compare-serial`` runs the same jobs again with one worker and prints both wall times and
 the speed-up. ``python -m quad_control.sweep {inprocess|ros} --help`` for the options.
-The ROS engine passes the profile to ``run_case.sh`` (``--graph multi``); the composed graph
-(``run_composed.sh``) has no profile option and runs the default profile only, so it refuses
-any other.
+The ROS engine passes the profile to the script of either graph.
 """
 
 from __future__ import annotations
@@ -41,8 +39,6 @@ from quad_sim.core.schema import ConfigError
 #: Repo root (src/quad_control/quad_control/sweep.py -> ../../..), where scripts/ lives.
 REPO_ROOT = Path(__file__).resolve().parents[3]
 ROS_SCRIPTS = {"composed": "run_composed.sh", "multi": "run_case.sh"}
-#: The ROS engines whose script takes --profile (run_composed.sh does not: paper only).
-PROFILE_ENGINES = ("multi",)
 DOMAIN_MAX = 232
 
 
@@ -154,27 +150,12 @@ def _ros_command(job: Job, engine: str, out: Path, domain_id: int) -> list[str]:
         "--domain-id",
         str(domain_id),
     ]
-    if engine in PROFILE_ENGINES:
-        cmd += ["--profile", job.profile]
+    cmd += ["--profile", job.profile]
     if job.duration is not None:
         cmd += ["--duration", repr(float(job.duration))]
     for overlay in job.overlays:
         cmd += ["--overlay", overlay]
     return cmd
-
-
-def check_ros_profiles(jobs: Sequence[Job], engine: str) -> None:
-    """ConfigError (one line) when a job's profile cannot reach the ``engine``'s script:
-    run_composed.sh has no --profile, so the composed graph runs the default profile only."""
-    if engine in PROFILE_ENGINES:
-        return
-    other = sorted({j.profile for j in jobs if j.profile != DEFAULT_PROFILE})
-    if other:
-        raise ConfigError(
-            f"profile: {other[0]!r} is not allowed with the {engine} graph "
-            f"({ROS_SCRIPTS[engine]} has no --profile); allowed "
-            f"{DEFAULT_PROFILE}, or --graph multi for any profile"
-        )
 
 
 def run_ros(
@@ -199,7 +180,6 @@ def run_ros(
         raise ConfigError(
             "seed: not allowed for ROS runs; allowed the params files' seeds (use an overlay)"
         )
-    check_ros_profiles(jobs, engine)
     ids: queue.Queue[int] = queue.Queue()
     for domain_id in domain_ids:
         ids.put(domain_id)
@@ -310,8 +290,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ids = range(args.domain_base, args.domain_base + w)
                 return run_ros(jobs, list(ids), out, args.graph)
 
-        if args.engine == "ros":
-            check_ros_profiles(jobs, args.graph)
         overlays = "+".join(args.overlay) or "none"
         print(
             f"sweep {args.engine}, profile {args.profile}, overlays {overlays}, cases "
