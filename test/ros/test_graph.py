@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env
+from ros_testing import ALLOCATOR, finish_run, make_ros_env, run_case_command
 
 pytestmark = pytest.mark.ros
 
@@ -45,19 +45,9 @@ def _start_run(
     law: str, out: Path, domain_id: int, log_dir: Path, profile: str = "paper"
 ) -> subprocess.Popen:
     return subprocess.Popen(
-        [
-            str(REPO_ROOT / "scripts" / "run_case.sh"),
-            CASE,
-            law,
-            "--duration",
-            str(DURATION),
-            "--domain-id",
-            str(domain_id),
-            "--out",
-            str(out),
-            "--profile",
-            profile,
-        ],
+        run_case_command(
+            CASE, law, out, "--duration", str(DURATION), "--profile", profile, domain_id=domain_id
+        ),
         env=make_ros_env(domain_id, log_dir),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

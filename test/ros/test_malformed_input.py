@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env
+from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env, run_case_command
 
 pytestmark = pytest.mark.ros
 
@@ -188,17 +188,7 @@ def attack() -> int:
 # -- the test ---------------------------------------------------------------------------------
 def _run_case(out: Path, domain_id: int, log_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [
-            str(REPO_ROOT / "scripts" / "run_case.sh"),
-            CASE,
-            LAW,
-            "--duration",
-            str(DURATION),
-            "--domain-id",
-            str(domain_id),
-            "--out",
-            str(out),
-        ],
+        run_case_command(CASE, LAW, out, "--duration", str(DURATION), domain_id=domain_id),
         env=make_ros_env(domain_id, log_dir),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env
+from ros_testing import ALLOCATOR, finish_run, make_ros_env, run_case_command
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -46,17 +46,7 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     domain_id = ALLOCATOR.acquire()
     try:
         proc = subprocess.Popen(
-            [
-                str(REPO_ROOT / "scripts" / "run_case.sh"),
-                CASE,
-                LAW,
-                "--duration",
-                str(DURATION),
-                "--domain-id",
-                str(domain_id),
-                "--out",
-                str(out),
-            ],
+            run_case_command(CASE, LAW, out, "--duration", str(DURATION), domain_id=domain_id),
             env=make_ros_env(domain_id, root / "log"),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,

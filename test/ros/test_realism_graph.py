@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env
+from ros_testing import ALLOCATOR, finish_run, make_ros_env, run_case_command
 
 pytestmark = pytest.mark.ros
 
@@ -36,17 +36,9 @@ def test_delayed_slew_limited_graph_equals_runner(tmp_path: Path) -> None:
 
     domain_id = ALLOCATOR.acquire()
     try:
-        args = [
-            str(REPO_ROOT / "scripts" / "run_case.sh"),
-            CASE,
-            LAW,
-            "--duration",
-            str(DURATION),
-            "--domain-id",
-            str(domain_id),
-            "--out",
-            str(tmp_path / "bag"),
-        ]
+        args = run_case_command(
+            CASE, LAW, tmp_path / "bag", "--duration", str(DURATION), domain_id=domain_id
+        )
         for name in OVERLAYS:
             args += ["--overlay", name]
         proc = subprocess.Popen(
