@@ -123,7 +123,7 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     assert not _processes_mentioning(str(out)), _processes_mentioning(str(out))
     # Progress: which run, sim time / total; the final line has every run done at 0.5 s.
     assert re.search(
-        r"^\[ideal case1_climb\] pid done 0\.5/0\.5 s in [0-9.]+ s \| bsmc done "
+        r"^\[paper case1_climb\] pid done 0\.5/0\.5 s in [0-9.]+ s \| bsmc done "
         r"0\.5/0\.5 s in [0-9.]+ s \| bstc done 0\.5/0\.5 s in [0-9.]+ s \| wall",
         proc.stderr,
         re.M,
@@ -131,7 +131,7 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     assert wall < RUN_TIMEOUT_S
     # --jobs 2: bstc waits for a free slot; its own domain id all the same.
     assert re.search(
-        r"^\[ideal case1_climb\] pid [0-9.]+/0\.5 s \| bsmc [0-9.]+/0\.5 s \| "
+        r"^\[paper case1_climb\] pid [0-9.]+/0\.5 s \| bsmc [0-9.]+/0\.5 s \| "
         r"bstc waiting \| wall",
         proc.stderr,
         re.M,
@@ -186,9 +186,11 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     for ctrl in CONTROLLERS:
         m, label = expected[ctrl]["metrics"], LABEL[ctrl]
         t3 = _row(text, "Table 3", label)
-        assert t3[2:6] == [
-            _num(m["z_band_first_entry_s"], ".3f"),
+        # Controller, paper, entry to stay, rel. error, physical minimum, first entry, rise,
+        # overshoot, ...
+        assert [t3[2], *t3[5:8]] == [
             _num(m["z_band_entry_s"], ".3f"),
+            _num(m["z_band_first_entry_s"], ".3f"),
             _num(m["z_rise_10_90_s"], ".3f"),
             _num(m["z_overshoot_pct"], ".2f"),
         ], (ctrl, t3)
@@ -199,7 +201,7 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         row = next(
             line
             for line in text.splitlines()
-            if line.startswith(f"| ideal | case1_climb | {label} | ") and "lost" in line
+            if line.startswith(f"| paper | case1_climb | {label} | ") and "lost" in line
         )
         counts = [int(n) for n in re.findall(r"(\d+) \(0 lost\)", row)]
         topics = expected[ctrl]["topics"]
@@ -212,7 +214,7 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         health = expected[ctrl]["plant_health"]
         assert health["steps"] == 500 and health["late_steps"] == 0, health
         assert (
-            f"| ideal/case1_climb/{ctrl} | lockstep | 500 | 0 | 0 | 0 | 0 | no | 0 | "
+            f"| paper/case1_climb/{ctrl} | lockstep | 500 | 0 | 0 | 0 | 0 | no | 0 | "
             f"{health['messages']} |" in text
         )
     # The plots, each a PNG linked from the report.
