@@ -285,3 +285,28 @@ def test_bad_options_exit_2_with_one_line(tmp_path, run_bag, args, text):
     out = analyze(bag, "--out", tmp_path / "o", "--no-plots", *args)
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1 and text in out.stderr, out.stderr
+
+
+def test_default_output_goes_beside_the_input(tmp_path, run_bag):
+    """Without --out: BAG_analysis/ beside one bag, analysis/ in the common folder of several;
+    nothing in the current directory."""
+    one, _ = run_bag("pid", k=500, tau=0.3)
+    two, _ = run_bag("bstc", k=500, tau=0.3)
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "MPLBACKEND": "Agg"}
+    for bags, expected in (
+        ([one], one.with_name(f"{one.name}_analysis")),
+        ([one, two], one.parent / "analysis"),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "quad_control.analysis", *map(str, bags), "--no-plots"],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=cwd,
+            timeout=120,
+        )
+        assert proc.returncode == 0, proc.stderr
+        assert (expected / "metrics.json").is_file()
+    assert list(cwd.iterdir()) == []

@@ -42,10 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--out",
-        default="quad_analysis",
+        default=None,
         metavar="DIR",
         help="output directory for metrics.md, metrics.csv, metrics.json and PNGs "
-        "(default: %(default)s)",
+        "(default: beside the input: BAG_analysis/ for one bag, analysis/ in the bags' "
+        "common folder for several)",
     )
     p.add_argument("--json", action="store_true", help="also print the JSON to stdout")
     p.add_argument(
@@ -109,6 +110,16 @@ def write_outputs(
     return text, written
 
 
+def default_out(bags: list[str]) -> Path:
+    """Where the outputs go without --out: beside the input (``BAG_analysis`` for one bag,
+    ``analysis`` in the bags' common folder for several)."""
+    paths = [Path(b).resolve() for b in bags]
+    if len(paths) == 1:
+        bag = paths[0]
+        return bag.with_name(f"{bag.stem if bag.is_file() else bag.name}_analysis")
+    return Path(os.path.commonpath([p.parent for p in paths])) / "analysis"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quad-analyze`` and ``python -m quad_control.analysis``."""
     args = build_parser().parse_args(argv)
@@ -143,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for line in incomplete:
         level = "warning" if args.allow_loss else "error"
         print(f"quad-analyze: {level}: {line}", file=sys.stderr)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else default_out(args.bags)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
