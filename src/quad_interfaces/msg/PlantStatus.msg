@@ -12,6 +12,6 @@ uint64 steps                # control periods integrated so far, 1 (the simulati
 uint64 late_steps           # real time: periods integrated without a state published for them (a wall tick came late), 1
 uint64 stale_inputs         # real time: ticks whose held control input did not answer the last published state, 1
 uint64 failsafe_steps       # real time: periods integrated with the failsafe input (held input older than failsafe.input_deadline), 1
-uint64 rejected_messages    # control_input and disturbance messages refused (non-finite or implausible), both modes, 1
+uint64 rejected_messages    # control_input and disturbance messages refused (malformed, foreign to the run, non-finite or implausible), both modes, 1
 bool in_failsafe            # real time: the failsafe input is applied now (the last integrated period used it)
 float64 real_time_factor    # simulated s / wall s since step 0, 1; always 0 in lockstep (keeps bags deterministic)
