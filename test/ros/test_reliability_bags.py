@@ -51,12 +51,25 @@ def test_clean_stop_loses_no_message(tmp_path):
         procs = {}
         for storage, domain in zip(("mcap", "sqlite3"), ids):
             procs[storage] = subprocess.Popen(
-                [str(REPO_ROOT / "scripts" / "run_case.sh"), "case1_climb", "bstc",
-                 "--duration", "1.5", "--domain-id", str(domain), "--storage", storage,
-                 "--out", str(tmp_path / storage)],
+                [
+                    str(REPO_ROOT / "scripts" / "run_case.sh"),
+                    "case1_climb",
+                    "bstc",
+                    "--duration",
+                    "1.5",
+                    "--domain-id",
+                    str(domain),
+                    "--storage",
+                    storage,
+                    "--out",
+                    str(tmp_path / storage),
+                ],
                 env=make_ros_env(domain, tmp_path / f"log_{storage}"),
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                start_new_session=True)
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                start_new_session=True,
+            )
         outs = {}
         for storage, proc in procs.items():
             try:
@@ -64,8 +77,7 @@ def test_clean_stop_loses_no_message(tmp_path):
             except subprocess.TimeoutExpired:
                 proc.send_signal(signal.SIGINT)
                 outs[storage], _ = proc.communicate(timeout=30)
-                raise AssertionError(f"{storage}: run did not finish:\n{outs[storage]}") \
-                    from None
+                raise AssertionError(f"{storage}: run did not finish:\n{outs[storage]}") from None
             assert proc.returncode == 0, outs[storage]
     finally:
         for d in ids:
@@ -76,8 +88,7 @@ def test_clean_stop_loses_no_message(tmp_path):
         run = read_run(tmp_path / storage)
         in_bag = {t.rsplit("/", 1)[-1]: lo.count for t, lo in run.loss.items()}
         lost = {t.rsplit("/", 1)[-1]: lo.lost for t, lo in run.loss.items()}
-        print(f"\n{storage}: recorder counted {counted}; bag holds {in_bag}; "
-              f"sequence gaps {lost}")
+        print(f"\n{storage}: recorder counted {counted}; bag holds {in_bag}; sequence gaps {lost}")
         assert counted["state"] == 1500
         for topic in TOPICS:  # reference and disturbance are published a few steps ahead
             assert counted[topic] == in_bag[topic] >= 1500, (storage, topic)
@@ -85,7 +96,8 @@ def test_clean_stop_loses_no_message(tmp_path):
 
 
 def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_the_rest(
-        processes, ros_env, rclpy_context, tmp_path):
+    processes, ros_env, rclpy_context, tmp_path
+):
     """See the module docstring; prints the lost time and the recovered counts."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -97,13 +109,29 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
 
     bag = tmp_path / "bag"
     run = tmp_path / "run.yaml"
-    run.write_text(yaml.safe_dump({
-        "plant_node": {"ros__parameters": {
-            "duration": 60.0, "lockstep": {"state_subscribers": 5, "step_timeout": 5.0,
-                                           "recorder_lag": RECORDER_LAG}}},
-        "recorder_node": {"ros__parameters": {"output": str(bag), "segment_seconds": 1.0,
-                                              "progress": True}},
-    }))
+    run.write_text(
+        yaml.safe_dump(
+            {
+                "plant_node": {
+                    "ros__parameters": {
+                        "duration": 60.0,
+                        "lockstep": {
+                            "state_subscribers": 5,
+                            "step_timeout": 5.0,
+                            "recorder_lag": RECORDER_LAG,
+                        },
+                    }
+                },
+                "recorder_node": {
+                    "ros__parameters": {
+                        "output": str(bag),
+                        "segment_seconds": 1.0,
+                        "progress": True,
+                    }
+                },
+            }
+        )
+    )
 
     newest = {"t_ns": -1, "n": 0}
     node = rclpy.create_node("state_witness", context=rclpy_context)
@@ -125,8 +153,11 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
     spinner.start()
 
     def start(pkg, exe, node_name):
-        files = node_param_files("case1_climb", "bstc", node_name) \
-            if node_name != "recorder_node" else []
+        files = (
+            node_param_files("case1_climb", "bstc", node_name)
+            if node_name != "recorder_node"
+            else []
+        )
         args = [ROS2RUN, pkg, exe, "--ros-args"]
         for f in [*files, run]:
             args += ["--params-file", str(f)]
@@ -138,8 +169,11 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
         start("quad_sim", "disturbance_node", "disturbance_node")
         start("quad_control", "bstc_node", "controller")
         plant = start("quad_sim", "plant_node", "plant_node")
-        wait_until(lambda: len(list(bag.glob("bag_*.mcap"))) >= 3 or not plant.alive(),
-                   WAIT_S, f"3 closed segments; {recorder.describe()}")
+        wait_until(
+            lambda: len(list(bag.glob("bag_*.mcap"))) >= 3 or not plant.alive(),
+            WAIT_S,
+            f"3 closed segments; {recorder.describe()}",
+        )
         assert plant.alive(), plant.describe()
         plant.signal(signal.SIGSTOP)  # freeze the publisher: the reference count is exact
         recorder.signal(signal.SIGKILL)
@@ -162,17 +196,24 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
         readable_before = f"readable before recover ({before.t_ns.size} states)"
     except BagError as exc:
         readable_before = f"not readable before recover: {exc}"
-    rec = subprocess.run([sys.executable, "-m", "quad_control.bagio", "recover", str(bag)],
-                         capture_output=True, text=True, timeout=60, check=False)
+    rec = subprocess.run(
+        [sys.executable, "-m", "quad_control.bagio", "recover", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert rec.returncode == 0, rec.stderr
     data = read_run(bag)
     state = next(lo for t, lo in data.loss.items() if t.endswith("/state"))
     lost_s = (t_kill - int(data.t_ns[-1])) / 1e9
-    print(f"\nSIGKILL at state stamp {t_kill / 1e9:.3f} s; {readable_before}; after "
-          f"`python -m quad_control.bagio recover`: {data.t_ns.size} states "
-          f"0..{data.t_ns[-1] / 1e9:.3f} s, gaps {state.lost}; lost the last {lost_s:.3f} s "
-          f"(bound: one segment, 1 s, + the recorder lag the plant allows, "
-          f"{RECORDER_LAG * 1e-3:g} s); recover said: {rec.stdout.strip()}")
+    print(
+        f"\nSIGKILL at state stamp {t_kill / 1e9:.3f} s; {readable_before}; after "
+        f"`python -m quad_control.bagio recover`: {data.t_ns.size} states "
+        f"0..{data.t_ns[-1] / 1e9:.3f} s, gaps {state.lost}; lost the last {lost_s:.3f} s "
+        f"(bound: one segment, 1 s, + the recorder lag the plant allows, "
+        f"{RECORDER_LAG * 1e-3:g} s); recover said: {rec.stdout.strip()}"
+    )
     assert state.first_sequence == 0 and state.lost == 0
     assert len(list(bag.glob("bag_*.mcap"))) >= 3 and data.t_ns.size > 0
     assert 0.0 <= lost_s <= 1.0 + RECORDER_LAG * 1e-3

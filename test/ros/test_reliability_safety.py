@@ -32,17 +32,24 @@ pytestmark = pytest.mark.ros
 WAIT_S = 60.0
 
 
-def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env,
-                                                              rclpy_context):
+def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env, rclpy_context):
     from quad_control.core.scenario import load_run
     from quad_sim.conversions import reference_to_msg, state_to_msg
 
-    proc, peer = start_controller_with_peer(processes, ros_env, rclpy_context,
-                                            name="safety_peer", wait_s=WAIT_S)
+    proc, peer = start_controller_with_peer(
+        processes, ros_env, rclpy_context, name="safety_peer", wait_s=WAIT_S
+    )
     setup = load_run("case1_climb", "bstc")
     x0 = setup.plant.x[0].copy()
-    plan = (["good"] * 50 + ["nan_state"] * 300 + ["good"] * 20 + ["roll"] * 20
-            + ["good"] * 20 + ["nan_ref"] * 20 + ["good"] * 20)
+    plan = (
+        ["good"] * 50
+        + ["nan_state"] * 300
+        + ["good"] * 20
+        + ["roll"] * 20
+        + ["good"] * 20
+        + ["nan_ref"] * 20
+        + ["good"] * 20
+    )
     t0 = time.monotonic()
     for k, kind in enumerate(plan):
         t_ns = (k + 1) * 1_000_000
@@ -56,8 +63,11 @@ def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env
             ref[3] = np.nan
         peer.pub["reference"].publish(reference_to_msg(ref, t_ns, k))
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
-        peer.spin_until(lambda t=t_ns: t in peer.by_stamp["controller_status"], 10.0,
-                        f"the answer to step {k}; {proc.describe()}")
+        peer.spin_until(
+            lambda t=t_ns: t in peer.by_stamp["controller_status"],
+            10.0,
+            f"the answer to step {k}; {proc.describe()}",
+        )
         if kind == "nan_state":
             time.sleep(0.005)  # 300 NaN steps over ~2 s of wall time: the throttle is 1 s
     bad_wall = time.monotonic() - t0
@@ -68,11 +78,13 @@ def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env
     errors = [ln for ln in proc.stderr_text.splitlines() if "fallback" in ln and "ERROR" in ln]
     firsts = [k for k in range(1, len(plan)) if plan[k] != "good" and plan[k - 1] == "good"]
     recov = [k for k in range(1, len(plan)) if plan[k] == "good" and plan[k - 1] != "good"]
-    print(f"\nbstc_node: {len(plan)} steps, {sum(p != 'good' for p in plan)} bad; fallback at "
-          f"the first bad step of every run: {all(modes[k] != 0 for k in firsts)}; nominal at "
-          f"the first good step after: {all(modes[k] == 0 for k in recov)}; non-finite U "
-          f"{int((~np.isfinite(u)).sum())}; fallback error lines {len(errors)} over "
-          f"{bad_wall:.1f} s")
+    print(
+        f"\nbstc_node: {len(plan)} steps, {sum(p != 'good' for p in plan)} bad; fallback at "
+        f"the first bad step of every run: {all(modes[k] != 0 for k in firsts)}; nominal at "
+        f"the first good step after: {all(modes[k] == 0 for k in recov)}; non-finite U "
+        f"{int((~np.isfinite(u)).sum())}; fallback error lines {len(errors)} over "
+        f"{bad_wall:.1f} s"
+    )
     assert code == 0, proc.describe()
     assert np.isfinite(u).all() and len(u) == len(plan)
     assert all(modes[k] != 0 for k in firsts) and all(modes[k] == 0 for k in recov)
@@ -95,17 +107,26 @@ def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_co
 
     deadline = 0.05
     proc, peer = start_controller_with_peer(
-        processes, ros_env, rclpy_context, name="safety_peer", wait_s=WAIT_S,
+        processes,
+        ros_env,
+        rclpy_context,
+        name="safety_peer",
+        wait_s=WAIT_S,
         extra=["-p", "safety.watchdog:=true", "-p", f"safety.reference_deadline:={deadline}"],
-        prefix=realtime_prefix())
+        prefix=realtime_prefix(),
+    )
     setup = load_run("case1_climb", "bstc")
     x = setup.plant.x[0].copy()
     for k in range(1, 6):  # good steps first (a safe U to hold)
-        peer.pub["reference"].publish(reference_to_msg(setup.reference.sample(k / 1e3),
-                                                       k * 1_000_000, k))
+        peer.pub["reference"].publish(
+            reference_to_msg(setup.reference.sample(k / 1e3), k * 1_000_000, k)
+        )
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), k * 1_000_000, k))
-        peer.spin_until(lambda k=k: k * 1_000_000 in peer.by_stamp["controller_status"], 10.0,
-                        "a nominal answer")
+        peer.spin_until(
+            lambda k=k: k * 1_000_000 in peer.by_stamp["controller_status"],
+            10.0,
+            "a nominal answer",
+        )
     seen = []  # test-side latencies, s
     sent_at = {}  # stamp -> system time of publication, s
     for k in range(6, 11):  # states without references
@@ -113,21 +134,30 @@ def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_co
         sent = time.monotonic()
         sent_at[t_ns] = time.time()
         peer.pub["state"].publish(state_to_msg(x, np.zeros(3), t_ns, k))
-        peer.spin_until(lambda t=t_ns: t in peer.by_stamp["controller_status"], 10.0,
-                        f"the watchdog's answer; {proc.describe()}")
+        peer.spin_until(
+            lambda t=t_ns: t in peer.by_stamp["controller_status"],
+            10.0,
+            f"the watchdog's answer; {proc.describe()}",
+        )
         seen.append(peer.when["controller_status"][t_ns] - sent)
         st = peer.by_stamp["controller_status"][t_ns]
         assert st.mode != 0
         peer.spin_for(1.1)  # past the 1 s throttle of the node's fallback log line
     code = proc.stop(10.0)
-    logged = {int(m.group(2)): float(m.group(1)) for m in re.finditer(
-        r"\[ERROR\] \[(\d+\.\d+)\] \[bstc_node\]: fallback \w+ at stamp (\d+) ns",
-        proc.stderr_text)}
+    logged = {
+        int(m.group(2)): float(m.group(1))
+        for m in re.finditer(
+            r"\[ERROR\] \[(\d+\.\d+)\] \[bstc_node\]: fallback \w+ at stamp (\d+) ns",
+            proc.stderr_text,
+        )
+    }
     latencies = [logged[t] - sent_at[t] for t in sent_at if t in logged]
-    print(f"\nwatchdog: a state without reference answered in fallback after "
-          f"{min(latencies) * 1e3:.1f} .. {max(latencies) * 1e3:.1f} ms by the node's log "
-          f"(deadline {deadline * 1e3:.0f} ms + period 1 ms); seen by the test after "
-          f"{min(seen) * 1e3:.1f} .. {max(seen) * 1e3:.1f} ms")
+    print(
+        f"\nwatchdog: a state without reference answered in fallback after "
+        f"{min(latencies) * 1e3:.1f} .. {max(latencies) * 1e3:.1f} ms by the node's log "
+        f"(deadline {deadline * 1e3:.0f} ms + period 1 ms); seen by the test after "
+        f"{min(seen) * 1e3:.1f} .. {max(seen) * 1e3:.1f} ms"
+    )
     assert code == 0
     assert len(latencies) == len(sent_at), (logged, sent_at, proc.describe())
     assert all(deadline <= t <= deadline + 0.001 + 0.1 for t in latencies), latencies
@@ -149,20 +179,41 @@ def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env, 
     from quad_control.core.scenario import node_param_files
 
     run = tmp_path / "run.yaml"
-    run.write_text("plant_node:\n  ros__parameters:\n    mode: realtime\n    duration: 3.0\n"
-                   "    lockstep:\n      state_subscribers: 1\n"
-                   "    failsafe:\n      input_deadline: 0.2\n")
+    run.write_text(
+        "plant_node:\n  ros__parameters:\n    mode: realtime\n    duration: 3.0\n"
+        "    lockstep:\n      state_subscribers: 1\n"
+        "    failsafe:\n      input_deadline: 0.2\n"
+    )
     out = tmp_path / "states.json"
     u = (0.65 * 9.81, 1e-4, 0.0, 0.0)
     answerer = processes.start(
-        [*realtime_prefix(), sys.executable, str(Path(__file__).with_name("state_answerer.py")),
-         "--u", *map(str, u), "--silent", "1.0", "2.0", "--out", str(out)],
-        env=ros_env, name="state_answerer")
+        [
+            *realtime_prefix(),
+            sys.executable,
+            str(Path(__file__).with_name("state_answerer.py")),
+            "--u",
+            *map(str, u),
+            "--silent",
+            "1.0",
+            "2.0",
+            "--out",
+            str(out),
+        ],
+        env=ros_env,
+        name="state_answerer",
+    )
     proc = processes.start(
-        [*realtime_prefix(), *node_command(
-            "quad_sim", "plant_node", [*node_param_files("case1_climb", "bstc", "plant_node"),
-                                       run])],
-        env=ros_env, name="plant_node")
+        [
+            *realtime_prefix(),
+            *node_command(
+                "quad_sim",
+                "plant_node",
+                [*node_param_files("case1_climb", "bstc", "plant_node"), run],
+            ),
+        ],
+        env=ros_env,
+        name="plant_node",
+    )
     answerer.wait_for_line("READY", WAIT_S)
     code = proc.wait(WAIT_S)
     assert answerer.stop(10.0) == 0, answerer.describe()
@@ -178,11 +229,13 @@ def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env, 
     before = (mid > 0.3) & (mid < 1.0)
     m = re.search(r"failsafe steps (\d+)", proc.stderr_text)
     done = re.search(r"done: .*", proc.stderr_text)
-    print(f"\nplant_node real time, inputs silent 1.0-2.0 s, deadline 0.2 s: failsafe (no "
-          f"torque) in {100 * (~torque_on[inside]).mean():.0f} % of 1.3-2.0 s; torque back in "
-          f"{100 * torque_on[after].mean():.0f} % after 2.1 s and "
-          f"{100 * torque_on[before].mean():.0f} % before 1.0 s; plant failsafe steps "
-          f"{m.group(1) if m else '?'}; {done.group(0) if done else proc.describe()}")
+    print(
+        f"\nplant_node real time, inputs silent 1.0-2.0 s, deadline 0.2 s: failsafe (no "
+        f"torque) in {100 * (~torque_on[inside]).mean():.0f} % of 1.3-2.0 s; torque back in "
+        f"{100 * torque_on[after].mean():.0f} % after 2.1 s and "
+        f"{100 * torque_on[before].mean():.0f} % before 1.0 s; plant failsafe steps "
+        f"{m.group(1) if m else '?'}; {done.group(0) if done else proc.describe()}"
+    )
     assert code == 0, proc.describe()
     assert (~torque_on[inside]).mean() > 0.9
     assert torque_on[after].mean() > 0.7 and torque_on[before].mean() > 0.7
