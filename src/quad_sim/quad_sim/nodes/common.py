@@ -450,24 +450,23 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
 MAX_AHEAD_S = 10.0
 #: History of the polled state probe: every state queued since the last poll is looked at,
 #: so a flood of malformed or foreign states cannot hide this run's newest one (issue 14).
-PROBE_DEPTH = 64
-
-
 class SchedulePublisher(GraphNode):
     """Publishes a function of time on the control grid t_j = j * control_period, paced by
     the plant's ``state``, in blocks of B = ``lookahead`` steps: having seen state(t_k) it
     has published every t_j with j < (k // B + 2) * B, once and in order (so seeded
     sequences come out as in the in-process runner), 1 to 2 blocks ahead of the plant.
 
-    The state is *polled* (a subscription of depth ``PROBE_DEPTH`` on a helper node outside
-    the executor, emptied every ``poll_period``; only this run's well-formed states count,
-    the newest one wins) instead of taken per message: the node needs only the
-    plant's progress, and a Python wake-up per state costs this 2-core machine ~0.2 ms of
-    CPU per step and process (docs/performance.md). The probe is RELIABLE: in lockstep the
-    plant publishes state(t_k) only once, and a probe that missed state(t_0) would never
-    publish block 0 (a best-effort probe was tried: ~15 % less CPU in these nodes, and a
-    dead-locked start under load). The tail is deterministic: after the plant's last state
-    t_(K-1) the node stops at j < ((K-1) // B + 2) * B (it polls once more at exit).
+    The state is *polled* (a subscription with the loop topics' QoS, RELIABLE with a deep
+    history, on a helper node outside the executor, emptied every ``poll_period``; only this
+    run's well-formed states count, the newest one wins: a shallow history let another run's
+    states on the same topic push this run's only state(t_k) out, and the run deadlocked)
+    instead of taken per message: the node needs only the plant's progress, and a Python wake-
+    up per state costs this 2-core machine ~0.2 ms of CPU per step and process
+    (docs/performance.md). The probe is RELIABLE: in lockstep the plant publishes state(t_k)
+    only once, and a probe that missed state(t_0) would never publish block 0 (a best-effort
+    probe was tried: ~15 % less CPU in these nodes, and a dead-locked start under load). The
+    tail is deterministic: after the plant's last state t_(K-1) the node stops at j < ((K-1) //
+    B + 2) * B (it polls once more at exit).
     Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
     """
 
@@ -491,9 +490,8 @@ class SchedulePublisher(GraphNode):
 
     def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
         """Create the gated ``state`` probe once ``self.publisher`` has a subscriber."""
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
         from quad_interfaces.msg import QuadState
+        from quad_sim.qos import LOOP_QOS
 
         self.period_ns = round(schedule["control_period"] * 1e9)
         self.lookahead = schedule["lookahead"]
@@ -519,7 +517,7 @@ class SchedulePublisher(GraphNode):
                 QuadState,
                 self.resolve_topic_name("state"),
                 lambda _msg: None,
-                QoSProfile(depth=PROBE_DEPTH, reliability=ReliabilityPolicy.RELIABLE),
+                LOOP_QOS,
                 raw=True,
             )
             self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
