@@ -54,12 +54,8 @@ ensure_ros_env
 # The two hosts share one domain id: locked here (a free one unless --domain-id), so both
 # run_composed.sh processes below accept it as their parent's, and no other graph on this
 # machine takes it meanwhile (the veth link isolates the traffic; the lock keeps the rule).
-if [[ -n "$domain_id" ]]; then
-    lock_domain netns_lockstep.sh "$domain_id"
-else
-    lock_free_domain netns_lockstep.sh
-    domain_id="$LOCKED_DOMAIN"
-fi
+lock_run_domain netns_lockstep.sh "$domain_id"
+domain_id="$LOCKED_DOMAIN"
 
 addr_a="${QUAD_NETNS_ADDR_A:-192.0.2.1}"
 addr_b="${QUAD_NETNS_ADDR_B:-192.0.2.2}"

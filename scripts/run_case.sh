@@ -93,12 +93,8 @@ log_dir="${out}.logs"
 check_out_dir run_case.sh "$out" "$record"
 
 ensure_ros_env
-if [[ -n "$domain_id" ]]; then
-    lock_domain run_case.sh "$domain_id"
-else
-    lock_free_domain run_case.sh
-    domain_id="$LOCKED_DOMAIN"
-fi
+lock_run_domain run_case.sh "$domain_id"
+domain_id="$LOCKED_DOMAIN"
 echo "domain: $domain_id"
 export_ros_run_env "$domain_id"
 export ROS_LOG_DIR="$log_dir/ros"

@@ -45,12 +45,8 @@ done
 ensure_ros_env
 # A free locked domain unless --domain-id (refused when another live run holds it; a
 # domain this run's parent locked, netns_lockstep.sh or a test, is accepted).
-if [[ -n "$domain_id" ]]; then
-    lock_domain run_composed.sh "$domain_id"
-else
-    lock_free_domain run_composed.sh
-    domain_id="$LOCKED_DOMAIN"
-fi
+lock_run_domain run_composed.sh "$domain_id"
+domain_id="$LOCKED_DOMAIN"
 export_ros_run_env "$domain_id"
 out="${out:-$root/runs/${case_name}_${law}_${mode}_composed_$(date +%Y%m%d-%H%M%S)}"
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$(realpath -m "$out").logs/ros}"

@@ -136,6 +136,17 @@ lock_free_domain() {
 }
 LOCKED_DOMAINS=()
 
+# lock_run_domain SCRIPT ID: lock ID (lock_domain) when given, else a free one
+# (lock_free_domain) -> LOCKED_DOMAIN either way.
+lock_run_domain() {
+    if [[ -n "$2" ]]; then
+        lock_domain "$1" "$2"
+        LOCKED_DOMAIN=$2
+    else
+        lock_free_domain "$1"
+    fi
+}
+
 # check_out_dir SCRIPT OUT RECORD: refuse (exit 2, one line) an --out that cannot be used,
 # before any node starts: OUT.logs must be creatable and writable and, when RECORD is 1, OUT
 # must not exist or be an empty, writable directory (the recorder creates the bag there).

@@ -193,23 +193,9 @@ def make_reference(values, stamp):
 
     msg = AttitudeAltitudeReference()
     _set_stamp(msg, stamp)
-    for name, v in zip(
-        (
-            "z",
-            "z_dot",
-            "z_ddot",
-            "phi",
-            "phi_dot",
-            "phi_ddot",
-            "theta",
-            "theta_dot",
-            "theta_ddot",
-            "psi",
-            "psi_dot",
-            "psi_ddot",
-        ),
-        values,
-    ):
+    from quad_sim.core.layout import REFERENCE_FIELDS
+
+    for name, v in zip(REFERENCE_FIELDS, values):
         setattr(msg, name, v)
     return msg
 

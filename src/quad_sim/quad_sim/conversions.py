@@ -36,6 +36,7 @@ from quad_sim.core.layout import (
     INPUT_SIZE,
     PHI,
     REF_SIZE,
+    REFERENCE_FIELDS,
     STATE_SIZE,
     STATUS_FIELDS,
     VX,
@@ -59,21 +60,6 @@ PLANT_COUNTERS = ("steps", "late_steps", "stale_inputs", "failsafe_steps", "reje
 #: PlantStatus.mode values (the message's MODE_* constants), keyed by plant_node ``mode``.
 PLANT_MODES = {"lockstep": PlantStatus.MODE_LOCKSTEP, "realtime": PlantStatus.MODE_REALTIME}
 
-# Reference message fields in layout order: ref[3 * channel + derivative].
-REFERENCE_FIELDS = (
-    "z",
-    "z_dot",
-    "z_ddot",
-    "phi",
-    "phi_dot",
-    "phi_ddot",
-    "theta",
-    "theta_dot",
-    "theta_ddot",
-    "psi",
-    "psi_dot",
-    "psi_ddot",
-)
 
 
 # -- time ---------------------------------------------------------------------------------
