@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from quad_control.core.metrics import compute_metrics
+from quad_control.core.reference import Reference, load_reference_params
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import (
     ACTUATOR_CHOICES,
@@ -96,8 +97,11 @@ def band_entry_bound(variant: Variant, case: str = "case1_climb", band: float = 
     )
     vehicle = load_vehicle(files, node_name="plant_node")
     plant = load_plant(files)
-    height = load_run(case, "pid", overlays=variant.overlays, profile=variant.profile)
-    z_final = float(height.reference.sample_many(np.array([1.0e3]))[0, 0])
+    ref_files = node_param_files(
+        case, "pid", "reference_node", overlays=variant.overlays, profile=variant.profile
+    )
+    reference = Reference(load_reference_params(ref_files))
+    z_final = float(reference.sample_many(np.array([1.0e3]))[0, 0])  # the climb's end, m
     if vehicle.actuator_mode == "ideal":
         return math.sqrt(2.0 * z_final / vehicle.gravity)
     model = VerticalModel(
