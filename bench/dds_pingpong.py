@@ -28,8 +28,8 @@ def side(role: str, raw: bool, steps: int) -> None:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
+    from quad_common.qos import LOOP_QOS
     from quad_interfaces.msg import ControlInput, QuadState
-    from quad_sim.qos import LOOP_QOS
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = []

@@ -105,9 +105,9 @@ def micro(case: str, law: str, n: int = 20000) -> list[tuple[str, float]]:
     """Per-call wall cost (us) of the Python work each node does per step, in-process."""
     from rclpy.serialization import deserialize_message, serialize_message
 
+    from quad_common import conversions as cv
     from quad_control.core.scenario import load_run
     from quad_interfaces.msg import QuadState
-    from quad_sim import conversions as cv
 
     setup = load_run(case, law)
     plant, ctrl = setup.plant, setup.controller

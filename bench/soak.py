@@ -90,9 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from quad_common.qos import LOOP_QOS
     from quad_control.bagio import read_run
     from quad_interfaces.msg import QuadState
-    from quad_sim.qos import LOOP_QOS
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="soak_")) / "bag"
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), PYTHONUNBUFFERED="1")

@@ -117,7 +117,7 @@ import yaml
 from quad_control.core.controllers import controller_class
 from quad_control.core.controllers.base import load_params
 from quad_control.core.scenario import node_param_files
-from quad_sim.core.schema import ConfigError
+from quad_common.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
  record, recorder_lag, *overlays) = sys.argv[1:]

@@ -161,6 +161,10 @@ mkdir -p "$root/log"
 build_log="$root/log/setup-colcon.txt"
 cd "$root"
 rm -f "$build_stamp"
+# numba's on-disk cache (cache=True: *.nbi/*.nbc beside the sources) is keyed by each
+# module's own file, not by the modules it calls: after a change under src/ an old entry can
+# still point at a function that moved. The sources changed, so start the cache afresh.
+find "$root/src" \( -name '*.nbi' -o -name '*.nbc' \) -delete
 # colcon is run by the venv interpreter so that entry points get its shebang (numpy, numba).
 if ! "$vpy" -c 'import sys; from colcon_core.command import main; sys.argv[0] = "colcon"
 sys.exit(main())' build --symlink-install \

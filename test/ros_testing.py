@@ -323,7 +323,7 @@ class TopicPeer:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from quad_sim.qos import LOOP_QOS
+        from quad_common.qos import LOOP_QOS
 
         self.node = rclpy.create_node(name, context=context)
         self.ex = SingleThreadedExecutor(context=context)

@@ -9,9 +9,9 @@ import math
 
 import numpy as np
 
+from quad_common import layout
 from quad_control import bagio
 from quad_control.core.runner import SimResult
-from quad_sim.core import layout
 
 DT_NS = 1_000_000  # 1 ms
 

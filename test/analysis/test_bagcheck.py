@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from bag_synth import write_stream
 
+from quad_common.conversions import pack_plant_status
 from quad_control import bagio
 from quad_control.bagcheck import EXIT_INCOMPLETE, check_bag
-from quad_sim.conversions import pack_plant_status
 
 N = 500
 

@@ -16,8 +16,8 @@ from bag_synth import DT_NS, sim_bag, write_stream
 from numpy.testing import assert_array_equal
 from rosbags.highlevel import AnyReader
 
+from quad_common import layout
 from quad_control import bagio
-from quad_sim.core import layout
 
 
 @pytest.fixture

@@ -14,9 +14,9 @@ import pytest
 from bag_synth import DT_NS, first_order_run
 from numpy.testing import assert_allclose
 
+from quad_common import layout
 from quad_control import bagio
 from quad_control.analysis import cli, comparison
-from quad_sim.core import layout
 
 K = 3000  # 3 s at 1 kHz
 TAU = 0.3  # s

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from quad_sim.core.actuators import allocate, inverse_mix, mix
-from quad_sim.core.vehicle import make_vehicle, vehicle_batch
+from quad_common.actuators import allocate, inverse_mix, mix
+from quad_common.vehicle import make_vehicle, vehicle_batch
 
 IDEAL = make_vehicle()
 LIMITED = make_vehicle({"vehicle.actuator_mode": "rotor_limited"})

@@ -21,6 +21,8 @@ from typing import Any
 import pytest
 import yaml
 
+from quad_common.schema import ConfigError, Field
+from quad_common.vehicle import VEHICLE_SCHEMA, load_vehicle
 from quad_control.core.controllers import CONTROLLERS
 from quad_control.core.controllers.base import load_params
 from quad_control.core.reference import REFERENCE_SCHEMA, load_reference_params
@@ -33,8 +35,6 @@ from quad_control.core.safety import (
 from quad_sim.core.disturbance import DISTURBANCE_SCHEMA, load_disturbance_params
 from quad_sim.core.noise import NOISE_SCHEMA, load_noise_params
 from quad_sim.core.plant import PLANT_SCHEMA, load_plant
-from quad_sim.core.schema import ConfigError, Field
-from quad_sim.core.vehicle import VEHICLE_SCHEMA, load_vehicle
 
 
 def _controller_loader(name: str) -> Callable[[list[Path]], Any]:

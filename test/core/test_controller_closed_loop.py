@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.layout import PHI, PSI, THETA, W1, W4, P, Q, R, Z
 from quad_control.core.controllers import CONTROLLERS
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import load_run
-from quad_sim.core.layout import PHI, PSI, THETA, W1, W4, P, Q, R, Z
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 NAMES = tuple(CONTROLLERS)

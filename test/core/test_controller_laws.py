@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from quad_control.core.controllers import CONTROLLERS, load_controller, make_controller
-from quad_sim.core.layout import (
+from quad_common.layout import (
     PHI,
     PSI,
     STATE_SIZE,
@@ -31,7 +30,8 @@ from quad_sim.core.layout import (
     Z,
     ref_index,
 )
-from quad_sim.core.vehicle import load_vehicle
+from quad_common.vehicle import load_vehicle
+from quad_control.core.controllers import CONTROLLERS, load_controller, make_controller
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 VEHICLE = load_vehicle([CONFIG / "vehicle.yaml"])

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.schema import ConfigError, read_params_file
+from quad_common.vehicle import load_vehicle
 from quad_control.core.controllers import (
     BSTC,
     CONTROLLERS,
@@ -21,8 +23,6 @@ from quad_control.core.controllers.base import load_params
 from quad_control.core.controllers.bsmc import derive_bsmc_gains
 from quad_control.core.controllers.derive import derived_params_yaml
 from quad_control.core.controllers.pid import derive_pid_gains
-from quad_sim.core.schema import ConfigError, read_params_file
-from quad_sim.core.vehicle import load_vehicle
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 VEHICLE = load_vehicle([CONFIG / "vehicle.yaml"])
@@ -52,7 +52,7 @@ def test_baseline_files_are_the_derivation_output(law):
     generated = derived_params_yaml(law, bstc, "config/bstc.yaml")
     import yaml
 
-    from quad_sim.core.schema import flatten
+    from quad_common.schema import flatten
     gen = flatten(yaml.safe_load(generated)[f"{law}_node"]["ros__parameters"])
     assert stored == gen
 

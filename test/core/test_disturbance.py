@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from quad_sim.core import layout as L
+from quad_common import layout as L
+from quad_common.schema import ConfigError
+from quad_common.vehicle import make_vehicle
 from quad_sim.core.disturbance import (
     DISTURBANCE_SCHEMA,
     Disturbance,
@@ -17,8 +19,6 @@ from quad_sim.core.disturbance import (
     make_disturbance_params,
 )
 from quad_sim.core.plant import Plant, make_plant_params
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import make_vehicle
 
 CASE2 = make_disturbance_params({"gust_enabled": True, "lumped_enabled": True})
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common import layout
+from quad_common.schema import ConfigError
 from quad_control.core import metrics
-from quad_sim.core import layout
-from quad_sim.core.schema import ConfigError
 
 DT = 1e-3
 

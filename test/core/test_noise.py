@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from quad_sim.core import layout as L
+from quad_common import layout as L
+from quad_common.schema import ConfigError
 from quad_sim.core.noise import SensorNoise, load_noise_params, make_noise_params
-from quad_sim.core.schema import ConfigError
 
 
 def _state(n: int = 1) -> np.ndarray:

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.layout import DIST_SIZE, DPHI, DPSI, DTHETA, DZ
+from quad_common.schema import ConfigError
 from quad_control.core.controllers import CONTROLLERS
 from quad_control.core.controllers.base import load_params
 from quad_control.core.observer import dob_advance, dob_estimate
 from quad_control.core.scenario import load_run
-from quad_sim.core.layout import DIST_SIZE, DPHI, DPSI, DTHETA, DZ
-from quad_sim.core.schema import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 

@@ -15,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from quad_common.layout import STATE_SIZE, VX, VZ, W1, WIND_X, WIND_Z
 from quad_control.core.runner import SimResult, run_closed_loop
 from quad_control.core.scenario import RunSetup, load_run
 from quad_sim.core import paper_equations as pe
-from quad_sim.core.layout import STATE_SIZE, VX, VZ, W1, WIND_X, WIND_Z
 
 TOL = 1e-9
 CASES = ("case1_climb", "case2_gust")

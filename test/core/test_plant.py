@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from quad_sim.core import layout as L
+from quad_common import layout as L
+from quad_common.vehicle import V_MASS, load_vehicle, make_vehicle, vehicle_batch
 from quad_sim.core.plant import (
     PLANT_SCHEMA,
     Plant,
@@ -19,7 +20,6 @@ from quad_sim.core.plant import (
     load_plant,
     make_plant_params,
 )
-from quad_sim.core.vehicle import V_MASS, load_vehicle, make_vehicle, vehicle_batch
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = [REPO / "config" / "vehicle.yaml", REPO / "config" / "plant.yaml"]

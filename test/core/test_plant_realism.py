@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
+from quad_common import layout as L
+from quad_common.schema import ConfigError
+from quad_common.vehicle import make_vehicle
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import load_run
-from quad_sim.core import layout as L
 from quad_sim.core.plant import Plant, make_plant_params
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import make_vehicle
 
 VEH = make_vehicle()
 RNG = np.random.default_rng(3)

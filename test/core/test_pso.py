@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.schema import ConfigError
 from quad_control.core.controllers import BSTC
 from quad_control.core.controllers.base import load_params, sta_max_disturbance
 from quad_control.tuning import cli
 from quad_control.tuning.cost import DELTA_DOT_BOUND, TuneProblem, constraint_margins
 from quad_control.tuning.pso import pso
-from quad_sim.core.schema import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 

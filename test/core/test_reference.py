@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.layout import CH_PHI, CH_PSI, CH_THETA, CH_Z, ref_index
+from quad_common.schema import ConfigError
 from quad_control.core.reference import (
     Reference,
     load_reference_params,
     make_reference_params,
 )
-from quad_sim.core.layout import CH_PHI, CH_PSI, CH_THETA, CH_Z, ref_index
-from quad_sim.core.schema import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 

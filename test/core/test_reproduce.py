@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quad_common import layout
 from quad_control import reproduce
 from quad_control.core.metrics import band_entry_to_stay, max_abs_error, tracking_errors
 from quad_control.core.runner import run
@@ -27,7 +28,6 @@ from quad_control.reproduce_readings import (
     variants,
 )
 from quad_control.reproduce_sim import simulate_group, transformed_inputs
-from quad_sim.core import layout
 
 #: The open details the issue names (item 4).
 ISSUE_DETAILS = (

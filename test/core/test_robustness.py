@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.schema import ConfigError
+from quad_common.vehicle import V_IXX, V_MASS, V_WMAX
 from quad_control.core.runner import run
 from quad_control.core.scenario import load_run
 from quad_control.robustness import (
@@ -18,8 +20,6 @@ from quad_control.robustness import (
     tolerance,
     with_plant_factors,
 )
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import V_IXX, V_MASS, V_WMAX
 
 
 def test_draws_are_seeded_and_bounded():

@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
+from quad_common.layout import Z
+from quad_common.schema import ConfigError
 from quad_control.core.reference import Reference
 from quad_control.core.runner import run, run_closed_loop, steps_per_period
 from quad_control.core.scenario import load_run, node_param_files
-from quad_sim.core.layout import Z
-from quad_sim.core.schema import ConfigError
 
 CONTROLLERS = ("bstc", "bsmc", "pid")
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from quad_common.layout import PHI, REF_SIZE, STATE_SIZE, THETA, VZ, W1, P, Z
+from quad_common.schema import ConfigError
 from quad_control.core.controllers.pid import PID
 from quad_control.core.runner import run_closed_loop, steps_per_period
 from quad_control.core.safety import (
@@ -29,8 +31,6 @@ from quad_control.core.safety import (
     reason_text,
 )
 from quad_control.core.scenario import load_run
-from quad_sim.core.layout import PHI, REF_SIZE, STATE_SIZE, THETA, VZ, W1, P, Z
-from quad_sim.core.schema import ConfigError
 
 CONTROLLERS = ("bstc", "bsmc", "pid")
 PERIOD_NS = 1_000_000  # control period of config/*.yaml, ns

@@ -22,10 +22,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from quad_common.layout import Z
 from quad_control.core.reference import Reference, make_reference_params
 from quad_control.core.runner import steps_per_period
 from quad_control.core.scenario import load_run
-from quad_sim.core.layout import Z
 
 CONTROLLERS = ("bstc", "bsmc", "pid")
 Z_REF, DELTA, T_ON, T_OFF, T_END, BAND = 10.0, -15.0, 1.0, 3.0, 10.0, 0.05

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from quad_sim.core.schema import (
+from quad_common.schema import (
     ConfigError,
     Field,
     build_params,
@@ -84,7 +84,7 @@ def test_build_params_strips_prefix_and_checks():
 def test_group_values_strict_in_own_section_lenient_in_wildcard(tmp_path):
     """``/**`` carries other nodes' keys (e.g. an overlay's vehicle.actuator_mode): a group
     takes only its own names from there, but its own node section must not hold strays."""
-    from quad_sim.core.schema import group_values
+    from quad_common.schema import group_values
 
     schema = (Field("gain", float, 1.0, "a gain, 1/s"),)
     shared = _file(

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.layout import CH_Z, ref_index
+from quad_common.schema import ConfigError
 from quad_control.core.reference import Reference, load_reference_params, make_reference_params
 from quad_control.core.shaping import (
     VerticalModel,
@@ -18,8 +20,6 @@ from quad_control.core.shaping import (
     model_from_files,
     plan_shaped,
 )
-from quad_sim.core.layout import CH_Z, ref_index
-from quad_sim.core.schema import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 M, G = 0.65, 9.81

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from quad_common.layout import STATE_SIZE, VZ, W1, W4
+from quad_common.vehicle import load_vehicle
 from quad_control.core.controllers import load_controller
 from quad_control.core.controllers.base import sta_condition_holds, sta_max_disturbance
-from quad_sim.core.layout import STATE_SIZE, VZ, W1, W4
-from quad_sim.core.vehicle import load_vehicle
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 VEHICLE = load_vehicle([CONFIG / "vehicle.yaml"])

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from quad_common.schema import ConfigError
 from quad_control.core.scenario import variant_named, variants
 from quad_control.paper_tables import PAPER_RISE_TIME_S
 from quad_control.study import AFTER_GUST, band_entry_bound, main, render, run_study
-from quad_sim.core.schema import ConfigError
 
 
 def test_short_study_covers_every_case_and_controller_and_renders_the_tables():

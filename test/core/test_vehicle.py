@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import (
+from quad_common.schema import ConfigError
+from quad_common.vehicle import (
     NV,
     V_CT,
     V_MASS,

@@ -36,9 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from quad_common.conversions import disturbance_to_msg, input_to_msg
+    from quad_common.qos import LOOP_QOS
     from quad_interfaces.msg import ControlInput, Disturbance, QuadState
-    from quad_sim.conversions import disturbance_to_msg, input_to_msg
-    from quad_sim.qos import LOOP_QOS
 
     stop = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))

@@ -31,10 +31,10 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import UInt64
 
+    from quad_common.conversions import run_tag
+    from quad_common.qos import LOOP_QOS
     from quad_control.bagcheck import check_bag
     from quad_interfaces.msg import PlantStatus
-    from quad_sim.conversions import run_tag
-    from quad_sim.qos import LOOP_QOS
 
     out = tmp_path / "bag"
     run = processes.start(

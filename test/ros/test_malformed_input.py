@@ -67,7 +67,7 @@ def _valid(topic: str) -> bytes:
     """A valid serialized message of ``topic`` (stamped 2.5 s, i.e. inside the run)."""
     import numpy as np
 
-    from quad_sim import conversions as c
+    from quad_common import conversions as c
 
     t_ns = 2_500_000_000
     if topic == "control_input":
@@ -153,8 +153,8 @@ def attack() -> int:
     import rclpy
     from rclpy.duration import Duration
 
+    from quad_common.qos import LOOP_QOS
     from quad_control.nodes.recorder_node import TOPIC_TYPES
-    from quad_sim.qos import LOOP_QOS
 
     rclpy.init()
     node = rclpy.create_node("malformed_publisher")

@@ -110,8 +110,8 @@ class FakePlant:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
+        from quad_common.qos import LOOP_QOS
         from quad_interfaces.msg import AttitudeAltitudeReference, ControlInput, QuadState
-        from quad_sim.qos import LOOP_QOS
 
         self.node = rclpy.create_node("fake_plant", context=context)
         self.executor = SingleThreadedExecutor(context=context)
@@ -133,7 +133,7 @@ class FakePlant:
     def exchange(self, x: np.ndarray, ref: np.ndarray, t_ns: int, k: int) -> np.ndarray:
         """Send ref(t) and state(t); return the controller's U. Resends (same stamp, so the
         controller answers once) if the first samples fell into the just-matched window."""
-        from quad_sim.conversions import msg_to_input, reference_to_msg, state_to_msg
+        from quad_common.conversions import msg_to_input, reference_to_msg, state_to_msg
 
         deadline = time.monotonic() + WAIT_S
         while t_ns not in self.inputs:

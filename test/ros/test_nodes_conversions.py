@@ -1,4 +1,4 @@
-"""quad_sim.conversions: arrays <-> messages <-> raw CDR, checked against rclpy's own serializer.
+"""quad_common.conversions: arrays <-> messages <-> raw CDR, checked against rclpy's serializer.
 
 The hot-path nodes publish bytes packed by ``pack_*`` and read peers' bytes with
 ``unpack_*``; these must be exactly what rmw_fastrtps writes and reads. Expected values:
@@ -27,7 +27,7 @@ def _values(n: int) -> np.ndarray:
 
 def test_stamp_round_trip() -> None:
     """t_ns -> (sec, nanosec) -> t_ns is exact; seconds are t_ns / 1e9."""
-    from quad_sim.conversions import seconds, stamp_ns, to_stamp
+    from quad_common.conversions import seconds, stamp_ns, to_stamp
 
     stamp = to_stamp(T_NS)
     assert (stamp.sec, stamp.nanosec) == (12, 345_678_901)
@@ -40,8 +40,8 @@ def test_state_bytes_match_rclpy() -> None:
     reads it back); unpack_state of rclpy's bytes gives x back exactly."""
     from rclpy.serialization import deserialize_message, serialize_message
 
+    from quad_common.conversions import msg_to_state, pack_state, state_to_msg, unpack_state
     from quad_interfaces.msg import QuadState
-    from quad_sim.conversions import msg_to_state, pack_state, state_to_msg, unpack_state
 
     x, rates = _values(16), _values(3)
     msg = state_to_msg(x, rates, T_NS, 42)
@@ -63,8 +63,8 @@ def test_reference_and_disturbance_bytes_match_rclpy(kind: str) -> None:
     """Same check for the two schedule messages (12 and 7 doubles)."""
     from rclpy.serialization import deserialize_message, serialize_message
 
+    from quad_common import conversions as cv
     from quad_interfaces.msg import AttitudeAltitudeReference, Disturbance
-    from quad_sim import conversions as cv
 
     n, cls, to_msg, from_msg, pack, unpack = {
         "reference": (
@@ -101,8 +101,8 @@ def test_input_and_status_bytes_match_rclpy(name: str) -> None:
     its length shifts the later fields, so several lengths are checked."""
     from rclpy.serialization import deserialize_message, serialize_message
 
+    from quad_common import conversions as cv
     from quad_interfaces.msg import ControlInput, ControllerStatus
-    from quad_sim import conversions as cv
 
     u = _values(4)
     ours, theirs = (
@@ -139,7 +139,7 @@ def test_header_ns_reads_the_stamp_of_any_stamped_message() -> None:
     Clock's time, its only field)."""
     from rclpy.serialization import serialize_message
 
-    from quad_sim import conversions as cv
+    from quad_common import conversions as cv
 
     for raw in (
         cv.pack_state(np.zeros(16), np.zeros(3), T_NS, 0),
@@ -153,7 +153,7 @@ def test_odometry_is_the_state_in_rep105_frames() -> None:
     """Odometry of a state yawed by 90 deg moving along world +x: the quaternion is
     (0, 0, sin 45deg, cos 45deg) and the body-frame velocity is (0, -v, 0) (world +x is the
     body's -y after a +90 deg yaw); angular = body rates."""
-    from quad_sim.conversions import state_to_odometry
+    from quad_common.conversions import state_to_odometry
 
     x = np.zeros(16)
     x[0:3] = (1.0, 2.0, 3.0)
@@ -178,9 +178,9 @@ def test_plant_status_bytes_match_rclpy_and_the_bag_codec() -> None:
     unpack_plant_status of rclpy's bytes gives every field back (uint64 at full width)."""
     from rclpy.serialization import deserialize_message, serialize_message
 
+    from quad_common import conversions as cv
     from quad_control import bagio
     from quad_interfaces.msg import PlantStatus
-    from quad_sim import conversions as cv
 
     counters = (500, 3, 2**64 - 1, 4, 5)
     args = (T_NS, 7, PlantStatus.MODE_REALTIME, counters, True, 0.987654321)

@@ -76,10 +76,10 @@ def _bag_times(bag: Path) -> dict[str, list[int]]:
 def test_every_recorded_step_is_one_oracle_step(bag: Path) -> None:
     """All 9 999 consecutive state pairs of the bag equal one oracle step with the recorded
     control_input and disturbance of the first state's stamp, to 1e-9 (measured ~1e-15)."""
+    from quad_common.layout import VZ, WIND_Z
     from quad_control.bagio import read_run
     from quad_control.core.scenario import load_run
     from quad_sim.core import paper_equations as pe
-    from quad_sim.core.layout import VZ, WIND_Z
 
     # Pairing: states at t_k = k ms, k = 0 .. 9999, and an input and a disturbance stamped
     # exactly t_k for every one of them (nothing lost, nothing held over from an earlier k).

@@ -157,9 +157,9 @@ def test_realtime_final_plant_status_equals_the_final_log_line(
     the end of the run (checked), else the missed ticks past the end are not integrated."""
     import rclpy
 
+    from quad_common.qos import LOOP_QOS
     from quad_control.bagio import read_run
     from quad_interfaces.msg import PlantStatus
-    from quad_sim.qos import LOOP_QOS
 
     out = tmp_path / "rt"
     run = processes.start(

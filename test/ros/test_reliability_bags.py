@@ -102,10 +102,10 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from quad_common.qos import LOOP_QOS
     from quad_control.bagio import BagError, read_run
     from quad_control.core.scenario import node_param_files
     from quad_interfaces.msg import QuadState
-    from quad_sim.qos import LOOP_QOS
 
     bag = tmp_path / "bag"
     run = tmp_path / "run.yaml"

@@ -193,7 +193,7 @@ def make_reference(values, stamp):
 
     msg = AttitudeAltitudeReference()
     _set_stamp(msg, stamp)
-    from quad_sim.core.layout import REFERENCE_FIELDS
+    from quad_common.layout import REFERENCE_FIELDS
 
     for name, v in zip(REFERENCE_FIELDS, values):
         setattr(msg, name, v)
@@ -264,7 +264,7 @@ def test_fuzz_controller_node(processes, ros_env, rclpy_context, request):
     """bstc_node: per example 2 states + 2 references paired by stamp (so the law runs on
     them) and 2 + 2 with their own stamps; 600 examples (2400 of each type). Its answers are
     counted against the stamps sent; then a valid probe must still be answered."""
-    from quad_sim.conversions import reference_to_msg, state_to_msg
+    from quad_common.conversions import reference_to_msg, state_to_msg
 
     hint = replay_hint(request)
     proc, peer = start_controller_with_peer(
@@ -413,9 +413,9 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
     ``(k // lookahead + 2) * lookahead`` of a valid fuzzed state k (at least k = 0's, at most
     the largest k sent), and after a valid state k_p past every fuzzed one exactly
     ``(k_p // lookahead + 2) * lookahead`` messages."""
+    from quad_common.conversions import state_to_msg
     from quad_control.core.scenario import node_param_files
     from quad_interfaces.msg import AttitudeAltitudeReference, Disturbance, QuadState
-    from quad_sim.conversions import state_to_msg
 
     hint = replay_hint(request)
     topic, msg_type = {

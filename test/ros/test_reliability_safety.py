@@ -33,8 +33,8 @@ WAIT_S = 60.0
 
 
 def test_controller_node_answers_bad_input_with_a_safe_output(processes, ros_env, rclpy_context):
+    from quad_common.conversions import reference_to_msg, state_to_msg
     from quad_control.core.scenario import load_run
-    from quad_sim.conversions import reference_to_msg, state_to_msg
 
     proc, peer = start_controller_with_peer(
         processes, ros_env, rclpy_context, name="safety_peer", wait_s=WAIT_S
@@ -102,8 +102,8 @@ def test_watchdog_answers_a_state_without_reference(processes, ros_env, rclpy_co
     allowed (``realtime_prefix``). The test's own receive time is printed, not asserted: it
     adds the pytest process's scheduling delay, which other load on the machine stretches
     (109.9 ms measured at load 18, close to the bound)."""
+    from quad_common.conversions import reference_to_msg, state_to_msg
     from quad_control.core.scenario import load_run
-    from quad_sim.conversions import reference_to_msg, state_to_msg
 
     deadline = 0.05
     proc, peer = start_controller_with_peer(

@@ -63,7 +63,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 
-from quad_sim.core import layout
+from quad_common import layout
 
 PKG_MSG = "quad_interfaces/msg/"
 STATE_T = PKG_MSG + "QuadState"
@@ -86,7 +86,7 @@ ROLES: dict[str, tuple[str, str]] = {
 REQUIRED_ROLES = ("state", "reference")
 #: Relative topic name of the plant's health counters (not a role: optional, no warning).
 PLANT_STATUS_TOPIC = "plant_status"
-#: PlantStatus uint64 counters, in message order (= quad_sim.conversions.PLANT_COUNTERS).
+#: PlantStatus uint64 counters, in message order (= quad_common.conversions.PLANT_COUNTERS).
 PLANT_COUNTERS = ("steps", "late_steps", "stale_inputs", "failsafe_steps", "rejected_messages")
 PLANT_MODES = {0: "lockstep", 1: "realtime"}
 STATUS_FIELDS = layout.STATUS_FIELDS

@@ -8,7 +8,7 @@ message of a step is a same-process DDS delivery instead of a cross-process wake
 
 Parameters: each node reads exactly the values it would read as its own process from
 ``quad_control.core.scenario.node_param_files`` (merged in file order with
-``quad_sim.core.schema.params_for_node``, the ``/**`` vehicle section included for the nodes
+``quad_common.schema.params_for_node``, the ``/**`` vehicle section included for the nodes
 that read vehicle.yaml) plus the run settings ``scripts/run_case.sh`` adds (time mode,
 control period, state-subscriber count, recorder output). They are written as one ROS
 params file with one section per node and given to ``rclpy.init``: ROS applies a section
@@ -19,7 +19,7 @@ only to the node of that name, so no node sees another's parameters.
 plant ends when the plant finishes; one without it runs until SIGINT/SIGTERM. Shutdown
 mirrors run_case.sh: publishers first wait until their last messages are acknowledged, the
 recorder then drains and closes its bag. Exit code: 0 done, 1 runtime failure, 2 bad
-configuration (``quad_sim.nodes.common.EXIT_*``).
+configuration (``quad_common.node_common.EXIT_*``).
 
 Recording: when this process holds every node (the default), the recorder does not subscribe:
 it taps the other nodes' publishers in-process (``RecorderNode.tap``: each published message
@@ -50,10 +50,10 @@ from typing import Any
 import numpy as np
 import yaml
 
+from quad_common.schema import ConfigError, params_for_node
 from quad_control.core.controllers import CONTROLLERS, controller_class
 from quad_control.core.controllers.base import load_params
 from quad_control.core.scenario import node_param_files
-from quad_sim.core.schema import ConfigError, params_for_node
 
 #: Composable nodes in start order (run_case.sh's order: the plant last).
 NODE_KEYS = ("recorder", "reference", "disturbance", "controller", "plant")
@@ -190,7 +190,7 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from quad_sim.nodes.common import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
+    from quad_common.node_common import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
 
     stop = {"signal": None}
 

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from quad_sim.core.schema import ConfigError
+from quad_common.schema import ConfigError
 
 
 def pool_context() -> Any:

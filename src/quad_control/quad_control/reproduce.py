@@ -30,6 +30,7 @@ from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, NoReturn
 
+from quad_common.schema import ConfigError
 from quad_control.core.controllers import controller_class
 from quad_control.core.controllers.base import load_params
 from quad_control.core.reference import load_reference_params
@@ -55,7 +56,6 @@ from quad_control.reproduce_report import (  # noqa: F401 (render_factorial: re-
 from quad_control.reproduce_sim import GroupJob, VehicleJob, simulate_group
 from quad_sim.core.disturbance import load_disturbance_params, make_disturbance_params
 from quad_sim.core.plant import load_plant
-from quad_sim.core.schema import ConfigError
 
 CASES = ("case1_climb", "case2_gust")
 _PER_VEHICLE_NODES = ("reference_node", "disturbance_node")

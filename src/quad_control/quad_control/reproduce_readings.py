@@ -18,9 +18,9 @@ from typing import Any
 
 import yaml
 
+from quad_common.vehicle import load_vehicle
 from quad_sim.core.disturbance import load_disturbance_params
 from quad_sim.core.plant import load_plant
-from quad_sim.core.vehicle import load_vehicle
 
 LAWS = ("pid", "bsmc", "bstc")
 CHANNELS = ("z", "phi", "theta", "psi")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from quad_common import layout
 from quad_control.core.metrics import (
     band_entry_to_stay,
     band_first_entry,
@@ -26,7 +27,6 @@ from quad_control.core.metrics import (
 from quad_control.core.reference import Reference, ReferenceParams
 from quad_control.core.runner import run
 from quad_control.core.scenario import load_run
-from quad_sim.core import layout
 from quad_sim.core.disturbance import Disturbance, DisturbanceParams
 
 BAND_M = 0.05  # the paper's 5 cm band

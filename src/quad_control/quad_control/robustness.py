@@ -46,13 +46,13 @@ from pathlib import Path
 
 import numpy as np
 
+from quad_common.schema import ConfigError
+from quad_common.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
 from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
 from quad_control.parallel import parallel_map
 from quad_sim.core.plant import Plant, make_plant_params
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
 
 CONTROLLERS = ("pid", "bsmc", "bstc")
 ATTITUDE_LIMIT = 0.02  # rad, tolerance criterion

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from quad_common.schema import ConfigError
+from quad_common.vehicle import VehicleParams, load_vehicle
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.reference import Reference, load_reference_params
 from quad_control.core.runner import run_closed_loop
@@ -49,8 +51,6 @@ from quad_control.paper_tables import (
     table4,
 )
 from quad_sim.core.plant import load_plant
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import VehicleParams, load_vehicle
 
 CASES = ("case1_climb", "case2_gust")
 CONTROLLERS = ("pid", "bsmc", "bstc")

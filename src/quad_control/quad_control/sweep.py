@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from quad_common.schema import ConfigError
 from quad_control.core.scenario import DEFAULT_PROFILE, profile_file
 from quad_control.parallel import parallel_map
-from quad_sim.core.schema import ConfigError
 
 #: Repo root (src/quad_control/quad_control/sweep.py -> ../../..), where scripts/ lives.
 REPO_ROOT = Path(__file__).resolve().parents[3]

@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from quad_common.schema import ConfigError
 from quad_control.bagio import BagError
-from quad_sim.core.schema import ConfigError
 
 #: Exit code of a lockstep bag with lost, duplicated or foreign messages (= bagcheck's).
 EXIT_INCOMPLETE = 3

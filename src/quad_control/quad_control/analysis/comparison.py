@@ -44,13 +44,13 @@ from typing import Any
 
 import numpy as np
 
+from quad_common import layout
+from quad_common.schema import ConfigError
 from quad_control.analysis.cli import write_outputs
 from quad_control.analysis.report import RunReport, analyze, plant_health_section
 from quad_control.bagio import ROLES, BagError
 from quad_control.paper_tables import LABELS, ordered
 from quad_control.study import AFTER_GUST, render
-from quad_sim.core import layout
-from quad_sim.core.schema import ConfigError
 
 MANIFEST = "runs.tsv"  # variant, case, controller, domain id, exit code, wall s,
 #                        expected state messages, command

@@ -18,9 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
 import numpy as np  # noqa: E402
 
+from quad_common import layout  # noqa: E402
 from quad_control.analysis.report import RunReport  # noqa: E402
 from quad_control.core.metrics import tracking_errors  # noqa: E402
-from quad_sim.core import layout  # noqa: E402
 
 ZOOM_S = 0.25  # length of the chattering zoom, s
 CLIP_PERCENT = 0.5  # the full-run input panels show this percentile range (each side)

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from quad_sim.core import layout
-from quad_sim.core.schema import ConfigError
+from quad_common import layout
+from quad_common.schema import ConfigError
 
 CHANNELS = ("z", "phi", "theta", "psi")  # order of layout.CH_*
 INPUTS = ("u1", "u2", "u3", "u4")  # order of layout.U1..U4

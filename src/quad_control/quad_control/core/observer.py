@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from quad_sim.core.schema import Field
+from quad_common.schema import Field
 
 OBSERVER_SCHEMA: tuple[Field, ...] = (
     Field(
@@ -120,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
+    from quad_common.schema import ConfigError
     from quad_control.core.scenario import DEFAULT_PROFILE, profile_file
-    from quad_sim.core.schema import ConfigError
 
     ap = argparse.ArgumentParser(
         prog="python -m quad_control.core.observer", description=main.__doc__

@@ -27,7 +27,7 @@ Shapes (parameter ``reference.shape``):
   required only for this shape (other shapes ignore them and may omit them).
 
 Time is in seconds computed from integer nanoseconds (``t_ns / 1e9``) by the caller.
-Output rows follow :mod:`quad_sim.core.layout` (channel-major, ``ref_index(ch, der)``).
+Output rows follow :mod:`quad_common.layout` (channel-major, ``ref_index(ch, der)``).
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from quad_common.layout import REF_SIZE
+from quad_common.schema import Field, build_params, params_for_node
 from quad_control.core.shaping import ShapedPlan, VerticalModel, plan_shaped
-from quad_sim.core.layout import REF_SIZE
-from quad_sim.core.schema import Field, build_params, params_for_node
 
 SHAPES = ("hover", "step", "climb", "shaped_climb")
 _SHAPE_CODE = {name: i for i, name in enumerate(SHAPES)}

@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from quad_common.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
+from quad_common.schema import ConfigError
 from quad_control.core.scenario import RunSetup
-from quad_sim.core.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
 from quad_sim.core.plant import substeps_per_period
-from quad_sim.core.schema import ConfigError
 
 STATUS_NAMES = STATUS_FIELDS
 

@@ -51,11 +51,11 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from quad_common.layout import INPUT_SIZE, PHI, PSI, STATE_SIZE, THETA, VX, W1, P, X
+from quad_common.schema import ConfigError, Field, build_params, params_for_node
+from quad_common.vehicle import V_G, V_MASS, VehicleParams
 from quad_control.core.controllers import base as _base
 from quad_control.core.controllers.base import Controller, coerce_inputs
-from quad_sim.core.layout import INPUT_SIZE, PHI, PSI, STATE_SIZE, THETA, VX, W1, P, X
-from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
-from quad_sim.core.vehicle import V_G, V_MASS, VehicleParams
 
 PREFIX = "safety."
 

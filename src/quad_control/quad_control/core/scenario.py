@@ -17,14 +17,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from quad_common.schema import ConfigError
+from quad_common.vehicle import VehicleParams, load_vehicle
 from quad_control.core.controllers import CONTROLLERS, Controller, controller_class
 from quad_control.core.controllers.base import load_params
 from quad_control.core.reference import Reference, load_reference_params
 from quad_sim.core.disturbance import Disturbance, load_disturbance_params
 from quad_sim.core.noise import SensorNoise, load_noise_params
 from quad_sim.core.plant import Plant, PlantParams, load_plant
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import VehicleParams, load_vehicle
 
 CONFIG_ENV = "QUAD_CONFIG_DIR"
 #: The plant profile of every run unless one is named: the paper's own model.

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from quad_sim.core.schema import ConfigError
+from quad_common.schema import ConfigError
 
 TABLE_STEP = 1.0e-4  # s, RK4 step of the plan and spacing of its table
 _BISECT = 60  # bisection iterations (interval / 2^60: below double resolution)
@@ -364,8 +364,8 @@ def drag_free_minimum_time(height: float, accel_up: float, decel: float) -> tupl
 def model_from_files(vehicle_file: str, plant_file: str, *more: str) -> VerticalModel:
     """The planner's vertical model from a vehicle.yaml, a plant.yaml and further params files
     (e.g. a plant profile; later files override), world-z drag."""
+    from quad_common.vehicle import load_vehicle
     from quad_sim.core.plant import load_plant
-    from quad_sim.core.vehicle import load_vehicle
 
     files = [vehicle_file, plant_file, *more]
     v = load_vehicle(files, node_name="plant_node")

@@ -38,6 +38,19 @@ from typing import Any
 
 import numpy as np
 
+from quad_common.conversions import (
+    pack_input,
+    pack_status,
+    seconds,
+    unpack_reference,
+    unpack_state,
+    with_run_tag,
+)
+from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group, main_for
+from quad_common.qos import LOOP_QOS
+from quad_common.ros_params import NodeParameters, ParamGroup
+from quad_common.schema import Field
+from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
 from quad_control.core.controllers import CONTROLLERS, controller_class
 from quad_control.core.controllers.base import make_params
 from quad_control.core.safety import (
@@ -58,20 +71,7 @@ from quad_interfaces.msg import (
     ControllerStatus,
     QuadState,
 )
-from quad_sim.conversions import (
-    pack_input,
-    pack_status,
-    seconds,
-    unpack_reference,
-    unpack_state,
-    with_run_tag,
-)
 from quad_sim.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
-from quad_sim.core.schema import Field
-from quad_sim.core.vehicle import VEHICLE_SCHEMA, make_vehicle
-from quad_sim.nodes.common import GRAPH_SCHEMA, GraphNode, graph_group, main_for
-from quad_sim.qos import LOOP_QOS
-from quad_sim.ros_params import NodeParameters, ParamGroup
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
@@ -130,7 +130,7 @@ class ControllerNode(GraphNode):
         self.input_pub = self.create_publisher(ControlInput, "control_input", LOOP_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "controller_status", LOOP_QOS)
         self.flush_on_exit(self.input_pub, self.status_pub)
-        # raw: the hot path takes and sends CDR bytes (quad_sim.conversions.pack_*/unpack_*)
+        # raw: the hot path takes and sends CDR bytes (quad_common.conversions.pack_*/unpack_*)
         self.ref_sub = self.create_subscription(
             AttitudeAltitudeReference, "reference", self._on_reference, LOOP_QOS, raw=True
         )

@@ -13,7 +13,7 @@ counts. Lives in quad_control (not quad_sim, where the first design put it) beca
 does, and quad_sim must not depend on quad_control.
 
 Start-up: the recorder subscribes to ``state`` last, once every other recorded topic has a
-matched publisher (see ``quad_sim.nodes.common``), so a plant waiting for its state
+matched publisher (see ``quad_common.node_common``), so a plant waiting for its state
 subscribers knows the recorder is connected to everything.
 
 Back-pressure (``progress: true``, set by scripts/run_case.sh in lockstep): every
@@ -36,6 +36,11 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import UInt64
 
+from quad_common.conversions import TOPIC_KINDS, header_ns
+from quad_common.node_common import EXIT_FAILURE, GRAPH_SCHEMA, GraphNode, graph_group, main_for
+from quad_common.qos import LOOP_QOS, RECORDER_QOS
+from quad_common.ros_params import NodeParameters, ParamGroup
+from quad_common.schema import ConfigError, Field
 from quad_control.bagio import (
     CLOCK_T,
     CONTROL_T,
@@ -56,11 +61,6 @@ from quad_interfaces.msg import (
     PlantStatus,
     QuadState,
 )
-from quad_sim.conversions import TOPIC_KINDS, header_ns
-from quad_sim.core.schema import ConfigError, Field
-from quad_sim.nodes.common import EXIT_FAILURE, GRAPH_SCHEMA, GraphNode, graph_group, main_for
-from quad_sim.qos import LOOP_QOS, RECORDER_QOS
-from quad_sim.ros_params import NodeParameters, ParamGroup
 
 NODE_NAME = "recorder_node"
 

@@ -8,6 +8,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from quad_common.conversions import pack_reference, seconds
+from quad_common.node_common import SchedulePublisher, main_for
+from quad_common.qos import LOOP_QOS
+from quad_common.schema import Field
 from quad_control.core.reference import (
     NODE_NAME,
     REFERENCE_SCHEMA,
@@ -15,10 +19,6 @@ from quad_control.core.reference import (
     make_reference_params,
 )
 from quad_interfaces.msg import AttitudeAltitudeReference
-from quad_sim.conversions import pack_reference, seconds
-from quad_sim.core.schema import Field
-from quad_sim.nodes.common import SchedulePublisher, main_for
-from quad_sim.qos import LOOP_QOS
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quad_common.schema import ConfigError
 from quad_control.core.controllers import CONTROLLERS, controller_class
 from quad_control.core.controllers.base import (
     CHANNELS,
@@ -50,7 +51,6 @@ from quad_control.tuning.cost import (
     make_setup,
 )
 from quad_control.tuning.pso import PsoResult, pso
-from quad_sim.core.schema import ConfigError
 
 
 def progress_bar(total: int, stream=sys.stderr):

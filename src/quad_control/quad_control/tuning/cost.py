@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quad_common.layout import PHI, THETA, Z
 from quad_control.core import metrics
 from quad_control.core.controllers import controller_class
 from quad_control.core.controllers.base import CHANNELS, sta_max_disturbance
@@ -38,7 +39,6 @@ from quad_control.core.runner import run
 from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
 from quad_control.parallel import check_workers, pool_context
 from quad_sim.core.disturbance import Disturbance
-from quad_sim.core.layout import PHI, THETA, Z
 
 TRAIN = ("case1_climb", "case2_gust")
 # Held-out checks: (scenario file, disturbance overrides, duration s)

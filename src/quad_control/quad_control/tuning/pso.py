@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from quad_sim.core.schema import ConfigError
+from quad_common.schema import ConfigError
 
 
 @dataclass

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_sim.core.layout import DIST_SIZE, DZ, WIND_X
-from quad_sim.core.schema import Field, build_params, group_values
+from quad_common.layout import DIST_SIZE, DZ, WIND_X
+from quad_common.schema import Field, build_params, group_values
 
 DISTURBANCE_NODE = "disturbance_node"
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_sim.core.layout import PHI, STATE_SIZE, VX, W1, P, X
-from quad_sim.core.schema import Field, build_params, params_for_node
+from quad_common.layout import PHI, STATE_SIZE, VX, W1, P, X
+from quad_common.schema import Field, build_params, params_for_node
 
 PREFIX = "noise."
 

@@ -5,7 +5,7 @@ plain numpy (no numba, none of the plant's or the actuators' kernels), so that a
 trajectory can be checked against the equations themselves rather than against the
 optimised integrator that produced it (test/core/test_paper_equations.py, and
 test/ros/test_paper_equations_bag.py for a bag of the ROS graph). Every function takes one
-state ``x [16]`` or a stack ``x [..., 16]`` (layout of :mod:`quad_sim.core.layout`), so all
+state ``x [16]`` or a stack ``x [..., 16]`` (layout of :mod:`quad_common.layout`), so all
 steps of a run can be checked in one call.
 
 Equation numbers: the paper prints its model as displayed equations without visible
@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quad_sim.core.layout import (
+from quad_common.layout import (
     DPHI,
     DPSI,
     DTHETA,
@@ -69,7 +69,7 @@ from quad_sim.core.layout import (
     Y,
     Z,
 )
-from quad_sim.core.vehicle import VehicleParams
+from quad_common.vehicle import VehicleParams
 
 
 def rotor_speeds_squared(u: np.ndarray, vehicle: VehicleParams) -> tuple[np.ndarray, ...]:

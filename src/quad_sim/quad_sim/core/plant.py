@@ -1,6 +1,6 @@
 """Quadrotor plant: the paper's full model, fixed-step RK4, batch-first numba kernels.
 
-State layout and frames: :mod:`quad_sim.core.layout` (world ENU, body FLU, ZYX Euler angles).
+State layout and frames: :mod:`quad_common.layout` (world ENU, body FLU, ZYX Euler angles).
 Equations (docs/model.md):
 
 * translation: m v_dot = U1 R(phi, theta, psi) e_z - m g e_z + F_drag, plus Delta_z on z_ddot;
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from quad_sim.core.actuators import allocate_into, inverse_mix_kernel, mix_kernel, mix_row
-from quad_sim.core.layout import (
+from quad_common.actuators import allocate_into, inverse_mix_kernel, mix_kernel, mix_row
+from quad_common.layout import (
     DIST_SIZE,
     DPHI,
     DPSI,
@@ -61,8 +61,8 @@ from quad_sim.core.layout import (
     R,
     X,
 )
-from quad_sim.core.schema import ConfigError, Field, build_params, group_values
-from quad_sim.core.vehicle import (
+from quad_common.schema import ConfigError, Field, build_params, group_values
+from quad_common.vehicle import (
     V_CD,
     V_CT,
     V_G,
@@ -243,7 +243,7 @@ def load_plant(
     In the node's own section, keys of other groups read by the same node (``vehicle.*``,
     ``use_sim_time``, or those a node adds through ``ignore``/``ignore_prefixes``) are skipped
     and any other unknown key is refused; ``/**`` sections contribute only plant keys (see
-    :func:`~quad_sim.core.schema.group_values`). Missing keys, bad types or ranges raise
+    :func:`~quad_common.schema.group_values`). Missing keys, bad types or ranges raise
     ConfigError naming the field.
     """
     values = group_values(files, node_name, PLANT_SCHEMA, ignore_prefixes, ignore)

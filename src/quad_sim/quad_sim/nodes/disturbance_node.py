@@ -8,17 +8,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from quad_common.conversions import pack_disturbance, seconds
+from quad_common.node_common import SchedulePublisher, main_for
+from quad_common.qos import LOOP_QOS
+from quad_common.schema import Field
 from quad_interfaces.msg import Disturbance as DisturbanceMsg
-from quad_sim.conversions import pack_disturbance, seconds
 from quad_sim.core.disturbance import (
     DISTURBANCE_NODE,
     DISTURBANCE_SCHEMA,
     Disturbance,
     make_disturbance_params,
 )
-from quad_sim.core.schema import Field
-from quad_sim.nodes.common import SchedulePublisher, main_for
-from quad_sim.qos import LOOP_QOS
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:

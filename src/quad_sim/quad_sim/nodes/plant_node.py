@@ -47,8 +47,7 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import UInt64
 
-from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
-from quad_sim.conversions import (
+from quad_common.conversions import (
     PLANT_MODES,
     clock_msg,
     pack_plant_status,
@@ -58,11 +57,8 @@ from quad_sim.conversions import (
     unpack_input,
     with_run_tag,
 )
-from quad_sim.core.layout import DIST_SIZE
-from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
-from quad_sim.core.schema import ConfigError, Field
-from quad_sim.core.vehicle import VEHICLE_SCHEMA, make_vehicle
-from quad_sim.nodes.common import (
+from quad_common.layout import DIST_SIZE
+from quad_common.node_common import (
     EXIT_FAILURE,
     EXIT_OK,
     GRAPH_SCHEMA,
@@ -70,8 +66,12 @@ from quad_sim.nodes.common import (
     graph_group,
     main_for,
 )
-from quad_sim.qos import CLOCK_QOS, LOOP_QOS
-from quad_sim.ros_params import NodeParameters, ParamGroup
+from quad_common.qos import CLOCK_QOS, LOOP_QOS
+from quad_common.ros_params import NodeParameters, ParamGroup
+from quad_common.schema import ConfigError, Field
+from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
+from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
+from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
 
 MODES = ("lockstep", "realtime")
 #: Held for the recorder (back-pressure): no progress report for this many step timeouts
@@ -234,7 +234,7 @@ class PlantNode(GraphNode):
         self.flush_on_exit(
             *(p for p in (self.state_pub, self.odom_pub, self.clock_pub, self.status_pub) if p)
         )
-        # raw: the hot path takes and sends CDR bytes (quad_sim.conversions.pack_*/unpack_*)
+        # raw: the hot path takes and sends CDR bytes (quad_common.conversions.pack_*/unpack_*)
         self.input_sub = self.create_subscription(
             ControlInput, "control_input", self._on_input, LOOP_QOS, raw=True
         )

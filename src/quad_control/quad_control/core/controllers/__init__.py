@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 
+from quad_common.schema import ConfigError
+from quad_common.vehicle import VehicleParams
 from quad_control.core.controllers.base import Controller, load_params, make_params
 from quad_control.core.controllers.bsmc import BSMC, BsmcParams
 from quad_control.core.controllers.bstc import BSTC, BstcParams
 from quad_control.core.controllers.pid import PID, PidParams
-from quad_sim.core.schema import ConfigError
-from quad_sim.core.vehicle import VehicleParams
 
 CONTROLLERS: dict[str, type[Controller]] = {"bstc": BSTC, "bsmc": BSMC, "pid": PID}
 

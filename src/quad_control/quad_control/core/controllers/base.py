@@ -21,7 +21,7 @@ bounded by m (g + acc) / cos(tilt_limit) instead of growing without bound near 9
 
 Order of one update (fixed control period ``control_period``, never wall time): compute U
 from the current internal state, pass it through the actuator model
-(``quad_sim.core.actuators.allocate_values``: attitude priority when the vehicle model is
+(``quad_common.actuators.allocate_values``: attitude priority when the vehicle model is
 ``rotor_limited``, passthrough when ``ideal``), then advance the internal states one forward
 Euler step. Anti-windup (conditional integration): when a channel's applied U differs from
 the requested one, an integrator of that channel is frozen for the step if its derivative
@@ -41,9 +41,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
-from quad_control.core.observer import OBSERVER_SCHEMA, dob_advance, dob_estimate
-from quad_sim.core.actuators import allocate_values
-from quad_sim.core.layout import (
+from quad_common.actuators import allocate_values
+from quad_common.layout import (
     PHI,
     PSI,
     REF_SIZE,
@@ -60,9 +59,8 @@ from quad_sim.core.layout import (
     R,
     Z,
 )
-from quad_sim.core.plant import euler_rates_sc
-from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
-from quad_sim.core.vehicle import (
+from quad_common.schema import ConfigError, Field, build_params, params_for_node
+from quad_common.vehicle import (
     V_G,
     V_IXX,
     V_IYY,
@@ -73,6 +71,8 @@ from quad_sim.core.vehicle import (
     check_vehicle_batch,
     vehicle_array,
 )
+from quad_control.core.observer import OBSERVER_SCHEMA, dob_advance, dob_estimate
+from quad_sim.core.plant import euler_rates_sc
 
 CHANNELS = ("z", "phi", "theta", "psi")
 # Units of a channel's value, rate and acceleration, for descriptions.

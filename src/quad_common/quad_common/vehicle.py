@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_sim.core.schema import ConfigError, Field, build_params, params_for_node
+from quad_common.schema import ConfigError, Field, build_params, params_for_node
 
 PREFIX = "vehicle."
 ACTUATOR_MODES = ("ideal", "rotor_limited")

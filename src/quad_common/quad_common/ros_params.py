@@ -1,4 +1,4 @@
-"""Core parameter schemas (``quad_sim.core.schema.Field``) as ROS 2 node parameters.
+"""Core parameter schemas (``quad_common.schema.Field``) as ROS 2 node parameters.
 
 A node hands :class:`NodeParameters` its parameter groups (a schema, the core builder that
 turns dotted values into the frozen params dataclass, and optionally a function that applies
@@ -13,7 +13,7 @@ a live change). It then
   builder (cross-field checks included; a rejected change keeps the old value) and applies
   them in the post-set callback.
 
-``python -m quad_sim.ros_params --markdown MODULE [MODULE ...]`` prints the parameter tables
+``python -m quad_common.ros_params --markdown MODULE [MODULE ...]`` prints the parameter tables
 of the node modules given (each exposes ``parameter_schemas()``), for docs/interfaces.md.
 """
 
@@ -29,7 +29,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from quad_sim.core.schema import ConfigError, Field, check_values, read_params_file
+from quad_common.schema import ConfigError, Field, check_values, read_params_file
 
 #: Parameters every rclpy node declares itself, and override namespaces ROS consumes itself.
 ROS_OWN_PARAMETERS = ("use_sim_time", "start_type_description_service")
@@ -277,7 +277,7 @@ def markdown(node_schemas: Mapping[str, Sequence[tuple[str, Sequence[Field], boo
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: ``--markdown MODULE ...`` prints the parameter tables of those node modules."""
-    parser = argparse.ArgumentParser(prog="python -m quad_sim.ros_params")
+    parser = argparse.ArgumentParser(prog="python -m quad_common.ros_params")
     parser.add_argument(
         "--markdown",
         nargs="+",

@@ -1,6 +1,6 @@
 """Messages <-> core arrays, for every node of both packages (the only place that knows both).
 
-Core layouts are those of :mod:`quad_sim.core.layout` (one vehicle: x[16], u[4], d[7],
+Core layouts are those of :mod:`quad_common.layout` (one vehicle: x[16], u[4], d[7],
 ref[12]). Simulation time is integer nanoseconds: a stamp is ``(t_ns // 1e9, t_ns % 1e9)``
 and back exactly, and every algorithm gets seconds as ``t_ns / 1e9``, so a ROS run and the
 in-process runner feed the core bit-identical inputs. float64 fields travel through CDR
@@ -23,15 +23,7 @@ from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
-from quad_interfaces.msg import (
-    AttitudeAltitudeReference,
-    ControlInput,
-    ControllerStatus,
-    Disturbance,
-    PlantStatus,
-    QuadState,
-)
-from quad_sim.core.layout import (
+from quad_common.layout import (
     DIST_SIZE,
     INPUT_SIZE,
     PHI,
@@ -44,6 +36,14 @@ from quad_sim.core.layout import (
     WIND_X,
     P,
     X,
+)
+from quad_interfaces.msg import (
+    AttitudeAltitudeReference,
+    ControlInput,
+    ControllerStatus,
+    Disturbance,
+    PlantStatus,
+    QuadState,
 )
 
 WORLD_FRAME = "world"

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from quad_sim.core.vehicle import (
+from quad_common.vehicle import (
     MODE_ROTOR_LIMITED,
     V_CD,
     V_CT,

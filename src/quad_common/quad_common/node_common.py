@@ -40,9 +40,9 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from quad_sim.conversions import BadBuffer, check_raw, header_ns, run_tag, with_run_tag
-from quad_sim.core.schema import ConfigError, Field
-from quad_sim.ros_params import NodeParameters, ParamGroup, check_params_files
+from quad_common.conversions import BadBuffer, check_raw, header_ns, run_tag, with_run_tag
+from quad_common.ros_params import NodeParameters, ParamGroup, check_params_files
+from quad_common.schema import ConfigError, Field
 
 #: Exit codes: 0 done, 1 runtime failure (timeout, lost peer), 2 bad configuration.
 EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
@@ -490,8 +490,8 @@ class SchedulePublisher(GraphNode):
 
     def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
         """Create the gated ``state`` probe once ``self.publisher`` has a subscriber."""
+        from quad_common.qos import LOOP_QOS
         from quad_interfaces.msg import QuadState
-        from quad_sim.qos import LOOP_QOS
 
         self.period_ns = round(schedule["control_period"] * 1e9)
         self.lookahead = schedule["lookahead"]
