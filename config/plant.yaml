@@ -8,6 +8,8 @@ plant_node:
     motor_time_constant: 0.0              # rotor speed lag, s (0 = none, the paper's model)
     rotor_rate_limit: 0.0                 # |rotor acceleration| limit, rad/s^2 (0 = none; needs a lag)
     input_delay: 0.0                      # control-loop delay of U, s (multiple of the control period)
+    input_drop_probability: 0.0           # chance a period's U request is lost (zero-order hold; testing)
+    input_drop_seed: 0                    # seed of the loss draws
     wind_coupling: advection              # advection | drag (how the air velocity acts)
     drag_linear: [0.0, 0.0, 0.0]          # N*s/m per world axis on v - wind (paper: none)
     drag_quadratic: [0.0, 0.0, 0.0]       # N*s^2/m^2 per world axis on |v - wind|(v - wind)

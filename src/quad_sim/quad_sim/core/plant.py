@@ -119,6 +119,24 @@ PLANT_SCHEMA: tuple[Field, ...] = (
         high=1.0,
     ),
     Field(
+        "input_drop_probability",
+        float,
+        0.0,
+        "probability that the U requested for a control period is lost before the actuators "
+        "(seeded); a lost request leaves the last one received in force (0 = none)",
+        low=0.0,
+        high=1.0,
+        high_open=True,
+    ),
+    Field(
+        "input_drop_seed",
+        int,
+        0,
+        "seed of the input-loss draws (one uniform draw per vehicle per control period)",
+        low=0,
+        high=2**31 - 1,
+    ),
+    Field(
         "wind_coupling",
         str,
         "advection",
@@ -183,6 +201,8 @@ class PlantParams:
     motor_time_constant: float  # rotor lag tau, s (0 = none)
     rotor_rate_limit: float  # |rotor acceleration| limit, rad/s^2 (0 = none)
     input_delay: float  # control-loop delay of U, s (0 = none)
+    input_drop_probability: float  # chance a period's U request is lost (0 = none)
+    input_drop_seed: int  # seed of the loss draws
     wind_coupling: str  # advection (velocity follows air-velocity changes) | drag
     drag_linear: tuple[float, float, float]  # N*s/m per world axis
     drag_quadratic: tuple[float, float, float]  # N*s^2/m^2 per world axis
@@ -792,6 +812,8 @@ class Plant:
     ``saturated`` [N] (the actuator model changed the request), ``t_ns`` (int, ns).
     With ``input_delay`` > 0 the U given to :meth:`step` is queued and the one requested
     input_delay earlier is allocated (the queue starts full of the initial rotors' U).
+    With ``input_drop_probability`` > 0 a request may be lost before that queue (counted in
+    ``inputs_dropped`` [N] of ``inputs_offered``; the last request received stays in force).
     """
 
     def __init__(
@@ -820,6 +842,7 @@ class Plant:
         self._advection = plant_params.wind_coupling == "advection"
         self._queue: np.ndarray | None = None  # [L, N, 4] requested U in flight (FIFO ring)
         self._queue_pos = 0
+        self._drop_p = plant_params.input_drop_probability
         self.reset()
 
     def substeps_for(self, control_period: float) -> int:
@@ -867,6 +890,10 @@ class Plant:
         self.t_ns = 0
         self._queue = None
         self._queue_pos = 0
+        self._drop_rng = np.random.default_rng(self.params.input_drop_seed)
+        self._received = self.u_applied.copy()  # last U request that reached the plant
+        self.inputs_offered = 0  # step() calls (control periods) so far
+        self.inputs_dropped = np.zeros(self.n, dtype=np.int64)  # lost requests per vehicle
 
     def step(self, u_des: np.ndarray, d: np.ndarray, n_substeps: int = 1) -> np.ndarray:
         """Advance by n_substeps * dt holding U (requested, [N,4]) and d ([N,7]); returns x."""
@@ -876,6 +903,8 @@ class Plant:
             u_des = self._coerce(u_des, INPUT_SIZE, "u_des")
         if d.shape != (self.n, DIST_SIZE) or d.dtype != np.float64:
             d = self._coerce(d, DIST_SIZE, "d")
+        if self._drop_p > 0.0:
+            u_des = self._lossy(u_des)
         if self._delay_ns:
             u_des = self._delayed(u_des, n_substeps)
         if self._advection:
@@ -902,6 +931,17 @@ class Plant:
         if np.any(wind != self._wind):
             self.x[:, VX : VZ + 1] += wind - self._wind
             self._wind[...] = wind
+
+    def _lossy(self, u_des: np.ndarray) -> np.ndarray:
+        """input_drop_probability: each vehicle's request u_des [N,4] is lost with that
+        probability (one seeded draw per vehicle per step); a lost one leaves the last
+        request received in force (zero-order hold, as the actuators of a lost message)."""
+        lost = self._drop_rng.random(self.n) < self._drop_p
+        kept = ~lost
+        self._received[kept] = u_des[kept]
+        self.inputs_offered += 1
+        self.inputs_dropped += lost
+        return self._received.copy()
 
     def _delayed(self, u_des: np.ndarray, n_substeps: int) -> np.ndarray:
         """Queue u_des [N,4]; return the request of input_delay earlier (FIFO ring)."""

@@ -417,6 +417,11 @@ class PlantNode(GraphNode):
                 f"rejected messages {self.rejected}"
             )
         extra += f" ({self.refused_text()}, implausible {self.implausible})"
+        if self.plant.params.input_drop_probability > 0.0:
+            extra += (
+                f", inputs lost by fault injection {int(self.plant.inputs_dropped[0])} of "
+                f"{self.plant.inputs_offered}"
+            )
         self._end(
             EXIT_OK,
             f"done: {self.steps} steps, {sim:g} s simulated in {wall:.3f} s "
