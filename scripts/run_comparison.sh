@@ -135,7 +135,7 @@ t_script=$EPOCHREALTIME
 . "$root/scripts/env.sh"
 
 # The variants (name, profile, actuator mode, overlays), one per line, checked by the core.
-variant_lines="$(python -m quad_control.core.scenario variants --profile "$profile" \
+variant_lines="$(python -m quad_control.experiments.scenario_cli variants --profile "$profile" \
     --actuators "$actuators" 2>&1)" || die "${variant_lines#error: }"
 modes=()
 declare -A variant_profile=() variant_overlays=()

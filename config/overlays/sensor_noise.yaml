@@ -1,5 +1,6 @@
 # Overlay: sensor noise and bias on the state every controller measures
-# (quad_sim.core.noise; seeded by noise.seed, or the Monte Carlo seed). Use: --overlay sensor_noise
+# (quad_control.core.noise; seeded by noise.seed, or the Monte Carlo seed).
+# Use: --overlay sensor_noise
 /**:
   ros__parameters:
     noise:

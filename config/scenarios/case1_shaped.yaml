@@ -3,7 +3,7 @@
 # bang-bang plan that the rotor limits allow (shape shaped_climb), instead of a step.
 # The reference.shaping.{mass, gravity, max_thrust, drag_*} keys are the planner's vertical
 # model, printed from config/vehicle.yaml, plant.yaml and profiles/physical.yaml by
-#   python -m quad_control.core.shaping model
+#   python -m quad_control.experiments.shaping_table model
 # (test_shaping.py checks they match). Use with --profile physical (rotor limits and drag).
 reference_node:
   ros__parameters:

@@ -25,6 +25,7 @@ from quad_common.schema import ConfigError, Field
 from quad_common.vehicle import VEHICLE_SCHEMA, load_vehicle
 from quad_control.core.controllers import CONTROLLERS
 from quad_control.core.controllers.base import load_params
+from quad_control.core.noise import NOISE_SCHEMA, load_noise_params
 from quad_control.core.reference import REFERENCE_SCHEMA, load_reference_params
 from quad_control.core.safety import (
     FAULT_SCHEMA,
@@ -33,7 +34,6 @@ from quad_control.core.safety import (
     load_safety_params,
 )
 from quad_sim.core.disturbance import DISTURBANCE_SCHEMA, load_disturbance_params
-from quad_sim.core.noise import NOISE_SCHEMA, load_noise_params
 from quad_sim.core.plant import PLANT_SCHEMA, load_plant
 
 

@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from quad_common import layout as L
 from quad_common.schema import ConfigError
-from quad_sim.core.noise import SensorNoise, load_noise_params, make_noise_params
+from quad_control.core.noise import SensorNoise, load_noise_params, make_noise_params
 
 
 def _state(n: int = 1) -> np.ndarray:

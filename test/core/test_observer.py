@@ -99,10 +99,10 @@ def test_compare_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeyp
     the profile's drag; with and without the dob overlay) and names it in the header line;
     an unknown profile is refused in one line listing the allowed names, exit 2. (compare
     cut down to PID x 1 here to stay quick.)"""
-    from quad_control.core import observer, scenario
+    from quad_control.experiments import observer_compare as observer
 
     seen = []
-    real_load, real_compare = scenario.load_run, observer.compare
+    real_load, real_compare = observer.load_run, observer.compare
 
     def spy(*args, **kw):
         setup = real_load(*args, **kw)
@@ -112,7 +112,7 @@ def test_compare_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeyp
     def small(case, overlays=(), profile="paper"):
         return real_compare(case, ("pid",), (1.0,), overlays=overlays, profile=profile)
 
-    monkeypatch.setattr(scenario, "load_run", spy)
+    monkeypatch.setattr(observer, "load_run", spy)
     monkeypatch.setattr(observer, "compare", small)
     assert observer.main(["compare", "--profile", "physical"]) == 0
     out = capsys.readouterr().out.splitlines()

@@ -73,7 +73,7 @@ def test_scenario_cli_prints_the_files_and_refuses_unknown_cases():
         [
             sys.executable,
             "-m",
-            "quad_control.core.scenario",
+            "quad_control.experiments.scenario_cli",
             "files",
             "case1_climb",
             "bstc",
@@ -91,7 +91,7 @@ def test_scenario_cli_prints_the_files_and_refuses_unknown_cases():
         [
             sys.executable,
             "-m",
-            "quad_control.core.scenario",
+            "quad_control.experiments.scenario_cli",
             "files",
             "case9",
             "bstc",
@@ -132,8 +132,8 @@ def test_profiles_paper_by_default_physical_by_name_unknown_refused():
                                           r"paper\|physical$"):
         load_run("case1_climb", "bstc", profile="wind")
     bad = subprocess.run(
-        [sys.executable, "-m", "quad_control.core.scenario", "files", "case1_climb", "bstc",
-         "bstc_node", "--profile", "wind"],
+        [sys.executable, "-m", "quad_control.experiments.scenario_cli", "files", "case1_climb",
+         "bstc", "bstc_node", "--profile", "wind"],
         capture_output=True,
         text=True,
     )

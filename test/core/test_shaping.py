@@ -14,12 +14,11 @@ from quad_common.schema import ConfigError
 from quad_control.core.reference import Reference, load_reference_params, make_reference_params
 from quad_control.core.shaping import (
     VerticalModel,
-    closed_loop_table,
     drag_free_minimum_time,
     minimum_time,
-    model_from_files,
     plan_shaped,
 )
+from quad_control.experiments.shaping_table import closed_loop_table, model_from_files
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 M, G = 0.65, 9.81
@@ -127,8 +126,8 @@ def test_levels_must_bracket_hover():
 
 def test_scenario_model_is_the_generated_one():
     """config/scenarios/case1_shaped.yaml's planner model is what
-    ``python -m quad_control.core.shaping model`` derives from vehicle.yaml, plant.yaml and the
-    physical profile (the vehicle the shaped climb is planned for)."""
+    ``python -m quad_control.experiments.shaping_table model`` derives from vehicle.yaml,
+    plant.yaml and the physical profile (the vehicle the shaped climb is planned for)."""
     p = load_reference_params([CONFIG / "scenarios" / "case1_shaped.yaml"])
     assert p.vertical_model() == model_from_files(str(CONFIG / "vehicle.yaml"),
                                                   str(CONFIG / "plant.yaml"),

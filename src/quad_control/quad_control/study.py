@@ -89,9 +89,9 @@ def demand_table(metrics: dict[str, Any], case: str) -> str:
 def band_entry_bound(variant: Variant, case: str = "case1_climb", band: float = 0.05) -> float:
     """Least time (s) in which the variant's vehicle can enter and stay in the ``band`` (m)
     of the case's climb from rest: bang-bang thrust between 0 and T_max with the profile's
-    vertical drag (python -m quad_control.core.shaping report). With ideal actuators thrust
-    is unbounded but, for a real rotor, never negative: braking is at most g, so the bound is
-    sqrt(2 h / g) (h = the climb height)."""
+    vertical drag (python -m quad_control.experiments.shaping_table report). With ideal
+    actuators thrust is unbounded but, for a real rotor, never negative: braking is at most g,
+    so the bound is sqrt(2 h / g) (h = the climb height)."""
     files = node_param_files(
         case, "pid", "plant_node", overlays=variant.overlays, profile=variant.profile
     )

@@ -21,7 +21,7 @@ Shapes (parameter ``reference.shape``):
   bang-bang thrust between ``hi T_max`` and ``lo T_max`` (``[lo, hi]`` =
   ``shaping.thrust_range``) slewing at ``(hi - lo) T_max / shaping.ramp_time``, on the
   planner's vertical model ``shaping.{mass, gravity, max_thrust, drag_linear,
-  drag_quadratic}`` (``python -m quad_control.core.shaping model`` prints it from
+  drag_quadratic}`` (``python -m quad_control.experiments.shaping_table model`` prints it from
   vehicle.yaml and plant.yaml). z_d, z_d_dot, z_d_ddot come from the tabulated plan (RK4,
   step 0.1 ms) with a piecewise-constant jerk between table rows; the ``shaping.*`` keys are
   required only for this shape (other shapes ignore them and may omit them).

@@ -24,7 +24,6 @@ import numpy as np
 from quad_common.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
 from quad_common.schema import ConfigError
 from quad_control.core.scenario import RunSetup
-from quad_sim.core.plant import substeps_per_period
 
 STATUS_NAMES = STATUS_FIELDS
 
@@ -79,6 +78,8 @@ class BatchResult(SimResult):
 
 def steps_per_period(control_period: float, dt: float) -> int:
     """Plant RK4 substeps per control period; the period must be a whole multiple of dt."""
+    from quad_sim.core.plant import substeps_per_period
+
     return substeps_per_period(control_period, round(dt * 1e9))
 
 

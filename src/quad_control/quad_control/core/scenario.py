@@ -4,27 +4,28 @@ One run = one scenario (``config/scenarios/<case>.yaml``) x one controller. The 
 and the in-process runner take their ``--params-file`` lists from :func:`node_param_files`,
 so both read exactly the same files in the same order (later files override earlier ones).
 
-``python -m quad_control.core.scenario files CASE CONTROLLER NODE`` prints the files for one
-node, one per line (used by ``scripts/run_case.sh``).
+``python -m quad_control.experiments.scenario_cli files CASE CONTROLLER NODE`` prints the files
+for one node, one per line.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from quad_common.schema import ConfigError
 from quad_common.vehicle import VehicleParams, load_vehicle
-from quad_control.core.controllers import CONTROLLERS, Controller, controller_class
+from quad_control.core.controllers import Controller, controller_class
 from quad_control.core.controllers.base import load_params
+from quad_control.core.noise import SensorNoise, load_noise_params
 from quad_control.core.reference import Reference, load_reference_params
-from quad_sim.core.disturbance import Disturbance, load_disturbance_params
-from quad_sim.core.noise import SensorNoise, load_noise_params
-from quad_sim.core.plant import Plant, PlantParams, load_plant
+
+if TYPE_CHECKING:
+    from quad_sim.core.disturbance import Disturbance
+    from quad_sim.core.plant import Plant, PlantParams
 
 CONFIG_ENV = "QUAD_CONFIG_DIR"
 #: The plant profile of every run unless one is named: the paper's own model.
@@ -217,7 +218,11 @@ def load_run(
     overlays: Sequence[str] = (),
     profile: str = DEFAULT_PROFILE,
 ) -> RunSetup:
-    """Build plant, controller, reference, disturbance and sensor noise for one run."""
+    """Build plant, controller, reference, disturbance and sensor noise for one run (the
+    simulator's modules are imported here: the rest of this module works without them)."""
+    from quad_sim.core.disturbance import Disturbance, load_disturbance_params
+    from quad_sim.core.plant import Plant, load_plant
+
     plant_files = node_param_files(case, controller, "plant_node", root, overlays, profile)
     ctrl_files = node_param_files(case, controller, "controller", root, overlays, profile)
     scen_files = node_param_files(case, controller, "reference_node", root, overlays, profile)
@@ -241,47 +246,3 @@ def load_run(
         control_period=ctrl.control_period,
         duration=plant_params.duration,
     )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """CLI: ``files CASE CONTROLLER NODE`` prints that node's params files, one per line."""
-    parser = argparse.ArgumentParser(prog="python -m quad_control.core.scenario")
-    sub = parser.add_subparsers(dest="command", required=True)
-    files = sub.add_parser("files", help="params files of one node of a run")
-    files.add_argument("case")
-    files.add_argument("controller", choices=sorted(CONTROLLERS))
-    files.add_argument("node")
-    files.add_argument("--profile", default=DEFAULT_PROFILE, help="plant profile (paper|physical)")
-    files.add_argument(
-        "--overlay",
-        action="append",
-        default=[],
-        help="config/overlays/<name>.yaml to apply last (repeatable)",
-    )
-    sub.add_parser("cases", help="list the scenarios")
-    sub.add_parser("profiles", help="list the plant profiles")
-    var = sub.add_parser("variants", help="name, profile, actuator mode and overlays per line")
-    var.add_argument("--profile", default=DEFAULT_PROFILE, help="a profile or all")
-    var.add_argument("--actuators", default="profile", help="|".join(ACTUATOR_CHOICES))
-    args = parser.parse_args(argv)
-    try:
-        if args.command == "cases":
-            print("\n".join(scenario_names()))
-        elif args.command == "profiles":
-            print("\n".join(profile_names()))
-        elif args.command == "variants":
-            for v in variants(profile_arg(args.profile), args.actuators):
-                print("\t".join((v.name, v.profile, v.actuator_mode, *v.overlays)))
-        else:
-            for path in node_param_files(
-                args.case, args.controller, args.node, overlays=args.overlay, profile=args.profile
-            ):
-                print(path)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

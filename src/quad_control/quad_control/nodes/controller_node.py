@@ -53,6 +53,7 @@ from quad_common.schema import Field
 from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
 from quad_control.core.controllers import CONTROLLERS, controller_class
 from quad_control.core.controllers.base import make_params
+from quad_control.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
 from quad_control.core.safety import (
     FAULT_SCHEMA,
     MODE_NAMES,
@@ -71,7 +72,6 @@ from quad_interfaces.msg import (
     ControllerStatus,
     QuadState,
 )
-from quad_sim.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
