@@ -11,12 +11,12 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from quad_common import layout as L
+from quad_common.kinematics import euler_rates
 from quad_common.vehicle import V_MASS, load_vehicle, make_vehicle, vehicle_batch
 from quad_sim.core.plant import (
     PLANT_SCHEMA,
     Plant,
     derivative,
-    euler_rates,
     load_plant,
     make_plant_params,
 )

@@ -12,10 +12,7 @@ dtype and size; the generated field checks cost more than the conversion itself)
 
 from __future__ import annotations
 
-import functools
-import hashlib
 import math
-import struct
 from collections.abc import Mapping
 
 import numpy as np
@@ -23,6 +20,8 @@ from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
+from quad_common.kinematics import quaternion_zyx, rotation_zyx
+from quad_common.codec import PLANT_COUNTERS, PLANT_MODES
 from quad_common.layout import (
     DIST_SIZE,
     INPUT_SIZE,
@@ -37,6 +36,31 @@ from quad_common.layout import (
     P,
     X,
 )
+from quad_common.raw import (
+    BODY_FRAME,
+    MAX_STRING,
+    MODE_FALLBACK,
+    MODE_NOMINAL,
+    RUN_TAG_SIZE,
+    TOPIC_KINDS,
+    WORLD_FRAME,
+    BadBuffer,
+    check_raw,
+    header_ns,
+    pack_disturbance,
+    pack_input,
+    pack_plant_status,
+    pack_reference,
+    pack_state,
+    pack_status,
+    run_tag,
+    unpack_disturbance,
+    unpack_input,
+    unpack_plant_status,
+    unpack_reference,
+    unpack_state,
+    with_run_tag,
+)
 from quad_interfaces.msg import (
     AttitudeAltitudeReference,
     ControlInput,
@@ -46,20 +70,34 @@ from quad_interfaces.msg import (
     QuadState,
 )
 
-WORLD_FRAME = "world"
-BODY_FRAME = "base_link"
+__all__ = [  # the raw (serialized) side lives in quad_common.raw; node call sites use both
+    "BODY_FRAME",
+    "MAX_STRING",
+    "MODE_FALLBACK",
+    "MODE_NOMINAL",
+    "PLANT_COUNTERS",
+    "PLANT_MODES",
+    "RUN_TAG_SIZE",
+    "TOPIC_KINDS",
+    "WORLD_FRAME",
+    "BadBuffer",
+    "check_raw",
+    "header_ns",
+    "pack_disturbance",
+    "pack_input",
+    "pack_plant_status",
+    "pack_reference",
+    "pack_state",
+    "pack_status",
+    "run_tag",
+    "unpack_disturbance",
+    "unpack_input",
+    "unpack_plant_status",
+    "unpack_reference",
+    "unpack_state",
+    "with_run_tag",
+]
 _NS = 1_000_000_000
-
-
-#: ControllerStatus.mode values.
-MODE_NOMINAL = 0
-MODE_FALLBACK = 1
-
-#: PlantStatus counters (uint64 each), in message order.
-PLANT_COUNTERS = ("steps", "late_steps", "stale_inputs", "failsafe_steps", "rejected_messages")
-#: PlantStatus.mode values (the message's MODE_* constants), keyed by plant_node ``mode``.
-PLANT_MODES = {"lockstep": PlantStatus.MODE_LOCKSTEP, "realtime": PlantStatus.MODE_REALTIME}
-
 
 
 # -- time ---------------------------------------------------------------------------------
@@ -77,17 +115,6 @@ def stamp_ns(stamp: Time) -> int:
 def seconds(t_ns: int) -> float:
     """Seconds as every time-dependent algorithm receives them: ``t_ns / 1e9``."""
     return t_ns / 1e9
-
-
-def header_ns(raw: bytes | memoryview) -> int:
-    """Header stamp (ns) of a serialized message whose first field is a std_msgs/Header.
-
-    CDR: 4-byte encapsulation header, then int32 sec and uint32 nanosec (little endian for
-    the 0x0001 encapsulation every ROS 2 writer on x86/ARM uses).
-    """
-    sec = int.from_bytes(raw[4:8], "little", signed=True)
-    nanosec = int.from_bytes(raw[8:12], "little")
-    return sec * _NS + nanosec
 
 
 # -- state --------------------------------------------------------------------------------
@@ -112,33 +139,6 @@ def msg_to_state(msg: QuadState) -> np.ndarray:
     return np.concatenate(
         (msg.position, msg.velocity, msg.euler, msg.body_rates, msg.rotor_speeds)
     ).astype(np.float64, copy=False)
-
-
-def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of the ZYX Euler rotation R = Rz(psi) Ry(theta) Rx(phi), body -> world."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
-def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """3x3 body -> world rotation Rz(psi) Ry(theta) Rx(phi) (FLU body, ENU world)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cs, ss = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
-            [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
-            [-st, sf * ct, cf * ct],
-        ]
-    )
 
 
 def state_to_odometry(x: np.ndarray, t_ns: int) -> Odometry:
@@ -273,343 +273,3 @@ def plant_status_to_msg(
     msg.in_failsafe = bool(in_failsafe)
     msg.real_time_factor = float(real_time_factor)
     return msg
-
-
-# -- raw CDR (hot path) -------------------------------------------------------------------
-# The nodes on the lockstep path publish and take serialized bytes (rclpy ``raw=True`` and
-# ``publish(bytes)``): that halves rclpy's per-message CPU (docs/performance.md).
-# Layout: XCDR1 little endian as rmw_fastrtps writes it: a 4-byte encapsulation header, then
-# the fields, each aligned to its size relative to the end of that header; a string is a
-# uint32 length (with the NUL) and the bytes plus NUL. Padding is written as zeros (rmw
-# leaves whatever was in memory), so payloads are reproducible byte for byte.
-_ENCAPSULATION = b"\x00\x01\x00\x00"
-_SIZES = {"i": 4, "I": 4, "Q": 8, "d": 8, "?": 1, "B": 1}
-
-
-def _format(items: tuple[tuple[str, int], ...]) -> struct.Struct:
-    """struct for ``items`` = (code, count); code 's' is a string of count bytes incl. NUL."""
-    fmt, off = ["<4s"], 0
-    for code, count in items:
-        align = 4 if code == "s" else _SIZES[code]
-        pad = -off % align
-        if pad:
-            fmt.append(f"{pad}x")
-            off += pad
-        if code == "s":
-            fmt.append(f"I{count}s")
-            off += 4 + count
-        else:
-            fmt.append(f"{count}{code}")
-            off += _SIZES[code] * count
-    return struct.Struct("".join(fmt))
-
-
-#: Odometry after its two strings: pose (3 + 4), pose covariance 36, twist 6, covariance 36.
-_ODOM_DOUBLES = 7 + 36 + 6 + 36
-
-
-@functools.lru_cache(maxsize=4096)  # bounded: check_raw caps string lengths at MAX_STRING
-def _layout(kind: str, frame_len: int, name_len: int = 0) -> struct.Struct:
-    stamp = (("i", 1), ("I", 1))
-    if kind == "clock":  # rosgraph_msgs/Clock: just a builtin_interfaces/Time
-        return _format(stamp)
-    if kind == "odom":  # nav_msgs/Odometry: header, child_frame_id, pose, twist
-        return _format(stamp + (("s", frame_len), ("s", name_len), ("d", _ODOM_DOUBLES)))
-    head = stamp + (("s", frame_len), ("Q", 1))
-    body = {
-        "state": (("d", 19),),
-        "reference": (("d", REF_SIZE),),
-        "disturbance": (("d", DIST_SIZE),),
-        "input": (("d", INPUT_SIZE), ("s", name_len), ("?", 1)),
-        "status": (("s", name_len), ("d", 4 * len(STATUS_FIELDS) + 1), ("B", 1), ("?", 1)),
-        "plant_status": (("B", 1), ("Q", len(PLANT_COUNTERS)), ("?", 1), ("d", 1)),
-    }[kind]
-    return _format(head + body)
-
-
-# -- validation of received buffers (issue 14) ------------------------------------------
-#: Topic (relative name) -> layout kind, for every topic a node of the graph takes raw.
-TOPIC_KINDS = {
-    "state": "state",
-    "reference": "reference",
-    "disturbance": "disturbance",
-    "control_input": "input",
-    "controller_status": "status",
-    "plant_status": "plant_status",
-    "odom": "odom",
-    "/clock": "clock",
-}
-#: Longest string (``frame_id``, ``controller``, ``child_frame_id``) a buffer may announce,
-#: bytes with the NUL: longer ones are refused (and the struct cache stays bounded).
-MAX_STRING = 256
-#: Bytes of the run tag a publisher with a ``graph.run_id`` appends after the CDR payload.
-RUN_TAG_SIZE = 8
-
-
-class BadBuffer(ValueError):
-    """A received buffer that must not be used; ``foreign``: well formed but not from this
-    run's publishers (no run tag, or another run's)."""
-
-    def __init__(self, reason: str, foreign: bool = False) -> None:
-        super().__init__(reason)
-        self.foreign = foreign
-
-
-def run_tag(run_id: str) -> bytes:
-    """The :data:`RUN_TAG_SIZE` bytes appended to every message of run ``run_id`` (b"" for
-    the empty id: no tag written, every well-formed message accepted)."""
-    if not run_id:
-        return b""
-    return hashlib.blake2b(run_id.encode(), digest_size=RUN_TAG_SIZE, person=b"quad-run").digest()
-
-
-def _string_len(raw: bytes | memoryview, off: int, n: int, what: str) -> int:
-    """Length (incl. NUL) of the CDR string whose uint32 length is at body offset ``off`` of
-    the ``n``-byte buffer ``raw``; BadBuffer if it cannot be one."""
-    if n < off + 8:
-        raise BadBuffer(f"{n} bytes: truncated before the end of {what}")
-    length = int.from_bytes(raw[4 + off : 8 + off], "little")
-    if not 1 <= length <= MAX_STRING:
-        raise BadBuffer(f"{what} length {length} is outside [1, {MAX_STRING}]")
-    end = 8 + off + length
-    if end > n:
-        raise BadBuffer(f"{n} bytes: truncated inside {what} ({length} bytes)")
-    if raw[end - 1] != 0:
-        raise BadBuffer(f"{what} is not NUL-terminated")
-    return length
-
-
-def _name_offset(kind: str, frame_len: int) -> int:
-    """Body offset of the second string (``controller`` / ``child_frame_id``), -1 if none."""
-    off = 12 + frame_len  # stamp (8), frame_id length (4), frame_id
-    if kind == "odom":
-        return off + (-off % 4)
-    if kind == "status":  # after the sequence
-        return off + (-off % 8) + 8
-    if kind == "input":  # after the sequence and u1..u4
-        return off + (-off % 8) + 8 + 8 * INPUT_SIZE
-    return -1
-
-
-def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
-    """Validate a received serialized message of layout ``kind`` (:data:`TOPIC_KINDS`) before
-    anything unpacks it; returns its length without the run tag (what to record).
-
-    Accepted: the encapsulation this codec and rmw_fastrtps write (``00 01 00 00``, CDR
-    little endian, no options); string lengths in [1, :data:`MAX_STRING`], inside the buffer
-    and NUL-terminated; then exactly the CDR length L the layout gives for those strings, or
-    L padded with zeros to a multiple of 4 (Fast DDS pads payloads between processes), or
-    that plus a :data:`RUN_TAG_SIZE`-byte run tag (:func:`with_run_tag`). With ``tag`` (this
-    node's :func:`run_tag`) the message must carry exactly that tag, else
-    BadBuffer(foreign=True). Any other buffer: BadBuffer naming what is wrong (one line)."""
-    n = len(raw)
-    if raw[:4] != _ENCAPSULATION:
-        if n < 4:
-            raise BadBuffer(f"{n} bytes: shorter than the 4-byte encapsulation header")
-        raise BadBuffer(
-            f"encapsulation {bytes(raw[:4]).hex(' ')}: only 00 01 00 00 (CDR little endian) "
-            "is read"
-        )
-    frame_len = name_len = 0
-    if kind != "clock":
-        frame_len = _string_len(raw, 8, n, "frame_id")
-        name_off = _name_offset(kind, frame_len)
-        if name_off >= 0:
-            name_len = _string_len(
-                raw, name_off, n, "child_frame_id" if kind == "odom" else "controller"
-            )
-    size = _layout(kind, frame_len, name_len).size
-    padded = size + (-size % 4)
-    if n == size or (n == padded and not any(raw[size:])):
-        if tag:
-            raise BadBuffer("no run tag: not from this run's publishers", foreign=True)
-        return n
-    if n == padded + RUN_TAG_SIZE and not any(raw[size:padded]):
-        if tag and raw[padded:] != tag:
-            raise BadBuffer("run tag of another run", foreign=True)
-        return padded
-    raise BadBuffer(
-        f"{n} bytes; this {kind} layout has {size} ({padded} padded, +{RUN_TAG_SIZE} with a "
-        "run tag)"
-    )
-
-
-def with_run_tag(raw: bytes, tag: bytes) -> bytes:
-    """``raw`` (a serialized message) padded with zeros to a multiple of 4 bytes, then
-    ``tag`` (:func:`run_tag`); ``raw`` itself for the empty tag."""
-    if not tag:
-        return raw
-    return raw + bytes(-len(raw) % 4) + tag
-
-
-def _frame(raw: bytes | memoryview) -> int:
-    return int.from_bytes(raw[12:16], "little")
-
-
-def _string_at(raw: bytes | memoryview, off: int) -> tuple[int, int]:
-    """(byte length incl. NUL, offset after the string) of the CDR string at body ``off``."""
-    n = int.from_bytes(raw[4 + off : 8 + off], "little")
-    return n, off + 4 + n
-
-
-def pack_state(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int) -> bytes:
-    """Serialized QuadState (same content as :func:`state_to_msg`)."""
-    sec, nanosec = divmod(int(t_ns), _NS)
-    x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
-    values = np.concatenate(
-        (
-            x[X : X + 3],
-            x[VX : VX + 3],
-            x[PHI : PHI + 3],
-            np.asarray(euler_rates, dtype=np.float64).reshape(3),
-            x[P : P + 3],
-            x[W1 : W1 + 4],
-        )
-    ).tolist()
-    frame = WORLD_FRAME.encode() + b"\0"
-    return _layout("state", len(frame)).pack(
-        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *values
-    )
-
-
-def unpack_state(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-    """(stamp ns, x[16]) of a serialized QuadState (euler_rates is derived data, skipped)."""
-    v = _layout("state", _frame(raw)).unpack_from(raw)
-    d = np.array(v[6:], dtype=np.float64)
-    x = np.concatenate((d[0:9], d[12:19]))
-    return v[1] * _NS + v[2], x
-
-
-def _pack_world_array(kind: str, values: np.ndarray, size: int, t_ns: int,
-                      sequence: int) -> bytes:
-    """Serialized header (frame ``world``) + sequence + ``size`` float64 values."""
-    sec, nanosec = divmod(int(t_ns), _NS)
-    frame = WORLD_FRAME.encode() + b"\0"
-    flat = np.asarray(values, dtype=np.float64).reshape(size).tolist()
-    return _layout(kind, len(frame)).pack(
-        _ENCAPSULATION, sec, nanosec, len(frame), frame, sequence, *flat
-    )
-
-
-def _unpack_world_array(kind: str, raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-    """(stamp ns, float64 values) of a message written by :func:`_pack_world_array`."""
-    v = _layout(kind, _frame(raw)).unpack_from(raw)
-    return v[1] * _NS + v[2], np.array(v[6:], dtype=np.float64)
-
-
-def pack_reference(ref: np.ndarray, t_ns: int, sequence: int) -> bytes:
-    """Serialized AttitudeAltitudeReference (same content as :func:`reference_to_msg`)."""
-    return _pack_world_array("reference", ref, REF_SIZE, t_ns, sequence)
-
-
-def unpack_reference(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-    """(stamp ns, ref[12]) of a serialized AttitudeAltitudeReference."""
-    return _unpack_world_array("reference", raw)
-
-
-def pack_disturbance(d: np.ndarray, t_ns: int, sequence: int) -> bytes:
-    """Serialized Disturbance (same content as :func:`disturbance_to_msg`)."""
-    return _pack_world_array("disturbance", d, DIST_SIZE, t_ns, sequence)
-
-
-def unpack_disturbance(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-    """(stamp ns, d[7]) of a serialized Disturbance."""
-    return _unpack_world_array("disturbance", raw)
-
-
-def pack_input(u: np.ndarray, t_ns: int, sequence: int, controller: str, saturated: bool) -> bytes:
-    """Serialized ControlInput (same content as :func:`input_to_msg`)."""
-    sec, nanosec = divmod(int(t_ns), _NS)
-    frame = BODY_FRAME.encode() + b"\0"
-    name = controller.encode() + b"\0"
-    u = np.asarray(u, dtype=np.float64).reshape(INPUT_SIZE).tolist()
-    return _layout("input", len(frame), len(name)).pack(
-        _ENCAPSULATION,
-        sec,
-        nanosec,
-        len(frame),
-        frame,
-        sequence,
-        *u,
-        len(name),
-        name,
-        bool(saturated),
-    )
-
-
-def unpack_input(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-    """(stamp ns, U[4]) of a serialized ControlInput."""
-    frame_len = _frame(raw)
-    name_off = 12 + frame_len
-    name_off += -name_off % 8 + 8 + 8 * INPUT_SIZE  # sequence, then u1..u4
-    name_len, _ = _string_at(raw, name_off)
-    v = _layout("input", frame_len, name_len).unpack_from(raw)
-    return v[1] * _NS + v[2], np.array(v[6 : 6 + INPUT_SIZE], dtype=np.float64)
-
-
-def pack_status(
-    controller: str,
-    status: Mapping[str, np.ndarray],
-    t_ns: int,
-    sequence: int,
-    compute_time_us: float,
-    saturated: bool,
-    mode: int = MODE_NOMINAL,
-) -> bytes:
-    """Serialized ControllerStatus (same content as :func:`status_to_msg`)."""
-    sec, nanosec = divmod(int(t_ns), _NS)
-    frame = BODY_FRAME.encode() + b"\0"
-    name = controller.encode() + b"\0"
-    values = np.concatenate(
-        [np.asarray(status[k], dtype=np.float64).reshape(4) for k in STATUS_FIELDS]
-    ).tolist()
-    return _layout("status", len(frame), len(name)).pack(
-        _ENCAPSULATION,
-        sec,
-        nanosec,
-        len(frame),
-        frame,
-        sequence,
-        len(name),
-        name,
-        *values,
-        float(compute_time_us),
-        int(mode),
-        bool(saturated),
-    )
-
-
-def pack_plant_status(
-    t_ns: int,
-    sequence: int,
-    mode: int,
-    counters: tuple[int, ...],
-    in_failsafe: bool,
-    real_time_factor: float,
-) -> bytes:
-    """Serialized PlantStatus (same content as :func:`plant_status_to_msg`)."""
-    sec, nanosec = divmod(int(t_ns), _NS)
-    frame = WORLD_FRAME.encode() + b"\0"
-    return _layout("plant_status", len(frame)).pack(
-        _ENCAPSULATION,
-        sec,
-        nanosec,
-        len(frame),
-        frame,
-        sequence,
-        int(mode),
-        *counters,
-        bool(in_failsafe),
-        float(real_time_factor),
-    )
-
-
-def unpack_plant_status(raw: bytes | memoryview) -> tuple[int, dict[str, int | bool | float]]:
-    """(stamp ns, fields) of a serialized PlantStatus: ``sequence``, ``mode``, the
-    :data:`PLANT_COUNTERS`, ``in_failsafe`` and ``real_time_factor``."""
-    v = _layout("plant_status", _frame(raw)).unpack_from(raw)
-    n = len(PLANT_COUNTERS)
-    fields: dict[str, int | bool | float] = {"sequence": v[5], "mode": v[6]}
-    fields.update(zip(PLANT_COUNTERS, v[7 : 7 + n], strict=True))
-    fields["in_failsafe"], fields["real_time_factor"] = v[7 + n], v[8 + n]
-    return v[1] * _NS + v[2], fields

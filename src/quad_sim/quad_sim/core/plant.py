@@ -38,6 +38,7 @@ import numpy as np
 from numba import njit
 
 from quad_common.actuators import allocate_into, inverse_mix_kernel, mix_kernel, mix_row
+from quad_common.kinematics import euler_rates_kernel, euler_rates_sc
 from quad_common.layout import (
     DIST_SIZE,
     DPHI,
@@ -276,22 +277,22 @@ def load_plant(
 
 
 # Packed plant parameters for the kernels
-P_DT = 0  # s (= dt_ns / 1e9 exactly)
-P_TAU = 1  # motor time constant, s
-P_KLIN = 2  # 2, 3, 4: linear drag x, y, z
-P_KQUAD = 5  # 5, 6, 7: quadratic drag x, y, z
-P_RATE = 8  # rotor acceleration limit, rad/s^2 (0 = none)
-NP = 9
+PP_DT = 0  # s (= dt_ns / 1e9 exactly)
+PP_TAU = 1  # motor time constant, s
+PP_KLIN = 2  # 2, 3, 4: linear drag x, y, z
+PP_KQUAD = 5  # 5, 6, 7: quadratic drag x, y, z
+PP_RATE = 8  # rotor acceleration limit, rad/s^2 (0 = none)
+PP_SIZE = 9
 
 
 def plant_array(p: PlantParams) -> np.ndarray:
-    """Packed float64 array [NP] of ``p`` (indices P_*)."""
-    a = np.empty(NP, dtype=np.float64)
-    a[P_DT] = p.dt_ns / 1e9
-    a[P_TAU] = p.motor_time_constant
-    a[P_KLIN : P_KLIN + 3] = p.drag_linear
-    a[P_KQUAD : P_KQUAD + 3] = p.drag_quadratic
-    a[P_RATE] = p.rotor_rate_limit
+    """Packed float64 array [PP_SIZE] of ``p`` (indices PP_*)."""
+    a = np.empty(PP_SIZE, dtype=np.float64)
+    a[PP_DT] = p.dt_ns / 1e9
+    a[PP_TAU] = p.motor_time_constant
+    a[PP_KLIN : PP_KLIN + 3] = p.drag_linear
+    a[PP_KQUAD : PP_KQUAD + 3] = p.drag_quadratic
+    a[PP_RATE] = p.rotor_rate_limit
     return a
 
 
@@ -314,13 +315,24 @@ def signed_sqrt(s: float) -> float:
 
 
 # Per-vehicle coefficients, computed once per step call so the RK4 stages only multiply
-C_INV_M, C_G, C_A1, C_A2, C_B1, C_A3, C_A4, C_B2, C_A5, C_B3 = range(10)
-C_DLIN = 10  # 10, 11, 12: k_lin / m per axis
-C_DQUAD = 13  # 13, 14, 15: k_quad / m per axis
-C_INV_TAU = 16  # 1 / tau (0 without lag)
-C_L, C_CT, C_CD = 17, 18, 19
-C_RATE = 20  # rotor acceleration limit, rad/s^2 (0 = none)
-NC = 21
+COEF_INV_M = 0  # 1 / m, 1/kg
+COEF_G = 1  # g, m/s^2
+COEF_A1 = 2  # (Iyy - Izz) / Ixx
+COEF_A2 = 3  # Jr / Ixx
+COEF_B1 = 4  # 1 / Ixx
+COEF_A3 = 5  # (Izz - Ixx) / Iyy
+COEF_A4 = 6  # -Jr / Iyy
+COEF_B2 = 7  # 1 / Iyy
+COEF_A5 = 8  # (Ixx - Iyy) / Izz
+COEF_B3 = 9  # 1 / Izz
+COEF_DLIN = 10  # 10, 11, 12: k_lin / m per axis
+COEF_DQUAD = 13  # 13, 14, 15: k_quad / m per axis
+COEF_INV_TAU = 16  # 1 / tau (0 without lag)
+COEF_L = 17  # arm length l, m
+COEF_CT = 18  # thrust coefficient C_T
+COEF_CD = 19  # drag-torque coefficient C_D
+COEF_RATE = 20  # rotor acceleration limit, rad/s^2 (0 = none)
+COEF_SIZE = 21
 
 # sin/cos of a stage angle phi + delta come from those of phi by the addition theorem with
 # short series for the small delta = (h/2 or h) * angle rate: the truncation error is below
@@ -329,119 +341,114 @@ NC = 21
 SMALL_ANGLE = 0.05
 
 # The integrator works "array at a time" on blocks of BLOCK vehicles: the rows of a
-# structure-of-arrays work block w[NW, BLOCK] hold one quantity each (lane j = vehicle
+# structure-of-arrays work block w[WORK_ROWS, BLOCK] hold one quantity each (lane j = vehicle
 # i0 + j), and every stage is a few short loops over the lanes that LLVM vectorises. Rows:
-R_X0 = 0  # [16] state at the substep's start (layout order)
-R_ST = R_X0 + STATE_SIZE  # [16] stage state x0 + hs * k (rows X..Z unused)
-R_K = R_ST + STATE_SIZE  # [16] derivative of the latest stage (X..Z: the stage velocities)
-R_SUM = R_K + STATE_SIZE  # [16] RK4 sum k1 + 2 k2 + 2 k3 + k4
-R_SC0 = R_SUM + STATE_SIZE  # [6] sin, cos of phi, theta, psi at the substep's start
-R_SC = R_SC0 + 6  # [6] sin, cos of the stage angles
-R_U = R_SC + 6  # [5] U1..U4 (N, N*m) and Omega (rad/s) acting in the stage
-R_WC = R_U + 5  # [4] rotor speed commands, rad/s
-R_D = R_WC + 4  # [7] disturbance (layout order)
-R_C = R_D + DIST_SIZE  # [NC] coefficients (C_*)
-NW = R_C + NC
-BLOCK = 64  # lanes per work block (NW * BLOCK doubles: 58 kB, in the L1/L2 caches)
+ROW_X0 = 0  # [16] state at the substep's start (layout order)
+ROW_STAGE = ROW_X0 + STATE_SIZE  # [16] stage state x0 + hs * k (rows X..Z unused)
+ROW_K = ROW_STAGE + STATE_SIZE  # [16] derivative of the latest stage (X..Z: the stage velocities)
+ROW_SUM = ROW_K + STATE_SIZE  # [16] RK4 sum k1 + 2 k2 + 2 k3 + k4
+ROW_SC0 = ROW_SUM + STATE_SIZE  # [6] sin, cos of phi, theta, psi at the substep's start
+ROW_SC = ROW_SC0 + 6  # [6] sin, cos of the stage angles
+ROW_U = ROW_SC + 6  # [5] U1..U4 (N, N*m) and Omega (rad/s) acting in the stage
+ROW_WCMD = ROW_U + 5  # [4] rotor speed commands, rad/s
+ROW_D = ROW_WCMD + 4  # [7] disturbance (layout order)
+ROW_COEF = ROW_D + DIST_SIZE  # [COEF_SIZE] coefficients (COEF_*)
+WORK_ROWS = ROW_COEF + COEF_SIZE
+BLOCK = 64  # lanes per work block (WORK_ROWS * BLOCK doubles: 58 kB, in the L1/L2 caches)
 
 
 def work_block() -> np.ndarray:
-    """Zeroed structure-of-arrays work block [NW, BLOCK] for the kernels below."""
-    return np.zeros((NW, BLOCK))
+    """Zeroed structure-of-arrays work block [WORK_ROWS, BLOCK] for the kernels below."""
+    return np.zeros((WORK_ROWS, BLOCK))
 
 
 @njit(cache=True)
 def coefficients(vp: np.ndarray, k: int, pp: np.ndarray, c: np.ndarray, j: int) -> None:
     """Model coefficients of the packed vehicle row vp[k] (vp [M, NV]) into column j of
-    c [NC, lanes]: the paper's a_i, b_i = 1/I (U2..U4 are torques), drag / m, 1 / tau."""
+    c [COEF_SIZE, lanes]: the paper's a_i, b_i = 1/I (U2..U4 are torques), drag / m, 1 / tau."""
     m = vp[k, V_MASS]
     ixx = vp[k, V_IXX]
     iyy = vp[k, V_IYY]
     izz = vp[k, V_IZZ]
-    c[C_INV_M, j] = 1.0 / m
-    c[C_G, j] = vp[k, V_G]
-    c[C_A1, j] = (iyy - izz) / ixx
-    c[C_A2, j] = vp[k, V_JR] / ixx
-    c[C_B1, j] = 1.0 / ixx
-    c[C_A3, j] = (izz - ixx) / iyy
-    c[C_A4, j] = -vp[k, V_JR] / iyy
-    c[C_B2, j] = 1.0 / iyy
-    c[C_A5, j] = (ixx - iyy) / izz
-    c[C_B3, j] = 1.0 / izz
+    c[COEF_INV_M, j] = 1.0 / m
+    c[COEF_G, j] = vp[k, V_G]
+    c[COEF_A1, j] = (iyy - izz) / ixx
+    c[COEF_A2, j] = vp[k, V_JR] / ixx
+    c[COEF_B1, j] = 1.0 / ixx
+    c[COEF_A3, j] = (izz - ixx) / iyy
+    c[COEF_A4, j] = -vp[k, V_JR] / iyy
+    c[COEF_B2, j] = 1.0 / iyy
+    c[COEF_A5, j] = (ixx - iyy) / izz
+    c[COEF_B3, j] = 1.0 / izz
     for a in range(3):
-        c[C_DLIN + a, j] = pp[P_KLIN + a] / m
-        c[C_DQUAD + a, j] = pp[P_KQUAD + a] / m
-    c[C_INV_TAU, j] = 1.0 / pp[P_TAU] if pp[P_TAU] > 0.0 else 0.0
-    c[C_L, j] = vp[k, V_L]
-    c[C_CT, j] = vp[k, V_CT]
-    c[C_CD, j] = vp[k, V_CD]
-    c[C_RATE, j] = pp[P_RATE]
-
-
-@njit(cache=True, error_model="numpy")
-def euler_rates_sc(sphi: float, cphi: float, sth: float, cth: float, p: float, q: float, r: float):
-    """Exact ZYX kinematics [[1, s_phi t_theta, c_phi t_theta], [0, c_phi, -s_phi],
-    [0, s_phi/c_theta, c_phi/c_theta]] @ (p, q, r), from the sines and cosines."""
-    a = (sphi * q + cphi * r) / cth
-    return p + a * sth, cphi * q - sphi * r, a
-
-
-@njit(cache=True)
-def euler_rates_row(phi: float, theta: float, p: float, q: float, r: float):
-    """(phi_dot, theta_dot, psi_dot), rad/s, from body rates p, q, r (exact matrix)."""
-    return euler_rates_sc(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), p, q, r)
+        c[COEF_DLIN + a, j] = pp[PP_KLIN + a] / m
+        c[COEF_DQUAD + a, j] = pp[PP_KQUAD + a] / m
+    c[COEF_INV_TAU, j] = 1.0 / pp[PP_TAU] if pp[PP_TAU] > 0.0 else 0.0
+    c[COEF_L, j] = vp[k, V_L]
+    c[COEF_CT, j] = vp[k, V_CT]
+    c[COEF_CD, j] = vp[k, V_CD]
+    c[COEF_RATE, j] = pp[PP_RATE]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def accelerations(w: np.ndarray, src: int, sc: int, j: int):
     """(vx_dot, vy_dot, vz_dot, phi_dot, theta_dot, psi_dot, p_dot, q_dot, r_dot) of lane j of
     work block w (module docstring equations): velocities and body rates from the rows at
-    ``src`` (R_X0 or R_ST), the attitude's sines and cosines from ``sc`` (R_SC0 or R_SC)."""
-    f = w[R_U, j] * w[R_C + C_INV_M, j]
+    ``src`` (ROW_X0 or ROW_STAGE), the attitude's sines and cosines from ``sc`` (ROW_SC0 or
+    ROW_SC)."""
+    f = w[ROW_U, j] * w[ROW_COEF + COEF_INV_M, j]
     sphi, cphi = w[sc, j], w[sc + 1, j]
     sth, cth = w[sc + 2, j], w[sc + 3, j]
     sps, cps = w[sc + 4, j], w[sc + 5, j]
-    vrx = w[src + VX, j] - w[R_D + WIND_X, j]
-    vry = w[src + VY, j] - w[R_D + WIND_Y, j]
-    vrz = w[src + VZ, j] - w[R_D + WIND_Z, j]
+    vrx = w[src + VX, j] - w[ROW_D + WIND_X, j]
+    vry = w[src + VY, j] - w[ROW_D + WIND_Y, j]
+    vrz = w[src + VZ, j] - w[ROW_D + WIND_Z, j]
     # Third column of R = Rz(psi) Ry(theta) Rx(phi): body z (thrust axis) in world ENU.
-    ax = f * (cps * sth * cphi + sps * sphi) - (
-        w[R_C + C_DLIN, j] + w[R_C + C_DQUAD, j] * abs(vrx)
-    ) * vrx
-    ay = f * (sps * sth * cphi - cps * sphi) - (
-        w[R_C + C_DLIN + 1, j] + w[R_C + C_DQUAD + 1, j] * abs(vry)
-    ) * vry
+    ax = (
+        f * (cps * sth * cphi + sps * sphi)
+        - (w[ROW_COEF + COEF_DLIN, j] + w[ROW_COEF + COEF_DQUAD, j] * abs(vrx)) * vrx
+    )
+    ay = (
+        f * (sps * sth * cphi - cps * sphi)
+        - (w[ROW_COEF + COEF_DLIN + 1, j] + w[ROW_COEF + COEF_DQUAD + 1, j] * abs(vry)) * vry
+    )
     az = (
         f * cth * cphi
-        - w[R_C + C_G, j]
-        - (w[R_C + C_DLIN + 2, j] + w[R_C + C_DQUAD + 2, j] * abs(vrz)) * vrz
-        + w[R_D + DZ, j]
+        - w[ROW_COEF + COEF_G, j]
+        - (w[ROW_COEF + COEF_DLIN + 2, j] + w[ROW_COEF + COEF_DQUAD + 2, j] * abs(vrz)) * vrz
+        + w[ROW_D + DZ, j]
     )
     p, q, r = w[src + P, j], w[src + Q, j], w[src + R, j]
-    omega = w[R_U + 4, j]
+    omega = w[ROW_U + 4, j]
     phid, thd, psid = euler_rates_sc(sphi, cphi, sth, cth, p, q, r)
     pd = (
-        w[R_C + C_A1, j] * q * r
-        + w[R_C + C_A2, j] * q * omega
-        + w[R_C + C_B1, j] * w[R_U + 1, j]
-        + w[R_D + DPHI, j]
+        w[ROW_COEF + COEF_A1, j] * q * r
+        + w[ROW_COEF + COEF_A2, j] * q * omega
+        + w[ROW_COEF + COEF_B1, j] * w[ROW_U + 1, j]
+        + w[ROW_D + DPHI, j]
     )
     qd = (
-        w[R_C + C_A3, j] * p * r
-        + w[R_C + C_A4, j] * p * omega
-        + w[R_C + C_B2, j] * w[R_U + 2, j]
-        + w[R_D + DTHETA, j]
+        w[ROW_COEF + COEF_A3, j] * p * r
+        + w[ROW_COEF + COEF_A4, j] * p * omega
+        + w[ROW_COEF + COEF_B2, j] * w[ROW_U + 2, j]
+        + w[ROW_D + DTHETA, j]
     )
-    rd = w[R_C + C_A5, j] * p * q + w[R_C + C_B3, j] * w[R_U + 3, j] + w[R_D + DPSI, j]
+    rd = (
+        w[ROW_COEF + COEF_A5, j] * p * q
+        + w[ROW_COEF + COEF_B3, j] * w[ROW_U + 3, j]
+        + w[ROW_D + DPSI, j]
+    )
     return ax, ay, az, phid, thd, psid, pd, qd, rd
 
 
 @njit(cache=True, inline="always")
 def check_block(w: np.ndarray) -> None:
-    """Refuse a work block of another shape than [NW, BLOCK]. Past this check LLVM knows the
+    """Refuse a work block of another shape than [WORK_ROWS, BLOCK]. Past this check LLVM knows the
     row stride, so the lane loops need no run-time alias checks and vectorise."""
-    if w.shape[0] != NW or w.shape[1] != BLOCK:
-        raise ValueError("work block: shape not allowed; allowed (NW, BLOCK) (work_block())")
+    if w.shape[0] != WORK_ROWS or w.shape[1] != BLOCK:
+        raise ValueError(
+            "work block: shape not allowed; allowed (WORK_ROWS, BLOCK) (work_block())"
+        )
 
 
 @njit(cache=True, inline="always")
@@ -460,11 +467,11 @@ def accumulate(w: np.ndarray, n: int, weight: float, first: bool, lag: bool) -> 
     if first:  # explicit loops: a slice copy within one array goes through a temporary
         for j in range(n):
             for r in range(STATE_SIZE):
-                w[R_SUM + r, j] = w[R_K + r, j]
+                w[ROW_SUM + r, j] = w[ROW_K + r, j]
         return
-    axpy_rows(w, n, R_SUM, R_SUM, R_K, weight, W1)
+    axpy_rows(w, n, ROW_SUM, ROW_SUM, ROW_K, weight, W1)
     if lag:
-        axpy_rows(w, n, R_SUM + W1, R_SUM + W1, R_K + W1, weight, 4)
+        axpy_rows(w, n, ROW_SUM + W1, ROW_SUM + W1, ROW_K + W1, weight, 4)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -474,18 +481,18 @@ def stage_motion(w: np.ndarray, n: int, src: int, sc: int) -> None:
     check_block(w)
     for j in range(n):
         ax, ay, az, phid, thd, psid, pd, qd, rd = accelerations(w, src, sc, j)
-        w[R_K + X, j] = w[src + VX, j]
-        w[R_K + X + 1, j] = w[src + VY, j]
-        w[R_K + X + 2, j] = w[src + VZ, j]
-        w[R_K + VX, j] = ax
-        w[R_K + VY, j] = ay
-        w[R_K + VZ, j] = az
-        w[R_K + PHI, j] = phid
-        w[R_K + THETA, j] = thd
-        w[R_K + PSI, j] = psid
-        w[R_K + P, j] = pd
-        w[R_K + Q, j] = qd
-        w[R_K + R, j] = rd
+        w[ROW_K + X, j] = w[src + VX, j]
+        w[ROW_K + X + 1, j] = w[src + VY, j]
+        w[ROW_K + X + 2, j] = w[src + VZ, j]
+        w[ROW_K + VX, j] = ax
+        w[ROW_K + VY, j] = ay
+        w[ROW_K + VZ, j] = az
+        w[ROW_K + PHI, j] = phid
+        w[ROW_K + THETA, j] = thd
+        w[ROW_K + PSI, j] = psid
+        w[ROW_K + P, j] = pd
+        w[ROW_K + Q, j] = qd
+        w[ROW_K + R, j] = rd
 
 
 @njit(cache=True, error_model="numpy")
@@ -520,20 +527,29 @@ def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
             w[src + W1 + 1, j],
             w[src + W1 + 2, j],
             w[src + W1 + 3, j],
-            w[R_C + C_L, j],
-            w[R_C + C_CT, j],
-            w[R_C + C_CD, j],
+            w[ROW_COEF + COEF_L, j],
+            w[ROW_COEF + COEF_CT, j],
+            w[ROW_COEF + COEF_CD, j],
         )
-        w[R_U, j], w[R_U + 1, j], w[R_U + 2, j], w[R_U + 3, j], w[R_U + 4, j] = u1, u2, u3, u4, om
+        w[ROW_U, j], w[ROW_U + 1, j], w[ROW_U + 2, j], w[ROW_U + 3, j], w[ROW_U + 4, j] = (
+            u1,
+            u2,
+            u3,
+            u4,
+            om,
+        )
         for k in range(4):
-            w[R_K + W1 + k, j] = rotor_accel(
-                w[R_WC + k, j], w[src + W1 + k, j], w[R_C + C_INV_TAU, j], w[R_C + C_RATE, j]
+            w[ROW_K + W1 + k, j] = rotor_accel(
+                w[ROW_WCMD + k, j],
+                w[src + W1 + k, j],
+                w[ROW_COEF + COEF_INV_TAU, j],
+                w[ROW_COEF + COEF_RATE, j],
             )
 
 
 @njit(cache=True, inline="always")
 def start_sincos(w: np.ndarray, n: int) -> None:
-    """sin, cos of phi, theta, psi at the substep's start (library calls) into rows R_SC0.
+    """sin, cos of phi, theta, psi at the substep's start (library calls) into rows ROW_SC0.
 
     The library on purpose: a polynomial within 1 ulp of it (vectorised, ~4x faster) was
     tried; its last-bit differences flipped saturation and chattering decisions of limited
@@ -541,9 +557,9 @@ def start_sincos(w: np.ndarray, n: int) -> None:
     check_block(w)
     for j in range(n):
         for a in range(3):
-            angle = w[R_X0 + PHI + a, j]
-            w[R_SC0 + 2 * a, j] = math.sin(angle)
-            w[R_SC0 + 2 * a + 1, j] = math.cos(angle)
+            angle = w[ROW_X0 + PHI + a, j]
+            w[ROW_SC0 + 2 * a, j] = math.sin(angle)
+            w[ROW_SC0 + 2 * a + 1, j] = math.cos(angle)
 
 
 @njit(cache=True)
@@ -565,56 +581,56 @@ def stage_state(w: np.ndarray, n: int, hs: float, lag: bool) -> None:
     """Stage state x0 + hs * k (hs = h/2 or h, s) of lanes 0..n-1: velocities, angles' sines
     and cosines (addition theorem, see SMALL_ANGLE), body rates, rotor speeds (with lag)."""
     check_block(w)
-    axpy_rows(w, n, R_ST + VX, R_X0 + VX, R_K + VX, hs, W1 - VX)
+    axpy_rows(w, n, ROW_STAGE + VX, ROW_X0 + VX, ROW_K + VX, hs, W1 - VX)
     if lag:
-        axpy_rows(w, n, R_ST + W1, R_X0 + W1, R_K + W1, hs, 4)
+        axpy_rows(w, n, ROW_STAGE + W1, ROW_X0 + W1, ROW_K + W1, hs, 4)
     large = 0
     for j in range(n):
         for a in range(3):
-            delta = hs * w[R_K + PHI + a, j]
+            delta = hs * w[ROW_K + PHI + a, j]
             large += abs(delta) > SMALL_ANGLE
             sd, cd = small_sincos(delta)
-            s0 = w[R_SC0 + 2 * a, j]
-            c0 = w[R_SC0 + 2 * a + 1, j]
-            w[R_SC + 2 * a, j] = s0 * cd + c0 * sd
-            w[R_SC + 2 * a + 1, j] = c0 * cd - s0 * sd
+            s0 = w[ROW_SC0 + 2 * a, j]
+            c0 = w[ROW_SC0 + 2 * a + 1, j]
+            w[ROW_SC + 2 * a, j] = s0 * cd + c0 * sd
+            w[ROW_SC + 2 * a + 1, j] = c0 * cd - s0 * sd
     if large == 0:
         return
     # the rare lanes with a large offset take the library
     for j in range(n):
         for a in range(3):
-            delta = hs * w[R_K + PHI + a, j]
+            delta = hs * w[ROW_K + PHI + a, j]
             if abs(delta) > SMALL_ANGLE:
-                angle = w[R_X0 + PHI + a, j] + delta
-                w[R_SC + 2 * a, j] = math.sin(angle)
-                w[R_SC + 2 * a + 1, j] = math.cos(angle)
+                angle = w[ROW_X0 + PHI + a, j] + delta
+                w[ROW_SC + 2 * a, j] = math.sin(angle)
+                w[ROW_SC + 2 * a + 1, j] = math.cos(angle)
 
 
 @njit(cache=True, error_model="numpy")
 def rk4_substep(w: np.ndarray, n: int, h: float, lag: bool) -> None:
-    """One classical RK4 step of h (s) for lanes 0..n-1, in place on rows R_X0.
+    """One classical RK4 step of h (s) for lanes 0..n-1, in place on rows ROW_X0.
 
     Stage k's derivative is the module-docstring model at the stage state; positions
-    integrate the stage velocities. Without lag U and Omega (rows R_U) are held and the rotor
+    integrate the stage velocities. Without lag U and Omega (rows ROW_U) are held and the rotor
     speeds stay constant.
     """
     h2 = 0.5 * h
     start_sincos(w, n)
     if lag:
-        stage_rotors(w, n, R_X0)
-    stage_motion(w, n, R_X0, R_SC0)
+        stage_rotors(w, n, ROW_X0)
+    stage_motion(w, n, ROW_X0, ROW_SC0)
     accumulate(w, n, 1.0, True, lag)
     for hs, weight in ((h2, 2.0), (h2, 2.0), (h, 1.0)):
         stage_state(w, n, hs, lag)
         if lag:
-            stage_rotors(w, n, R_ST)
-        stage_motion(w, n, R_ST, R_SC)
+            stage_rotors(w, n, ROW_STAGE)
+        stage_motion(w, n, ROW_STAGE, ROW_SC)
         accumulate(w, n, weight, False, lag)
     h6 = h / 6.0
     check_block(w)
-    axpy_rows(w, n, R_X0, R_X0, R_SUM, h6, W1)
+    axpy_rows(w, n, ROW_X0, ROW_X0, ROW_SUM, h6, W1)
     if lag:
-        axpy_rows(w, n, R_X0 + W1, R_X0 + W1, R_SUM + W1, h6, 4)
+        axpy_rows(w, n, ROW_X0 + W1, ROW_X0 + W1, ROW_SUM + W1, h6, 4)
 
 
 @njit(cache=True, inline="always")
@@ -638,19 +654,22 @@ def from_lanes(w: np.ndarray, row0: int, n: int, a: np.ndarray, i0: int, width: 
 
 @njit(cache=True)
 def load_inputs(w: np.ndarray, n: int, lag: bool) -> None:
-    """Rotor commands (signed sqrt of the w^2 in rows R_WC, rad/s) of lanes 0..n-1; without
+    """Rotor commands (signed sqrt of the w^2 in rows ROW_WCMD, rad/s) of lanes 0..n-1; without
     a motor lag the rotor speeds jump to them. Then Omega = w2 + w4 - w1 - w3 (rad/s) of the
     rotor speeds, the value held over the step without lag."""
     check_block(w)
     for j in range(n):
         for k in range(4):
-            w_cmd = signed_sqrt(w[R_WC + k, j])
-            w[R_WC + k, j] = w_cmd
+            w_cmd = signed_sqrt(w[ROW_WCMD + k, j])
+            w[ROW_WCMD + k, j] = w_cmd
             if not lag:
-                w[R_X0 + W1 + k, j] = w_cmd
+                w[ROW_X0 + W1 + k, j] = w_cmd
     for j in range(n):
-        w[R_U + 4, j] = (
-            w[R_X0 + W1 + 1, j] + w[R_X0 + W1 + 3, j] - w[R_X0 + W1, j] - w[R_X0 + W1 + 2, j]
+        w[ROW_U + 4, j] = (
+            w[ROW_X0 + W1 + 1, j]
+            + w[ROW_X0 + W1 + 3, j]
+            - w[ROW_X0 + W1, j]
+            - w[ROW_X0 + W1 + 2, j]
         )
 
 
@@ -679,12 +698,12 @@ def load_block(
             u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], vp, row, u_applied, w_sq, i
         )
         if not shared:
-            coefficients(vp, i, pp, w[R_C : R_C + NC], j)
-    to_lanes(x, i0, n, w, R_X0, STATE_SIZE)
-    to_lanes(u_applied, i0, n, w, R_U, INPUT_SIZE)
-    to_lanes(w_sq, i0, n, w, R_WC, 4)
-    to_lanes(d, i0, n, w, R_D, DIST_SIZE)
-    load_inputs(w, n, pp[P_TAU] > 0.0)
+            coefficients(vp, i, pp, w[ROW_COEF : ROW_COEF + COEF_SIZE], j)
+    to_lanes(x, i0, n, w, ROW_X0, STATE_SIZE)
+    to_lanes(u_applied, i0, n, w, ROW_U, INPUT_SIZE)
+    to_lanes(w_sq, i0, n, w, ROW_WCMD, 4)
+    to_lanes(d, i0, n, w, ROW_D, DIST_SIZE)
+    load_inputs(w, n, pp[PP_TAU] > 0.0)
 
 
 @njit(cache=True)
@@ -700,46 +719,28 @@ def step_kernel(
     saturated: np.ndarray,
     work: np.ndarray,
 ) -> None:
-    """Allocate once, then advance every x[i] in place by n_substeps RK4 steps of pp[P_DT].
+    """Allocate once, then advance every x[i] in place by n_substeps RK4 steps of pp[PP_DT].
 
-    x [N,16], u_des [N,4], d [N,7], vp [1 or N, NV], pp [NP]; outputs u_applied [N,4],
-    w_sq [N,4], saturated [N]; work [NW, BLOCK] from :func:`work_block` (nothing is
+    x [N,16], u_des [N,4], d [N,7], vp [1 or N, NV], pp [PP_SIZE]; outputs u_applied [N,4],
+    w_sq [N,4], saturated [N]; work [WORK_ROWS, BLOCK] from :func:`work_block` (nothing is
     allocated inside). Vehicles are integrated BLOCK at a time; every lane's arithmetic is
     the same whatever the number of lanes in use, so a batch row equals a single-vehicle run
     bit for bit.
     """
     n_total = x.shape[0]
-    lag = pp[P_TAU] > 0.0
+    lag = pp[PP_TAU] > 0.0
     if vp.shape[0] == 1:  # one model: the same coefficients in every lane
-        c = work[R_C : R_C + NC]
+        c = work[ROW_COEF : ROW_COEF + COEF_SIZE]
         coefficients(vp, 0, pp, c, 0)
-        for r in range(NC):
+        for r in range(COEF_SIZE):
             for j in range(1, min(BLOCK, n_total)):
                 c[r, j] = c[r, 0]
     for i0 in range(0, n_total, BLOCK):
         n = min(BLOCK, n_total - i0)
         load_block(work, i0, n, x, u_des, d, vp, pp, u_applied, w_sq, saturated)
         for _ in range(n_substeps):
-            rk4_substep(work, n, pp[P_DT], lag)
-        from_lanes(work, R_X0, n, x, i0, STATE_SIZE)
-
-
-@njit(cache=True)
-def euler_rates_kernel(x: np.ndarray, out: np.ndarray) -> None:
-    """Euler rates [N,3] (rad/s) of states x [N,16] by the exact kinematics matrix."""
-    for i in range(x.shape[0]):
-        a, b, c = euler_rates_row(x[i, PHI], x[i, THETA], x[i, P], x[i, Q], x[i, R])
-        out[i, 0] = a
-        out[i, 1] = b
-        out[i, 2] = c
-
-
-def euler_rates(x: np.ndarray) -> np.ndarray:
-    """(phi_dot, theta_dot, psi_dot) [N,3], rad/s, of states x [N,16] (or [16] -> [1,3])."""
-    x = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float64)
-    out = np.empty((x.shape[0], 3))
-    euler_rates_kernel(x, out)
-    return out
+            rk4_substep(work, n, pp[PP_DT], lag)
+        from_lanes(work, ROW_X0, n, x, i0, STATE_SIZE)
 
 
 def _vehicle_packed(vparams: VehicleParams | np.ndarray) -> np.ndarray:
@@ -752,8 +753,8 @@ def _plant_packed(pparams: PlantParams | np.ndarray) -> np.ndarray:
     if isinstance(pparams, PlantParams):
         return plant_array(pparams)
     pp = np.ascontiguousarray(pparams, dtype=np.float64)
-    if pp.shape != (NP,):
-        raise ValueError(f"pparams: shape {pp.shape} not allowed; allowed ({NP},)")
+    if pp.shape != (PP_SIZE,):
+        raise ValueError(f"pparams: shape {pp.shape} not allowed; allowed ({PP_SIZE},)")
     return pp
 
 
@@ -780,17 +781,17 @@ def derivative(
     w_sq = np.empty((1, 4))
     inverse_mix_kernel(u[None, :], vp[None, :], w_sq)
     w = work_block()
-    to_lanes(x[None, :], 0, 1, w, R_X0, STATE_SIZE)
-    to_lanes(u[None, :], 0, 1, w, R_U, INPUT_SIZE)
-    to_lanes(w_sq, 0, 1, w, R_WC, 4)
-    to_lanes(d[None, :], 0, 1, w, R_D, DIST_SIZE)
+    to_lanes(x[None, :], 0, 1, w, ROW_X0, STATE_SIZE)
+    to_lanes(u[None, :], 0, 1, w, ROW_U, INPUT_SIZE)
+    to_lanes(w_sq, 0, 1, w, ROW_WCMD, 4)
+    to_lanes(d[None, :], 0, 1, w, ROW_D, DIST_SIZE)
     load_inputs(w, 1, True)  # rotor commands and Omega, rotor speeds as given
-    coefficients(vp[None, :], 0, pp, w[R_C : R_C + NC], 0)
+    coefficients(vp[None, :], 0, pp, w[ROW_COEF : ROW_COEF + COEF_SIZE], 0)
     start_sincos(w, 1)
-    if pp[P_TAU] > 0.0:
-        stage_rotors(w, 1, R_X0)
-    stage_motion(w, 1, R_X0, R_SC0)
-    return w[R_K : R_K + STATE_SIZE, 0].copy()
+    if pp[PP_TAU] > 0.0:
+        stage_rotors(w, 1, ROW_X0)
+    stage_motion(w, 1, ROW_X0, ROW_SC0)
+    return w[ROW_K : ROW_K + STATE_SIZE, 0].copy()
 
 
 def initial_state(vp: np.ndarray, pparams: PlantParams) -> np.ndarray:
