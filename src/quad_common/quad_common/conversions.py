@@ -12,7 +12,6 @@ dtype and size; the generated field checks cost more than the conversion itself)
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -20,8 +19,8 @@ from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
-from quad_common.kinematics import quaternion_zyx, rotation_zyx
 from quad_common.codec import PLANT_COUNTERS, PLANT_MODES
+from quad_common.kinematics import quaternion_zyx, rotation_zyx
 from quad_common.layout import (
     DIST_SIZE,
     INPUT_SIZE,

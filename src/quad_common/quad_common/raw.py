@@ -1,0 +1,355 @@
+"""Serialized messages of the graph: pack, unpack and validate raw CDR (the nodes' hot path).
+
+The hot-path nodes publish and take serialized bytes (rclpy ``raw=True`` and
+``publish(bytes)``): that halves rclpy's per-message CPU (docs/performance.md). Every layout
+comes from :mod:`quad_common.codec` (generated from the ``.msg`` files); fields are set and
+read by name, core arrays mapped through the ``*_COLUMNS`` tables. The bag writer
+(``quad_control.bagio``) packs with these same functions. Pure Python (no rclpy); the
+message-object side is :mod:`quad_common.conversions`, which re-exports this module.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from quad_common.codec import (
+    CONTROL_T,
+    DISTURBANCE_COLUMNS,
+    DISTURBANCE_T,
+    ENCAPSULATION,
+    INPUT_COLUMNS,
+    PLANT_COUNTERS,
+    PLANT_STATUS_T,
+    REFERENCE_COLUMNS,
+    REFERENCE_T,
+    STATE_COLUMNS,
+    STATE_T,
+    STATUS_T,
+    FloatBlock,
+    codec,
+)
+from quad_common.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
+
+WORLD_FRAME = "world"
+BODY_FRAME = "base_link"
+_NS = 1_000_000_000
+
+#: ControllerStatus.mode values.
+MODE_NOMINAL = 0
+MODE_FALLBACK = 1
+
+_SEC, _NANOSEC = "header.stamp.sec", "header.stamp.nanosec"
+#: Stamp of a message whose first field is a std_msgs/Header or a builtin_interfaces/Time:
+#: both start at the same offset, so the Time layout reads either.
+_STAMP = codec("builtin_interfaces/msg/Time").layout().reader("sec", "nanosec")
+
+
+def header_ns(raw: bytes | memoryview) -> int:
+    """Header stamp (ns) of a serialized message whose first field is a std_msgs/Header
+    (or a builtin_interfaces/Time, as rosgraph_msgs/Clock)."""
+    sec, nanosec = _STAMP.unpack_from(raw)
+    return sec * _NS + nanosec
+
+
+class _Packer:
+    """Fast pack of one message type whose strings are fixed: the struct's items with the
+    strings (and zeros) filled in; :meth:`pack` sets the ``slots`` named at construction (a
+    field path, or ``(first, last)``: those consecutive fields as one list), in order."""
+
+    def __init__(
+        self, msgtype: str, strings: Mapping[str, str], slots: Sequence[str | tuple[str, str]]
+    ) -> None:
+        c = codec(msgtype)
+        encoded = {p: strings[p].encode() + b"\0" for p in c.strings}
+        self.layout = lay = c.layout(tuple(len(encoded[p]) for p in c.strings))
+        template: list[Any] = list(lay.struct.unpack(bytes(lay.size)))
+        template[0] = ENCAPSULATION
+        for path, data in encoded.items():
+            k = lay.items[path].start
+            template[k - 1 : k + 1] = (len(data), data)
+        self._template = template
+        self._slots: list[int | slice] = []
+        for s in slots:
+            if isinstance(s, tuple):
+                self._slots.append(lay.span(*s))
+            else:
+                item = lay.items[s]
+                self._slots.append(item if c.by_path[s].count else item.start)
+
+    def pack(self, *values: Any) -> bytes:
+        flat = self._template.copy()
+        for slot, value in zip(self._slots, values, strict=True):
+            flat[slot] = value
+        return self.layout.struct.pack(*flat)
+
+
+class _ArrayMessage:
+    """A header + sequence message whose float64 block is one core array (layout.py)."""
+
+    def __init__(
+        self, msgtype: str, first: str, last: str, columns: Mapping[str, int], width: int
+    ) -> None:
+        self.codec = codec(msgtype)
+        self.block = FloatBlock(msgtype, first, last)
+        self.positions = self.block.positions(columns, width)
+        self.width = width
+
+    def values(self, raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+        """(stamp ns, core array) of ``raw``."""
+        offset = self.block.offset(self.codec.layout_of(raw))
+        sec, nanosec = _STAMP.unpack_from(raw)
+        v = np.frombuffer(raw, np.float64, self.block.size, offset)
+        return sec * _NS + nanosec, v[self.positions]
+
+    def block_of(self, values: np.ndarray) -> list[float]:
+        """The block's values (message order) of one core array."""
+        block = np.empty(self.block.size)
+        block[self.positions] = np.asarray(values, dtype=np.float64).reshape(self.width)
+        return block.tolist()
+
+
+_STATE = _ArrayMessage(STATE_T, "position", "rotor_speeds", STATE_COLUMNS, STATE_SIZE)
+_STATE_RATES = _STATE.block.positions({"euler_rates": 0}, 3)
+_REFERENCE = _ArrayMessage(REFERENCE_T, "z", "psi_ddot", REFERENCE_COLUMNS, REF_SIZE)
+_DISTURBANCE = _ArrayMessage(
+    DISTURBANCE_T, "lumped", "wind_velocity", DISTURBANCE_COLUMNS, DIST_SIZE
+)
+_INPUT = _ArrayMessage(CONTROL_T, "u1", "u4", INPUT_COLUMNS, INPUT_SIZE)
+_STATUS_BLOCK = FloatBlock(STATUS_T, STATUS_FIELDS[0], "compute_time_us")
+_WORLD = {"header.frame_id": WORLD_FRAME}
+_HEAD = (_SEC, _NANOSEC, "sequence")
+_STATE_OUT = _Packer(STATE_T, _WORLD, (*_HEAD, _STATE.block.span))
+_REFERENCE_OUT = _Packer(REFERENCE_T, _WORLD, (*_HEAD, _REFERENCE.block.span))
+_DISTURBANCE_OUT = _Packer(DISTURBANCE_T, _WORLD, (*_HEAD, _DISTURBANCE.block.span))
+_PLANT_STATUS = codec(PLANT_STATUS_T)
+_PLANT_STATUS_OUT = _Packer(
+    PLANT_STATUS_T,
+    _WORLD,
+    (*_HEAD, "mode", (PLANT_COUNTERS[0], PLANT_COUNTERS[-1]), "in_failsafe", "real_time_factor"),
+)
+_PLANT_STATUS_FIELDS = ("sequence", "mode", *PLANT_COUNTERS, "in_failsafe", "real_time_factor")
+
+
+@functools.lru_cache(maxsize=64)
+def _named_packers(controller: str) -> tuple[_Packer, _Packer]:
+    """ControlInput and ControllerStatus packers for the law ``controller``."""
+    strings = {"header.frame_id": BODY_FRAME, "controller": controller}
+    return (
+        _Packer(CONTROL_T, strings, (*_HEAD, _INPUT.block.span, "saturated")),
+        _Packer(STATUS_T, strings, (*_HEAD, _STATUS_BLOCK.span, "mode", "saturated")),
+    )
+
+
+def pack_state(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized QuadState of one vehicle's x[16] and its Euler rates[3] (rad/s)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    block = np.empty(_STATE.block.size)
+    block[_STATE.positions] = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
+    block[_STATE_RATES] = np.asarray(euler_rates, dtype=np.float64).reshape(3)
+    return _STATE_OUT.pack(sec, nanosec, sequence, block.tolist())
+
+
+def unpack_state(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, x[16]) of a serialized QuadState (euler_rates is derived data, skipped)."""
+    return _STATE.values(raw)
+
+
+def pack_reference(ref: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized AttitudeAltitudeReference of ref[12] (channel-major, layout.ref_index)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    return _REFERENCE_OUT.pack(sec, nanosec, sequence, _REFERENCE.block_of(ref))
+
+
+def unpack_reference(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, ref[12]) of a serialized AttitudeAltitudeReference."""
+    return _REFERENCE.values(raw)
+
+
+def pack_disturbance(d: np.ndarray, t_ns: int, sequence: int) -> bytes:
+    """Serialized Disturbance of d[7]: lumped Delta (z, p, q, r), wind velocity (world)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    return _DISTURBANCE_OUT.pack(sec, nanosec, sequence, _DISTURBANCE.block_of(d))
+
+
+def unpack_disturbance(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, d[7]) of a serialized Disturbance."""
+    return _DISTURBANCE.values(raw)
+
+
+def pack_input(u: np.ndarray, t_ns: int, sequence: int, controller: str, saturated: bool) -> bytes:
+    """Serialized ControlInput of U[4] (N, N*m x3) answering the state stamped ``t_ns``."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    block = _INPUT.block_of(u)
+    return _named_packers(controller)[0].pack(sec, nanosec, sequence, block, bool(saturated))
+
+
+def unpack_input(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp ns, U[4]) of a serialized ControlInput."""
+    return _INPUT.values(raw)
+
+
+def pack_status(
+    controller: str,
+    status: Mapping[str, np.ndarray],
+    t_ns: int,
+    sequence: int,
+    compute_time_us: float,
+    saturated: bool,
+    mode: int = MODE_NOMINAL,
+) -> bytes:
+    """Serialized ControllerStatus of one vehicle: ``status[name]`` is [4] or [1,4] for each
+    of layout.STATUS_FIELDS; ``compute_time_us`` wall time of the step, us."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    block = np.empty(_STATUS_BLOCK.size)
+    for name in STATUS_FIELDS:
+        i = _STATUS_BLOCK.start[name]
+        block[i : i + 4] = np.asarray(status[name], dtype=np.float64).reshape(4)
+    block[_STATUS_BLOCK.start["compute_time_us"]] = float(compute_time_us)
+    return _named_packers(controller)[1].pack(
+        sec, nanosec, sequence, block.tolist(), int(mode), bool(saturated)
+    )
+
+
+def pack_plant_status(
+    t_ns: int,
+    sequence: int,
+    mode: int,
+    counters: tuple[int, ...],
+    in_failsafe: bool,
+    real_time_factor: float,
+) -> bytes:
+    """Serialized PlantStatus stamped ``t_ns`` (ns); ``counters`` are the PLANT_COUNTERS
+    values (counts), ``real_time_factor`` simulated s / wall s (0 in lockstep)."""
+    sec, nanosec = divmod(int(t_ns), _NS)
+    return _PLANT_STATUS_OUT.pack(
+        sec,
+        nanosec,
+        sequence,
+        int(mode),
+        list(counters),
+        bool(in_failsafe),
+        float(real_time_factor),
+    )
+
+
+def unpack_plant_status(raw: bytes | memoryview) -> tuple[int, dict[str, int | bool | float]]:
+    """(stamp ns, fields) of a serialized PlantStatus: ``sequence``, ``mode``, the
+    PLANT_COUNTERS, ``in_failsafe`` and ``real_time_factor``."""
+    fields = _PLANT_STATUS.read(raw, _PLANT_STATUS.layout_of(raw), _PLANT_STATUS_FIELDS)
+    return header_ns(raw), fields
+
+
+# -- validation of received buffers (issue 14) ------------------------------------------
+#: Layout kind -> message type, for every topic a node of the graph takes raw.
+KIND_TYPES = {
+    "state": STATE_T,
+    "reference": REFERENCE_T,
+    "disturbance": DISTURBANCE_T,
+    "input": CONTROL_T,
+    "status": STATUS_T,
+    "plant_status": PLANT_STATUS_T,
+    "odom": "nav_msgs/msg/Odometry",
+    "clock": "rosgraph_msgs/msg/Clock",
+}
+#: Topic (relative name) -> layout kind.
+TOPIC_KINDS = {
+    "state": "state",
+    "reference": "reference",
+    "disturbance": "disturbance",
+    "control_input": "input",
+    "controller_status": "status",
+    "plant_status": "plant_status",
+    "odom": "odom",
+    "/clock": "clock",
+}
+#: Longest string (``frame_id``, ``controller``, ``child_frame_id``) a buffer may announce,
+#: bytes with the NUL: longer ones are refused (and the layout caches stay bounded).
+MAX_STRING = 256
+#: Bytes of the run tag a publisher with a ``graph.run_id`` appends after the CDR payload.
+RUN_TAG_SIZE = 8
+
+
+class BadBuffer(ValueError):
+    """A received buffer that must not be used; ``foreign``: well formed but not from this
+    run's publishers (no run tag, or another run's)."""
+
+    def __init__(self, reason: str, foreign: bool = False) -> None:
+        super().__init__(reason)
+        self.foreign = foreign
+
+
+def run_tag(run_id: str) -> bytes:
+    """The :data:`RUN_TAG_SIZE` bytes appended to every message of run ``run_id`` (b"" for
+    the empty id: no tag written, every well-formed message accepted)."""
+    if not run_id:
+        return b""
+    return hashlib.blake2b(run_id.encode(), digest_size=RUN_TAG_SIZE, person=b"quad-run").digest()
+
+
+def _string_len(raw: bytes | memoryview, off: int, n: int, what: str) -> int:
+    """Length (incl. NUL) of the CDR string whose uint32 length is at buffer offset ``off``
+    of the ``n``-byte buffer ``raw``; BadBuffer if it cannot be one."""
+    if n < off + 4:
+        raise BadBuffer(f"{n} bytes: truncated before the end of {what}")
+    length = int.from_bytes(raw[off : off + 4], "little")
+    if not 1 <= length <= MAX_STRING:
+        raise BadBuffer(f"{what} length {length} is outside [1, {MAX_STRING}]")
+    end = off + 4 + length
+    if end > n:
+        raise BadBuffer(f"{n} bytes: truncated inside {what} ({length} bytes)")
+    if raw[end - 1] != 0:
+        raise BadBuffer(f"{what} is not NUL-terminated")
+    return length
+
+
+def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
+    """Validate a received serialized message of layout ``kind`` (:data:`TOPIC_KINDS`) before
+    anything unpacks it; returns its length without the run tag (what to record).
+
+    Accepted: the encapsulation this codec and rmw_fastrtps write (``00 01 00 00``, CDR
+    little endian, no options); string lengths in [1, :data:`MAX_STRING`], inside the buffer
+    and NUL-terminated; then exactly the CDR length L the layout gives for those strings, or
+    L padded with zeros to a multiple of 4 (Fast DDS pads payloads between processes), or
+    that plus a :data:`RUN_TAG_SIZE`-byte run tag (:func:`with_run_tag`). With ``tag`` (this
+    node's :func:`run_tag`) the message must carry exactly that tag, else
+    BadBuffer(foreign=True). Any other buffer: BadBuffer naming what is wrong (one line)."""
+    n = len(raw)
+    if raw[:4] != ENCAPSULATION:
+        if n < 4:
+            raise BadBuffer(f"{n} bytes: shorter than the 4-byte encapsulation header")
+        raise BadBuffer(
+            f"encapsulation {bytes(raw[:4]).hex(' ')}: only 00 01 00 00 (CDR little endian) "
+            "is read"
+        )
+    c = codec(KIND_TYPES[kind])
+    lens: tuple[int, ...] = ()
+    for path in c.strings:
+        what = path.rsplit(".", 1)[-1]
+        lens += (_string_len(raw, c.string_offset(lens), n, what),)
+    size = c.layout(lens).size
+    padded = size + (-size % 4)
+    if n == size or (n == padded and not any(raw[size:])):
+        if tag:
+            raise BadBuffer("no run tag: not from this run's publishers", foreign=True)
+        return n
+    if n == padded + RUN_TAG_SIZE and not any(raw[size:padded]):
+        if tag and raw[padded:] != tag:
+            raise BadBuffer("run tag of another run", foreign=True)
+        return padded
+    raise BadBuffer(
+        f"{n} bytes; this {kind} layout has {size} ({padded} padded, +{RUN_TAG_SIZE} with a "
+        "run tag)"
+    )
+
+
+def with_run_tag(raw: bytes, tag: bytes) -> bytes:
+    """``raw`` (a serialized message) padded with zeros to a multiple of 4 bytes, then
+    ``tag`` (:func:`run_tag`); ``raw`` itself for the empty tag."""
+    if not tag:
+        return raw
+    return raw + bytes(-len(raw) % 4) + tag
