@@ -10,14 +10,25 @@
   <maintainer email="maintainers@quad-bstc.org">Quad BSTC maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <depend>quad_sim</depend>
   <depend>quad_interfaces</depend>
+  <exec_depend>quad_common</exec_depend>
+  <!-- The controller, reference and recorder nodes and the analysis never import quad_sim
+       (test/core/test_import_structure.py, test/ros/test_without_quad_sim.py); the
+       in-process runner and the drivers on it (study, robustness, sweep, tuning, composed,
+       experiments) build the plant. QUAD_CONTROLLER_ONLY=1 at build/rosdep time leaves the
+       simulator out, e.g. on a vehicle. -->
+  <exec_depend condition="$QUAD_CONTROLLER_ONLY != 1">quad_sim</exec_depend>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -1,4 +1,5 @@
-"""The core is one-way: no import cycle, and nothing in it imports a driver, a node or ROS.
+"""The core is one-way: no import cycle, and nothing in it imports a driver, a node or ROS;
+the vehicle side needs no simulator; each package.xml declares what its modules import.
 
 The graph is built from the sources with ``ast`` (module-level, function-level and
 ``TYPE_CHECKING`` imports all count), so it sees imports no test happens to execute. Core =
@@ -10,6 +11,8 @@ robustness, sweep, tuning, reproduce*, analysis, ``*.nodes``).
 from __future__ import annotations
 
 import ast
+import sys
+import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -115,13 +118,14 @@ def imports_of(
     return found
 
 
-def import_graph(src: Path = SRC) -> dict[str, set[str]]:
-    """Core module -> the modules it imports (first-party dotted names, other top levels)."""
+def import_graph(src: Path = SRC, keep=is_core) -> dict[str, set[str]]:
+    """Module -> the modules it imports (first-party dotted names, other top levels), for
+    the modules ``keep`` accepts (default: the core)."""
     files = module_files(src)
     return {
         name: imports_of(name, path.read_text(encoding="utf-8"), files, path.name == "__init__.py")
         for name, path in files.items()
-        if is_core(name)
+        if keep(name)
     }
 
 
@@ -241,3 +245,95 @@ def test_checks_fail_on_a_synthetic_cycle_and_driver_import():
     assert (
         reachable({"a": {"b"}, "b": {"quad_sim.core.plant"}}, ["a"])["quad_sim.core.plant"] == "b"
     )
+
+
+#: rosdep keys of the third-party Python imports (a ROS package's key is its own name).
+PYTHON_KEYS = {
+    "numpy": "python3-numpy",
+    "yaml": "python3-yaml",
+    "numba": "python3-numba-pip",
+    "matplotlib": "python3-matplotlib",
+    "rosbags": "python3-rosbags-pip",
+    "ruamel": "python3-ruamel.yaml",
+}
+#: What a controller-only install runs: the controller, reference and recorder nodes, the
+#: analysis CLI and bagcheck (quad-analyze).
+VEHICLE_ROOTS = (
+    "quad_control.nodes.controller_node",
+    "quad_control.nodes.reference_node",
+    "quad_control.nodes.recorder_node",
+    "quad_control.analysis",
+    "quad_control.analysis.__main__",
+    "quad_control.analysis.cli",
+    "quad_control.bagcheck",
+)
+
+
+def manifest_depends(path: Path) -> dict[str, str | None]:
+    """Run-time dependencies of a package.xml (format 3): name -> its ``condition`` (None:
+    always)."""
+    root = ET.parse(path).getroot()
+    return {
+        el.text.strip(): el.get("condition")
+        for el in root
+        if el.tag in ("depend", "exec_depend", "run_depend")
+    }
+
+
+def imported_keys(graph: Mapping[str, Iterable[str]], package: str) -> dict[str, str]:
+    """rosdep key -> one module of ``package`` importing it (stdlib and first-party of the
+    same package left out)."""
+    out = {}
+    for name, targets in sorted(graph.items()):
+        for t in sorted(targets):
+            top = t.split(".")[0]
+            if top == package or top in sys.stdlib_module_names or top == "__future__":
+                continue
+            out.setdefault(PYTHON_KEYS.get(top, top), name)
+    return out
+
+
+@pytest.fixture(scope="module")
+def full_graph() -> dict[str, set[str]]:
+    return import_graph(keep=lambda _name: True)
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_package_xml_declares_every_import(package, full_graph):
+    """Every ROS package or Python library a module of ``package`` imports (anywhere in it)
+    is a run-time dependency in its package.xml."""
+    declared = manifest_depends(SRC / package / "package.xml")
+    own = {n: t for n, t in full_graph.items() if n.split(".")[0] == package}
+    missing = {k: m for k, m in imported_keys(own, package).items() if k not in declared}
+    assert not missing, f"{package}/package.xml lacks: " + ", ".join(
+        f"{k} (imported by {m})" for k, m in sorted(missing.items())
+    )
+
+
+def test_controller_install_needs_no_simulator(full_graph):
+    """Nothing the controller-only install runs imports quad_sim, even lazily, and
+    quad_control's package.xml needs quad_sim only under a condition (not on a vehicle)."""
+    via = reachable(full_graph, VEHICLE_ROOTS)
+    assert all(r in full_graph for r in VEHICLE_ROOTS)
+    sim = sorted(m for m in via if m.split(".")[0] == "quad_sim")
+    assert not sim, "the controller install reaches the simulator: " + ", ".join(
+        f"{via[m]} -> {m}" for m in sim
+    )
+    depends = manifest_depends(SRC / "quad_control" / "package.xml")
+    assert depends.get("quad_common", "absent") is None
+    assert depends.get("quad_sim") == "$QUAD_CONTROLLER_ONLY != 1"
+
+
+def test_manifest_check_catches_an_undeclared_import(tmp_path):
+    """The manifest checks can fail: an import missing from a package.xml is reported."""
+    xml = tmp_path / "package.xml"
+    xml.write_text(
+        '<package format="3"><name>p</name><exec_depend>python3-numpy</exec_depend>'
+        '<exec_depend condition="$X != 1">quad_sim</exec_depend></package>',
+        encoding="utf-8",
+    )
+    declared = manifest_depends(xml)
+    assert declared == {"python3-numpy": None, "quad_sim": "$X != 1"}
+    keys = imported_keys({"p.a": {"numpy", "os", "rclpy", "p.b", "yaml"}}, "p")
+    assert keys == {"python3-numpy": "p.a", "rclpy": "p.a", "python3-yaml": "p.a"}
+    assert sorted(set(keys) - set(declared)) == ["python3-yaml", "rclpy"]
