@@ -13,7 +13,6 @@ from numpy.testing import assert_allclose
 from quad_common.schema import ConfigError, read_params_file
 from quad_common.vehicle import load_vehicle
 from quad_control.core.controllers import (
-    BSTC,
     CONTROLLERS,
     controller_class,
     load_controller,
@@ -21,6 +20,7 @@ from quad_control.core.controllers import (
 )
 from quad_control.core.controllers.base import load_params
 from quad_control.core.controllers.bsmc import derive_bsmc_gains
+from quad_control.core.controllers.bstc import BSTC
 from quad_control.core.controllers.derive import derived_params_yaml
 from quad_control.core.controllers.pid import derive_pid_gains
 
@@ -53,6 +53,7 @@ def test_baseline_files_are_the_derivation_output(law):
     import yaml
 
     from quad_common.schema import flatten
+
     gen = flatten(yaml.safe_load(generated)[f"{law}_node"]["ros__parameters"])
     assert stored == gen
 
@@ -88,16 +89,19 @@ def write(tmp_path, text):
 BSTC_TEXT = (CONFIG / "bstc.yaml").read_text()
 
 
-@pytest.mark.parametrize("old,new,field", [
-    ("boundary: 0.01}\n    phi", "boundary: 0.0}\n    phi", "z.boundary"),
-    ("boundary: 0.01}\n    phi", "boundary: -0.01}\n    phi", "z.boundary"),
-    ("k1: 8.0", "k1: .nan", "phi.k1"),
-    ("k2: 18.0, boundary: 0.01}\n    psi", "k2: .inf, boundary: 0.01}\n    psi", "theta.k2"),
-    ("c: 8.0, lambda: 10.0", "c: 8, lambda: 10.0", "psi.c"),
-    ("control_period: 0.001", "control_period: 0.0", "control_period"),
-    ("tilt_limit: 1.0", "tilt_limit: 1.6", "tilt_limit"),
-    ("anti_windup: true", "anti_windup: 1", "anti_windup"),
-])
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("boundary: 0.01}\n    phi", "boundary: 0.0}\n    phi", "z.boundary"),
+        ("boundary: 0.01}\n    phi", "boundary: -0.01}\n    phi", "z.boundary"),
+        ("k1: 8.0", "k1: .nan", "phi.k1"),
+        ("k2: 18.0, boundary: 0.01}\n    psi", "k2: .inf, boundary: 0.01}\n    psi", "theta.k2"),
+        ("c: 8.0, lambda: 10.0", "c: 8, lambda: 10.0", "psi.c"),
+        ("control_period: 0.001", "control_period: 0.0", "control_period"),
+        ("tilt_limit: 1.0", "tilt_limit: 1.6", "tilt_limit"),
+        ("anti_windup: true", "anti_windup: 1", "anti_windup"),
+    ],
+)
 def test_bad_parameters_name_the_field(tmp_path, old, new, field):
     assert old in BSTC_TEXT
     with pytest.raises(ConfigError) as err:
@@ -109,12 +113,27 @@ def test_bad_parameters_name_the_field(tmp_path, old, new, field):
 
 def test_missing_and_unknown_keys(tmp_path):
     with pytest.raises(ConfigError, match=r"z\.k2: missing parameter"):
-        load_params(BSTC, [write(tmp_path, BSTC_TEXT.replace("k2: 5.0, boundary: 0.01}\n"
-                                                             "    phi", "boundary: 0.01}\n"
-                                                             "    phi", 1))])
+        load_params(
+            BSTC,
+            [
+                write(
+                    tmp_path,
+                    BSTC_TEXT.replace(
+                        "k2: 5.0, boundary: 0.01}\n    phi", "boundary: 0.01}\n    phi", 1
+                    ),
+                )
+            ],
+        )
     with pytest.raises(ConfigError, match=r"z\.lamda: unknown parameter.*z\.lambda"):
-        load_params(BSTC, [write(tmp_path, BSTC_TEXT.replace("lambda: 10.0, k1: 33.0",
-                                                             "lamda: 10.0, k1: 33.0", 1))])
+        load_params(
+            BSTC,
+            [
+                write(
+                    tmp_path,
+                    BSTC_TEXT.replace("lambda: 10.0, k1: 33.0", "lamda: 10.0, k1: 33.0", 1),
+                )
+            ],
+        )
 
 
 def test_live_values_are_checked_too():

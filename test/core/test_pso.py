@@ -11,8 +11,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from quad_common.schema import ConfigError
-from quad_control.core.controllers import BSTC
 from quad_control.core.controllers.base import load_params, sta_max_disturbance
+from quad_control.core.controllers.bstc import BSTC
 from quad_control.tuning import cli
 from quad_control.tuning.cost import DELTA_DOT_BOUND, TuneProblem, constraint_margins
 from quad_control.tuning.pso import pso

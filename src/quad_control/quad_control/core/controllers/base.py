@@ -1,7 +1,9 @@
 """Shared controller interface and maths: measurement transform, model, allocation, anti-windup.
 
-Every law (BSTC, BSMC, PID) works per channel ``x`` in (z, phi, theta, psi) on the
-near-hover model of the paper with our torque convention (docs/derivation.md)::
+A law is one module of this package defining ``LAW = Law(...)`` (its Controller subclass,
+schema with named gains, label and the data the drivers need) plus ``config/<name>.yaml``;
+the registry (``__init__.py``) finds it. Laws work per channel ``x`` in (z, phi, theta, psi)
+on the near-hover model of the paper with our torque convention (docs/derivation.md)::
 
     x_ddot = f_x + b_x * U_x + Delta_x
     f_z = -g                                   b_z = cos(phi) cos(theta) / m
@@ -28,6 +30,10 @@ the requested one, an integrator of that channel is frozen for the step if its d
 would push the requested U further past the limit. A step with a non-finite requested U
 (bad measurement or reference) returns that non-finite U, reports ``saturated = False`` and
 leaves every internal state of that vehicle unchanged.
+
+Gains reach a kernel as ``gains[N or 1, 4, G]`` in the law's ``gain_names`` order (G of
+them); a kernel names its slots with constants from that tuple. Internal states live in
+``buf[N, NB + extra_rows, 4]``: the slots below plus ``extra_rows`` rows a law may own.
 """
 
 from __future__ import annotations
@@ -35,13 +41,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
 
 from quad_common.actuators import allocate_values
+from quad_common.kinematics import euler_rates_sc
 from quad_common.layout import (
     PHI,
     PSI,
@@ -72,33 +79,53 @@ from quad_common.vehicle import (
     vehicle_array,
 )
 from quad_control.core.observer import OBSERVER_SCHEMA, dob_advance, dob_estimate
-from quad_sim.core.plant import euler_rates_sc
 
 CHANNELS = ("z", "phi", "theta", "psi")
 # Units of a channel's value, rate and acceleration, for descriptions.
-CHANNEL_UNITS = {"z": ("m", "m/s", "m/s^2"), "phi": ("rad", "rad/s", "rad/s^2"),
-                 "theta": ("rad", "rad/s", "rad/s^2"), "psi": ("rad", "rad/s", "rad/s^2")}
+CHANNEL_UNITS = {
+    "z": ("m", "m/s", "m/s^2"),
+    "phi": ("rad", "rad/s", "rad/s^2"),
+    "theta": ("rad", "rad/s", "rad/s^2"),
+    "psi": ("rad", "rad/s", "rad/s^2"),
+}
 STATUS_NAMES = STATUS_FIELDS
-MAX_GAINS = 5  # gains per channel in the packed gain array [N, 4, MAX_GAINS]
 
 # Indices into the status buffer [5, N, 4]
 S_E, S_ZJ, S_S, S_I, S_V = 0, 1, 2, 3, 4
 
 COMMON_SCHEMA: tuple[Field, ...] = (
-    Field("control_period", float, 0.001,
-          "fixed step of the controller's internal states (forward Euler), s", low=0.0,
-          low_open=True, high=1.0),
-    Field("anti_windup", bool, True,
-          "freeze integrators (surface integral, STA v, PID integral) of a limited channel "
-          "while integrating would push further into the limit"),
-    Field("tilt_limit", float, 1.0,
-          "tilt angle beyond which the model uses cos(tilt_limit) for cos(phi)cos(theta), rad",
-          low=0.0, low_open=True, high=math.pi / 2, high_open=True),
+    Field(
+        "control_period",
+        float,
+        0.001,
+        "fixed step of the controller's internal states (forward Euler), s",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+    ),
+    Field(
+        "anti_windup",
+        bool,
+        True,
+        "freeze integrators (surface integral, STA v, PID integral) of a limited channel "
+        "while integrating would push further into the limit",
+    ),
+    Field(
+        "tilt_limit",
+        float,
+        1.0,
+        "tilt angle beyond which the model uses cos(tilt_limit) for cos(phi)cos(theta), rad",
+        low=0.0,
+        low_open=True,
+        high=math.pi / 2,
+        high_open=True,
+    ),
 )
 
 
-def channel_schema(gains: Sequence[tuple[str, str, Sequence[float], dict[str, Any]]]
-                   ) -> tuple[Field, ...]:
+def channel_schema(
+    gains: Sequence[tuple[str, str, Sequence[float], dict[str, Any]]],
+) -> tuple[Field, ...]:
     """Per-channel gain fields ``<channel>.<gain>`` from ``(gain, description, defaults[4],
     bounds)`` tuples; ``description`` may use ``{x}``, ``{v}``, ``{a}`` for the channel's value,
     rate and acceleration units."""
@@ -106,16 +133,25 @@ def channel_schema(gains: Sequence[tuple[str, str, Sequence[float], dict[str, An
     for ci, ch in enumerate(CHANNELS):
         x, v, a = CHANNEL_UNITS[ch]
         for name, desc, defaults, bounds in gains:
-            fields.append(Field(f"{ch}.{name}", float, float(defaults[ci]),
-                                f"{ch}: " + desc.format(x=x, v=v, a=a), **bounds))
+            fields.append(
+                Field(
+                    f"{ch}.{name}",
+                    float,
+                    float(defaults[ci]),
+                    f"{ch}: " + desc.format(x=x, v=v, a=a),
+                    **bounds,
+                )
+            )
     return tuple(fields)
 
 
 def params_class(name: str, schema: Sequence[Field], doc: str) -> type:
     """Frozen dataclass with one attribute per schema field (dots -> underscores)."""
     cls = dataclasses.make_dataclass(
-        name, [(f.name.replace(".", "_"), f.kind if f.kind is not list else tuple)
-               for f in schema], frozen=True)
+        name,
+        [(f.name.replace(".", "_"), f.kind if f.kind is not list else tuple) for f in schema],
+        frozen=True,
+    )
     cls.__doc__ = doc
     return cls
 
@@ -137,6 +173,7 @@ def sta_condition_holds(k1: float, k2: float, bound: float) -> bool:
 
 
 # ---------------------------------------------------------------- numba helpers (one vehicle)
+
 
 @njit(cache=True)
 def sat(y: float) -> float:
@@ -178,13 +215,30 @@ def model_constants(vp: np.ndarray, k: int):
     iyy = vp[k, V_IYY]
     izz = vp[k, V_IZZ]
     jr = vp[k, V_JR]
-    return ((iyy - izz) / ixx, jr / ixx, (izz - ixx) / iyy, jr / iyy, (ixx - iyy) / izz,
-            vp[k, V_MASS], vp[k, V_G], ixx, iyy, izz)
+    return (
+        (iyy - izz) / ixx,
+        jr / ixx,
+        (izz - ixx) / iyy,
+        jr / iyy,
+        (ixx - iyy) / izz,
+        vp[k, V_MASS],
+        vp[k, V_G],
+        ixx,
+        iyy,
+        izz,
+    )
 
 
 @njit(cache=True)
-def model_row(mc: tuple, phi_dot: float, theta_dot: float, psi_dot: float, omega: float,
-              cc: float, full: bool):
+def model_row(
+    mc: tuple,
+    phi_dot: float,
+    theta_dot: float,
+    psi_dot: float,
+    omega: float,
+    cc: float,
+    full: bool,
+):
     """Drift accelerations f_x and input gains 1/b_x of the near-hover model (module docs)
     with the constants ``mc`` of :func:`model_constants`.
 
@@ -209,12 +263,24 @@ def channel_signals(x: np.ndarray, i: int, mc: tuple, cos_min: float, full: bool
     ``mc``: (values, rates, drifts f, input scales) as four 4-tuples, from
     :func:`measure_row` and :func:`model_row` (``full`` as there). Indices rather than row
     views keep reference counting out of the per-vehicle loops."""
-    (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega,
-     cc) = measure_row(x, i, cos_min)
-    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(mc, phi_dot, theta_dot, psi_dot, omega, cc,
-                                               full)
+    (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega, cc) = measure_row(
+        x, i, cos_min
+    )
+    f0, f1, f2, f3, s0, s1, s2, s3 = model_row(mc, phi_dot, theta_dot, psi_dot, omega, cc, full)
     rates = (z_dot, phi_dot, theta_dot, psi_dot)
     return (z, phi, theta, psi), rates, (f0, f1, f2, f3), (s0, s1, s2, s3)
+
+
+@njit(cache=True)
+def vehicle_rows(ref: np.ndarray, gains: np.ndarray, vp: np.ndarray, i: int, mc: tuple):
+    """Rows (ir, ig, k) of vehicle i in ``ref``, ``gains`` and ``vp`` (each [1 or N, ...]: one
+    row is shared by every vehicle) and the model constants of vp[k]: ``mc`` (those of vp[0],
+    computed once per kernel call) unless the model is per vehicle."""
+    k = 0
+    if vp.shape[0] != 1:
+        k = i
+        mc = model_constants(vp, k)
+    return 0 if ref.shape[0] == 1 else i, 0 if gains.shape[0] == 1 else i, k, mc
 
 
 # Per-vehicle work buffer buf[N, NB, 4] (one array, so a kernel call unboxes few arguments)
@@ -232,8 +298,9 @@ NCFG = C_DOB_L + 4
 
 
 @njit(cache=True)
-def observer_feedforward(cfg: np.ndarray, buf: np.ndarray, i: int, ch: int, rate: float,
-                         f: float, scale: float) -> float:
+def observer_feedforward(
+    cfg: np.ndarray, buf: np.ndarray, i: int, ch: int, rate: float, f: float, scale: float
+) -> float:
     """Disturbance estimate d_hat of vehicle i's channel ``ch`` to subtract from its acc (0
     when the observer is off); stores rate, f and 1/b_x in buf[i] for :func:`finish_row`'s
     observer update."""
@@ -249,8 +316,9 @@ def observer_feedforward(cfg: np.ndarray, buf: np.ndarray, i: int, ch: int, rate
 
 
 @njit(cache=True)
-def finish_row(vp: np.ndarray, k: int, cfg: np.ndarray, buf: np.ndarray, i: int,
-               integ_sign: float) -> bool:
+def finish_row(
+    vp: np.ndarray, k: int, cfg: np.ndarray, buf: np.ndarray, i: int, integ_sign: float
+) -> bool:
     """Allocate vehicle i's request buf[i, B_UCMD] with the packed vehicle vp[k], then advance
     its integrators; returns ``saturated``.
 
@@ -264,15 +332,21 @@ def finish_row(vp: np.ndarray, k: int, cfg: np.ndarray, buf: np.ndarray, i: int,
                 buf[i, B_U, c] = buf[i, B_UCMD, c]
             return False
     saturated, u0, u1, u2, u3, s0, s1, s2, s3 = allocate_values(
-        buf[i, B_UCMD, 0], buf[i, B_UCMD, 1], buf[i, B_UCMD, 2], buf[i, B_UCMD, 3], vp, k)
+        buf[i, B_UCMD, 0], buf[i, B_UCMD, 1], buf[i, B_UCMD, 2], buf[i, B_UCMD, 3], vp, k
+    )
     buf[i, B_U, 0], buf[i, B_U, 1], buf[i, B_U, 2], buf[i, B_U, 3] = u0, u1, u2, u3
     buf[i, B_WSQ, 0], buf[i, B_WSQ, 1], buf[i, B_WSQ, 2], buf[i, B_WSQ, 3] = s0, s1, s2, s3
     dt = cfg[C_DT]
     if cfg[C_DOB] != 0.0:
         for ch in range(4):
-            buf[i, B_P, ch] = dob_advance(buf[i, B_P, ch], cfg[C_DOB_L + ch], buf[i, B_RATE, ch],
-                                          buf[i, B_F, ch], buf[i, B_U, ch] / buf[i, B_SCALE, ch],
-                                          dt)
+            buf[i, B_P, ch] = dob_advance(
+                buf[i, B_P, ch],
+                cfg[C_DOB_L + ch],
+                buf[i, B_RATE, ch],
+                buf[i, B_F, ch],
+                buf[i, B_U, ch] / buf[i, B_SCALE, ch],
+                dt,
+            )
     anti_windup = cfg[C_ANTI_WINDUP] != 0.0
     for ch in range(4):
         excess = buf[i, B_UCMD, ch] - buf[i, B_U, ch]
@@ -289,8 +363,9 @@ def finish_row(vp: np.ndarray, k: int, cfg: np.ndarray, buf: np.ndarray, i: int,
 
 
 @njit(cache=True)
-def store_channel(buf: np.ndarray, i: int, ch: int, u_cmd: float, di: float, dv: float,
-                  status: tuple) -> None:
+def store_channel(
+    buf: np.ndarray, i: int, ch: int, u_cmd: float, di: float, dv: float, status: tuple
+) -> None:
     """Vehicle i's channel ch results into buf: the requested U, the integrator derivatives
     (I_dot, v_dot) for :func:`finish_row`, and the five status values (S_E .. S_V)."""
     buf[i, B_UCMD, ch] = u_cmd
@@ -298,59 +373,6 @@ def store_channel(buf: np.ndarray, i: int, ch: int, u_cmd: float, di: float, dv:
     buf[i, B_DV, ch] = dv
     for j in range(len(STATUS_NAMES)):
         buf[i, B_STATUS + j, ch] = status[j]
-
-
-REACH_STA = 0  # super-twisting: s_dot = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)
-REACH_SMC = 1  # conventional: s_dot = -k_s s - eta sat(s/Phi)
-
-
-@njit(cache=True)
-def backstepping_kernel(reach: int, x: np.ndarray, ref: np.ndarray, gains: np.ndarray,
-                        vp: np.ndarray, cfg: np.ndarray, buf: np.ndarray,
-                        saturated: np.ndarray) -> None:
-    """Backstepping sliding-mode step for N vehicles (docs/derivation.md, eqs. B1-B6).
-
-    Per channel with gains (c, lambda, g1, g2, Phi) = gains[i, ch] (gains [1 or N, 4, 5]):
-    e = xd - x, alpha = xd_dot + c e, z_j = x_dot - alpha, s = z_j + lambda I,
-    acc = xd_ddot + c (xd_dot - x_dot) - lambda z_j + reach(s), U = (acc - f) / b,
-    I_dot = z_j; STA: reach = -g1 |s|^(1/2) sat(s/Phi) + v, v_dot = -g2 sat(s/Phi);
-    SMC: reach = -g1 s - g2 sat(s/Phi).
-    """
-    n = x.shape[0]
-    shared_ref = ref.shape[0] == 1
-    shared_vp = vp.shape[0] == 1
-    shared_gains = gains.shape[0] == 1
-    cos_min = cfg[C_COS_MIN]
-    mc = model_constants(vp, 0)
-    for i in range(n):
-        ir = 0 if shared_ref else i
-        ig = 0 if shared_gains else i
-        k = 0 if shared_vp else i
-        if not shared_vp:
-            mc = model_constants(vp, k)
-        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cos_min, True)
-        for ch in range(4):
-            pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
-            c = gains[ig, ch, 0]
-            lam = gains[ig, ch, 1]
-            xd_dot = ref[ir, 3 * ch + 1]
-            e = ref[ir, 3 * ch] - pos
-            e_dot = xd_dot - vel
-            zj = vel - (xd_dot + c * e)
-            integ = buf[i, B_I, ch]
-            v = buf[i, B_V, ch]
-            s = zj + lam * integ
-            sg = sat(s / gains[ig, ch, 4])
-            if reach == REACH_STA:
-                r_term = -gains[ig, ch, 2] * math.sqrt(abs(s)) * sg + v
-                dv = -gains[ig, ch, 3] * sg
-            else:
-                r_term = -gains[ig, ch, 2] * s - gains[ig, ch, 3] * sg
-                dv = 0.0
-            acc = ref[ir, 3 * ch + 2] + c * e_dot - lam * zj + r_term
-            acc -= observer_feedforward(cfg, buf, i, ch, vel, f, scale)
-            store_channel(buf, i, ch, (acc - f) * scale, zj, dv, (e, zj, s, integ, v))
-        saturated[i] = finish_row(vp, k, cfg, buf, i, -1.0)
 
 
 # ---------------------------------------------------------------- Python side
@@ -374,8 +396,9 @@ def coerce_inputs(x_meas: np.ndarray, ref: np.ndarray, n: int) -> tuple[np.ndarr
     if x_meas.shape != (n, STATE_SIZE):
         raise ValueError(f"x_meas: shape {x_meas.shape} not allowed; allowed ({n}, {STATE_SIZE})")
     if ref.shape[1:] != (REF_SIZE,) or ref.shape[0] not in (1, n):
-        raise ValueError(f"ref: shape {ref.shape} not allowed; allowed ({n}, {REF_SIZE}) or "
-                         f"(1, {REF_SIZE})")
+        raise ValueError(
+            f"ref: shape {ref.shape} not allowed; allowed ({n}, {REF_SIZE}) or (1, {REF_SIZE})"
+        )
     return x_meas, ref
 
 
@@ -397,22 +420,27 @@ class Controller:
     schema: ClassVar[tuple[Field, ...]] = ()
     params_type: ClassVar[type] = object
     gain_names: ClassVar[tuple[str, ...]] = ()  # per channel, kernel order
+    extra_rows: ClassVar[int] = 0  # law-owned state rows buf[:, NB + j, :]
 
-    def __init__(self, gains: Any, vehicle: VehicleParams | np.ndarray, n: int = 1,
-                 gains_batch: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        gains: Any,
+        vehicle: VehicleParams | np.ndarray,
+        n: int = 1,
+        gains_batch: np.ndarray | None = None,
+    ) -> None:
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ConfigError(f"n: {n!r} is out of range; allowed [1, inf)")
         self.n = n
         self.vehicle = vehicle
         self._vp = _model_batch(vehicle, n)
-        self._gains = np.zeros((n, 4, MAX_GAINS), dtype=np.float64)
+        self._gains = np.zeros((n, 4, len(self.gain_names)), dtype=np.float64)
         self._cfg = np.zeros(NCFG, dtype=np.float64)
-        self._buf = np.zeros((n, NB, 4), dtype=np.float64)
+        self._buf = np.zeros((n, NB + self.extra_rows, 4), dtype=np.float64)
         self.saturated = np.zeros(n, dtype=np.bool_)
         self.u = self._buf[:, B_U, :]
         self.u_cmd = self._buf[:, B_UCMD, :]
-        self.status = {name: self._buf[:, B_STATUS + k, :]
-                       for k, name in enumerate(STATUS_NAMES)}
+        self.status = {name: self._buf[:, B_STATUS + k, :] for k, name in enumerate(STATUS_NAMES)}
         self.set_gains(gains)
         if gains_batch is not None:
             self.set_gains_batch(gains_batch)
@@ -427,7 +455,8 @@ class Controller:
         """Apply a parameter dataclass to every vehicle (live retune; internal state kept)."""
         if not isinstance(gains, self.params_type):
             raise ConfigError(
-                f"gains: expected {self.params_type.__name__}, got {type(gains).__name__}")
+                f"gains: expected {self.params_type.__name__}, got {type(gains).__name__}"
+            )
         self.params = gains
         self.control_period = float(gains.control_period)
         self.anti_windup = bool(gains.anti_windup)
@@ -441,12 +470,15 @@ class Controller:
         if bandwidth[worst] * self.control_period > 1.0:
             raise ConfigError(
                 f"observer.bandwidth[{worst}]: {bandwidth[worst]!r} is out of range; allowed "
-                f"(0, {1.0 / self.control_period:g}] 1/s (bandwidth * control_period <= 1)")
+                f"(0, {1.0 / self.control_period:g}] 1/s (bandwidth * control_period <= 1)"
+            )
         self._cfg[C_DOB] = 1.0 if self.observer_enabled else 0.0
-        self._cfg[C_DOB_L:C_DOB_L + 4] = bandwidth
-        row = np.array([getattr(gains, n.replace(".", "_")) for n in self.gain_vector_names()],
-                       dtype=np.float64)
-        self._gains[:, :, :len(self.gain_names)] = row.reshape(4, len(self.gain_names))
+        self._cfg[C_DOB_L : C_DOB_L + 4] = bandwidth
+        row = np.array(
+            [getattr(gains, n.replace(".", "_")) for n in self.gain_vector_names()],
+            dtype=np.float64,
+        )
+        self._gains[:] = row.reshape(4, len(self.gain_names))
         self._kernel_gains = self._gains[:1]  # one row shared by every vehicle
 
     def set_gains_batch(self, gains_batch: np.ndarray) -> None:
@@ -455,15 +487,17 @@ class Controller:
         names = self.gain_vector_names()
         g = np.asarray(gains_batch, dtype=np.float64)
         if g.shape != (self.n, len(names)):
-            raise ConfigError(f"gains_batch: shape {g.shape} not allowed; allowed "
-                              f"({self.n}, {len(names)}) with columns {','.join(names)}")
+            raise ConfigError(
+                f"gains_batch: shape {g.shape} not allowed; allowed "
+                f"({self.n}, {len(names)}) with columns {','.join(names)}"
+            )
         fields = {f.name: f for f in self.schema}
         for j, name in enumerate(names):
             col = g[:, j]
             bad = np.flatnonzero(~_in_range(col, fields[name]))
             if bad.size:
                 fields[name].check(float(col[bad[0]]), where=f"gains_batch[{bad[0]}].")
-        self._gains[:, :, :len(self.gain_names)] = g.reshape(self.n, 4, len(self.gain_names))
+        self._gains[:] = g.reshape(self.n, 4, len(self.gain_names))
         self._kernel_gains = self._gains
 
     # -- state
@@ -497,6 +531,48 @@ class Controller:
     def sta_state(self) -> np.ndarray:
         """Super-twisting v [N,4] (BSTC; zero for the others): m/s^2, rad/s^2 x3."""
         return self._buf[:, B_V, :]
+
+
+@dataclasses.dataclass(frozen=True)
+class Law:
+    """A control law as the registry sees it (one ``LAW`` per module of this package).
+
+    ``name``: the module's name, node ``<name>_node``, file ``config/<name>.yaml``;
+    ``label``: its name in reports; ``paper``: one of the paper's compared laws (Tables 3-4
+    and the published numbers use only these); ``order``: position in reports (the paper's
+    order first); ``rejection_gain``: the per-channel gain its disturbance rejection rests on
+    (scaled by the observer comparison); ``constraint(gains, bound)``: margins [P] of one
+    channel (>= 1 satisfied) from that channel's gains {gain: [P]} and the bound of the
+    disturbance derivative (quad-tune's penalty), or None, with ``constraint_text`` naming
+    the margin; ``fixed_gains``: gains quad-tune keeps at their file values; ``derive``:
+    dotted gains derived from a BstcParams (``controllers.derive``), with ``derive_note``.
+    """
+
+    name: str
+    label: str
+    controller: type[Controller]
+    paper: bool
+    order: int
+    rejection_gain: str
+    constraint: Callable[[Mapping[str, np.ndarray], float], np.ndarray] | None = None
+    constraint_text: str = ""
+    fixed_gains: tuple[str, ...] = ()
+    derive: Callable[[Any], dict[str, float]] | None = None
+    derive_note: str = ""
+
+    def __post_init__(self) -> None:
+        gains = self.controller.gain_names
+        if self.controller.name != self.name:
+            raise ConfigError(
+                f"law {self.name}: controller name {self.controller.name!r} "
+                f"differs; allowed {self.name!r}"
+            )
+        for what in (self.rejection_gain, *self.fixed_gains):
+            if what not in gains:
+                raise ConfigError(
+                    f"law {self.name}: gain {what!r} is not allowed; allowed "
+                    f"one of {'|'.join(gains)}"
+                )
 
 
 def param_getter(params: Any):
@@ -549,8 +625,9 @@ def _in_range(col: np.ndarray, f: Field) -> np.ndarray:
 FOREIGN_GROUPS = ("vehicle.", "noise.", "safety.", "fault.")
 
 
-def make_params(cls: type[Controller], values: Mapping[str, Any] | None = None,
-                where: str = "") -> Any:
+def make_params(
+    cls: type[Controller], values: Mapping[str, Any] | None = None, where: str = ""
+) -> Any:
     """Parameter dataclass of controller class ``cls`` from dotted values (missing ->
     schema defaults)."""
     merged: dict[str, Any] = {f.name: f.default for f in cls.schema}
@@ -558,8 +635,9 @@ def make_params(cls: type[Controller], values: Mapping[str, Any] | None = None,
     return build_params(cls.params_type, cls.schema, merged, where=where)
 
 
-def load_params(cls: type[Controller], files: Sequence[str | os.PathLike[str]],
-                node_name: str | None = None) -> Any:
+def load_params(
+    cls: type[Controller], files: Sequence[str | os.PathLike[str]], node_name: str | None = None
+) -> Any:
     """Read controller ``cls``'s parameters from ROS params files (node ``<name>_node``).
 
     Every schema key is required except the optional ``observer.*`` group (missing keys take
@@ -569,8 +647,9 @@ def load_params(cls: type[Controller], files: Sequence[str | os.PathLike[str]],
     """
     node = node_name or f"{cls.name}_node"
     merged = params_for_node(files, node)
-    values = {k: v for k, v in merged.items()
-              if not k.startswith(FOREIGN_GROUPS) and k != "use_sim_time"}
+    values = {
+        k: v for k, v in merged.items() if not k.startswith(FOREIGN_GROUPS) and k != "use_sim_time"
+    }
     for f in OBSERVER_SCHEMA:
         if f in cls.schema:
             values.setdefault(f.name, f.default)

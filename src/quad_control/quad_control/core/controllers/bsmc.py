@@ -5,7 +5,8 @@ terms are replaced by the conventional reaching law
 
     s_dot = -k_s s - eta sat(s/Phi)
 
-(a linear term plus the switching term smoothed by the boundary layer Phi). The paper gives
+(a linear term plus the switching term smoothed by the boundary layer Phi; the surface is
+the shared backstepping core, backstepping.py). The paper gives
 no BSMC gains; :func:`derive_bsmc_gains` computes them from the BSTC's (docs/gains.md):
 same c, lambda and Phi; eta = k2 (the same switching gain, so both laws meet the same
 disturbance bound eta = k2 > L); k_s = k1 / (2 sqrt(Phi)), the slope of the STA's continuous
@@ -15,25 +16,35 @@ term k1 |s|^(1/2) at the boundary-layer edge |s| = Phi (equal linearised reachin
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numba import njit
 
+from quad_control.core.controllers import backstepping
+from quad_control.core.controllers.backstepping import command, surface
 from quad_control.core.controllers.base import (
+    C_COS_MIN,
     CHANNELS,
     COMMON_SCHEMA,
-    REACH_SMC,
     Controller,
-    backstepping_kernel,
+    Law,
     channel_schema,
+    channel_signals,
+    finish_row,
+    model_constants,
     param_getter,
     params_class,
+    vehicle_rows,
 )
 from quad_control.core.controllers.bstc import BSTC_SCHEMA
 from quad_control.core.observer import OBSERVER_SCHEMA
 
 _POS = {"low": 0.0, "low_open": True, "high": 1.0e6}
 _NONNEG = {"low": 0.0, "high": 1.0e6}
+GAINS = backstepping.gain_names("k_s", "eta")
+G_KS, G_ETA = GAINS.index("k_s"), GAINS.index("eta")
 
 
 def derive_bsmc_gains(bstc: Any) -> dict[str, float]:
@@ -57,17 +68,48 @@ def _defaults(gain: str) -> tuple[float, ...]:
     return tuple(_D[f"{ch}.{gain}"] for ch in CHANNELS)
 
 
-BSMC_SCHEMA = channel_schema((
-    ("c", "backstepping gain c of alpha = xd_dot + c e, 1/s", _defaults("c"), _POS),
-    ("lambda", "surface integral gain lambda of s = z_j + lambda int(z_j), 1/s",
-     _defaults("lambda"), _POS),
-    ("k_s", "linear reaching gain k_s of -k_s s, 1/s", _defaults("k_s"), _NONNEG),
-    ("eta", "switching gain eta of -eta sat(s/Phi), {a}", _defaults("eta"), _POS),
-    ("boundary", "boundary layer Phi of sat(s/Phi), {v}", _defaults("boundary"), _POS),
-)) + COMMON_SCHEMA + OBSERVER_SCHEMA
+_HEAD, _TAIL = backstepping.surface_gains({g: _defaults(g) for g in ("c", "lambda", "boundary")})
+BSMC_SCHEMA = (
+    channel_schema(
+        _HEAD
+        + (
+            ("k_s", "linear reaching gain k_s of -k_s s, 1/s", _defaults("k_s"), _NONNEG),
+            ("eta", "switching gain eta of -eta sat(s/Phi), {a}", _defaults("eta"), _POS),
+        )
+        + _TAIL
+    )
+    + COMMON_SCHEMA
+    + OBSERVER_SCHEMA
+)
 
-BsmcParams = params_class("BsmcParams", BSMC_SCHEMA,
-                          "BSMC gains (derived from Table 2) and common controller parameters.")
+BsmcParams = params_class(
+    "BsmcParams",
+    BSMC_SCHEMA,
+    "BSMC gains (derived from Table 2) and common controller parameters.",
+)
+
+
+@njit(cache=True)
+def bsmc_kernel(
+    x: np.ndarray,
+    ref: np.ndarray,
+    gains: np.ndarray,
+    vp: np.ndarray,
+    cfg: np.ndarray,
+    buf: np.ndarray,
+    saturated: np.ndarray,
+) -> None:
+    """BSMC step for N vehicles (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
+    base.py): reach = -k_s s - eta sat(s/Phi), no second state."""
+    mc = model_constants(vp, 0)
+    for i in range(x.shape[0]):
+        ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
+        sig = channel_signals(x, i, mc, cfg[C_COS_MIN], True)
+        for ch in range(4):
+            srf = surface(ref, ir, ch, sig, gains, ig, buf, i)
+            r_term = -gains[ig, ch, G_KS] * srf[4] - gains[ig, ch, G_ETA] * srf[5]
+            command(ref, ir, ch, gains, ig, cfg, buf, i, sig, srf, r_term, 0.0)
+        saturated[i] = finish_row(vp, k, cfg, buf, i, -1.0)
 
 
 class BSMC(Controller):
@@ -76,8 +118,30 @@ class BSMC(Controller):
     name = "bsmc"
     schema = BSMC_SCHEMA
     params_type = BsmcParams
-    gain_names = ("c", "lambda", "k_s", "eta", "boundary")
+    gain_names = GAINS
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        backstepping_kernel(REACH_SMC, x_meas, ref, self._kernel_gains, self._vp, self._cfg,
-                            self._buf, self.saturated)
+        bsmc_kernel(
+            x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated
+        )
+
+
+def switching_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarray:
+    """eta / L per particle: the switching gain must exceed the disturbance bound L."""
+    return gains["eta"] / bound
+
+
+LAW = Law(
+    name="bsmc",
+    label="BSMC",
+    controller=BSMC,
+    paper=True,
+    order=1,
+    rejection_gain="eta",
+    constraint=switching_margins,
+    constraint_text="eta/L",
+    fixed_gains=("boundary",),
+    derive=derive_bsmc_gains,
+    derive_note="BSMC gains derived from the BSTC's (Table 2): same c, lambda, Phi; "
+    "eta = k2;\nk_s = k1 / (2 sqrt(Phi)); see docs/gains.md.",
+)

@@ -33,6 +33,7 @@ from quad_control.core.controllers.base import (
     CHANNELS,
     COMMON_SCHEMA,
     Controller,
+    Law,
     channel_schema,
     channel_signals,
     finish_row,
@@ -41,6 +42,7 @@ from quad_control.core.controllers.base import (
     param_getter,
     params_class,
     store_channel,
+    vehicle_rows,
 )
 from quad_control.core.controllers.bstc import BSTC_SCHEMA
 from quad_control.core.observer import OBSERVER_SCHEMA
@@ -63,43 +65,66 @@ def derive_pid_gains(bstc: Any) -> dict[str, float]:
 _D = derive_pid_gains({f.name: f.default for f in BSTC_SCHEMA})
 _NONNEG = {"low": 0.0, "high": 1.0e7}
 
-PID_SCHEMA = channel_schema((
-    ("kp", "proportional gain on e (output {a}), 1/s^2",
-     tuple(_D[f"{ch}.kp"] for ch in CHANNELS), _NONNEG),
-    ("ki", "integral gain on int(e) (output {a}), 1/s^3",
-     tuple(_D[f"{ch}.ki"] for ch in CHANNELS), _NONNEG),
-    ("kd", "derivative gain on xd_dot - x_dot (output {a}), 1/s",
-     tuple(_D[f"{ch}.kd"] for ch in CHANNELS), _NONNEG),
-)) + COMMON_SCHEMA + OBSERVER_SCHEMA
+PID_SCHEMA = (
+    channel_schema(
+        (
+            (
+                "kp",
+                "proportional gain on e (output {a}), 1/s^2",
+                tuple(_D[f"{ch}.kp"] for ch in CHANNELS),
+                _NONNEG,
+            ),
+            (
+                "ki",
+                "integral gain on int(e) (output {a}), 1/s^3",
+                tuple(_D[f"{ch}.ki"] for ch in CHANNELS),
+                _NONNEG,
+            ),
+            (
+                "kd",
+                "derivative gain on xd_dot - x_dot (output {a}), 1/s",
+                tuple(_D[f"{ch}.kd"] for ch in CHANNELS),
+                _NONNEG,
+            ),
+        )
+    )
+    + COMMON_SCHEMA
+    + OBSERVER_SCHEMA
+)
 
-PidParams = params_class("PidParams", PID_SCHEMA,
-                         "PID gains (pole placement, docs/gains.md) and common parameters.")
+PidParams = params_class(
+    "PidParams", PID_SCHEMA, "PID gains (pole placement, docs/gains.md) and common parameters."
+)
+
+
+GAINS = ("kp", "ki", "kd")
+G_KP, G_KI, G_KD = range(3)
 
 
 @njit(cache=True)
-def pid_kernel(x: np.ndarray, ref: np.ndarray, gains: np.ndarray, vp: np.ndarray,
-               cfg: np.ndarray, buf: np.ndarray, saturated: np.ndarray) -> None:
-    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd, -, -) (gains [1 or N, 4, 5]);
+def pid_kernel(
+    x: np.ndarray,
+    ref: np.ndarray,
+    gains: np.ndarray,
+    vp: np.ndarray,
+    cfg: np.ndarray,
+    buf: np.ndarray,
+    saturated: np.ndarray,
+) -> None:
+    """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd) (gains [1 or N, 4, 3]);
     buffers as in base.py."""
-    n = x.shape[0]
-    shared_ref = ref.shape[0] == 1
-    shared_vp = vp.shape[0] == 1
-    shared_gains = gains.shape[0] == 1
-    cos_min = cfg[C_COS_MIN]
     mc = model_constants(vp, 0)
-    for i in range(n):
-        ir = 0 if shared_ref else i
-        ig = 0 if shared_gains else i
-        k = 0 if shared_vp else i
-        if not shared_vp:
-            mc = model_constants(vp, k)
-        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cos_min, False)
+    for i in range(x.shape[0]):
+        ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
+        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cfg[C_COS_MIN], False)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             e = ref[ir, 3 * ch] - pos
             e_dot = ref[ir, 3 * ch + 1] - vel
             integ = buf[i, B_I, ch]
-            acc = gains[ig, ch, 0] * e + gains[ig, ch, 1] * integ + gains[ig, ch, 2] * e_dot
+            acc = (
+                gains[ig, ch, G_KP] * e + gains[ig, ch, G_KI] * integ + gains[ig, ch, G_KD] * e_dot
+            )
             acc -= observer_feedforward(cfg, buf, i, ch, vel, f, scale)
             store_channel(buf, i, ch, (acc - f) * scale, e, 0.0, (e, e_dot, 0.0, integ, 0.0))
         saturated[i] = finish_row(vp, k, cfg, buf, i, 1.0)
@@ -111,7 +136,20 @@ class PID(Controller):
     name = "pid"
     schema = PID_SCHEMA
     params_type = PidParams
-    gain_names = ("kp", "ki", "kd")
+    gain_names = GAINS
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
         pid_kernel(x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)
+
+
+LAW = Law(
+    name="pid",
+    label="PID",
+    controller=PID,
+    paper=True,
+    order=0,
+    rejection_gain="ki",
+    derive=derive_pid_gains,
+    derive_note="PID gains by pole placement at the BSTC's linearised closed-loop poles"
+    "\n(s + c)(s + lambda)(s + sqrt(k2/Phi)) per channel; see docs/gains.md.",
+)
