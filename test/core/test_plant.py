@@ -11,7 +11,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from quad_common import layout as L
-from quad_common.kinematics import euler_rates
+from quad_common.kinematics import euler_rate_matrix, euler_rates, quaternion_zyx, rotation_zyx
 from quad_common.vehicle import V_MASS, load_vehicle, make_vehicle, vehicle_batch
 from quad_sim.core.plant import (
     PLANT_SCHEMA,
@@ -150,6 +150,33 @@ def test_tilted_attitude_kinematics_and_thrust_direction():
     expected = VEH.weight / VEH.mass * _rot(phi, theta, psi)[:, 2] - [0.0, 0.0, G]
     assert_allclose(dx[[L.VX, L.VY, L.VZ]], expected, rtol=1e-14, atol=1e-14)
     assert_allclose(dx[[L.X, L.Y, L.Z]], 0.0, atol=0.0)
+
+
+def test_kinematics_helpers_agree():
+    """quad_common.kinematics at random attitudes: the readable Euler-rate matrix equals the
+    kernel (to rounding), rotation_zyx is Rz Ry Rx (orthonormal, det 1) and quaternion_zyx is
+    the same rotation."""
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        phi, psi = rng.uniform(-3.0, 3.0, 2)
+        theta = rng.uniform(-1.4, 1.4)
+        x = np.zeros(L.STATE_SIZE)
+        x[[L.PHI, L.THETA, L.PSI]] = phi, theta, psi
+        x[[L.P, L.Q, L.R]] = rng.normal(size=3)
+        w = euler_rate_matrix(phi, theta)
+        assert_allclose(euler_rates(x)[0], w @ x[[L.P, L.Q, L.R]], rtol=1e-13, atol=1e-14)
+        rot = rotation_zyx(phi, theta, psi)
+        assert_allclose(rot, _rot(phi, theta, psi), atol=1e-15)
+        assert_allclose(rot.T @ rot, np.eye(3), atol=1e-15)
+        qx, qy, qz, qw = quaternion_zyx(phi, theta, psi)
+        from_q = np.array(
+            [
+                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
+            ]
+        )
+        assert_allclose(from_q, rot, atol=1e-15)
 
 
 def _manual_rk4(x, u, d, vehicle, params, h):

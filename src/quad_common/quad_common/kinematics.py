@@ -72,3 +72,17 @@ def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
             [-st, sf * ct, cf * ct],
         ]
     )
+
+
+def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:
+    """3x3 W with (phi_dot, theta_dot, psi_dot) = W @ (p, q, r), the exact ZYX kinematics
+    (singular at theta = +-pi/2); the readable form of :func:`euler_rates_sc`."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    tt, ct = math.tan(theta), math.cos(theta)
+    return np.array(
+        [
+            [1.0, sf * tt, cf * tt],
+            [0.0, cf, -sf],
+            [0.0, sf / ct, cf / ct],
+        ]
+    )

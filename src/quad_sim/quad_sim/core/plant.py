@@ -1,7 +1,8 @@
 """Quadrotor plant: the paper's full model, fixed-step RK4, batch-first numba kernels.
 
 State layout and frames: :mod:`quad_common.layout` (world ENU, body FLU, ZYX Euler angles).
-Equations (docs/model.md):
+The same model written plainly, one equation a line, is :mod:`quad_sim.core.model`; the kernels
+here are tested against it (test/core/test_plant_model.py). Equations (docs/model.md):
 
 * translation: m v_dot = U1 R(phi, theta, psi) e_z - m g e_z + F_drag, plus Delta_z on z_ddot;
   F_drag = -(k_lin * v_rel + k_quad * |v_rel| * v_rel) per world axis, v_rel = v - wind
