@@ -14,19 +14,7 @@ reference_node:
       attitude_amplitude: [0.15, 0.1, 0.2]   # rad
       attitude_frequency: [0.8, 0.6, 0.4]    # rad/s
       attitude_envelope: 1.0                 # s
-disturbance_node:
-  ros__parameters:
-    gust_enabled: false
-    gust_start_time: 8.0
-    gust_velocity: [0.0, 0.0, -2.0]
-    lumped_enabled: false
-    lumped_a: 1.0
-    lumped_b: 1.5
-    lumped_omega: 1.0
-    lumped_phase: 0.7853981633974483
-    lumped_channels: [1.0, 1.0, 1.0, 1.0]
-    turbulence_std: 0.0
-    seed: 0
+# disturbance_node: no component listed, no disturbance (docs/model.md, Disturbances).
 plant_node:
   ros__parameters:
     duration: 20.0                           # s

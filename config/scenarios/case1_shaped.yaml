@@ -23,19 +23,7 @@ reference_node:
         drag_quadratic: 0.037                # N*s^2/m^2
         thrust_range: [0.1, 0.95]            # planned thrust levels, fractions of T_max
         ramp_time: 0.1                       # s, full slew between the two levels
-disturbance_node:
-  ros__parameters:
-    gust_enabled: false
-    gust_start_time: 8.0
-    gust_velocity: [0.0, 0.0, -2.0]
-    lumped_enabled: false
-    lumped_a: 1.0
-    lumped_b: 1.5
-    lumped_omega: 1.0
-    lumped_phase: 0.7853981633974483
-    lumped_channels: [1.0, 1.0, 1.0, 1.0]
-    turbulence_std: 0.0
-    seed: 0
+# disturbance_node: no component listed, no disturbance (docs/model.md, Disturbances).
 plant_node:
   ros__parameters:
     duration: 20.0

@@ -18,17 +18,15 @@ reference_node:
       attitude_envelope: 1.0
 disturbance_node:
   ros__parameters:
-    gust_enabled: true
-    gust_start_time: 8.0                     # s
-    gust_velocity: [0.0, 0.0, -2.0]          # world ENU, m/s
-    lumped_enabled: true
-    lumped_a: 1.0                            # sin amplitude
-    lumped_b: 1.5                            # cos amplitude
-    lumped_omega: 1.0                        # rad/s
-    lumped_phase: 0.7853981633974483         # pi/4
-    lumped_channels: [1.0, 1.0, 1.0, 1.0]    # z, phi, theta, psi
-    turbulence_std: 0.0
-    seed: 0
+    gust:
+      start_time: 8.0                        # s
+      velocity: [0.0, 0.0, -2.0]             # world ENU, m/s
+    lumped:
+      a: 1.0                                 # sin amplitude
+      b: 1.5                                 # cos amplitude
+      omega: 1.0                             # rad/s
+      phase: 0.7853981633974483              # pi/4
+      channels: [1.0, 1.0, 1.0, 1.0]         # z, phi, theta, psi
 plant_node:
   ros__parameters:
     duration: 20.0

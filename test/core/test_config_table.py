@@ -33,7 +33,7 @@ from quad_control.core.safety import (
     load_fault_params,
     load_safety_params,
 )
-from quad_sim.core.disturbance import DISTURBANCE_SCHEMA, load_disturbance_params
+from quad_sim.core.disturbance import COMPONENTS, load_disturbance_params
 from quad_sim.core.plant import PLANT_SCHEMA, load_plant
 
 
@@ -48,7 +48,9 @@ GROUPS: dict[str, tuple[str, tuple[Field, ...], Callable[[list[Path]], Any], boo
     **{name: (f"{name}_node", cls.schema, _controller_loader(name), True)
        for name, cls in CONTROLLERS.items()},
     "reference": ("reference_node", REFERENCE_SCHEMA, load_reference_params, True),
-    "disturbance": ("disturbance_node", DISTURBANCE_SCHEMA, load_disturbance_params, True),
+    # Each disturbance component is an optional group: given, every key is required.
+    **{f"disturbance.{name}": ("disturbance_node", cls.schema, load_disturbance_params, True)
+       for name, cls in COMPONENTS.items()},
     "noise": ("bstc_node", NOISE_SCHEMA, lambda f: load_noise_params(f, "bstc_node"), False),
     "safety": ("bstc_node", SAFETY_SCHEMA, lambda f: load_safety_params(f, "bstc_node"),
                False),

@@ -34,19 +34,6 @@ reference_node:
       attitude_amplitude: [0.0, 0.0, 0.0]
       attitude_frequency: [1.0, 1.0, 1.0]
       attitude_envelope: 1.0
-disturbance_node:
-  ros__parameters:
-    gust_enabled: false
-    gust_start_time: 8.0
-    gust_velocity: [0.0, 0.0, -2.0]
-    lumped_enabled: false
-    lumped_a: 1.0
-    lumped_b: 1.5
-    lumped_omega: 1.0
-    lumped_phase: 0.7853981633974483
-    lumped_channels: [1.0, 1.0, 1.0, 1.0]
-    turbulence_std: 0.0
-    seed: 0
 plant_node:
   ros__parameters:
     duration: {duration}

@@ -95,12 +95,12 @@ def test_every_overlay_loads_with_the_schema():
 
 def test_force_torque_overlay_divides_by_mass_and_inertia():
     params = BY_NAME["delta_force_torque"].params(config_dir())["disturbance_node"]
-    scale = params["lumped_a"] / 1.0  # case 2: a = 1
-    per_channel = [scale * c for c in params["lumped_channels"]]
+    scale = params["lumped.a"] / 1.0  # case 2: a = 1
+    per_channel = [scale * c for c in params["lumped.channels"]]
     assert per_channel == pytest.approx([1 / 0.65, 1 / 7.5e-3, 1 / 7.5e-3, 1 / 1.3e-2])
-    assert params["lumped_b"] == pytest.approx(1.5 * scale)
+    assert params["lumped.b"] == pytest.approx(1.5 * scale)
     paper = BY_NAME["delta_torque_paper_gain"].params(config_dir())["disturbance_node"]
-    per_channel = [paper["lumped_a"] * c for c in paper["lumped_channels"]]
+    per_channel = [paper["lumped.a"] * c for c in paper["lumped.channels"]]
     assert per_channel == pytest.approx([1 / 0.65, 0.23 / 7.5e-3, 0.23 / 7.5e-3, 1 / 1.3e-2])
 
 

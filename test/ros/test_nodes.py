@@ -49,6 +49,12 @@ def _plant_with(tmp_path: Path, key: str, value: object) -> Path:
     return _write(tmp_path / "bad.yaml", doc)
 
 
+def _disturbance_with(tmp_path: Path, group: str, key: str, value: object) -> Path:
+    doc = yaml.safe_load((CONFIG / "scenarios" / "case2_gust.yaml").read_text())
+    doc["disturbance_node"]["ros__parameters"][group][key] = value
+    return _write(tmp_path / "bad.yaml", doc)
+
+
 BAD_PARAMS = {
     # case: (package, executable, file maker, words the one error line must contain)
     "gain out of range": (
@@ -99,6 +105,24 @@ def test_invalid_parameters_file_exits_2_with_one_line(
     pkg, exe, make, words = BAD_PARAMS[case]
     bad = make(tmp_path)
     line = run_refused(node_command(pkg, exe, [CONFIG / "vehicle.yaml", bad]), ros_env, WAIT_S)
+    for word in words:
+        assert word in line, line
+
+
+@pytest.mark.parametrize(
+    ("group", "key", "value", "words"),
+    [
+        ("gust", "start_time", -1.0, ("gust.start_time", "out of range", "[0, 1e+06]")),
+        ("lumped", "omegaa", 1.0, ("lumped.omegaa", "unknown parameter", "'lumped.omega'")),
+    ],
+)
+def test_bad_disturbance_component_exits_2_with_one_line(
+    tmp_path: Path, ros_env: dict, group: str, key: str, value: float, words: tuple[str, ...]
+) -> None:
+    """disturbance_node declares the component groups its scenario gives: a value out of
+    range or a misspelled key in one is refused like any parameter (exit 2, one line)."""
+    bad = _disturbance_with(tmp_path, group, key, value)
+    line = run_refused(node_command("quad_sim", "disturbance_node", [bad]), ros_env, WAIT_S)
     for word in words:
         assert word in line, line
 
@@ -203,6 +227,60 @@ def test_rejected_live_gain_change_keeps_the_old_gain(
     np.testing.assert_array_equal(got, step(2, ref_ctrl))
     assert abs(got[0] - step(2, old)[0]) > 1e-3
     plant.node.destroy_node()
+
+
+def test_disturbance_node_answers_each_state_with_the_wind_shear_there(
+    processes, ros_env: dict, rclpy_context: object
+) -> None:
+    """A scenario with a state-reading component (config/scenarios/examples/
+    case1_wind_shear.yaml: 0.1 (m/s)/m along x) makes disturbance_node answer every state(t_k)
+    with d(t_k, x_k): states at z = 0, 5 and 20 m get wind_x = 0, 0.5 and 2 m/s, exactly
+    the core's ``Disturbance.sample(t, x)`` (the runner's step-by-step value). A repeated
+    stamp is answered once; nothing is published ahead of the states."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from quad_common.conversions import msg_to_disturbance, state_to_msg
+    from quad_common.qos import LOOP_QOS
+    from quad_interfaces.msg import Disturbance as DisturbanceMsg
+    from quad_interfaces.msg import QuadState
+    from quad_sim.core.disturbance import Disturbance, load_disturbance_params
+
+    example = CONFIG / "scenarios" / "examples" / "case1_wind_shear.yaml"
+    model = Disturbance(load_disturbance_params([example]))
+    node = rclpy.create_node("fake_plant", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    state_pub = node.create_publisher(QuadState, "state", LOOP_QOS)
+    got: dict[int, list[np.ndarray]] = {}
+
+    def on_disturbance(m: DisturbanceMsg) -> None:
+        stamp = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        got.setdefault(stamp, []).append(msg_to_disturbance(m))
+
+    node.create_subscription(DisturbanceMsg, "disturbance", on_disturbance, LOOP_QOS)
+    proc = start_node(processes, ros_env, "quad_sim", "disturbance_node", [example])
+    for k, z in enumerate((0.0, 5.0, 20.0)):
+        x = np.zeros(16)
+        x[2] = z
+        t_ns = k * 1_000_000
+        deadline = time.monotonic() + WAIT_S
+        while t_ns not in got:  # resend: the first samples can fall into the matching window
+            assert time.monotonic() < deadline, f"no disturbance for t = {t_ns}; {proc.describe()}"
+            state_pub.publish(state_to_msg(x, np.zeros(3), t_ns, k))
+            resend = time.monotonic() + 0.5
+            while t_ns not in got and time.monotonic() < resend:
+                executor.spin_once(timeout_sec=0.01)
+        np.testing.assert_array_equal(got[t_ns][0], model.sample(t_ns / 1e9, x))
+        assert got[t_ns][0][4] == pytest.approx(0.1 * z, rel=1e-15)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    assert sorted(got) == [0, 1_000_000, 2_000_000], sorted(got)
+    assert all(len(v) == 1 for v in got.values()), {k: len(v) for k, v in got.items()}
+    assert proc.stop(WAIT_S) == 0, proc.describe()
+    assert "3 published" in proc.stderr_text, proc.describe()
+    node.destroy_node()
 
 
 @pytest.mark.slow

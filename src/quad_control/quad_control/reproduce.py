@@ -26,7 +26,6 @@ import sys
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -54,7 +53,7 @@ from quad_control.reproduce_report import (  # noqa: F401 (render_factorial: re-
     render_factorial,
 )
 from quad_control.reproduce_sim import GroupJob, VehicleJob, simulate_group
-from quad_sim.core.disturbance import load_disturbance_params, make_disturbance_params
+from quad_sim.core.disturbance import DisturbanceParams, load_disturbance_params
 from quad_sim.core.plant import load_plant
 
 CASES = ("case1_climb", "case2_gust")
@@ -78,25 +77,17 @@ def _write(tmp: Path, params: Mapping[str, Any], header: str) -> str:
     return _WRITTEN[key]
 
 
-def _canonical(dist):
-    """The disturbance with the fields of a disabled part at their defaults (so readings that
-    only change a part the scenario does not use dedupe to one run)."""
-    default = make_disturbance_params()
-    names = []
-    if not dist.lumped_enabled:
-        names += [
-            f.name
-            for f in fields(dist)
-            if f.name.startswith("lumped_") and f.name != "lumped_enabled"
-        ]
-    if not dist.gust_enabled:
-        names += ["gust_start_time", "gust_velocity"]
-    return replace(dist, **{n: getattr(default, n) for n in names})
+def _scenario_disturbance(scenario: Path, overrides: Mapping[str, Any]) -> DisturbanceParams:
+    """The scenario's disturbance with a reading's ``disturbance_node`` overrides of the
+    components it uses (a reading that only changes a component the scenario does not list
+    leaves it unchanged, so such readings dedupe to one run)."""
+    dist = load_disturbance_params([scenario])
+    return dist.replace({k: v for k, v in overrides.items() if k.split(".")[0] in dist.names})
 
 
-def _relevant(transforms: tuple[str, ...], dist) -> tuple[str, ...]:
+def _relevant(transforms: tuple[str, ...], dist: DisturbanceParams) -> tuple[str, ...]:
     """Drop transforms with nothing to act on (no lumped Delta / no gust in the scenario)."""
-    keep = {"delta_on_u": dist.lumped_enabled, "gust_as_acceleration": dist.gust_enabled}
+    keep = {"delta_on_u": "lumped" in dist.names, "gust_as_acceleration": "gust" in dist.names}
     return tuple(t for t in transforms if keep[t])
 
 
@@ -117,7 +108,7 @@ def plan(chosen: Sequence[Variant], root: Path, tmp: Path, duration: float | Non
             if (case, vehicle_file) not in loaded:
                 loaded[(case, vehicle_file)] = (
                     load_reference_params([scenario, vehicle_file]),
-                    _canonical(load_disturbance_params([scenario, vehicle_file])),
+                    _scenario_disturbance(scenario, vehicle_part.get("disturbance_node", {})),
                 )
             ref, dist = loaded[(case, vehicle_file)]
             vjob = VehicleJob(case, ref, dist, _relevant(var.transforms(), dist))

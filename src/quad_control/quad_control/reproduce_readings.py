@@ -129,21 +129,19 @@ def _ref_steps(root: Path) -> Params:
 def _delta_scaled(paper_gains: bool) -> Callable[[Path], Params]:
     """Delta in N (z) and N*m (phi, theta, psi), entering through the input gains: 1/m and
     1/I (the plant's torque convention) or, with ``paper_gains``, the paper's printed
-    b = l/Ixx, l/Iyy, 1/Izz. The factors exceed the lumped_channels range, so a and b carry
+    b = l/Ixx, l/Iyy, 1/Izz. The factors exceed the lumped.channels range, so a and b carry
     the largest factor k and the channel multipliers the rest (f_j / k <= 1)."""
 
     def params(root: Path) -> Params:
-        v, d = _vehicle(root), _case2_disturbance(root)
+        v, d = _vehicle(root), _case2_disturbance(root).get("lumped")
         arm = v.arm_length if paper_gains else 1.0
         factors = [1.0 / v.mass, arm / v.ixx, arm / v.iyy, 1.0 / v.izz]
         k = max(factors)
         return {
             "disturbance_node": {
-                "lumped_a": d.lumped_a * k,
-                "lumped_b": d.lumped_b * k,
-                "lumped_channels": [
-                    c * f / k for c, f in zip(d.lumped_channels, factors, strict=True)
-                ],
+                "lumped.a": d.a * k,
+                "lumped.b": d.b * k,
+                "lumped.channels": [c * f / k for c, f in zip(d.channels, factors, strict=True)],
             }
         }
 
@@ -151,8 +149,8 @@ def _delta_scaled(paper_gains: bool) -> Callable[[Path], Params]:
 
 
 def _gust_updraft(root: Path) -> Params:
-    g = _case2_disturbance(root).gust_velocity
-    return {"disturbance_node": {"gust_velocity": [g[0], g[1], -g[2]]}}
+    g = _case2_disturbance(root).get("gust").velocity
+    return {"disturbance_node": {"gust.velocity": [g[0], g[1], -g[2]]}}
 
 
 def _gust_drag(root: Path) -> Params:
@@ -300,8 +298,8 @@ READINGS: tuple[Reading, ...] = (
         "delta_entry",
         Q["delta_channels"],
         "Delta in the units of the four input channels: a force on z (Delta/m) and "
-        "torques on p, q, r (Delta/Ixx, Delta/Iyy, Delta/Izz); lumped_a, lumped_b and "
-        "lumped_channels scaled from vehicle.yaml",
+        "torques on p, q, r (Delta/Ixx, Delta/Iyy, Delta/Izz); lumped.a, lumped.b and "
+        "lumped.channels scaled from vehicle.yaml",
         params=_delta_scaled(False),
     ),
     Reading(

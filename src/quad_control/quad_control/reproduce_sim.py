@@ -122,7 +122,8 @@ def simulate_group(job: GroupJob) -> dict[str, Any]:
             with np.errstate(invalid="ignore"):  # a diverged run's NaN stays NaN
                 e[:, j] = wrap_angle(refs[:, i, layout.ref_index(ch, 0)] - rec[:, i, j + 1])
         e[first[i] :] = np.nan
-        gust = v.disturbance.gust_start_time if v.disturbance.gust_enabled else None
+        step = v.disturbance.get("gust")
+        gust = None if step is None else step.start_time
         out.append(metrics(t_all, z, float(refs[-1, i, 0]), e, gust))
     return {
         "control_period": setup.control_period,

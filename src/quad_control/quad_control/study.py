@@ -136,8 +136,8 @@ def run_study(
                 metrics = compute_metrics(res.t, res.x, res.ref, res.u, cutoff_hz=cutoff_hz)
                 metrics.update(actuator_demand(res.u, setup.vehicle))
                 out[variant.name][case][ctrl] = metrics
-                gust = setup.disturbance.params
-                if gust.gust_enabled and gust.gust_start_time < res.t[-1]:
+                gust = setup.disturbance.params.get("gust")
+                if gust is not None and gust.start_time < res.t[-1]:
                     key = f"{case}{AFTER_GUST}"
                     out[variant.name].setdefault(key, {})[ctrl] = compute_metrics(
                         res.t,
@@ -145,7 +145,7 @@ def run_study(
                         res.ref,
                         res.u,
                         cutoff_hz=cutoff_hz,
-                        window=(gust.gust_start_time, float(res.t[-1])),
+                        window=(gust.start_time, float(res.t[-1])),
                     )
     return out
 

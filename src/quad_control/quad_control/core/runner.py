@@ -6,7 +6,7 @@ for k = 0 .. K-1, with t_ns = k * period_ns and t = t_ns / 1e9 (s)::
 
     x_k   = plant.x                                  true state at t_k
     ref_k = reference.sample(t)                      reference for t_k
-    d_k   = disturbance.sample(t)                    disturbance held over [t_k, t_k+1)
+    d_k   = disturbance.sample(t[, x_k])             disturbance held over [t_k, t_k+1)
     y_k   = noise.apply(x_k)                         what the controller measures
     u_k   = controller.update(t, y_k, ref_k)         control held over [t_k, t_k+1)
     plant.step(u_k, d_k, n_substeps = period / dt)
@@ -114,9 +114,15 @@ def run(
     t_all = t_ns_all / 1e9
     per_vehicle_ref = refs is not None
     per_vehicle_dist = dists is not None
+    # A state-reading disturbance (e.g. wind shear) is sampled step by step at each vehicle's
+    # true x_k; a function of time only is sampled once for the whole run.
+    state_dist = dists is None and setup.disturbance.uses_state
     if refs is None:
         refs = setup.reference.sample_many(t_all)[:, None, :]
-    if dists is None:
+    if state_dist:
+        dists = np.empty((steps, n, DIST_SIZE))
+        setup.disturbance.reset()
+    elif dists is None:
         dists = setup.disturbance.sample_many(t_all)[:, None, :]
     for name, a, width in (
         ("refs", refs, REF_SIZE),
@@ -147,6 +153,8 @@ def run(
     for k in range(steps):
         t = t_all[k]
         ref_k[:] = refs[k]
+        if state_dist:
+            dists[k] = setup.disturbance.sample(t, plant.x)
         d_k[:] = dists[k]
         y_k = setup.noise.apply(plant.x, rng)
         u_k = ctrl.update(t, y_k, ref_k)
@@ -183,7 +191,7 @@ def run(
         u=u_rec,
         u_cmd=ucmd_rec,
         dist=dists[kept]
-        if per_vehicle_dist
+        if per_vehicle_dist or state_dist
         else np.broadcast_to(dists[kept], (k_rec, n, DIST_SIZE)),
         saturated=sat_rec,
         status=status_rec,

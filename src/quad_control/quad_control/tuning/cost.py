@@ -24,7 +24,6 @@ coordinates), the boundary layer Phi fixed at its hand value.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,12 +47,12 @@ HELD_OUT: dict[str, tuple[str, dict, float]] = {
     "case2_updraft": (
         "case2_gust",
         {
-            "gust_start_time": 5.0,
-            "gust_velocity": (0.0, 0.0, 1.5),
-            "lumped_a": 0.6,
-            "lumped_b": 0.9,
-            "lumped_omega": 2.0,
-            "lumped_phase": 0.3,
+            "gust.start_time": 5.0,
+            "gust.velocity": (0.0, 0.0, 1.5),
+            "lumped.a": 0.6,
+            "lumped.b": 0.9,
+            "lumped.omega": 2.0,
+            "lumped.phase": 0.3,
         },
         20.0,
     ),
@@ -104,7 +103,7 @@ def make_setup(
     variants)."""
     setup = load_run(case, law, n=n, overlays=overlays, profile=profile)
     if overrides:
-        setup.disturbance = Disturbance(dataclasses.replace(setup.disturbance.params, **overrides))
+        setup.disturbance = Disturbance(setup.disturbance.params.replace(overrides))
     return setup
 
 

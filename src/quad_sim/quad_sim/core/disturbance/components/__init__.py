@@ -1,0 +1,31 @@
+"""Registry of disturbance components: every module of this package that defines
+``COMPONENT`` (a :class:`~quad_sim.core.disturbance.component.Component` subclass) is one.
+
+A new component is one new module here; nothing else lists the components. ``COMPONENTS`` is
+ordered by component name, which is also the order in which their contributions are summed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+
+from quad_sim.core.disturbance.component import Component
+
+
+def _discover() -> dict[str, type[Component]]:
+    found: dict[str, type[Component]] = {}
+    for info in pkgutil.iter_modules(__path__):
+        cls = getattr(importlib.import_module(f"{__name__}.{info.name}"), "COMPONENT", None)
+        if cls is None:
+            continue
+        if cls.name in found:
+            raise ImportError(f"disturbance component {cls.name!r} defined twice")
+        if any(not f.name.startswith(f"{cls.name}.") for f in cls.schema):
+            raise ImportError(f"disturbance component {cls.name!r}: fields must be {cls.name}.*")
+        found[cls.name] = cls
+    return dict(sorted(found.items()))
+
+
+#: Component name -> class, in name order.
+COMPONENTS: dict[str, type[Component]] = _discover()
