@@ -41,8 +41,9 @@ ROS = frozenset(
 )
 #: The vehicle side of the core: what the controller, reference and recorder nodes and the
 #: analysis load. It must not reach the simulator (quad_sim).
+LAWS = "quad_control.core.controllers"
 VEHICLE_SIDE = (
-    "quad_control.core.controllers",
+    LAWS,
     "quad_control.core.safety",
     "quad_control.core.reference",
     "quad_control.core.noise",
@@ -170,6 +171,13 @@ def forbidden(graph: Mapping[str, Iterable[str]]) -> list[str]:
     return bad
 
 
+def with_laws(graph: Mapping[str, Iterable[str]], roots: Iterable[str]) -> list[str]:
+    """``roots`` plus every module of the controllers package (the law registry imports its
+    modules by name, which no import statement shows)."""
+    laws = [m for m in graph if m.startswith(LAWS + ".")]
+    return [*roots, *sorted(laws)]
+
+
 def reachable(graph: Mapping[str, Iterable[str]], roots: Iterable[str]) -> dict[str, str]:
     """Every module reachable from ``roots`` -> the module that first imports it."""
     via: dict[str, str] = {r: r for r in roots}
@@ -214,7 +222,7 @@ def test_core_imports_no_driver_node_or_ros(graph):
 def test_vehicle_side_of_the_core_does_not_reach_the_simulator(graph):
     """Controllers, safety layer, reference, sensor noise and metrics load without quad_sim
     (the in-process runner and scenario.load_run build the plant; they may)."""
-    via = reachable(graph, VEHICLE_SIDE)
+    via = reachable(graph, with_laws(graph, VEHICLE_SIDE))
     sim = sorted(m for m in via if m == "quad_sim" or m.startswith("quad_sim."))
     assert not sim, "vehicle side reaches the simulator: " + ", ".join(
         f"{via[m]} -> {m}" for m in sim
@@ -313,7 +321,7 @@ def test_package_xml_declares_every_import(package, full_graph):
 def test_controller_install_needs_no_simulator(full_graph):
     """Nothing the controller-only install runs imports quad_sim, even lazily, and
     quad_control's package.xml needs quad_sim only under a condition (not on a vehicle)."""
-    via = reachable(full_graph, VEHICLE_ROOTS)
+    via = reachable(full_graph, with_laws(full_graph, VEHICLE_ROOTS))
     assert all(r in full_graph for r in VEHICLE_ROOTS)
     sim = sorted(m for m in via if m.split(".")[0] == "quad_sim")
     assert not sim, "the controller install reaches the simulator: " + ", ".join(
