@@ -14,7 +14,7 @@ whole run and, with a gust, from the gust on; the actuator demand), floats as ``
 combination the config refuses is recorded with its refusal text.
 
 ``--graph``: every case x law on the paper profile, without overlay and with
-``sensor_noise``, run as the ROS graph by ``scripts/run_case.sh`` (lockstep, recorded). Per
+``loop_delay``, run as the ROS graph by ``scripts/run_case.sh`` (lockstep, recorded). Per
 recorded topic: the message count and SHA-256 digests of the messages (bag time stamp plus
 CDR payload) as one stream and per block of :data:`BLOCK` messages. Measured wall-clock
 fields (:data:`WALL_CLOCK_FIELDS`) are zeroed before hashing.
@@ -47,8 +47,11 @@ ROOT = Path(__file__).resolve().parents[1]
 BASE_LAWS = ("bstc", "bsmc", "pid")
 #: SimResult arrays hashed per in-process entry (plus ``status.<name>`` for every status).
 ARRAYS = ("t_ns", "x", "u", "u_cmd", "ref", "dist", "saturated", "euler_rates")
-#: The overlay of the graph part besides none.
-GRAPH_OVERLAY = "sensor_noise"
+#: The overlay of the graph part besides none (sensor_noise's /** noise section is refused
+#: by plant_node at 8c642b6: "noise.position_std: unknown parameter").
+GRAPH_OVERLAY = "loop_delay"
+#: Tries of one graph run: a lockstep run on a loaded machine can time out (not a result).
+GRAPH_ATTEMPTS = 2
 #: Messages per block digest in the graph part (locates a difference inside a topic).
 BLOCK = 1000
 #: Bag message type -> fields measured in wall-clock time, zeroed before hashing.
@@ -56,6 +59,8 @@ WALL_CLOCK_FIELDS = {"quad_interfaces/msg/ControllerStatus": ("compute_time_us",
 #: The study's chattering cut-off, Hz (quad_control.study.run_study's default).
 CUTOFF_HZ = 20.0
 NONE = "none"
+#: Entry fields that describe the run, not its results.
+UNCOMPARED = ("seconds", "new", "attempts")
 FORMAT = 1
 
 
@@ -287,21 +292,26 @@ def graph_entry(job: tuple[str, str, str, str]) -> tuple[str, dict[str, Any]]:
     case, law, profile, overlay = job
     entry: dict[str, Any] = {"new": law not in BASE_LAWS}
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="fingerprint_") as tmp:
-        bag = Path(tmp) / "bag"
-        cmd = [str(ROOT / "scripts" / "run_case.sh"), case, law, "--out", str(bag)]
-        cmd += ["--profile", profile] + ([] if overlay == NONE else ["--overlay", overlay])
-        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            lines = (proc.stderr or proc.stdout).strip().splitlines()
-            entry.update(
-                status="error", error=f"exit {proc.returncode}: " + " | ".join(lines[-3:])
+    cmd = [str(ROOT / "scripts" / "run_case.sh"), case, law, "--profile", profile]
+    cmd += [] if overlay == NONE else ["--overlay", overlay]
+    for attempt in range(1, GRAPH_ATTEMPTS + 1):
+        entry["attempts"] = attempt
+        with tempfile.TemporaryDirectory(prefix="fingerprint_") as tmp:
+            bag = Path(tmp) / "bag"
+            proc = subprocess.run(
+                [*cmd, "--out", str(bag)], cwd=ROOT, capture_output=True, text=True, check=False
             )
-        else:
+            if proc.returncode != 0:
+                lines = (proc.stderr or proc.stdout).strip().splitlines()
+                entry.update(
+                    status="error", error=f"exit {proc.returncode}: " + " | ".join(lines[-3:])
+                )
+                continue
             try:
                 entry.update(status="ok", topics=bag_digests(bag, _typestore()))
             except Exception as exc:  # noqa: BLE001 - recorded, so compare sees it
                 entry.update(status="error", error=f"{type(exc).__name__}: {exc}")
+            break
     entry["seconds"] = round(time.perf_counter() - started, 3)
     return entry_key(*job), entry
 
@@ -360,7 +370,8 @@ def fingerprint(
     with ctx.Pool(workers, initializer=init) as pool:
         for i, (key, entry) in enumerate(pool.imap(fn, todo, chunksize=1), 1):
             entries[key] = entry
-            log(f"  [{i}/{len(todo)}] {key}: {entry['status']} ({entry['seconds']:.1f} s)")
+            note = f": {entry['error']}" if entry["status"] == "error" else ""
+            log(f"  [{i}/{len(todo)}] {key}: {entry['status']} ({entry['seconds']:.1f} s){note}")
     seconds = time.perf_counter() - started
     log(f"behaviour_fingerprint: {len(todo)} runs in {seconds:.1f} s")
     return {
@@ -415,8 +426,8 @@ def compare(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
             if not eb[key].get("new"):
                 lines.append(f"{key}: only in B")
             continue
-        la = _leaves({k: v for k, v in ea[key].items() if k not in ("seconds", "new")})
-        lb = _leaves({k: v for k, v in eb[key].items() if k not in ("seconds", "new")})
+        la = _leaves({k: v for k, v in ea[key].items() if k not in UNCOMPARED})
+        lb = _leaves({k: v for k, v in eb[key].items() if k not in UNCOMPARED})
         diff = []
         for path in sorted(set(la) | set(lb)):
             if path.endswith(".blocks"):

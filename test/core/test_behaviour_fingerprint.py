@@ -5,6 +5,8 @@ from __future__ import annotations
 import copy
 import importlib.util
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,9 +22,9 @@ fp = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fp)
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False, env=env
     )
 
 
@@ -72,6 +74,29 @@ def test_compare_reports_each_changed_entry(twice: tuple[Path, Path], tmp_path: 
     assert lines[0] == "case1_climb/pid/paper/extra: only in B"
     assert lines[1].startswith(f"{ONE}: arrays.u.sha256;")
     assert "metrics.run.z_iae" in lines[1]
+
+
+def test_a_changed_scenario_changes_the_fingerprint(
+    twice: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """The same run with a climb to 19.99 m instead of 20 m: x, ref and metrics differ."""
+    from quad_control.core.scenario import config_dir
+
+    config = tmp_path / "config"
+    shutil.copytree(config_dir(), config)
+    scenario = config / "scenarios" / "case1_climb.yaml"
+    text = scenario.read_text()
+    assert "final: [20.0," in text
+    scenario.write_text(text.replace("final: [20.0,", "final: [19.99,"))
+    out = tmp_path / "changed.json"
+    env = dict(os.environ, QUAD_CONFIG_DIR=str(config))
+    assert _cli("--out", str(out), "--only", ONE, "--jobs", "1", env=env).returncode == 0
+    proc = _cli("compare", str(twice[0]), str(out))
+    assert proc.returncode == 1
+    (line,) = proc.stdout.splitlines()
+    for part in ("arrays.x.sha256", "arrays.ref.sha256", "metrics.run.z_target_m '20.0' != "):
+        assert part in line, line
+    assert "arrays.t_ns" not in line
 
 
 def test_compare_skips_a_new_law_absent_on_one_side(twice: tuple[Path, Path]) -> None:
