@@ -19,7 +19,12 @@ table is printed. Asserted:
   D of N`` has N >= 1000 offered messages (~2 per ms over 10 s), D within 5 standard
   deviations of the binomial mean N p (two-sided tail ~6e-7 per level), D = 0 at 0 %;
 - BSTC and PID are stable at every level up to 10 % (both have 10-20 ms of delay margin,
-  docs/robustness.md; BSMC with its 1 ms margin, and 20 % loss, are measured, not asserted).
+  docs/robustness.md; BSMC with its 1 ms margin, and 20 % loss, are measured, not asserted)
+  in every run where the machine kept the 1 kHz loop: at most LATE_LIMIT (10 %) of the plant's
+  ticks late. A run past that measures the machine, not the message loss (two test suites
+  sharing the 2 cores left 1951 of 10 000 ticks late and PID unstable at 0 % loss); its row says
+  "not judged" with the late count. The loss itself is asserted stable, load-independently,
+  in lockstep: test/core/test_message_loss.py and test/ros/test_message_loss_lockstep.py.
 
 The four loop nodes run at real-time priority where the test may set it (root or
 CAP_SYS_NICE: ``ros_testing.realtime_prefix``; CI runs as root). Without it a loaded
@@ -33,9 +38,9 @@ from __future__ import annotations
 import re
 import signal
 
-import numpy as np
 import pytest
 import yaml
+from loss_testing import DROP_SIGMAS, STABLE_LAWS, STABLE_UP_TO, drop_count_ok, loss_figures
 from ros_testing import REPO_ROOT, realtime_prefix, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -45,9 +50,7 @@ CASE, DURATION = "case2_gust", 10.0
 LEVELS = (0.0, 0.05, 0.1, 0.2)
 LAWS = ("bstc", "bsmc", "pid")
 PROFILE = "physical"
-STABLE_LAWS, STABLE_UP_TO = ("bstc", "pid"), 0.10  # asserted stable at drop <= this
-MIN_OFFERED = 1000
-DROP_SIGMAS = 5.0
+LATE_LIMIT = 0.10  # share of late plant ticks up to which a run's stability is judged
 
 
 def one_run(processes, ros_env, tmp_path, law, drop):
@@ -107,35 +110,22 @@ def one_run(processes, ros_env, tmp_path, law, drop):
     assert recorder.reap(30.0) == 0, recorder.describe()
     wait_until(lambda: (bag / "metadata.yaml").exists(), 10.0, "the bag")
     data = read_run(bag)
-    t, x, ref = data.t, data.x, data.ref
-    e_z = ref[:, 0] - x[:, 2]
-    win = (t >= 2.0) & (t <= DURATION)
-    e_att = np.abs(np.column_stack((ref[:, 3] - x[:, 6], ref[:, 6] - x[:, 7])))[win]
-    dt = np.diff(t, prepend=t[0])
     log = plant.stderr_text + "\n".join(plant.stdout_lines)
     m = re.search(r"stale inputs (\d+)", log)
     late = re.search(r"late steps (\d+)", log)
-    finite = bool(np.isfinite(x).all())
-    stable = finite and np.abs(x[:, 6:8]).max() < 0.5 and abs(e_z[-1]) < 1.0
     return {
-        "iae_z": float(np.nansum(np.abs(e_z) * dt)),
-        "rms_z": float(np.sqrt(np.nanmean(e_z[win] ** 2))),
-        "max_att": float(np.nanmax(e_att)) if e_att.size else float("nan"),
+        **loss_figures(data.t, data.x, data.ref, DURATION),
         "stale": int(m.group(1)) if m else -1,
         "late": int(late.group(1)) if late else -1,
-        "stable": stable,
-        "states": t.size,
+        "states": data.t.size,
         "dropped": int(fault.group(1)),
         "offered": int(fault.group(2)),
     }
 
 
-def drop_count_ok(dropped: int, offered: int, p: float) -> bool:
-    """``dropped`` of ``offered`` is a plausible Binomial(offered, p) draw (DROP_SIGMAS)."""
-    if p == 0.0:
-        return dropped == 0
-    sigma = (offered * p * (1.0 - p)) ** 0.5
-    return offered >= MIN_OFFERED and abs(dropped - offered * p) <= DROP_SIGMAS * sigma
+def judged(r: dict) -> bool:
+    """The machine kept real time well enough for the run's stability to say something."""
+    return 0 <= r["late"] <= LATE_LIMIT * DURATION * 1000
 
 
 def test_drop_sweep_in_real_time(processes, ros_env, tmp_path):
@@ -156,7 +146,7 @@ def test_drop_sweep_in_real_time(processes, ros_env, tmp_path):
             f"| {law} | {drop * 100:.0f} % | {r['dropped']} / {r['offered']} | "
             f"{r['iae_z']:.3f} | {r['rms_z']:.4f} | "
             f"{r['max_att']:.4f} | {r['late']} | {r['stale']} | "
-            f"{'yes' if r['stable'] else 'NO'} |"
+            f"{('yes' if r['stable'] else 'NO') if judged(r) else 'not judged'} |"
         )
     table = "\n".join(lines)
     print("\n" + table)
@@ -166,5 +156,8 @@ def test_drop_sweep_in_real_time(processes, ros_env, tmp_path):
             f"{law} at {drop:.0%}: dropped {r['dropped']} of {r['offered']}, expected "
             f"{drop * r['offered']:.0f} +- {DROP_SIGMAS:g} sigma\n{table}"
         )
-        if law in STABLE_LAWS and drop <= STABLE_UP_TO:
+        if law in STABLE_LAWS and drop <= STABLE_UP_TO and judged(r):
             assert r["stable"], f"{law} unstable at {drop:.0%} loss\n{table}"
+    unjudged = [f"{law} {drop:.0%} ({r['late']} late)" for law, drop, r in rows if not judged(r)]
+    if unjudged:
+        print(f"not judged, the machine missed > {LATE_LIMIT:.0%} of the ticks: {unjudged}")
