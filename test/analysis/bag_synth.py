@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from quad_common import layout
+from quad_common.raw import pack_input, pack_reference, pack_state
 from quad_control import bagio
 from quad_control.core.runner import SimResult
 
@@ -63,35 +64,17 @@ def write_stream(path, n, segment_seconds=1.0, storage="mcap", drop=None, roles=
     rec = bagio.BagRecorder(path, storage=storage, segment_seconds=segment_seconds)
     for i in range(n):
         t = int(res.t_ns[i])
-        head = {"sec": t // 10**9, "nanosec": t % 10**9, "sequence": i}
         rows = {
-            "state": (
-                bagio.STATE_T,
-                "world",
-                np.concatenate((res.x[i, 0:9], res.euler_rates[i], res.x[i, 9:16])),
-                {},
-            ),
-            "reference": (bagio.REFERENCE_T, "world", res.ref[i], {}),
-            "control_input": (
-                bagio.CONTROL_T,
-                "base_link",
-                res.u[i],
-                {"controller": "pid", "saturated": False},
-            ),
+            "state": (bagio.STATE_T, pack_state(res.x[i], res.euler_rates[i], t, i)),
+            "reference": (bagio.REFERENCE_T, pack_reference(res.ref[i], t, i)),
+            "control_input": (bagio.CONTROL_T, pack_input(res.u[i], t, i, "pid", False)),
         }
         for role in roles:
-            msgtype, frame, values, extra = rows[role]
+            msgtype, raw = rows[role]
             topic = "/" + role
             if i in drop.get(topic, ()):
                 continue
-            rec.write_raw(
-                topic,
-                msgtype,
-                t,
-                bagio.codec(msgtype).pack(
-                    {**head, "frame_id": frame, "values": values.tolist(), **extra}
-                ),
-            )
+            rec.write_raw(topic, msgtype, t, raw)
     return rec
 
 

@@ -36,12 +36,12 @@ def _bag(path: Path, mode: int = 0, drop=None, extra=(), steps: int = N) -> Path
 
 
 def _state_raw(path: Path, seq: int) -> bytes:
-    reader = bagio._open_reader(path)  # noqa: SLF001 - the test's own bag
+    reader = bagio.open_reader(path)
     cd = bagio.codec(bagio.STATE_T)
     try:
         conns = [c for c in reader.connections if c.topic == "/state"]
         for _, _, raw in reader.messages(connections=conns):
-            if cd.unpack(raw)[cd.index["sequence"].start] == seq:
+            if cd.unpack(raw)["sequence"] == seq:
                 return bytes(raw)
     finally:
         reader.close()

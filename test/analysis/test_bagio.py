@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -17,6 +18,7 @@ from numpy.testing import assert_array_equal
 from rosbags.highlevel import AnyReader
 
 from quad_common import layout
+from quad_common.raw import pack_reference, pack_state
 from quad_control import bagio
 
 
@@ -86,7 +88,7 @@ def _messages(ts, fid: str, ctl: str, rng):
 @pytest.mark.parametrize("fid", ["", "w", "world", "base_link"])
 @pytest.mark.parametrize("ctl", ["", "pid", "bstc", "a_longer_name"])
 def test_codec_matches_rosbags_serializer(fid, ctl):
-    """The fast codec reads rosbags' CDR bytes and writes byte-identical CDR.
+    """The generated codec reads rosbags' CDR bytes and writes byte-identical CDR.
 
     String lengths shift every later field's alignment, hence the frame_id/controller grid.
     """
@@ -94,19 +96,37 @@ def test_codec_matches_rosbags_serializer(fid, ctl):
     for msgtype, msg in _messages(ts, fid, ctl, np.random.default_rng(len(fid + ctl))).items():
         raw = bytes(ts.serialize_cdr(msg, msgtype))
         c = bagio.codec(msgtype)
-        flat = c.unpack(raw)
-        fields = {}
-        for name, kind in c.layout:
-            v = flat[c.index[name]]
-            fields[name] = (
-                v[0].rstrip(b"\x00").decode()
-                if kind == "str"
-                else (list(v) if kind[:-1] else v[0])
-            )
-        assert fields["frame_id"] == fid and fields["sequence"] == msg.sequence
+        fields = c.unpack(raw)
+        assert fields["header.frame_id"] == fid and fields["sequence"] == msg.sequence
+        assert fields["header.stamp.sec"] == 12 and fields["header.stamp.nanosec"] == 345
         assert c.pack(fields) == raw
         back = ts.deserialize_cdr(c.pack(fields), msgtype)
         assert back.header.frame_id == fid and back.sequence == msg.sequence
+        # fields by name: the structured dtype of the layout reads the same values
+        rec = np.frombuffer(raw, dtype=c.layout_of(raw).dtype)[0]
+        for path, value in fields.items():
+            got = rec[path]
+            if c.by_path[path].type == "string":
+                assert got.decode() == value
+            else:
+                assert_array_equal(got, value)
+
+
+def test_codec_layout_is_the_msg_file_order():
+    """Every quad_interfaces field of the .msg files, in file order, and nothing else."""
+    for path in sorted(bagio.msg_dirs()[0].glob("*.msg")):
+        names = []
+        for line in path.read_text().splitlines():
+            words = line.split("#", 1)[0].split()
+            if len(words) == 2 and "=" not in words[1]:
+                names.append(words[1])
+        c = bagio.codec(bagio.PKG_MSG + path.stem)
+        top = []
+        for f in c.fields:
+            head = f.path.split(".", 1)[0]
+            if not top or top[-1] != head:
+                top.append(head)
+        assert top == names, path.name
 
 
 def test_codec_accepts_the_rmw_end_padding_only():
@@ -117,14 +137,41 @@ def test_codec_accepts_the_rmw_end_padding_only():
     4+5 (controller) + 1 (saturated) = 78 bytes; rmw sends 80. 79, 81 or 84 bytes are refused.
     """
     c = bagio.codec(bagio.CONTROL_T)
-    fields = {"sec": 1, "nanosec": 2, "frame_id": "base_link", "sequence": 3,
-              "values": [1.0, 2.0, 3.0, 4.0], "controller": "bstc", "saturated": True}
+    fields = {
+        "header.stamp.sec": 1,
+        "header.stamp.nanosec": 2,
+        "header.frame_id": "base_link",
+        "sequence": 3,
+        "u1": 1.0,
+        "u2": 2.0,
+        "u3": 3.0,
+        "u4": 4.0,
+        "controller": "bstc",
+        "saturated": True,
+    }
     raw = c.pack(fields)
     assert len(raw) == 78
-    assert c.unpack(raw + b"\x00\x00") == c.unpack(raw)
+    assert c.unpack(raw + b"\x00\x00") == c.unpack(raw) == fields
     for extra in (1, 3, 6):
-        with pytest.raises(bagio.struct.error):
+        with pytest.raises(struct.error):
             c.unpack(raw + b"\x00" * extra)
+    cols = c.columns([raw, raw + b"\x00\x00"], ("u3", "controller", "saturated"))
+    assert_array_equal(cols["u3"], [3.0, 3.0]) and cols["controller"] == ["bstc"] * 2
+    with pytest.raises(struct.error):
+        c.columns([raw + b"\x00"], ("u3",))
+
+
+def test_codec_reads_big_endian_bags():
+    """A big-endian CDR message (another writer's byte order) decodes to the same values."""
+    ts = bagio.typestore()
+    msg = _messages(ts, "world", "pid", np.random.default_rng(1))[bagio.STATE_T]
+    big = bytes(ts.serialize_cdr(msg, bagio.STATE_T, little_endian=False))
+    little = bytes(ts.serialize_cdr(msg, bagio.STATE_T))
+    c = bagio.codec(bagio.STATE_T)
+    assert big[:2] != little[:2]
+    got, want = (c.columns([b], ("position", "rotor_speeds", "sequence")) for b in (big, little))
+    for name in want:
+        assert_array_equal(got[name], want[name])
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -182,9 +229,7 @@ def test_recorder_segments_form_one_bag(tmp_path, storage):
 def test_recorder_rotates_on_wall_time(tmp_path):
     """Messages 0.3 s apart in wall time but 1 ms apart in stamp still split at 0.2 s."""
     rec = bagio.BagRecorder(tmp_path / "b", segment_seconds=0.2)
-    data = bagio.codec(bagio.STATE_T).pack(
-        {"sec": 0, "nanosec": 0, "frame_id": "", "sequence": 0, "values": [0.0] * 19}
-    )
+    data = pack_state(np.zeros(16), np.zeros(3), 0, 0)
     rec.write_raw("/state", bagio.STATE_T, 0, data)
     time.sleep(0.3)
     assert rec.flush_if_due()  # a timer in the recorder node calls this
@@ -291,24 +336,11 @@ def test_namespaces_select_one_vehicle(tmp_path):
     """Two vehicles in one bag (a merged recording): ambiguous without a namespace."""
     rec = bagio.BagRecorder(tmp_path / "two", segment_seconds=None)
     for ns in ("a", "b"):
-        for role, msgtype, n in (
-            ("state", bagio.STATE_T, 19),
-            ("reference", bagio.REFERENCE_T, 12),
-        ):
-            rec.write_raw(
-                f"/{ns}/{role}",
-                msgtype,
-                0,
-                bagio.codec(msgtype).pack(
-                    {
-                        "sec": 0,
-                        "nanosec": 0,
-                        "frame_id": "world",
-                        "sequence": 0,
-                        "values": [1.0 if ns == "a" else 2.0] * n,
-                    }
-                ),
-            )
+        value = 1.0 if ns == "a" else 2.0
+        rec.write_raw(
+            f"/{ns}/state", bagio.STATE_T, 0, pack_state(np.full(16, value), [0] * 3, 0, 0)
+        )
+        rec.write_raw(f"/{ns}/reference", bagio.REFERENCE_T, 0, pack_reference(np.ones(12), 0, 0))
     rec.close()
     with pytest.raises(bagio.BagError, match="several quad_interfaces/msg/QuadState topics"):
         bagio.read_run(tmp_path / "two")

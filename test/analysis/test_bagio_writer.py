@@ -1,4 +1,4 @@
-"""The recorder's segment writer (bagio._SegmentWriter, _FastMcapWriter) against rosbags' own.
+"""The recorder's segment writer (bagio.storage: SegmentWriter, FastMcapWriter) vs rosbags' own.
 
 Expected: the fast MCAP message record is the same bytes as rosbags' McapWriter.write builds
 field by field, so a segment written with the same connections, stamps and payloads is
@@ -8,6 +8,7 @@ it); for sqlite3 the stored rows are the same (read back and compared).
 
 from __future__ import annotations
 
+import importlib.metadata
 from pathlib import Path
 
 import numpy as np
@@ -15,25 +16,51 @@ import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
 from quad_control import bagio
+from quad_control.bagio.storage import ROSBAGS_VERSION, SegmentWriter
 
 TYPES = ("quad_interfaces/msg/QuadState", "quad_interfaces/msg/ControlInput")
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_rosbags_is_the_release_the_override_was_written_for() -> None:
+    """bagio.storage subclasses rosbags' Writer and McapWriter and touches their private
+    attributes: an upgrade of rosbags must fail here first (then re-check storage.py
+    against the new release, and update ROSBAGS_VERSION with the pin)."""
+    pins = [
+        ln.split("==", 1)[1].strip()
+        for ln in (REPO / "requirements" / "python.txt").read_text().splitlines()
+        if ln.split("==", 1)[0].strip().lower() == "rosbags"
+    ]
+    assert pins == [ROSBAGS_VERSION]
+    assert importlib.metadata.version("rosbags") == ROSBAGS_VERSION
 
 
 def _messages(n: int = 3000) -> list[tuple[int, int, bytes]]:
     """(connection index, stamp ns, payload): stamps not monotonic across topics."""
     rng = np.random.default_rng(0)
-    return [(i % 2, 1000 * i + int(rng.integers(0, 500)),
-             bytes(rng.integers(0, 255, size=int(rng.integers(50, 300)), dtype=np.uint8)))
-            for i in range(n)]
+    return [
+        (
+            i % 2,
+            1000 * i + int(rng.integers(0, 500)),
+            bytes(rng.integers(0, 255, size=int(rng.integers(50, 300)), dtype=np.uint8)),
+        )
+        for i in range(n)
+    ]
 
 
 def _write(cls: type, path: Path, plugin: StoragePlugin, messages: list) -> None:
     store = bagio.typestore()
     writer = cls(path, version=9, storage_plugin=plugin)
     writer.open()
-    conns = [writer.add_connection("/" + t.rsplit("/", 1)[1], t,
-                                   msgdef=store.generate_msgdef(t, ros_version=2)[0],
-                                   rihs01=store.hash_rihs01(t)) for t in TYPES]
+    conns = [
+        writer.add_connection(
+            "/" + t.rsplit("/", 1)[1],
+            t,
+            msgdef=store.generate_msgdef(t, ros_version=2)[0],
+            rihs01=store.hash_rihs01(t),
+        )
+        for t in TYPES
+    ]
     for c, t_ns, data in messages:
         writer.write(conns[c], t_ns, data)
     writer.close()
@@ -42,7 +69,7 @@ def _write(cls: type, path: Path, plugin: StoragePlugin, messages: list) -> None
 def test_fast_mcap_segment_is_byte_identical_to_rosbags(tmp_path: Path) -> None:
     msgs = _messages(30000)  # > 1 MiB: several chunks
     _write(Writer, tmp_path / "a" / "bag", StoragePlugin.MCAP, msgs)
-    _write(bagio._SegmentWriter, tmp_path / "b" / "bag", StoragePlugin.MCAP, msgs)
+    _write(SegmentWriter, tmp_path / "b" / "bag", StoragePlugin.MCAP, msgs)
     a = (tmp_path / "a" / "bag" / "bag.mcap").read_bytes()
     b = (tmp_path / "b" / "bag" / "bag.mcap").read_bytes()
     assert len(a) > 2**21
@@ -52,7 +79,7 @@ def test_fast_mcap_segment_is_byte_identical_to_rosbags(tmp_path: Path) -> None:
 @pytest.mark.parametrize("plugin", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
 def test_segment_writer_reads_back_every_message(tmp_path: Path, plugin: StoragePlugin) -> None:
     msgs = _messages()
-    _write(bagio._SegmentWriter, tmp_path / "bag", plugin, msgs)
+    _write(SegmentWriter, tmp_path / "bag", plugin, msgs)
     with Reader(tmp_path / "bag") as reader:
         got = sorted((c.topic, t, bytes(d)) for c, t, d in reader.messages())
         assert reader.message_count == len(msgs)
@@ -69,8 +96,9 @@ def test_metadata_text_is_what_ruamel_writes(tmp_path: Path) -> None:
     import yaml
     from ruamel.yaml import YAML
 
-    rec = bagio.BagRecorder(tmp_path / "bag", segment_seconds=0.001,
-                            custom_data={"quad_run_meta": '{"case": "x"}'})
+    rec = bagio.BagRecorder(
+        tmp_path / "bag", segment_seconds=0.001, custom_data={"quad_run_meta": '{"case": "x"}'}
+    )
     for i in range(50):
         rec.write_raw("/state", TYPES[0], i * 1_000_000, bytes(100))
         rec.write_raw("/control_input", TYPES[1], i * 1_000_000, bytes(40))

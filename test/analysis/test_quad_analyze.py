@@ -14,6 +14,7 @@ import pytest
 from bag_synth import sim_bag, write_stream
 from numpy.testing import assert_allclose
 
+from quad_common.raw import pack_plant_status
 from quad_control import bagio
 
 
@@ -129,17 +130,7 @@ def _write_plant_status(rec, messages):
     """Append PlantStatus messages ``(t_ns, counters)`` (sequence 0, 1, ...; real time, last
     one in failsafe) to the open recorder ``rec`` on /plant_status, as plant_node packs them."""
     for seq, (t_ns, counters) in enumerate(messages):
-        fields = {
-            "sec": t_ns // 10**9,
-            "nanosec": t_ns % 10**9,
-            "frame_id": "world",
-            "sequence": seq,
-            "mode": 1,
-            "counters": counters,
-            "in_failsafe": seq == len(messages) - 1,
-            "values": [0.98],
-        }
-        raw = bagio.codec(bagio.PLANT_STATUS_T).pack(fields)
+        raw = pack_plant_status(t_ns, seq, 1, counters, seq == len(messages) - 1, 0.98)
         rec.write_raw("/plant_status", bagio.PLANT_STATUS_T, t_ns, raw)
 
 

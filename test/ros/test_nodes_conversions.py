@@ -174,7 +174,8 @@ def test_odometry_is_the_state_in_rep105_frames() -> None:
 
 def test_plant_status_bytes_match_rclpy_and_the_bag_codec() -> None:
     """pack_plant_status == PlantStatus as rclpy serializes it (same length, same fields when
-    rclpy reads it back; padding aside) and == the bag reader's codec byte for byte;
+    rclpy reads it back; padding aside) and == the bag reader's codec byte for byte (the same
+    generated codec); PLANT_MODES are the message's MODE_* constants;
     unpack_plant_status of rclpy's bytes gives every field back (uint64 at full width)."""
     from rclpy.serialization import deserialize_message, serialize_message
 
@@ -200,17 +201,43 @@ def test_plant_status_bytes_match_rclpy_and_the_bag_codec() -> None:
     assert tuple(fields[n] for n in cv.PLANT_COUNTERS) == counters
     assert (fields["sequence"], fields["mode"], fields["in_failsafe"]) == (7, 1, True)
     assert fields["real_time_factor"] == 0.987654321
-    assert bagio.PLANT_COUNTERS == cv.PLANT_COUNTERS
-    packed = bagio.codec(bagio.PLANT_STATUS_T).pack(
-        {
-            "sec": T_NS // 10**9,
-            "nanosec": T_NS % 10**9,
-            "frame_id": "world",
-            "sequence": 7,
-            "mode": 1,
-            "counters": counters,
-            "in_failsafe": True,
-            "values": [0.987654321],
-        }
-    )
-    assert packed == ours
+    assert bagio.PLANT_COUNTERS is cv.PLANT_COUNTERS  # one definition
+    fields = bagio.codec(bagio.PLANT_STATUS_T).unpack(ours)
+    assert tuple(fields[n] for n in cv.PLANT_COUNTERS) == counters
+    assert bagio.codec(bagio.PLANT_STATUS_T).pack(fields) == ours
+    assert cv.PLANT_MODES == {
+        "lockstep": PlantStatus.MODE_LOCKSTEP,
+        "realtime": PlantStatus.MODE_REALTIME,
+    }
+
+
+def test_check_raw_takes_rclpys_bytes_of_every_raw_topic() -> None:
+    """check_raw's layouts are generated from the message definitions, std types included:
+    rclpy's serialization of each raw topic's message (odom and /clock too) is accepted at
+    its own length, with rmw's zero padding to 4 bytes and with a run tag."""
+    from rclpy.serialization import serialize_message
+
+    from quad_common import conversions as cv
+
+    x, name = _values(16), "my_own_law"
+    status = {k: _values(4) for k in cv.STATUS_FIELDS}
+    messages = {
+        "state": cv.state_to_msg(x, x[:3], T_NS, 1),
+        "reference": cv.reference_to_msg(_values(12), T_NS, 2),
+        "disturbance": cv.disturbance_to_msg(_values(7), T_NS, 3),
+        "input": cv.input_to_msg(x[:4], T_NS, 4, name, False),
+        "status": cv.status_to_msg(name, status, T_NS, 5, 1.5, True),
+        "plant_status": cv.plant_status_to_msg(T_NS, 6, 0, (1, 2, 3, 4, 5), False, 0.0),
+        "odom": cv.state_to_odometry(x, T_NS),
+        "clock": cv.clock_msg(T_NS),
+    }
+    assert set(messages) == set(cv.TOPIC_KINDS.values())
+    tag = cv.run_tag("run")
+    for kind, msg in messages.items():
+        raw = serialize_message(msg)
+        assert cv.check_raw(kind, raw) == len(raw), kind
+        padded = raw + bytes(-len(raw) % 4)
+        assert cv.check_raw(kind, padded) == len(padded), kind
+        assert cv.check_raw(kind, cv.with_run_tag(raw, tag), tag) == len(padded), kind
+        with pytest.raises(cv.BadBuffer):
+            cv.check_raw(kind, raw[:-4])

@@ -27,15 +27,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from quad_common.codec import CodecError
 from quad_control.bagio import (
     CONTROL_T,
     PLANT_STATUS_T,
     STATE_T,
     STATUS_T,
     BagError,
-    _open_reader,
     codec,
     loss_from_sequences,
+    open_reader,
 )
 
 EXIT_INCOMPLETE = 3
@@ -97,7 +98,7 @@ def check_bag(
     ``states``: the plant's step count if known (else the final plant_status ``steps``).
     Raises BagError for a bag that cannot be read."""
     path = Path(path)
-    reader = _open_reader(path)
+    reader = open_reader(path)
     seqs: dict[str, dict[int, set[bytes]]] = {}
     stamps: dict[str, list[tuple[int, int]]] = {}
     types: dict[str, str] = {}
@@ -107,10 +108,10 @@ def check_bag(
         for c in reader.connections:
             try:
                 cd = codec(c.msgtype)
-            except KeyError:
-                continue  # odom, /clock: no sequence field
-            if "sequence" not in cd.index:
-                continue
+            except CodecError:
+                continue  # a type the store does not know
+            if "sequence" not in cd.by_path:
+                continue  # odom, /clock
             if namespace is not None and c.topic.rsplit("/", 1)[0].strip("/") != namespace:
                 continue
             conns.append(c)
@@ -119,16 +120,15 @@ def check_bag(
             for conn, _, raw in reader.messages(connections=conns):
                 cd = codec(conn.msgtype)
                 v = cd.unpack(raw)
-                seq = int(v[cd.index["sequence"].start])
-                t_ns = v[cd.index["sec"].start] * 1_000_000_000 + v[cd.index["nanosec"].start]
+                seq = int(v["sequence"])
+                t_ns = v["header.stamp.sec"] * 1_000_000_000 + v["header.stamp.nanosec"]
                 digest = hashlib.blake2b(bytes(raw), digest_size=8).digest()
                 seqs.setdefault(conn.topic, {}).setdefault(seq, set()).add(digest)
                 stamps.setdefault(conn.topic, []).append((seq, t_ns))
                 if conn.msgtype == PLANT_STATUS_T and (
                     last_status is None or seq >= last_status[0]
                 ):
-                    steps = int(v[cd.index["counters"].start])
-                    last_status = (seq, int(v[cd.index["mode"].start]), steps)
+                    last_status = (seq, int(v["mode"]), int(v["steps"]))
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
     finally:

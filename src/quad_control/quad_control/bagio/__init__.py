@@ -1,0 +1,98 @@
+"""rosbag2 recording and reading of quadrotor runs with ``rosbags`` only (no rclpy).
+
+Laid out like rosbags' own package:
+
+- :mod:`.record`: :class:`BagRecorder`, the segmented writer of the recorder node (a
+  SIGKILL loses at most the open segment);
+- :mod:`.recover`: :func:`recover` rebuilds ``metadata.yaml`` of a killed recording
+  (``python -m quad_control.bagio recover BAG``);
+- :mod:`.export`: :func:`write_sim_result`, an in-process run as the graph's bag;
+- :mod:`.read`: :func:`read_run`, topics found by type and name, aligned on the state's
+  stamps, with loss accounting;
+- :mod:`.cli`: ``recover`` and ``info``;
+- :mod:`.storage`: the only override of rosbags internals (pinned to one rosbags release);
+- :mod:`.metadata`, :mod:`.common`: metadata.yaml, the error, types and topic roles.
+
+Messages are encoded and decoded by the codec generated from the ``.msg`` files
+(:mod:`quad_common.codec`; the graph's pack functions: :mod:`quad_common.raw`).
+
+Topics (relative names, inside a namespace ``ns``: ``/ns/state`` ...) and their roles:
+
+=================== ======================================== ==============================
+role                type                                     content
+=================== ======================================== ==============================
+state               quad_interfaces/msg/QuadState            plant state x(t_k)
+reference           quad_interfaces/msg/AttitudeAltitudeReference  z, phi, theta, psi refs
+control_input       quad_interfaces/msg/ControlInput         U1..U4 applied at t_k
+controller_status   quad_interfaces/msg/ControllerStatus     controller internals
+disturbance         quad_interfaces/msg/Disturbance          lumped Delta + wind
+plant_status        quad_interfaces/msg/PlantStatus          plant health counters (optional)
+odom, /clock        nav_msgs/msg/Odometry, rosgraph_msgs/msg/Clock (recorded, not analysed)
+=================== ======================================== ==============================
+"""
+
+from quad_common.codec import PLANT_COUNTERS, codec, msg_dirs, typestore
+from quad_common.layout import STATUS_FIELDS
+from quad_control.bagio.cli import main
+from quad_control.bagio.common import (
+    CLOCK_T,
+    CONTROL_T,
+    DISTURBANCE_T,
+    ODOM_T,
+    PKG_MSG,
+    PLANT_STATUS_T,
+    PLANT_STATUS_TOPIC,
+    REFERENCE_T,
+    REQUIRED_ROLES,
+    ROLES,
+    STATE_T,
+    STATUS_T,
+    STORAGES,
+    BagError,
+)
+from quad_control.bagio.export import write_sim_result
+from quad_control.bagio.read import (
+    MAX_LISTED_MISSING,
+    RunData,
+    TopicLoss,
+    loss_from_sequences,
+    open_reader,
+    plant_health,
+    read_run,
+)
+from quad_control.bagio.record import BagRecorder
+from quad_control.bagio.recover import RecoverReport, recover
+
+__all__ = [
+    "CLOCK_T",
+    "CONTROL_T",
+    "DISTURBANCE_T",
+    "MAX_LISTED_MISSING",
+    "ODOM_T",
+    "PKG_MSG",
+    "PLANT_COUNTERS",
+    "PLANT_STATUS_T",
+    "PLANT_STATUS_TOPIC",
+    "REFERENCE_T",
+    "REQUIRED_ROLES",
+    "ROLES",
+    "STATE_T",
+    "STATUS_FIELDS",
+    "STATUS_T",
+    "STORAGES",
+    "BagError",
+    "BagRecorder",
+    "RecoverReport",
+    "RunData",
+    "TopicLoss",
+    "codec",
+    "loss_from_sequences",
+    "main",
+    "msg_dirs",
+    "open_reader",
+    "plant_health",
+    "read_run",
+    "recover",
+    "typestore",
+    "write_sim_result",
+]
