@@ -284,6 +284,50 @@ def test_disturbance_node_answers_each_state_with_the_wind_shear_there(
 
 
 @pytest.mark.slow
+def test_wind_shear_graph_equals_the_in_process_runner(ros_env: dict, tmp_path: Path) -> None:
+    """The wind-shear example as a case (a copy of config/ with it in scenarios/, through
+    QUAD_CONFIG_DIR) run by scripts/run_case.sh in lockstep: one disturbance per state, and
+    the bag's states and disturbances equal the runner's step-by-step sampling to the bit
+    (1 s: the climb has reached ~7 m, wind_x ~0.7 m/s)."""
+    import shutil
+
+    from quad_control.bagio import read_run
+    from quad_control.core.runner import run_closed_loop
+    from quad_control.core.scenario import load_run
+
+    config = tmp_path / "config"
+    shutil.copytree(CONFIG, config)
+    shutil.copy(config / "scenarios" / "examples" / "case1_wind_shear.yaml", config / "scenarios")
+    env = dict(ros_env, QUAD_CONFIG_DIR=str(config))
+    out = tmp_path / "bag"
+    proc = subprocess.run(
+        [
+            str(REPO_ROOT / "scripts" / "run_case.sh"),
+            "case1_wind_shear",
+            "bstc",
+            "--duration",
+            "1.0",
+            "--domain-id",
+            ros_env["ROS_DOMAIN_ID"],
+            "--out",
+            str(out),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    data = read_run(out)
+    res = run_closed_loop(load_run("case1_wind_shear", "bstc", root=config), duration=1.0)
+    assert data.x.shape == res.x.shape == (1000, 16)
+    assert data.x.tobytes() == res.x.tobytes()
+    assert np.asarray(data.dist).tobytes() == res.dist.tobytes()
+    assert res.dist[-1, 4] > 0.3  # climbed into the shear
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("recorder_stop", ["sigint", "sigkill"])
 def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     processes, ros_env: dict, tmp_path: Path, recorder_stop: str

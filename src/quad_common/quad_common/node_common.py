@@ -488,8 +488,16 @@ class SchedulePublisher(GraphNode):
         self.join_run(self.par.params["graph"]["graph.run_id"])
         return self.par.params[group]
 
-    def start_schedule(self, schedule: dict[str, Any], graph: dict[str, Any]) -> None:
-        """Create the gated ``state`` probe once ``self.publisher`` has a subscriber."""
+    def start_schedule(
+        self,
+        schedule: dict[str, Any],
+        graph: dict[str, Any],
+        on_state: Callable[[bytes], None] | None = None,
+    ) -> None:
+        """Create the gated ``state`` probe once ``self.publisher`` has a subscriber. With
+        ``on_state`` the probe is not polled: it joins this node's executor and every raw
+        state goes to ``on_state`` (a node whose message depends on the state answers each
+        one instead of running ahead)."""
         from quad_common.qos import LOOP_QOS
         from quad_interfaces.msg import QuadState
 
@@ -505,7 +513,7 @@ class SchedulePublisher(GraphNode):
         def subscribe() -> None:
             # Part of this node: its namespace, and the topic this node resolves ``state`` to
             # (remaps included); no global arguments (a remapped node name would clash), and
-            # not in the executor: nothing wakes up per state message.
+            # (unless on_state) not in the executor: nothing wakes up per state message.
             self._probe_node = rclpy.create_node(
                 f"{self.get_name()}_state_probe",
                 namespace=self.get_namespace(),
@@ -513,14 +521,18 @@ class SchedulePublisher(GraphNode):
                 start_parameter_services=False,
                 use_global_arguments=False,
             )
-            self._probe = self._probe_node.create_subscription(
+            probe = self._probe_node.create_subscription(
                 QuadState,
                 self.resolve_topic_name("state"),
-                lambda _msg: None,
+                (lambda _msg: None) if on_state is None else self._timed(on_state),
                 LOOP_QOS,
                 raw=True,
             )
-            self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
+            if on_state is None:
+                self._probe = probe
+                self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
+            else:
+                self._probe_node.executor = self.executor
             self.get_logger().info(f"{topic} matched; following state")
 
         self.when_connected(
@@ -586,8 +598,11 @@ class SchedulePublisher(GraphNode):
         self.get_logger().info(f"{published} published; state refused {self.refused_text()}")
 
     def destroy_node(self) -> None:
-        if getattr(self, "_probe_node", None) is not None:
-            self._probe_node.destroy_node()
+        probe = getattr(self, "_probe_node", None)
+        if probe is not None:
+            if probe.executor is not None:  # joined the executor (on_state)
+                probe.executor.remove_node(probe)
+            probe.destroy_node()
         super().destroy_node()
 
     def message(self, j: int, t_ns: int) -> bytes:

@@ -2,8 +2,9 @@
 
 A component owns one optional parameter group ``<name>.*`` (schema :class:`Field` objects named
 ``<name>.<key>``, built into the frozen dataclass ``params_type`` whose fields are the keys)
-and returns its contribution to the disturbance d [K, 7] (layout DZ..DPSI, WIND_X..Z) at K
-times, held by the plant over one control period each. A component with ``uses_state`` reads
+and adds its contribution to the disturbance d [K, 7] (layout DZ..DPSI, WIND_X..Z) at K
+times (:meth:`Component.add`; :meth:`Component.sample` returns it alone), held by the plant
+over one control period each. A component with ``uses_state`` reads
 the vehicle's true state x [K, 16] (layout.py, world ENU) at the start of each period; the
 others see ``state=None``. Random components draw from the generator the caller passes (one
 per component, made by :meth:`Component.generator`), so a seeded sequence can be continued
@@ -18,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from quad_common.layout import DIST_SIZE
 from quad_common.schema import Field, build_params
 
 
@@ -48,9 +50,21 @@ class Component(ABC):
         (None: deterministic)."""
         return None
 
-    @abstractmethod
     def sample(
         self, t: np.ndarray, state: np.ndarray | None, rng: np.random.Generator | None
     ) -> np.ndarray:
         """Contribution d [K, 7] at times t [K] (s) and, if ``uses_state``, states
         x [K, 16]; draws (if any) from ``rng``."""
+        d = np.zeros((t.shape[0], DIST_SIZE))
+        self.add(d, t, state, rng)
+        return d
+
+    @abstractmethod
+    def add(
+        self,
+        d: np.ndarray,
+        t: np.ndarray,
+        state: np.ndarray | None,
+        rng: np.random.Generator | None,
+    ) -> None:
+        """Add the contribution at t [K] (and x [K, 16]) to d [K, 7] in place."""

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_common.layout import DIST_SIZE, WIND_X
+from quad_common.layout import WIND_X
 from quad_common.schema import Field
 from quad_sim.core.disturbance.component import Component
 
@@ -40,14 +40,8 @@ class Gust(Component):
     )
     params_type = GustParams
 
-    def __init__(self, params: GustParams) -> None:
-        super().__init__(params)
-        self._velocity = np.asarray(params.velocity, dtype=np.float64)
-
-    def sample(self, t, state, rng):
-        d = np.zeros((t.shape[0], DIST_SIZE))
-        d[t >= self.params.start_time, WIND_X : WIND_X + 3] = self._velocity
-        return d
+    def add(self, d, t, state, rng):
+        d[t >= self.params.start_time, WIND_X : WIND_X + 3] += np.asarray(self.params.velocity)
 
 
 COMPONENT = Gust

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_common.layout import DIST_SIZE, DZ
+from quad_common.layout import DZ
 from quad_common.schema import Field
 from quad_sim.core.disturbance.component import Component
 
@@ -70,20 +70,14 @@ class Lumped(Component):
     )
     params_type = LumpedParams
 
-    def __init__(self, params: LumpedParams) -> None:
-        super().__init__(params)
-        self._channels = np.asarray(params.channels, dtype=np.float64)
-
     def delta(self, t: np.ndarray | float) -> np.ndarray | float:
         """a sin(w t) + b cos(w t + phase) at t (s), before the channel multipliers."""
         p = self.params
         wt = np.multiply(p.omega, t)
         return p.a * np.sin(wt) + p.b * np.cos(wt + p.phase)
 
-    def sample(self, t, state, rng):
-        d = np.zeros((t.shape[0], DIST_SIZE))
-        d[:, DZ : DZ + 4] = np.asarray(self.delta(t))[:, None] * self._channels
-        return d
+    def add(self, d, t, state, rng):
+        d[:, DZ : DZ + 4] += np.asarray(self.delta(t))[:, None] * np.asarray(self.params.channels)
 
 
 COMPONENT = Lumped

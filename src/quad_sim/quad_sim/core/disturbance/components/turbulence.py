@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_common.layout import DIST_SIZE, WIND_X
+from quad_common.layout import WIND_X
 from quad_common.schema import Field
 from quad_sim.core.disturbance.component import Component
 
@@ -44,10 +44,8 @@ class Turbulence(Component):
     def generator(self) -> np.random.Generator:
         return np.random.default_rng(self.params.seed)
 
-    def sample(self, t, state, rng):
-        d = np.zeros((t.shape[0], DIST_SIZE))
-        d[:, WIND_X : WIND_X + 3] = rng.normal(0.0, self.params.std, size=(t.shape[0], 3))
-        return d
+    def add(self, d, t, state, rng):
+        d[:, WIND_X : WIND_X + 3] += rng.normal(0.0, self.params.std, size=(t.shape[0], 3))
 
 
 COMPONENT = Turbulence

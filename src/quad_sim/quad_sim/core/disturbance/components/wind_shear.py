@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quad_common.layout import DIST_SIZE, WIND_X, Z
+from quad_common.layout import WIND_X, Z
 from quad_common.schema import Field
 from quad_sim.core.disturbance.component import Component
 
@@ -53,15 +53,9 @@ class WindShear(Component):
     params_type = WindShearParams
     uses_state = True
 
-    def __init__(self, params: WindShearParams) -> None:
-        super().__init__(params)
-        self._gradient = np.asarray(params.gradient, dtype=np.float64)
-
-    def sample(self, t, state, rng):
+    def add(self, d, t, state, rng):
         height = np.maximum(state[:, Z] - self.params.base_height, 0.0)
-        d = np.zeros((t.shape[0], DIST_SIZE))
-        d[:, WIND_X : WIND_X + 2] = height[:, None] * self._gradient
-        return d
+        d[:, WIND_X : WIND_X + 2] += height[:, None] * np.asarray(self.params.gradient)
 
 
 COMPONENT = WindShear
