@@ -235,6 +235,7 @@ class MessageCodec:
         self.strings = tuple(f.path for f in self.fields if f.type == "string")
         # bounded: a flood of bad buffers (string lengths capped by the caller) stays small
         self.layout = functools.lru_cache(maxsize=4096)(self._layout)
+        self.offset = functools.lru_cache(maxsize=4096)(self._offset)
         self.string_offset = functools.lru_cache(maxsize=4096)(self._string_offset)
 
     def _layout(self, lens: tuple[int, ...] = ()) -> Layout:
@@ -243,12 +244,17 @@ class MessageCodec:
             raise CodecError(f"{self.msgtype}: {len(self.strings)} string lengths, got {lens}")
         return Layout(self.msgtype, self.fields, lens)
 
+    def _offset(self, path: str, lens: tuple[int, ...]) -> int:
+        """Buffer offset of field ``path`` (a string: of its length) after strings of byte
+        lengths ``lens`` (those before it, in order)."""
+        head = self.fields[: self.fields.index(self.by_path[path]) + 1]
+        n = sum(f.type == "string" for f in head)
+        return Layout(self.msgtype, head, (*lens, 0)[:n]).offsets[path]
+
     def _string_offset(self, lens: tuple[int, ...]) -> int:
-        """Buffer offset of the length of string number ``len(lens)`` after strings of
-        byte lengths ``lens``."""
-        i = len(lens)
-        head = self.fields[: self.fields.index(self.by_path[self.strings[i]]) + 1]
-        return Layout(self.msgtype, head, (*lens, 0)).offsets[self.strings[i]]
+        """Buffer offset of the length of string number ``len(lens)`` after strings of byte
+        lengths ``lens``."""
+        return self.offset(self.strings[len(lens)], lens)
 
     def lengths(self, raw: bytes | memoryview) -> tuple[int, ...]:
         """Byte lengths of the strings of ``raw`` (read, not validated)."""

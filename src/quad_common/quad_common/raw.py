@@ -30,6 +30,7 @@ from quad_common.codec import (
     STATE_COLUMNS,
     STATE_T,
     STATUS_T,
+    CodecError,
     FloatBlock,
     codec,
 )
@@ -57,9 +58,11 @@ def header_ns(raw: bytes | memoryview) -> int:
 
 
 class _Packer:
-    """Fast pack of one message type whose strings are fixed: the struct's items with the
-    strings (and zeros) filled in; :meth:`pack` sets the ``slots`` named at construction (a
-    field path, or ``(first, last)``: those consecutive fields as one list), in order."""
+    """Fast pack of one message type whose strings are fixed. :attr:`pack` takes the
+    ``slots`` named at construction (a field path, or ``(first, last)``: those consecutive
+    fields as one list), in order; it is generated from the layout as one ``struct.pack``
+    call with the constants (encapsulation, strings, zeros) in place, as fast as a
+    hand-written one."""
 
     def __init__(
         self, msgtype: str, strings: Mapping[str, str], slots: Sequence[str | tuple[str, str]]
@@ -67,25 +70,25 @@ class _Packer:
         c = codec(msgtype)
         encoded = {p: strings[p].encode() + b"\0" for p in c.strings}
         self.layout = lay = c.layout(tuple(len(encoded[p]) for p in c.strings))
-        template: list[Any] = list(lay.struct.unpack(bytes(lay.size)))
-        template[0] = ENCAPSULATION
+        env: dict[str, Any] = {"_pack": lay.struct.pack}
+        items: list[str] = []
+        for k, value in enumerate(lay.struct.unpack(bytes(lay.size))):
+            env[f"k{k}"] = value
+            items.append(f"k{k}")
+        env["k0"] = ENCAPSULATION
         for path, data in encoded.items():
             k = lay.items[path].start
-            template[k - 1 : k + 1] = (len(data), data)
-        self._template = template
-        self._slots: list[int | slice] = []
-        for s in slots:
-            if isinstance(s, tuple):
-                self._slots.append(lay.span(*s))
+            env[f"k{k - 1}"], env[f"k{k}"] = len(data), data
+        for j, s in enumerate(slots):
+            item = lay.span(*s) if isinstance(s, tuple) else lay.items[s]
+            if isinstance(s, tuple) or c.by_path[s].count:
+                items[item] = [f"*a{j}"] + [""] * (item.stop - item.start - 1)
             else:
-                item = lay.items[s]
-                self._slots.append(item if c.by_path[s].count else item.start)
-
-    def pack(self, *values: Any) -> bytes:
-        flat = self._template.copy()
-        for slot, value in zip(self._slots, values, strict=True):
-            flat[slot] = value
-        return self.layout.struct.pack(*flat)
+                items[item.start] = f"a{j}"
+        args = ", ".join(f"a{j}" for j in range(len(slots)))
+        body = ", ".join(i for i in items if i)
+        exec(f"def pack({args}):\n    return _pack({body})", env)  # noqa: S102 - from the layout
+        self.pack = env["pack"]
 
 
 class _ArrayMessage:
@@ -94,22 +97,37 @@ class _ArrayMessage:
     def __init__(
         self, msgtype: str, first: str, last: str, columns: Mapping[str, int], width: int
     ) -> None:
-        self.codec = codec(msgtype)
+        self.codec = c = codec(msgtype)
         self.block = FloatBlock(msgtype, first, last)
         self.positions = self.block.positions(columns, width)
+        self.identity = bool(np.array_equal(self.positions, np.arange(width)))
         self.width = width
+        head = c.fields[: c.fields.index(c.by_path[first])]
+        if [f.path for f in head if f.type == "string"] != ["header.frame_id"]:
+            raise CodecError(f"{msgtype}: {first} does not follow the header's one string")
+        self._len_at = c.string_offset(())
+        self._offsets: dict[bytes, int] = {}  # frame_id length field -> block offset
 
     def values(self, raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-        """(stamp ns, core array) of ``raw``."""
-        offset = self.block.offset(self.codec.layout_of(raw))
-        sec, nanosec = _STAMP.unpack_from(raw)
+        """(stamp ns, core array) of ``raw`` (a buffer check_raw accepted)."""
+        key = bytes(raw[self._len_at : self._len_at + 4])
+        offset = self._offsets.get(key)
+        if offset is None:
+            if len(self._offsets) > 4096:  # a bounded cache, whatever the buffers
+                self._offsets.clear()
+            lens = (int.from_bytes(key, "little"),)
+            offset = self._offsets[key] = self.codec.offset(self.block.first, lens)
         v = np.frombuffer(raw, np.float64, self.block.size, offset)
-        return sec * _NS + nanosec, v[self.positions]
+        sec, nanosec = _STAMP.unpack_from(raw)
+        return sec * _NS + nanosec, (v.copy() if self.identity else v[self.positions])
 
     def block_of(self, values: np.ndarray) -> list[float]:
         """The block's values (message order) of one core array."""
+        values = np.asarray(values, dtype=np.float64).reshape(self.width)
+        if self.identity:
+            return values.tolist()
         block = np.empty(self.block.size)
-        block[self.positions] = np.asarray(values, dtype=np.float64).reshape(self.width)
+        block[self.positions] = values
         return block.tolist()
 
 
@@ -120,7 +138,9 @@ _DISTURBANCE = _ArrayMessage(
     DISTURBANCE_T, "lumped", "wind_velocity", DISTURBANCE_COLUMNS, DIST_SIZE
 )
 _INPUT = _ArrayMessage(CONTROL_T, "u1", "u4", INPUT_COLUMNS, INPUT_SIZE)
-_STATUS_BLOCK = FloatBlock(STATUS_T, STATUS_FIELDS[0], "compute_time_us")
+_STATUS_BLOCK = FloatBlock(STATUS_T, STATUS_FIELDS[0], STATUS_FIELDS[-1])
+#: The status arrays in message order (each a float64[4]), then compute_time_us.
+_STATUS_ORDER = sorted(STATUS_FIELDS, key=_STATUS_BLOCK.start.__getitem__)
 _WORLD = {"header.frame_id": WORLD_FRAME}
 _HEAD = (_SEC, _NANOSEC, "sequence")
 _STATE_OUT = _Packer(STATE_T, _WORLD, (*_HEAD, _STATE.block.span))
@@ -141,7 +161,11 @@ def _named_packers(controller: str) -> tuple[_Packer, _Packer]:
     strings = {"header.frame_id": BODY_FRAME, "controller": controller}
     return (
         _Packer(CONTROL_T, strings, (*_HEAD, _INPUT.block.span, "saturated")),
-        _Packer(STATUS_T, strings, (*_HEAD, _STATUS_BLOCK.span, "mode", "saturated")),
+        _Packer(
+            STATUS_T,
+            strings,
+            (*_HEAD, _STATUS_BLOCK.span, "compute_time_us", "mode", "saturated"),
+        ),
     )
 
 
@@ -205,13 +229,10 @@ def pack_status(
     """Serialized ControllerStatus of one vehicle: ``status[name]`` is [4] or [1,4] for each
     of layout.STATUS_FIELDS; ``compute_time_us`` wall time of the step, us."""
     sec, nanosec = divmod(int(t_ns), _NS)
-    block = np.empty(_STATUS_BLOCK.size)
-    for name in STATUS_FIELDS:
-        i = _STATUS_BLOCK.start[name]
-        block[i : i + 4] = np.asarray(status[name], dtype=np.float64).reshape(4)
-    block[_STATUS_BLOCK.start["compute_time_us"]] = float(compute_time_us)
+    arrays = [np.asarray(status[k], dtype=np.float64).reshape(4) for k in _STATUS_ORDER]
+    block = np.concatenate(arrays)
     return _named_packers(controller)[1].pack(
-        sec, nanosec, sequence, block.tolist(), int(mode), bool(saturated)
+        sec, nanosec, sequence, block.tolist(), float(compute_time_us), int(mode), bool(saturated)
     )
 
 
@@ -266,6 +287,15 @@ TOPIC_KINDS = {
     "plant_status": "plant_status",
     "odom": "odom",
     "/clock": "clock",
+}
+#: kind -> (string offsets, layouts, the leaf names of its strings as errors name them)
+_CHECKED = {
+    kind: (
+        codec(t).string_offset,
+        codec(t).layout,
+        tuple(p.rsplit(".", 1)[-1] for p in codec(t).strings),
+    )
+    for kind, t in KIND_TYPES.items()
 }
 #: Longest string (``frame_id``, ``controller``, ``child_frame_id``) a buffer may announce,
 #: bytes with the NUL: longer ones are refused (and the layout caches stay bounded).
@@ -326,12 +356,11 @@ def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
             f"encapsulation {bytes(raw[:4]).hex(' ')}: only 00 01 00 00 (CDR little endian) "
             "is read"
         )
-    c = codec(KIND_TYPES[kind])
+    string_offset, layout, names = _CHECKED[kind]
     lens: tuple[int, ...] = ()
-    for path in c.strings:
-        what = path.rsplit(".", 1)[-1]
-        lens += (_string_len(raw, c.string_offset(lens), n, what),)
-    size = c.layout(lens).size
+    for name in names:
+        lens += (_string_len(raw, string_offset(lens), n, name),)
+    size = layout(lens).size
     padded = size + (-size % 4)
     if n == size or (n == padded and not any(raw[size:])):
         if tag:
