@@ -20,6 +20,7 @@ from ros_testing import (
     REPO_ROOT,
     node_command,
     realtime_prefix,
+    run_case_command,
     run_refused,
     start_node,
     wait_until,
@@ -300,24 +301,10 @@ def test_wind_shear_graph_equals_the_in_process_runner(ros_env: dict, tmp_path: 
     shutil.copy(config / "scenarios" / "examples" / "case1_wind_shear.yaml", config / "scenarios")
     env = dict(ros_env, QUAD_CONFIG_DIR=str(config))
     out = tmp_path / "bag"
-    proc = subprocess.run(
-        [
-            str(REPO_ROOT / "scripts" / "run_case.sh"),
-            "case1_wind_shear",
-            "bstc",
-            "--duration",
-            "1.0",
-            "--domain-id",
-            ros_env["ROS_DOMAIN_ID"],
-            "--out",
-            str(out),
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
+    args = run_case_command(
+        "case1_wind_shear", "bstc", out, "--duration", "1.0", domain_id=ros_env["ROS_DOMAIN_ID"]
     )
+    proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     data = read_run(out)
     res = run_closed_loop(load_run("case1_wind_shear", "bstc", root=config), duration=1.0)
