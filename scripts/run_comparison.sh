@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The main job: BSTC vs BSMC vs PID on the paper's scenarios, through the ROS 2 node graph,
-# recorded to rosbag2 and analysed from the bags alone.
+# The main job: BSTC vs BSMC vs PID (the paper's comparison) and every other registered law on
+# the paper's scenarios, through the ROS 2 node graph, recorded to rosbag2 and analysed from
+# the bags alone.
 #
 #   scripts/run_comparison.sh [--case case1_climb|case2_gust|all] [--out DIR]
 #                             [--mode lockstep|realtime] [--duration S]
@@ -14,10 +15,11 @@
 # less than the cores (nproc), at least 1, at most 3 (2 cores: 1). A profile with an
 # actuator mode is a variant (paper, physical, physical_ideal, paper_rotor_limited).
 # Bootstraps the workspace (scripts/setup.sh, a no-op
-# when up to date), then per variant and case runs the three controllers, --jobs at
-# once (3 = all at once; use fewer where cores are short: an overloaded recorder loses
-# messages and the report then fails the run), with scripts/run_case.sh, each on its own
-# ROS_DOMAIN_ID (three ids locked like the test fixtures do, or the --domain-ids given), one
+# when up to date), then per variant and case runs every law of the registry
+# (python -m quad_control.core.controllers list), --jobs at once (use fewer where cores are
+# short: an overloaded recorder loses messages and the report then fails the run), with
+# scripts/run_case.sh, each on its own ROS_DOMAIN_ID (one of three ids locked like the test
+# fixtures do, or the --domain-ids given, that no running run holds), one
 # bag each in DIR/<case>/<controller>/ (with more than one variant:
 # DIR/<variant>/<case>/<controller>/), the run's output in <controller>.log and its node
 # logs in <controller>.logs/ beside it. Shows the simulated time recorded so far of every
@@ -33,7 +35,7 @@ set -m  # every run in its own process group: signals reach it, its nodes can be
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
-controllers=(pid bsmc bstc)
+controllers=()  # the registry's laws, read after the set-up
 all_cases=(case1_climb case2_gust)
 
 usage() {
@@ -145,6 +147,9 @@ while IFS=$'\t' read -r name prof _ extra; do
     variant_overlays[$name]="$extra"
 done <<<"$variant_lines"
 
+mapfile -t controllers < <(python -m quad_control.core.controllers list)
+((${#controllers[@]})) || die "no control law registered (python -m quad_control.core.controllers list)"
+
 out="$(cd "$out" && pwd)"
 for act in "${modes[@]}"; do
     for c in "${cases[@]}"; do
@@ -180,12 +185,26 @@ trap cleanup EXIT
 trap 'echo "run_comparison.sh: interrupted; stopping the runs" >&2; exit 130' INT
 trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TERM
 
-# run_cmd I: the run_case.sh command of controller I of the current case, in cmd=(...).
+# run_cmd I: the run_case.sh command of controller I of the current case on its domain
+# id_of[I], in cmd=(...).
 run_cmd() {
     cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
-        --mode "$mode" --domain-id "${ids[$1]}" ${overlay[@]+"${overlay[@]}"})
+        --mode "$mode" --domain-id "${id_of[$1]}" ${overlay[@]+"${overlay[@]}"})
     [[ -n "$duration" ]] && cmd+=(--duration "$duration")
     return 0
+}
+
+# free_id: a locked domain id that no running run holds (there is one: jobs <= 3 ids).
+free_id() {
+    local id j
+    for id in "${ids[@]}"; do
+        for j in "${!controllers[@]}"; do
+            [[ -n "${run_pids[$j]}" && -z "${rcs[$j]}" && "${id_of[$j]}" == "$id" ]] &&
+                continue 2
+        done
+        echo "$id"
+        return
+    done
 }
 
 # sim_seconds BAG PERIOD: simulated time recorded so far = QuadState messages in the bag's
@@ -222,17 +241,22 @@ for act in "${modes[@]}"; do
         read -r total periods <<<"$plan"
         read -r -a periods <<<"$periods"
         [[ -n "$duration" ]] && total="$duration"
-        run_pids=("" "" "")
-        starts=("" "" "")
+        run_pids=()
+        starts=()
         cmds=()
+        rcs=()
+        walls=()
+        id_of=()
         for i in "${!controllers[@]}"; do
-            run_cmd "$i"
-            cmds+=("$(printf '%q ' "${cmd[@]}")")
+            run_pids[i]=""
+            starts[i]=""
+            cmds[i]=""
+            rcs[i]=""
+            walls[i]=""
+            id_of[i]=""
         done
         echo "run_comparison.sh: [$act $c] ${controllers[*]}, ${total} s simulated each," \
             "$jobs at a time" >&2
-        rcs=("" "" "")
-        walls=("" "" "")
         last_print=0
         next=0
         while :; do
@@ -241,7 +265,9 @@ for act in "${modes[@]}"; do
                 [[ -n "${run_pids[$i]}" && -z "${rcs[$i]}" ]] && active=$((active + 1))
             done
             while ((next < ${#controllers[@]} && active < jobs)); do
+                id_of[next]="$(free_id)"
                 run_cmd "$next"
+                cmds[next]="$(printf '%q ' "${cmd[@]}")"
                 (cd "$root" && exec "${cmd[@]}") >"$base/${controllers[$next]}.log" 2>&1 \
                     </dev/null &
                 run_pids[next]=$!
@@ -266,7 +292,7 @@ for act in "${modes[@]}"; do
                         'BEGIN {printf "%.1f", b - a}')"
                     states="$(awk -v t="$total" -v p="${periods[$i]}" \
                         'BEGIN {printf "%d", int(t / p + 0.5)}')"
-                    printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$act" "$c" "$law" "${ids[$i]}" \
+                    printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$act" "$c" "$law" "${id_of[$i]}" \
                         "$rc" "${walls[$i]}" "$states" "${cmds[$i]% }" >>"$manifest"
                     if ((rc != 0)); then
                         failed+=("$act/$c/$law (exit $rc, log: $base/$law.log)")

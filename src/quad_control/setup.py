@@ -1,5 +1,6 @@
-"""ament_python package quad_control: reference, controllers (BSTC, BSMC, PID), analysis."""
+"""ament_python package quad_control: reference, controllers (the law registry), analysis."""
 
+import ast
 import os
 
 from setuptools import find_packages, setup
@@ -30,6 +31,22 @@ def repo_config_files() -> list[tuple[str, list[str]]]:
     return entries
 
 
+def law_executables() -> list[str]:
+    """One ``<law>_node`` console script per law: each module of quad_control/core/controllers
+    with a top-level ``LAW = ...`` (the registry's rule, read without importing the package)."""
+    folder = os.path.join(here, package_name, "core", "controllers")
+    names = []
+    for fname in sorted(os.listdir(folder)):
+        if not fname.endswith(".py") or fname.startswith("_"):
+            continue
+        with open(os.path.join(folder, fname), encoding="utf-8") as f:
+            tree = ast.parse(f.read(), fname)
+        targets = [t for n in tree.body if isinstance(n, ast.Assign) for t in n.targets]
+        if any(getattr(t, "id", "") == "LAW" for t in targets):
+            names.append(fname[:-3])
+    return [f"{n}_node = quad_control.nodes.controller_node:main_{n}" for n in names]
+
+
 setup(
     name=package_name,
     version="0.1.0",
@@ -43,14 +60,13 @@ setup(
     zip_safe=True,
     maintainer="Quad BSTC maintainers",
     maintainer_email="maintainers@quad-bstc.org",
-    description="Reference, controller (BSTC, BSMC, PID) and recorder nodes (ROS 2 Jazzy).",
+    description="Reference, controller (one per registered law) and recorder nodes (ROS 2 Jazzy).",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "reference_node = quad_control.nodes.reference_node:main",
-            "bstc_node = quad_control.nodes.controller_node:main_bstc",
-            "bsmc_node = quad_control.nodes.controller_node:main_bsmc",
-            "pid_node = quad_control.nodes.controller_node:main_pid",
+            *law_executables(),
+            "controller_node = quad_control.nodes.controller_node:main",
             "recorder_node = quad_control.nodes.recorder_node:main",
             "composed_run = quad_control.composed:main",
             "quad-analyze = quad_control.analysis.cli:main",

@@ -15,12 +15,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from quad_common.layout import PHI, PSI, THETA, W1, W4, P, Q, R, Z
-from quad_control.core.controllers import CONTROLLERS
+from quad_control.core.controllers import law_names
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import load_run
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
-NAMES = tuple(CONTROLLERS)
+NAMES = law_names(paper=True)  # law-specific checks; every law: test_law_contract.py
 MODES = ("ideal", "rotor_limited")
 
 SCENARIO = """\
@@ -40,24 +40,42 @@ plant_node:
 """
 
 
-def make_setup(tmp_path: Path, name: str, mode: str, shape: str, initial, final,
-               step_time: float = 0.0, duration: float = 5.0, anti_windup: bool = True,
-               case: str = "test_case", profile: str = "paper"):
+def make_setup(
+    tmp_path: Path,
+    name: str,
+    mode: str,
+    shape: str,
+    initial,
+    final,
+    step_time: float = 0.0,
+    duration: float = 5.0,
+    anti_windup: bool = True,
+    case: str = "test_case",
+    profile: str = "paper",
+):
     """Copy config/ to tmp_path, set the actuator mode (and anti_windup), add a scenario."""
     root = tmp_path / "config"
     if not root.exists():
         shutil.copytree(CONFIG, root)
     veh = (CONFIG / "vehicle.yaml").read_text()
     assert "actuator_mode: ideal" in veh
-    (root / "vehicle.yaml").write_text(veh.replace("actuator_mode: ideal",
-                                                   f"actuator_mode: {mode}"))
+    (root / "vehicle.yaml").write_text(
+        veh.replace("actuator_mode: ideal", f"actuator_mode: {mode}")
+    )
     ctrl = (CONFIG / f"{name}.yaml").read_text()
     assert "anti_windup: true" in ctrl
     (root / f"{name}.yaml").write_text(
-        ctrl.replace("anti_windup: true", f"anti_windup: {str(anti_windup).lower()}"))
-    (root / "scenarios" / f"{case}.yaml").write_text(SCENARIO.format(
-        shape=shape, initial=[float(v) for v in initial], final=[float(v) for v in final],
-        step_time=float(step_time), duration=float(duration)))
+        ctrl.replace("anti_windup: true", f"anti_windup: {str(anti_windup).lower()}")
+    )
+    (root / "scenarios" / f"{case}.yaml").write_text(
+        SCENARIO.format(
+            shape=shape,
+            initial=[float(v) for v in initial],
+            final=[float(v) for v in final],
+            step_time=float(step_time),
+            duration=float(duration),
+        )
+    )
     return load_run(case, name, root=root, profile=profile)
 
 
@@ -68,7 +86,7 @@ def perturbed_hover_state(setup, z: float) -> np.ndarray:
     x0[Z] = z - 0.2
     x0[PHI], x0[THETA], x0[PSI] = 0.05, -0.04, 0.1
     x0[P], x0[Q], x0[R] = 0.1, -0.1, 0.05
-    x0[W1:W4 + 1] = setup.vehicle.hover_rotor_speed
+    x0[W1 : W4 + 1] = setup.vehicle.hover_rotor_speed
     return x0
 
 
@@ -80,15 +98,14 @@ def test_holds_hover_from_a_perturbed_start(tmp_path, name, mode):
     initial errors (<= 0.2) have decayed by e^-24 (up to the reaching phase): every error
     < 1e-4 and U back at (m g, 0, 0, 0) to 1e-3; tilt never above the initial 0.05 rad by
     more than a factor 3."""
-    setup = make_setup(tmp_path, name, mode, "hover", [5.0, 0, 0, 0], [5.0, 0, 0, 0],
-                       duration=6.0)
+    setup = make_setup(tmp_path, name, mode, "hover", [5.0, 0, 0, 0], [5.0, 0, 0, 0], duration=6.0)
     res = run_closed_loop(setup, x0=perturbed_hover_state(setup, 5.0))
     e = res.status["tracking_error"]
     assert np.all(np.isfinite(res.x))
     assert_allclose(e[-1], 0.0, atol=1e-4)
     weight = setup.vehicle.mass * setup.vehicle.gravity
     assert_allclose(res.u[-1], [weight, 0, 0, 0], atol=1e-3)
-    assert np.abs(res.x[:, PHI:THETA + 1]).max() < 0.15
+    assert np.abs(res.x[:, PHI : THETA + 1]).max() < 0.15
 
 
 STEPS = {"z": (0, 1.0), "phi": (1, 0.1), "theta": (2, 0.1), "psi": (3, 0.2)}
@@ -125,8 +142,16 @@ def test_pid_yaw_step_is_the_designed_third_order_loop(tmp_path):
     acceleration); the runner must reproduce it to rounding. Its continuous limit has the
     designed poles -8, -10, -42.43 (docs/gains.md): the response stays within 3 % of the
     step of the continuous third-order model."""
-    setup = make_setup(tmp_path, "pid", "ideal", "step", [5.0, 0, 0, 0],
-                       [5.0, 0.0, 0.0, 0.01], step_time=0.0, duration=2.0)
+    setup = make_setup(
+        tmp_path,
+        "pid",
+        "ideal",
+        "step",
+        [5.0, 0, 0, 0],
+        [5.0, 0.0, 0.0, 0.01],
+        step_time=0.0,
+        duration=2.0,
+    )
     res = run_closed_loop(setup)
     p = setup.controller.params
     kp, ki, kd, T = p.psi_kp, p.psi_ki, p.psi_kd, 1e-3
@@ -154,8 +179,9 @@ def test_sliding_mode_reaches_and_keeps_the_boundary_layer(tmp_path, name):
     Phi = 0.01. The reaching law drives s into the layer |s| <= Phi and keeps it there; on
     s ~ 0 the error then follows the sliding dynamics (poles -4, -10). Checked: |s| <= Phi
     for every channel over the last 3 s."""
-    setup = make_setup(tmp_path, name, "ideal", "step", [5.0, 0, 0, 0], [6.0, 0, 0, 0],
-                       step_time=0.5)
+    setup = make_setup(
+        tmp_path, name, "ideal", "step", [5.0, 0, 0, 0], [6.0, 0, 0, 0], step_time=0.5
+    )
     res = run_closed_loop(setup)
     s = res.status["sliding_surface"]
     assert np.abs(s[res.t >= 0.5, 0]).max() >= 3.9
@@ -171,9 +197,18 @@ def test_rotor_limited_climb_stays_in_control_with_anti_windup(tmp_path, name):
     anti-windup, and the attitude errors stay below 0.05 rad."""
     over = {}
     for aw in (True, False):
-        setup = make_setup(tmp_path, name, "rotor_limited", "step", [0.0] * 4,
-                           [20.0, 0, 0, 0], duration=20.0, anti_windup=aw,
-                           case=f"climb_{aw}", profile="physical")
+        setup = make_setup(
+            tmp_path,
+            name,
+            "rotor_limited",
+            "step",
+            [0.0] * 4,
+            [20.0, 0, 0, 0],
+            duration=20.0,
+            anti_windup=aw,
+            case=f"climb_{aw}",
+            profile="physical",
+        )
         res = run_closed_loop(setup)
         assert_allclose(res.u[:100, 0], setup.vehicle.max_thrust, rtol=1e-9)
         over[aw] = res.x[:, Z].max() - 20.0

@@ -31,14 +31,14 @@ from quad_common.layout import (
     ref_index,
 )
 from quad_common.vehicle import load_vehicle
-from quad_control.core.controllers import CONTROLLERS, load_controller, make_controller
+from quad_control.core.controllers import law_names, load_controller, make_controller
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 VEHICLE = load_vehicle([CONFIG / "vehicle.yaml"])
 LIMITED = dataclasses.replace(VEHICLE, actuator_mode="rotor_limited")
 M, G = VEHICLE.mass, VEHICLE.gravity
 IXX, IYY, IZZ, JR = VEHICLE.ixx, VEHICLE.iyy, VEHICLE.izz, VEHICLE.rotor_inertia
-NAMES = tuple(CONTROLLERS)
+NAMES = law_names(paper=True)  # law-specific checks; every law: test_law_contract.py
 
 
 def controller(name: str, vehicle=VEHICLE, n: int = 1, **overrides):
@@ -53,7 +53,7 @@ def hover_state(z: float = 0.0) -> np.ndarray:
     """Level, at rest, at altitude z, every rotor at the hover speed sqrt(m g / (4 C_T))."""
     x = np.zeros(STATE_SIZE)
     x[Z] = z
-    x[W1:W4 + 1] = VEHICLE.hover_rotor_speed
+    x[W1 : W4 + 1] = VEHICLE.hover_rotor_speed
     return x
 
 
@@ -100,8 +100,11 @@ def test_bstc_altitude_hand_computed():
     u = c.update(0.0, x, reference(z=2.0))
     expected = 0.65 * (9.81 - 2.0 + 35.0 + 33.0 * math.sqrt(3.5))
     assert_allclose(u[0, 0], expected, rtol=1e-14)
-    assert_allclose(u[0, 0], bstc_z_expected(1.0, 0.5, 2.0, 0.0, 0.0, 4.0, 10.0, 33.0, 0.0,
-                                             0.0, 0.01), rtol=1e-14)
+    assert_allclose(
+        u[0, 0],
+        bstc_z_expected(1.0, 0.5, 2.0, 0.0, 0.0, 4.0, 10.0, 33.0, 0.0, 0.0, 0.01),
+        rtol=1e-14,
+    )
     assert_allclose(c.status["velocity_error"][0, 0], -3.5, rtol=1e-15)
     assert_allclose(u[0, 1:], 0.0, atol=1e-15)
 
@@ -117,7 +120,7 @@ def test_bstc_roll_with_gyroscopic_and_inertial_coupling():
     x = hover_state(0.0)
     x[PHI] = 0.05
     x[P], x[Q], x[R] = 0.2, 0.3, -0.1
-    x[W1:W4 + 1] = (200.0, 210.0, 190.0, 220.0)
+    x[W1 : W4 + 1] = (200.0, 210.0, 190.0, 220.0)
     u = c.update(0.0, x, reference(phi=0.1, rates=(0, 0.4, 0, 0), accs=(0, -0.3, 0, 0)))
     # phi = 0.05 tilts the body, so the roll channel's Euler rates are the kinematic ones:
     sp, cp = math.sin(0.05), math.cos(0.05)
@@ -125,8 +128,14 @@ def test_bstc_roll_with_gyroscopic_and_inertial_coupling():
     a1, a2 = (IYY - IZZ) / IXX, JR / IXX
     e, e_dot = 0.05, 0.4 - phi_dot
     zj = phi_dot - (0.4 + 5.0 * e)
-    expected = IXX * (-0.3 + 5.0 * e_dot - 12.0 * zj - a1 * theta_dot * psi_dot
-                      - a2 * theta_dot * 40.0 + 8.0 * math.sqrt(abs(zj)))
+    expected = IXX * (
+        -0.3
+        + 5.0 * e_dot
+        - 12.0 * zj
+        - a1 * theta_dot * psi_dot
+        - a2 * theta_dot * 40.0
+        + 8.0 * math.sqrt(abs(zj))
+    )
     assert_allclose(u[0, 1], expected, rtol=1e-13)
     assert_allclose(zj, -0.45, rtol=1e-12)
 
@@ -136,19 +145,21 @@ def euler_rates(x):
     phi, theta = x[PHI], x[THETA]
     sp, cp, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
     W = np.array([[1.0, sp * tt, cp * tt], [0.0, cp, -sp], [0.0, sp / ct, cp / ct]])
-    return W @ x[P:R + 1]
+    return W @ x[P : R + 1]
 
 
 def model_accelerations(x, u):
     """Near-hover model of the paper with U2..U4 as torques: (z, phi, theta, psi)_ddot."""
     phi_dot, theta_dot, psi_dot = euler_rates(x)
     omega = x[W2] + x[W4] - x[W1] - x[W3]
-    return np.array([
-        -G + math.cos(x[PHI]) * math.cos(x[THETA]) / M * u[0],
-        (IYY - IZZ) / IXX * theta_dot * psi_dot + JR / IXX * theta_dot * omega + u[1] / IXX,
-        (IZZ - IXX) / IYY * phi_dot * psi_dot - JR / IYY * phi_dot * omega + u[2] / IYY,
-        (IXX - IYY) / IZZ * phi_dot * theta_dot + u[3] / IZZ,
-    ])
+    return np.array(
+        [
+            -G + math.cos(x[PHI]) * math.cos(x[THETA]) / M * u[0],
+            (IYY - IZZ) / IXX * theta_dot * psi_dot + JR / IXX * theta_dot * omega + u[1] / IXX,
+            (IZZ - IXX) / IYY * phi_dot * psi_dot - JR / IYY * phi_dot * omega + u[2] / IYY,
+            (IXX - IYY) / IZZ * phi_dot * theta_dot + u[3] / IZZ,
+        ]
+    )
 
 
 @pytest.mark.parametrize("name", ["bstc", "bsmc"])
@@ -165,9 +176,8 @@ def test_surface_dynamics_equal_reaching_law_on_the_model(name):
     x = hover_state(3.0)
     x[PHI], x[THETA], x[PSI] = 0.2, -0.15, 0.4
     x[VZ], x[P], x[Q], x[R] = -0.7, 0.3, -0.2, 0.25
-    x[W1:W4 + 1] = (215.0, 232.0, 221.0, 240.0)
-    r = reference(4.0, 0.1, 0.05, 0.2, rates=(0.3, -0.2, 0.1, 0.05),
-                  accs=(0.5, 0.4, -0.3, 0.2))
+    x[W1 : W4 + 1] = (215.0, 232.0, 221.0, 240.0)
+    r = reference(4.0, 0.1, 0.05, 0.2, rates=(0.3, -0.2, 0.1, 0.05), accs=(0.5, 0.4, -0.3, 0.2))
     for _ in range(5):
         c.update(0.0, x + rng.normal(0.0, 1e-3, STATE_SIZE), r)
     u = c.update(0.0, x, r)[0]
@@ -179,7 +189,7 @@ def test_surface_dynamics_equal_reaching_law_on_the_model(name):
         cg = getattr(p, f"{chn}_c")
         lam = getattr(p, f"{chn}_lambda")
         phi_b = getattr(p, f"{chn}_boundary")
-        xd, xd_dot, xd_ddot = r[3 * ch:3 * ch + 3]
+        xd, xd_dot, xd_ddot = r[3 * ch : 3 * ch + 3]
         zj = vel[ch] - xd_dot - cg * (xd - pos[ch])
         s = zj + lam * c.status["surface_integral"][0, ch]
         assert_allclose(c.status["sliding_surface"][0, ch], s, rtol=1e-12)
@@ -296,9 +306,13 @@ def test_non_finite_measurement_gives_nan_and_keeps_state(name):
     assert not bad.saturated[0]
     ug = good.update(0.001, x, ref)
     assert_allclose(u[1], ug[1], rtol=0.0, atol=0.0)
-    assert_allclose(bad.integrator_state[0], good.integrator_state[0] - 1e-3 *
-                    good.status["velocity_error"][0] * (name != "pid")
-                    - 1e-3 * good.status["tracking_error"][0] * (name == "pid"), rtol=1e-12)
+    assert_allclose(
+        bad.integrator_state[0],
+        good.integrator_state[0]
+        - 1e-3 * good.status["velocity_error"][0] * (name != "pid")
+        - 1e-3 * good.status["tracking_error"][0] * (name == "pid"),
+        rtol=1e-12,
+    )
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -307,9 +321,10 @@ def test_batch_equals_single_vehicles_and_gains_batch(name):
     controllers; per-vehicle gains (gains_batch) act on their own row only."""
     rng = np.random.default_rng(7)
     x = np.stack([hover_state(z) for z in (0.0, 1.0, 2.0)])
-    x[:, PHI:R + 1] += rng.normal(0.0, 0.05, (3, 6))
-    ref = np.stack([reference(z=1.0, phi=0.1), reference(z=0.5, theta=-0.1),
-                    reference(z=2.5, psi=0.2)])
+    x[:, PHI : R + 1] += rng.normal(0.0, 0.05, (3, 6))
+    ref = np.stack(
+        [reference(z=1.0, phi=0.1), reference(z=0.5, theta=-0.1), reference(z=2.5, psi=0.2)]
+    )
     batch = controller(name, n=3)
     singles = [controller(name) for _ in range(3)]
     for _ in range(3):
@@ -320,9 +335,14 @@ def test_batch_equals_single_vehicles_and_gains_batch(name):
     gb = np.tile([getattr(batch.params, n.replace(".", "_")) for n in cols], (3, 1))
     gb[1, cols.index("phi." + batch.gain_names[0])] *= 2.0
     batch.set_gains_batch(gb)
-    assert_allclose(batch.update(0.0, x, ref)[[0, 2]],
-                    np.stack([singles[0].update(0.0, x[0], ref[0])[0],
-                              singles[2].update(0.0, x[2], ref[2])[0]]), rtol=0, atol=0)
+    assert_allclose(
+        batch.update(0.0, x, ref)[[0, 2]],
+        np.stack(
+            [singles[0].update(0.0, x[0], ref[0])[0], singles[2].update(0.0, x[2], ref[2])[0]]
+        ),
+        rtol=0,
+        atol=0,
+    )
 
 
 def test_reset_and_live_retune_keep_or_clear_state():

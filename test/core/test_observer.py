@@ -12,7 +12,7 @@ from numpy.testing import assert_allclose
 
 from quad_common.layout import DIST_SIZE, DPHI, DPSI, DTHETA, DZ
 from quad_common.schema import ConfigError
-from quad_control.core.controllers import CONTROLLERS
+from quad_control.core.controllers import CONTROLLERS, law_spec
 from quad_control.core.controllers.base import load_params
 from quad_control.core.observer import dob_advance, dob_estimate
 from quad_control.core.scenario import load_run
@@ -43,7 +43,9 @@ def test_estimate_converges_to_a_constant_injected_disturbance(name):
     from t = 0, observer on (L = 20 1/s, time constant 50 ms): after 2 s (40 time constants)
     d_hat equals Delta up to what the model does not contain: the drag at the (near zero)
     hover speed and the Euler-rate kinematics (phi_ddot ~ p_dot) at the small hover angles,
-    both below 1 % of Delta here (tolerance 2 % + 1e-3). The vehicle holds z within 1 mm."""
+    both below 1 % of Delta here (tolerance 2 % + 1e-3). The vehicle holds z within 1 mm
+    (the paper's laws; 2 mm for the others: PX4's altitude PID, ~1 1/s, is still settling
+    the transient from before the estimate converged)."""
     setup = load_run("case2_gust", name, overlays=("dob",))
     ctrl, plant = setup.controller, setup.plant
     x0 = plant.x.copy()
@@ -59,7 +61,7 @@ def test_estimate_converges_to_a_constant_injected_disturbance(name):
         u = ctrl.update(k * 1e-3, plant.x, ref)
         plant.step(u, d, 1)
     assert_allclose(ctrl.disturbance_estimate[0], delta, rtol=2e-2, atol=1e-3)
-    assert abs(plant.x[0, 2] - 20.0) < 1e-3
+    assert abs(plant.x[0, 2] - 20.0) < (1e-3 if law_spec(name).paper else 2e-3)
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))

@@ -135,7 +135,7 @@ def test_profile_reaches_load_run_and_an_unknown_profile_exits_2(monkeypatch, ca
     assert rob.main([*argv, "--profile", "physical"]) == 0
     out = capsys.readouterr().out
     assert out.splitlines()[0].startswith("case2_gust, profile physical, overlays rotor_limited")
-    assert len(seen) == 3 * len(rob.DELAYS)
+    assert len(seen) == len(rob.CONTROLLERS) * len(rob.DELAYS)
     assert all(s.profile == "physical" for s in seen)
     assert all(s.plant_params.drag_linear == (0.22, 0.22, 0.47) for s in seen)
     assert all(s.vehicle.actuator_mode == "rotor_limited" for s in seen)

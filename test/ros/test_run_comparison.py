@@ -1,4 +1,4 @@
-"""scripts/run_comparison.sh end to end: three ROS graphs at once, bags, report, plots.
+"""scripts/run_comparison.sh end to end: one ROS graph per registered law, bags, report, plots.
 
 The short horizon (0.5 s of case 1) keeps the run well under a minute; the full comparison is
 what the README shows. The report's numbers are checked against ``quad-analyze --json`` on
@@ -19,12 +19,15 @@ from pathlib import Path
 import pytest
 from ros_testing import REPO_ROOT, wait_until
 
+from quad_control.core.controllers import law_names, laws
+
 SCRIPT = REPO_ROOT / "scripts" / "run_comparison.sh"
 ROS2RUN = REPO_ROOT / "scripts" / "ros2run"
-CONTROLLERS = ("pid", "bsmc", "bstc")
-LABEL = {"pid": "PID", "bsmc": "BSMC", "bstc": "BSTC"}
+CONTROLLERS = law_names()  # the main job runs every registered law
+PAPER = law_names(paper=True)  # the rows of Tables 3 and 4; the others: "Beyond the paper"
+LABEL = {spec.name: spec.label for spec in laws()}
 DURATION_S = 0.5
-CONTROL_PERIOD_S = 0.001  # config/{pid,bsmc,bstc}.yaml control_period
+CONTROL_PERIOD_S = 0.001  # config/<law>.yaml control_period
 RUN_TIMEOUT_S = 240.0
 
 
@@ -59,6 +62,15 @@ def _row(text: str, after: str, first_cell: str) -> list[str]:
     raise AssertionError(f"no row {first_cell!r} after {after!r}")
 
 
+def _table(text: str, after: str) -> list[str]:
+    """The rows (header and separator included) of the first table after the line ``after``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(after))
+    rows = [line for line in lines[start + 1 :] if line.startswith("|") or not line.strip()]
+    block = "\n".join(rows).strip().split("\n\n")[0]
+    return block.splitlines()
+
+
 @pytest.mark.parametrize(
     "bad, message",
     [
@@ -90,7 +102,7 @@ def test_bad_arguments_exit_2_with_one_line(bad, message):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory):
-    """case1_climb, 0.5 s, three controllers (two at a time) on three locked domain ids.
+    """case1_climb, 0.5 s, every law (two at a time) on three locked domain ids.
 
     Lockstep: the plant steps round(0.5 / 0.001) = 500 times and waits for every
     subscriber, so each bag holds 500 states (t = 0 .. 0.499 s) and no topic loses a message.
@@ -122,20 +134,13 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     assert f"report: {out}/report.md" in proc.stdout.splitlines()
     assert not _processes_mentioning(str(out)), _processes_mentioning(str(out))
     # Progress: which run, sim time / total; the final line has every run done at 0.5 s.
-    assert re.search(
-        r"^\[paper case1_climb\] pid done 0\.5/0\.5 s in [0-9.]+ s \| bsmc done "
-        r"0\.5/0\.5 s in [0-9.]+ s \| bstc done 0\.5/0\.5 s in [0-9.]+ s \| wall",
-        proc.stderr,
-        re.M,
-    ), proc.stderr
+    done = " \\| ".join(f"{c} done 0\\.5/0\\.5 s in [0-9.]+ s" for c in CONTROLLERS)
+    assert re.search(rf"^\[paper case1_climb\] {done} \| wall", proc.stderr, re.M), proc.stderr
     assert wall < RUN_TIMEOUT_S
-    # --jobs 2: bstc waits for a free slot; its own domain id all the same.
-    assert re.search(
-        r"^\[paper case1_climb\] pid [0-9.]+/0\.5 s \| bsmc [0-9.]+/0\.5 s \| "
-        r"bstc waiting \| wall",
-        proc.stderr,
-        re.M,
-    ), proc.stderr
+    # --jobs 2: the third law on waits for a free slot and a domain id no running run holds.
+    first = [f"{c} [0-9.]+/0\\.5 s" for c in CONTROLLERS[:2]]
+    waiting = " \\| ".join(first + [f"{c} waiting" for c in CONTROLLERS[2:]])
+    assert re.search(rf"^\[paper case1_climb\] {waiting} \| wall", proc.stderr, re.M), proc.stderr
 
     case_dir = out / "case1_climb"
     bags = [case_dir / c for c in CONTROLLERS]
@@ -146,11 +151,12 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         for line in (out / "runs.tsv").read_text().splitlines()
         if not line.startswith("#")
     ]
-    # One row per run in the order they finished: controller, domain id, exit code, states.
-    assert sorted((r[2], r[3], r[4], r[6]) for r in manifest) == sorted(
-        (c, str(i), "0", str(round(DURATION_S / CONTROL_PERIOD_S)))
-        for c, i in zip(CONTROLLERS, ids, strict=True)
+    # One row per run in the order they finished: controller, exit code, states; each on one
+    # of the locked domain ids.
+    assert sorted((r[2], r[4], r[6]) for r in manifest) == sorted(
+        (c, "0", str(round(DURATION_S / CONTROL_PERIOD_S))) for c in CONTROLLERS
     )
+    assert {r[3] for r in manifest} <= {str(i) for i in ids}
 
     qa = subprocess.run(
         [
@@ -185,15 +191,27 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     text = (out / "report.md").read_text()
     for ctrl in CONTROLLERS:
         m, label = expected[ctrl]["metrics"], LABEL[ctrl]
-        t3 = _row(text, "Table 3", label)
-        # Controller, paper, entry to stay, rel. error, physical minimum, first entry, rise,
-        # overshoot, ...
-        assert [t3[2], *t3[5:8]] == [
-            _num(m["z_band_entry_s"], ".3f"),
-            _num(m["z_band_first_entry_s"], ".3f"),
-            _num(m["z_rise_10_90_s"], ".3f"),
-            _num(m["z_overshoot_pct"], ".2f"),
-        ], (ctrl, t3)
+        if ctrl in PAPER:
+            t3 = _row(text, "Table 3", label)
+            # Controller, paper, entry to stay, rel. error, physical minimum, first entry, rise,
+            # overshoot, ...
+            assert [t3[2], *t3[5:8]] == [
+                _num(m["z_band_entry_s"], ".3f"),
+                _num(m["z_band_first_entry_s"], ".3f"),
+                _num(m["z_rise_10_90_s"], ".3f"),
+                _num(m["z_overshoot_pct"], ".2f"),
+            ], (ctrl, t3)
+        else:  # not a row of the paper's table: its own section, case 2 not run here
+            assert label not in [r.split("|")[1].strip() for r in _table(text, "Table 3")]
+            extra = _row(text, "Beyond the paper", label)
+            assert extra[1:] == [
+                _num(m["z_band_entry_s"], ".3f"),
+                _num(m["z_rise_10_90_s"], ".3f"),
+                _num(m["z_overshoot_pct"], ".2f"),
+                "n/a",
+                "n/a",
+                "n/a",
+            ], (ctrl, extra)
         chat = _row(text, "Chattering, case 1", label)
         assert chat[1:] == [_num(m[f"{u}_tv_per_s"], ".3g") for u in ("u1", "u2", "u3", "u4")] + [
             _num(m[f"{u}_hf_fraction"], ".2e") for u in ("u1", "u2", "u3", "u4")
@@ -246,7 +264,7 @@ def test_interrupt_stops_every_process(tmp_path, domain_id_factory, processes):
         name="run_comparison",
     )
     # Wait until the three plants run (each prints its lockstep line into its log).
-    logs = [out / "case2_gust" / f"{c}.log" for c in CONTROLLERS]
+    logs = [out / "case2_gust" / f"{c}.log" for c in CONTROLLERS[:3]]
     wait_until(
         lambda: all(f.is_file() and "lockstep:" in f.read_text() for f in logs),
         timeout=120.0,

@@ -9,9 +9,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-CONTROLLER_ORDER = ("pid", "bsmc", "bstc")
+from quad_control.core.controllers import law_names, laws
+
+#: The paper's laws in its order (PID, BSMC, BSTC): the rows of Tables 3 and 4.
+CONTROLLER_ORDER = law_names(paper=True)
 AFTER_GUST = "/after_gust"  # metrics key suffix: max-error window from the gust to the end
-LABELS = {"pid": "PID", "bsmc": "BSMC", "bstc": "BSTC"}
+LABELS = {spec.name: spec.label for spec in laws()}
 
 # Table 3: altitude, time to reach the 5 cm band of 20 m (case 1), s.
 PAPER_RISE_TIME_S = {"pid": 2.840, "bsmc": 1.444, "bstc": 0.972}
@@ -30,9 +33,15 @@ def _num(value: Any, fmt: str) -> str:
 
 
 def ordered(runs: Mapping[str, Any]) -> list[str]:
-    """Controller names of ``runs`` in the paper's order (PID, BSMC, BSTC), others after."""
-    known = [c for c in CONTROLLER_ORDER if c in runs]
-    return known + sorted(c for c in runs if c not in CONTROLLER_ORDER)
+    """Controller names of ``runs`` in the registry's order (the paper's PID, BSMC, BSTC
+    first), unknown names after."""
+    known = [c for c in law_names() if c in runs]
+    return known + sorted(c for c in runs if c not in known)
+
+
+def paper_ordered(runs: Mapping[str, Any]) -> list[str]:
+    """The paper's laws among ``runs``, in its order: the rows of Tables 3 and 4."""
+    return [c for c in CONTROLLER_ORDER if c in runs]
 
 
 def relative_error(measured: float | None, paper: float | None) -> float | None:
@@ -59,7 +68,7 @@ def table3(metrics: Metrics, case: str = "case1_climb", bound_s: float | None = 
         "|---|---|---|---|" + ("---|" if bound_s is not None else "") + "---|---|---|---|---|",
     ]
     pid_stay = runs.get("pid", {}).get("z_band_entry_s")
-    for ctrl in ordered(runs):
+    for ctrl in paper_ordered(runs):
         m = runs[ctrl]
         stay = m.get("z_band_entry_s")
         improve = "–"
@@ -90,7 +99,7 @@ def table4(metrics: Metrics, case: str = "case2_gust") -> str:
         "rel. error | max abs psi err | paper | rel. error |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for ctrl in ordered(runs):
+    for ctrl in paper_ordered(runs):
         m = runs[ctrl]
         paper = PAPER_MAX_ERROR_RAD.get(ctrl, {})
         cells = []
@@ -135,4 +144,27 @@ def gust_table(metrics: Metrics, case: str = "case2_gust") -> str:
             f"| {LABELS.get(ctrl, ctrl)} | {window} | {_num(m.get('z_max_abs_error'), '.3e')} | "
             f"{_num(m.get('z_final_error_m'), '.3e')} |"
         )
+    return "\n".join(lines)
+
+
+def others_table(metrics: Metrics) -> str:
+    """The laws beyond the paper's three (not in Tables 3-4): case 1's band entry, rise and
+    overshoot, case 2's max |attitude error|; empty when there are none."""
+    climb, gust = metrics.get("case1_climb", {}), metrics.get("case2_gust", {})
+    others = [c for c in ordered({**climb, **gust}) if c not in CONTROLLER_ORDER]
+    if not others:
+        return ""
+    lines = [
+        "| Controller | case 1: entry to stay (s) | 10-90 % rise (s) | overshoot (%) | "
+        "case 2: max abs phi err | max abs theta err | max abs psi err |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for ctrl in others:
+        c1, c2 = climb.get(ctrl, {}), gust.get(ctrl, {})
+        cells = [
+            _num(c1.get("z_band_entry_s"), ".3f"),
+            _num(c1.get("z_rise_10_90_s"), ".3f"),
+            _num(c1.get("z_overshoot_pct"), ".2f"),
+        ] + [_num(c2.get(f"{ch}_max_abs_error"), ".3e") for ch in ("phi", "theta", "psi")]
+        lines.append(f"| {LABELS.get(ctrl, ctrl)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -48,13 +48,14 @@ import numpy as np
 
 from quad_common.schema import ConfigError
 from quad_common.vehicle import V_CT, V_IXX, V_IYY, V_IZZ, V_MASS, vehicle_batch
+from quad_control.core.controllers import law_names
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
 from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
 from quad_control.parallel import parallel_map
 from quad_sim.core.plant import Plant, make_plant_params
 
-CONTROLLERS = ("pid", "bsmc", "bstc")
+CONTROLLERS = law_names()  # every registered law (quad_control.core.controllers)
 ATTITUDE_LIMIT = 0.02  # rad, tolerance criterion
 FACTORS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.8, 2.0)
 DELAYS = (0.0, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02, 0.03, 0.05)  # s

@@ -26,6 +26,7 @@ import numpy as np
 
 from quad_common.schema import ConfigError
 from quad_common.vehicle import VehicleParams, load_vehicle
+from quad_control.core.controllers import law_names
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.reference import Reference, load_reference_params
 from quad_control.core.runner import run_closed_loop
@@ -47,13 +48,14 @@ from quad_control.paper_tables import (
     chattering_table,
     gust_table,
     ordered,
+    others_table,
     table3,
     table4,
 )
 from quad_sim.core.plant import load_plant
 
 CASES = ("case1_climb", "case2_gust")
-CONTROLLERS = ("pid", "bsmc", "bstc")
+CONTROLLERS = law_names(paper=True)  # the paper's comparison; others via run_study(controllers=)
 __all__ = ["AFTER_GUST", "render", "run_study"]
 
 
@@ -93,12 +95,12 @@ def band_entry_bound(variant: Variant, case: str = "case1_climb", band: float = 
     actuators thrust is unbounded but, for a real rotor, never negative: braking is at most g,
     so the bound is sqrt(2 h / g) (h = the climb height)."""
     files = node_param_files(
-        case, "pid", "plant_node", overlays=variant.overlays, profile=variant.profile
+        case, CONTROLLERS[0], "plant_node", overlays=variant.overlays, profile=variant.profile
     )
     vehicle = load_vehicle(files, node_name="plant_node")
     plant = load_plant(files)
     ref_files = node_param_files(
-        case, "pid", "reference_node", overlays=variant.overlays, profile=variant.profile
+        case, CONTROLLERS[0], "reference_node", overlays=variant.overlays, profile=variant.profile
     )
     reference = Reference(load_reference_params(ref_files))
     z_final = float(reference.sample_many(np.array([1.0e3]))[0, 0])  # the climb's end, m
@@ -157,7 +159,9 @@ def describe(name: str) -> str:
     except ConfigError:
         return f"### Variant {name}\n"
     plant = load_plant(
-        node_param_files("case2_gust", "pid", "plant_node", overlays=v.overlays, profile=v.profile)
+        node_param_files(
+            "case2_gust", CONTROLLERS[0], "plant_node", overlays=v.overlays, profile=v.profile
+        )
     )
     drag = "no drag" if not any(plant.drag_linear + plant.drag_quadratic) else "air drag"
     gust = {
@@ -215,6 +219,14 @@ def render(study: dict[str, Any], demand: bool = True, no_gust_text: str | None 
                 "",
                 "Chattering, case 2:\n",
                 chattering_table(metrics, "case2_gust"),
+                "",
+            ]
+        others = others_table(metrics)
+        if others:
+            parts += [
+                "Beyond the paper — laws that are not in its comparison (not part of Tables 3 "
+                "and 4, no paper values; docs/laws.md):\n",
+                others,
                 "",
             ]
     return "\n".join(parts)

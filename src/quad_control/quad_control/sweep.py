@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from quad_common.schema import ConfigError
+from quad_control.core.controllers import law_names
 from quad_control.core.scenario import DEFAULT_PROFILE, profile_file
 from quad_control.parallel import parallel_map
 
@@ -131,7 +132,7 @@ def _warm_up() -> None:
     from quad_control.core.runner import run_closed_loop
     from quad_control.core.scenario import load_run
 
-    for law in ("bstc", "bsmc", "pid"):
+    for law in law_names():
         run_closed_loop(load_run("case1_climb", law), duration=0.002)
 
 
@@ -247,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ("inprocess", "ros"):
         p = sub.add_parser(name)
         p.add_argument("--cases", default="case1_climb", help="comma-separated scenarios")
-        p.add_argument("--controllers", default="bstc,bsmc,pid")
+        p.add_argument("--controllers", default=",".join(law_names()))
         p.add_argument(
             "--profile",
             default=DEFAULT_PROFILE,

@@ -385,8 +385,11 @@ def render_report(
     ]
     lines += _loss_table(results)
     lines += [""] + plant_health_section(
-        [dataclasses.replace(rep, label=f"{r.variant}/{r.case}/{ctrl}")
-         for r in results for ctrl, rep in r.reports.items()]
+        [
+            dataclasses.replace(rep, label=f"{r.variant}/{r.case}/{ctrl}")
+            for r in results
+            for ctrl, rep in r.reports.items()
+        ]
     )
     lines += ["## Plots", ""]
     for r in results:
@@ -408,7 +411,7 @@ def render_report(
         lines += (
             [
                 "",
-                "which ran, per case, the three runs concurrently (isolated ROS domains):",
+                "which ran, per case, one run per law concurrently (isolated ROS domains):",
                 "",
                 "```bash",
             ]
@@ -498,9 +501,7 @@ def build_report(
     for (act, case), bags in sorted(runs.items()):
         folder = root / act / case if (root / act / case).is_dir() else root / case
         expected = {
-            m.controller: m.expected_states
-            for m in manifest
-            if (m.variant, m.case) == (act, case)
+            m.controller: m.expected_states for m in manifest if (m.variant, m.case) == (act, case)
         }
         res = analyze_case(act, case, bags, folder, band=band, cutoff_hz=cutoff_hz, plots=plots)
         for ctrl in set(expected) - set(bags):
@@ -548,7 +549,7 @@ def run_plan(
     from quad_sim.core.plant import load_plant
 
     duration = load_plant(
-        node_param_files(case, "pid", "plant_node", overlays=overlays, profile=profile)
+        node_param_files(case, controllers[0], "plant_node", overlays=overlays, profile=profile)
     )
     periods = [
         float(

@@ -56,10 +56,3 @@ def dob_estimate(p: float, gain: float, rate: float) -> float:
 def dob_advance(p: float, gain: float, rate: float, f: float, bu: float, dt: float) -> float:
     """Observer state after one period dt: p + dt (-L p - L (L x_dot + f + b U))."""
     return p + dt * (-gain * p - gain * (gain * rate + f + bu))
-
-
-# Gain that each law's disturbance rejection rests on (scaled by
-# ``quad_control.experiments.observer_compare``): the STA's
-# k2, the BSMC's switching gain eta, the PID's integral gain.
-REJECTION_GAIN = {"bstc": "k2", "bsmc": "eta", "pid": "ki"}
-

@@ -12,22 +12,22 @@ import dataclasses
 import sys
 
 from quad_common.schema import ConfigError
+from quad_control.core.controllers import law_names, law_spec
 from quad_control.core.metrics import compute_metrics
-from quad_control.core.observer import REJECTION_GAIN
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import DEFAULT_PROFILE, load_run, profile_file
 
 
 def compare(
     case: str = "case2_gust",
-    controllers: tuple[str, ...] = ("bstc", "bsmc", "pid"),
+    controllers: tuple[str, ...] = law_names(paper=True),
     scales: tuple[float, ...] = (1.0, 0.5, 0.25),
     overlays: tuple[str, ...] = (),
     window: tuple[float, float] = (5.0, 20.0),
     profile: str = "paper",
 ) -> list[dict]:
     """Max |error| per channel over ``window`` (s) on ``case`` in plant ``profile``, for each
-    controller with its rejection gain (:data:`REJECTION_GAIN`, every channel) scaled,
+    controller with its rejection gain (``Law.rejection_gain``, every channel) scaled,
     without and with the ``dob`` overlay."""
     rows = []
     for ctrl in controllers:
@@ -37,7 +37,7 @@ def compare(
                     case, ctrl, overlays=(*overlays, *(("dob",) if dob else ())), profile=profile
                 )
                 params = setup.controller.params
-                gain = REJECTION_GAIN[ctrl]
+                gain = law_spec(ctrl).rejection_gain
                 changes = {
                     f"{ch}_{gain}": scale * getattr(params, f"{ch}_{gain}")
                     for ch in ("z", "phi", "theta", "psi")

@@ -1,4 +1,8 @@
-"""bstc_node / bsmc_node / pid_node: one controller node class, three entry points.
+"""<law>_node: one controller node class, one executable per registered law.
+
+``<law>_node`` (``bstc_node``, ``pid_node``, ...; setup.py declares one per module of the
+law registry) and the generic ``controller_node LAW`` run the same node, named
+``<law>_node``; its parameters are declared from the law's schema.
 
 Subscribes ``state`` (QuadState) and ``reference`` (AttitudeAltitudeReference), publishes
 ``control_input`` (ControlInput) and ``controller_status`` (ControllerStatus), both stamped
@@ -32,6 +36,8 @@ running gains), ``safety.*`` (live-tunable except ``safety.watchdog``), ``fault.
 
 from __future__ import annotations
 
+import functools
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -46,12 +52,12 @@ from quad_common.conversions import (
     unpack_state,
     with_run_tag,
 )
-from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group, main_for
+from quad_common.node_common import EXIT_CONFIG, GRAPH_SCHEMA, GraphNode, graph_group, main_for
 from quad_common.qos import LOOP_QOS
 from quad_common.ros_params import NodeParameters, ParamGroup
-from quad_common.schema import Field
+from quad_common.schema import ConfigError, Field
 from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
-from quad_control.core.controllers import CONTROLLERS, controller_class
+from quad_control.core.controllers import controller_class, law_names, law_spec, laws
 from quad_control.core.controllers.base import make_params
 from quad_control.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
 from quad_control.core.safety import (
@@ -75,17 +81,17 @@ from quad_interfaces.msg import (
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
-    """Parameters of the three controller nodes, for docs/interfaces.md."""
+    """Parameters of every law's controller node, for docs/interfaces.md."""
     return {
-        f"{name}_node": [
-            (f"{name} gains (config/{name}.yaml)", cls.schema, True),
+        f"{spec.name}_node": [
+            (f"{spec.name} gains (config/{spec.name}.yaml)", spec.controller.schema, True),
             ("vehicle model (config/vehicle.yaml, `/**`)", VEHICLE_SCHEMA, False),
             ("sensor noise", NOISE_SCHEMA, False),
             ("safety layer (docs/reliability.md)", SAFETY_SCHEMA, True),
             ("fault injection (docs/message_loss.md)", FAULT_SCHEMA, False),
             ("graph", GRAPH_SCHEMA, False),
         ]
-        for name, cls in CONTROLLERS.items()
+        for spec in laws()
     }
 
 
@@ -342,21 +348,24 @@ class ControllerNode(GraphNode):
         self.status_pub.publish(with_run_tag(status, tag))
 
 
-def main(args: list[str] | None = None, law: str = "bstc") -> int:
-    """Run controller ``law``; returns the exit code."""
-    return main_for(lambda _argv: ControllerNode(law), f"{law}_node", args)
+def main(args: list[str] | None = None, law: str | None = None) -> int:
+    """Run controller ``law``; returns the exit code. Without ``law`` (the generic executable
+    ``controller_node LAW [--ros-args ...]``) the law is the first argument."""
+    argv = list(sys.argv if args is None else args)
+    if law is None:
+        law = argv.pop(1) if len(argv) > 1 and not argv[1].startswith("-") else ""
+    try:
+        law_spec(law)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+    return main_for(lambda _argv: ControllerNode(law), f"{law}_node", argv)
 
 
-def main_bstc(args: list[str] | None = None) -> int:
-    """Entry point ``quad_control bstc_node``."""
-    return main(args, "bstc")
-
-
-def main_bsmc(args: list[str] | None = None) -> int:
-    """Entry point ``quad_control bsmc_node``."""
-    return main(args, "bsmc")
-
-
-def main_pid(args: list[str] | None = None) -> int:
-    """Entry point ``quad_control pid_node``."""
-    return main(args, "pid")
+def __getattr__(name: str) -> Any:
+    """``main_<law>``: the entry point of the executable ``<law>_node`` that setup.py declares
+    for every registered law."""
+    law = name.removeprefix("main_")
+    if law != name and law in law_names():
+        return functools.partial(main, law=law)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from quad_common.schema import ConfigError
-from quad_control.core.controllers import CONTROLLERS, controller_class
+from quad_control.core.controllers import controller_class, law_names, law_spec
 from quad_control.core.controllers.base import (
     CHANNELS,
     COMMON_SCHEMA,
@@ -141,7 +141,7 @@ def evaluate(law: str, tuned_file: Path, profile: str = DEFAULT_PROFILE) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quad-tune``; returns the exit code."""
     ap = argparse.ArgumentParser(prog="quad-tune", description=__doc__.splitlines()[0])
-    ap.add_argument("--controller", choices=sorted(CONTROLLERS), default="bstc")
+    ap.add_argument("--controller", choices=law_names(), default="bstc")
     ap.add_argument(
         "--profile",
         default=DEFAULT_PROFILE,
@@ -249,8 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     for name, g0, g in zip(problem.names, problem.g0[problem.columns], gains[problem.columns]):
         print(f"  {name}: {g0:.6g} -> {g:.6g}")
-    if law != "pid":
-        what = "L_max/L (STA)" if law == "bstc" else "eta/L"
+    what = law_spec(law).constraint_text
+    if law_spec(law).constraint is not None:
         print(
             f"  constraint {what} per channel {', '.join(CHANNELS)}: hand "
             f"{', '.join(f'{m:.3f}' for m in hand_margins)}; tuned "

@@ -15,11 +15,13 @@ with ch over (z, phi, theta, psi) (ITAE = int t |e| dt, metrics.itae), j over U1
 scenarios + the constraint penalty; the hand gains score exactly 1 + w_effort + w_chatter.
 A run that leaves the finite numbers or the 100 m / 1.2 rad envelope costs +inf.
 
-Constraint (as a penalty 10 * sum_ch max(0, 1 - margin_ch)): BSTC: the STA condition
-k2 > L, k1^2 >= 4 L (k2 + L)/(k2 - L) with L = 1.0624 (the amplitude of the lumped
-Delta_dot of case 2, docs/derivation.md section 6), margin = L_max(k1, k2) / L; BSMC:
-eta > L, margin = eta / L; PID: none. The search box is [g0 / 4, 4 g0] per gain (log10
-coordinates), the boundary layer Phi fixed at its hand value.
+Constraint (as a penalty 10 * sum_ch max(0, 1 - margin_ch)): the law's own
+(``Law.constraint`` in its module) with L = 1.0624 (the amplitude of the lumped Delta_dot of
+case 2, docs/derivation.md section 6): BSTC the STA condition k2 > L,
+k1^2 >= 4 L (k2 + L)/(k2 - L), margin = L_max(k1, k2) / L; BSMC eta > L, margin = eta / L;
+a law without one (PID) has margins of 1. The search box is [g0 / 4, 4 g0] per gain (log10
+coordinates); the law's ``fixed_gains`` (the boundary layer Phi) and gains that are 0 in the
+hand file keep their hand values.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ import numpy as np
 
 from quad_common.layout import PHI, THETA, Z
 from quad_control.core import metrics
-from quad_control.core.controllers import controller_class
-from quad_control.core.controllers.base import CHANNELS, sta_max_disturbance
+from quad_control.core.controllers import controller_class, law_spec
+from quad_control.core.controllers.base import CHANNELS
 from quad_control.core.runner import run
 from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
 from quad_control.parallel import check_workers, pool_context
@@ -58,14 +60,15 @@ HELD_OUT: dict[str, tuple[str, dict, float]] = {
     ),
 }
 DELTA_DOT_BOUND = 1.0624  # case-2 lumped Delta_dot amplitude, rad/s^3 (m/s^3 on z)
-FIXED = {"boundary"}  # gains not searched
 OVERLAYS = ("rotor_limited",)
 
 
-def searched_columns(law: str) -> list[int]:
-    """Indices into ``gain_vector_names()`` of the searched gains."""
+def searched_columns(law: str, g0: np.ndarray) -> list[int]:
+    """Indices into ``gain_vector_names()`` of the searched gains: all but the law's
+    ``fixed_gains`` and those whose hand value ``g0`` [G] is 0."""
     names = controller_class(law).gain_vector_names()
-    return [i for i, n in enumerate(names) if n.split(".")[1] not in FIXED]
+    fixed = law_spec(law).fixed_gains
+    return [i for i, n in enumerate(names) if n.split(".")[1] not in fixed and g0[i] != 0.0]
 
 
 def hand_gains(setup: RunSetup) -> np.ndarray:
@@ -77,17 +80,17 @@ def hand_gains(setup: RunSetup) -> np.ndarray:
 
 
 def constraint_margins(law: str, gains: np.ndarray) -> np.ndarray:
-    """[P, 4] margin per channel (>= 1 satisfied), see the module docstring; ones for PID."""
-    names = controller_class(law).gain_vector_names()
+    """[P, 4] margin per channel (>= 1 satisfied) of the law's ``constraint``, see the module
+    docstring; ones for a law without one."""
+    spec = law_spec(law)
+    names = spec.controller.gain_vector_names()
     gains = np.atleast_2d(gains)
-    col = {n: i for i, n in enumerate(names)}
     out = np.ones((gains.shape[0], 4))
+    if spec.constraint is None:
+        return out
     for c, ch in enumerate(CHANNELS):
-        if law == "bstc":
-            k1, k2 = gains[:, col[f"{ch}.k1"]], gains[:, col[f"{ch}.k2"]]
-            out[:, c] = [sta_max_disturbance(a, b) / DELTA_DOT_BOUND for a, b in zip(k1, k2)]
-        elif law == "bsmc":
-            out[:, c] = gains[:, col[f"{ch}.eta"]] / DELTA_DOT_BOUND
+        own = {n.split(".")[1]: gains[:, j] for j, n in enumerate(names) if n.startswith(f"{ch}.")}
+        out[:, c] = spec.constraint(own, DELTA_DOT_BOUND)
     return out
 
 
@@ -196,7 +199,7 @@ class TuneProblem:
         self.cases = tuple(cases)
         self.setups = [make_setup(c, law, particles, profile=profile) for c in self.cases]
         self.g0 = hand_gains(self.setups[0])
-        self.columns = searched_columns(law)
+        self.columns = searched_columns(law, self.g0)
         self.names = [controller_class(law).gain_vector_names()[i] for i in self.columns]
         x0 = np.log10(self.g0[self.columns])
         self.x0 = x0

@@ -1,0 +1,86 @@
+"""Graph == runner for every registered law (the ROS half of test/core/test_law_contract.py).
+
+Each law runs scripts/run_case.sh (plant, reference, disturbance, ``<law>_node``, recorder as
+separate processes, lockstep, its own ROS_DOMAIN_ID) for 0.3 s of case 2 (its lumped
+disturbance acts from t = 0) in the paper profile; the bag must equal the in-process runner to
+the last bit on every array (the reason is test/ros/test_graph.py's docstring). Two laws run
+at once, so a new law's module and config are all this test needs.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ros_testing import ALLOCATOR, finish_run, make_ros_env, run_case_command
+
+from quad_control.core.controllers import law_names
+
+pytestmark = pytest.mark.ros
+
+CASE = "case2_gust"
+DURATION = 0.3  # s simulated per run (300 lockstep steps at 1 kHz)
+RUN_TIMEOUT_S = 120.0
+AT_ONCE = 2
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One bag per law, AT_ONCE runs at a time."""
+    root = tmp_path_factory.mktemp("law_graph")
+    laws = law_names()
+    ids = [ALLOCATOR.acquire() for _ in range(AT_ONCE)]
+    outputs: dict[str, str] = {}
+    try:
+        for first in range(0, len(laws), AT_ONCE):
+            procs = {
+                law: subprocess.Popen(
+                    run_case_command(
+                        CASE, law, root / law, "--duration", str(DURATION), domain_id=d
+                    ),
+                    env=make_ros_env(d, root / f"log_{law}"),
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                    start_new_session=True,
+                )
+                for law, d in zip(laws[first : first + AT_ONCE], ids)
+            }
+            outputs |= {
+                law: finish_run(p, f"{law}: run_case.sh", RUN_TIMEOUT_S)
+                for law, p in procs.items()
+            }
+    finally:
+        for d in ids:
+            ALLOCATOR.release(d)
+    for law, text in outputs.items():
+        assert f"bag: {root / law}" in text, text
+    return {law: root / law for law in outputs}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", law_names())
+def test_lockstep_graph_equals_runner(bags: dict[str, Path], law: str) -> None:
+    """State, input, reference, disturbance and every controller-status array of the bag
+    equal the runner's exactly, and the law answered every state."""
+    from quad_control.bagio import read_run
+    from quad_control.core.runner import run_closed_loop
+    from quad_control.core.scenario import load_run
+
+    sim = run_closed_loop(load_run(CASE, law), duration=DURATION)
+    ros = read_run(bags[law])
+    assert ros.controller == law
+    np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
+    pairs = [
+        ("x", ros.x, sim.x),
+        ("u", ros.u, sim.u),
+        ("ref", ros.ref, sim.ref),
+        ("dist", ros.dist, sim.dist),
+    ]
+    pairs += [(f"status.{k}", ros.status[k], sim.status[k]) for k in sim.status]
+    for name, got, want in pairs:
+        assert got.shape == want.shape, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    assert np.any(sim.dist != 0.0)  # the disturbances act within the horizon
