@@ -24,6 +24,7 @@ import pytest
 from quad_common import layout as L
 from quad_common.vehicle import load_vehicle, make_vehicle, vehicle_batch
 from quad_sim.core.model import Quadrotor
+from quad_sim.core.paper_equations import step_residual
 from quad_sim.core.plant import BLOCK, SMALL_ANGLE, Plant, load_plant, make_plant_params
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
@@ -33,7 +34,7 @@ TOL_TRAJECTORY = 1e-10
 
 def relative_error(kernel: np.ndarray, model: np.ndarray) -> float:
     """max |kernel - model| / max(|model|, 1) over the entries."""
-    return float(np.max(np.abs(kernel - model) / np.maximum(np.abs(model), 1.0)))
+    return float(np.max(step_residual(model, kernel)))
 
 
 def _loaded(files: list[Path]):

@@ -23,6 +23,7 @@ n_substeps RK4 steps of dt, in this order:
 from __future__ import annotations
 
 import collections
+from collections.abc import Callable
 
 import numpy as np
 
@@ -115,20 +116,8 @@ def derivative(
     return np.concatenate((velocity, accel, euler_dot, [p_dot, q_dot, r_dot], rotors_dot))
 
 
-def rk4_step(
-    x: np.ndarray,
-    w_cmd: np.ndarray,
-    u_applied: np.ndarray,
-    d: np.ndarray,
-    vehicle: VehicleParams,
-    plant: PlantParams,
-    h: float,
-) -> np.ndarray:
-    """One classical RK4 step of h (s) of :func:`derivative`, inputs held."""
-
-    def f(y: np.ndarray) -> np.ndarray:
-        return derivative(y, w_cmd, u_applied, d, vehicle, plant)
-
+def rk4_step(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, h: float) -> np.ndarray:
+    """One classical RK4 step of h (s) of dx/dt = f(x)."""
     k1 = f(x)
     k2 = f(x + h / 2 * k1)
     k3 = f(x + h / 2 * k2)
@@ -191,7 +180,10 @@ class Quadrotor:
         if self.plant.motor_time_constant == 0.0:
             self.x[W1 : W4 + 1] = w_cmd
 
+        def f(x: np.ndarray) -> np.ndarray:
+            return derivative(x, w_cmd, u_applied[0], d, self.vehicle, self.plant)
+
         for _ in range(n_substeps):
-            self.x = rk4_step(self.x, w_cmd, self.u_applied, d, self.vehicle, self.plant, self.h)
+            self.x = rk4_step(f, self.x, self.h)
             self.t_ns += self.plant.dt_ns
         return self.x
