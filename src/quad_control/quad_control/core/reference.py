@@ -51,44 +51,130 @@ PREFIX = "reference."
 SHAPING = "reference.shaping."
 
 REFERENCE_SCHEMA: tuple[Field, ...] = (
-    Field("reference.shape", str, "climb",
-          "hover: hold initial; step: initial -> final at step_time; climb: step plus "
-          "fading-in attitude sinusoids (cases 1 and 2); shaped_climb: climb with a "
-          "thrust-aware altitude profile", choices=SHAPES),
-    Field("reference.initial", list, [0.0, 0.0, 0.0, 0.0],
-          "values before the step: z (m), phi, theta, psi (rad)", low=-1.0e4, high=1.0e4,
-          length=4),
-    Field("reference.final", list, [20.0, 0.0, 0.0, 0.0],
-          "values from step_time on: z (m), phi, theta, psi (rad)", low=-1.0e4, high=1.0e4,
-          length=4),
-    Field("reference.step_time", float, 0.0, "time of the step and start of the sinusoids, s",
-          low=0.0, high=1.0e6),
-    Field("reference.attitude_amplitude", list, [0.15, 0.1, 0.2],
-          "sinusoid amplitude A on phi, theta, psi (climb only), rad", low=0.0, high=1.5,
-          length=3),
-    Field("reference.attitude_frequency", list, [0.8, 0.6, 0.4],
-          "sinusoid angular frequency w on phi, theta, psi, rad/s", low=0.0, low_open=True,
-          high=1.0e3, length=3),
-    Field("reference.attitude_envelope", float, 1.0,
-          "time constant T of the fade-in envelope 1 - exp(-tau/T), s", low=0.0, low_open=True,
-          high=1.0e3),
-    Field("reference.shaping.mass", float, 0.65, "planner's vehicle mass (shaped_climb), kg",
-          low=0.0, low_open=True, high=1000.0),
-    Field("reference.shaping.gravity", float, 9.81, "planner's gravity (shaped_climb), m/s^2",
-          low=0.0, low_open=True, high=100.0),
-    Field("reference.shaping.max_thrust", float, 12.753000000000002,
-          "planner's maximum total thrust T_max (shaped_climb), N", low=0.0, low_open=True,
-          high=1.0e5),
-    Field("reference.shaping.drag_linear", float, 0.47,
-          "planner's linear vertical drag (shaped_climb), N*s/m", low=0.0, high=100.0),
-    Field("reference.shaping.drag_quadratic", float, 0.037,
-          "planner's quadratic vertical drag (shaped_climb), N*s^2/m^2", low=0.0, high=100.0),
-    Field("reference.shaping.thrust_range", list, [0.05, 0.95],
-          "planned thrust levels [low, high] as fractions of T_max (shaped_climb), 1",
-          low=0.0, high=1.0, length=2),
-    Field("reference.shaping.ramp_time", float, 0.1,
-          "duration of a full thrust slew between the two levels (shaped_climb), s", low=0.0,
-          low_open=True, high=100.0),
+    Field(
+        "reference.shape",
+        str,
+        "climb",
+        "hover: hold initial; step: initial -> final at step_time; climb: step plus "
+        "fading-in attitude sinusoids (cases 1 and 2); shaped_climb: climb with a "
+        "thrust-aware altitude profile",
+        choices=SHAPES,
+    ),
+    Field(
+        "reference.initial",
+        list,
+        [0.0, 0.0, 0.0, 0.0],
+        "values before the step: z (m), phi, theta, psi (rad)",
+        low=-1.0e4,
+        high=1.0e4,
+        length=4,
+    ),
+    Field(
+        "reference.final",
+        list,
+        [20.0, 0.0, 0.0, 0.0],
+        "values from step_time on: z (m), phi, theta, psi (rad)",
+        low=-1.0e4,
+        high=1.0e4,
+        length=4,
+    ),
+    Field(
+        "reference.step_time",
+        float,
+        0.0,
+        "time of the step and start of the sinusoids, s",
+        low=0.0,
+        high=1.0e6,
+    ),
+    Field(
+        "reference.attitude_amplitude",
+        list,
+        [0.15, 0.1, 0.2],
+        "sinusoid amplitude A on phi, theta, psi (climb only), rad",
+        low=0.0,
+        high=1.5,
+        length=3,
+    ),
+    Field(
+        "reference.attitude_frequency",
+        list,
+        [0.8, 0.6, 0.4],
+        "sinusoid angular frequency w on phi, theta, psi, rad/s",
+        low=0.0,
+        low_open=True,
+        high=1.0e3,
+        length=3,
+    ),
+    Field(
+        "reference.attitude_envelope",
+        float,
+        1.0,
+        "time constant T of the fade-in envelope 1 - exp(-tau/T), s",
+        low=0.0,
+        low_open=True,
+        high=1.0e3,
+    ),
+    Field(
+        "reference.shaping.mass",
+        float,
+        0.65,
+        "planner's vehicle mass (shaped_climb), kg",
+        low=0.0,
+        low_open=True,
+        high=1000.0,
+    ),
+    Field(
+        "reference.shaping.gravity",
+        float,
+        9.81,
+        "planner's gravity (shaped_climb), m/s^2",
+        low=0.0,
+        low_open=True,
+        high=100.0,
+    ),
+    Field(
+        "reference.shaping.max_thrust",
+        float,
+        12.753000000000002,
+        "planner's maximum total thrust T_max (shaped_climb), N",
+        low=0.0,
+        low_open=True,
+        high=1.0e5,
+    ),
+    Field(
+        "reference.shaping.drag_linear",
+        float,
+        0.47,
+        "planner's linear vertical drag (shaped_climb), N*s/m",
+        low=0.0,
+        high=100.0,
+    ),
+    Field(
+        "reference.shaping.drag_quadratic",
+        float,
+        0.037,
+        "planner's quadratic vertical drag (shaped_climb), N*s^2/m^2",
+        low=0.0,
+        high=100.0,
+    ),
+    Field(
+        "reference.shaping.thrust_range",
+        list,
+        [0.05, 0.95],
+        "planned thrust levels [low, high] as fractions of T_max (shaped_climb), 1",
+        low=0.0,
+        high=1.0,
+        length=2,
+    ),
+    Field(
+        "reference.shaping.ramp_time",
+        float,
+        0.1,
+        "duration of a full thrust slew between the two levels (shaped_climb), s",
+        low=0.0,
+        low_open=True,
+        high=100.0,
+    ),
 )
 
 
@@ -113,20 +199,27 @@ class ReferenceParams:
 
     def vertical_model(self) -> VerticalModel:
         """The shaped_climb planner's vertical model."""
-        return VerticalModel(self.shaping_mass, self.shaping_gravity, self.shaping_max_thrust,
-                             self.shaping_drag_linear, self.shaping_drag_quadratic)
+        return VerticalModel(
+            self.shaping_mass,
+            self.shaping_gravity,
+            self.shaping_max_thrust,
+            self.shaping_drag_linear,
+            self.shaping_drag_quadratic,
+        )
 
 
-def make_reference_params(values: Mapping[str, Any] | None = None,
-                          where: str = "") -> ReferenceParams:
+def make_reference_params(
+    values: Mapping[str, Any] | None = None, where: str = ""
+) -> ReferenceParams:
     """Build ReferenceParams from dotted ``reference.*`` values (missing -> schema defaults)."""
     merged: dict[str, Any] = {f.name: f.default for f in REFERENCE_SCHEMA}
     merged.update(values or {})
     return build_params(ReferenceParams, REFERENCE_SCHEMA, merged, where=where, prefix=PREFIX)
 
 
-def load_reference_params(files: Sequence[str | os.PathLike[str]],
-                          node_name: str = NODE_NAME) -> ReferenceParams:
+def load_reference_params(
+    files: Sequence[str | os.PathLike[str]], node_name: str = NODE_NAME
+) -> ReferenceParams:
     """Read ``reference.*`` of ``node_name`` from ROS params files; every key is required
     (the ``reference.shaping.*`` keys only when the shape is ``shaped_climb``)."""
     merged = params_for_node(files, node_name)
@@ -193,8 +286,9 @@ def _sample_into(t: float, shape: int, p: np.ndarray, tab: np.ndarray, out: np.n
 
 
 @njit(cache=True)
-def _sample_many_into(t: np.ndarray, shape: int, p: np.ndarray, tab: np.ndarray,
-                      out: np.ndarray) -> None:
+def _sample_many_into(
+    t: np.ndarray, shape: int, p: np.ndarray, tab: np.ndarray, out: np.ndarray
+) -> None:
     for i in range(t.shape[0]):
         _sample_into(t[i], shape, p, tab, out[i])
 
@@ -209,18 +303,21 @@ class Reference:
         self.params = params
         self._shape = _SHAPE_CODE[params.shape]
         p = np.zeros(_NP, dtype=np.float64)
-        p[_P_INITIAL:_P_INITIAL + 4] = params.initial
-        p[_P_FINAL:_P_FINAL + 4] = params.final
+        p[_P_INITIAL : _P_INITIAL + 4] = params.initial
+        p[_P_FINAL : _P_FINAL + 4] = params.final
         p[_P_STEP_TIME] = params.step_time
-        p[_P_AMP:_P_AMP + 3] = params.attitude_amplitude
-        p[_P_FREQ:_P_FREQ + 3] = params.attitude_frequency
+        p[_P_AMP : _P_AMP + 3] = params.attitude_amplitude
+        p[_P_FREQ : _P_FREQ + 3] = params.attitude_frequency
         p[_P_ENVELOPE] = params.attitude_envelope
         self.plan: ShapedPlan | None = None
         self._tab = np.zeros((0, 3))
         if params.shape == "shaped_climb":
-            self.plan = plan_shaped(params.vertical_model(),
-                                    params.final[0] - params.initial[0],
-                                    params.shaping_thrust_range, params.shaping_ramp_time)
+            self.plan = plan_shaped(
+                params.vertical_model(),
+                params.final[0] - params.initial[0],
+                params.shaping_thrust_range,
+                params.shaping_ramp_time,
+            )
             self._tab = self.plan.table
             p[_P_TAB_STEP] = self.plan.step
             p[_P_TAB_END] = self.plan.duration

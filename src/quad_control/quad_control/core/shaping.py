@@ -67,21 +67,30 @@ def _end_time(lv: np.ndarray, t1: float, t2: float) -> float:
 
 
 @njit(cache=True)
-def _rk4(lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, tau: float, z: float, v: float,
-         h: float):
+def _rk4(
+    lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, tau: float, z: float, v: float, h: float
+):
     """One RK4 step of length h from (tau, z, v) under the planned thrust."""
     m, g, kl, kq = mp[0], mp[1], mp[2], mp[3]
     a1 = _accel(v, _thrust(tau, lv, t1, t2), m, g, kl, kq)
     a2 = _accel(v + 0.5 * h * a1, _thrust(tau + 0.5 * h, lv, t1, t2), m, g, kl, kq)
     a3 = _accel(v + 0.5 * h * a2, _thrust(tau + 0.5 * h, lv, t1, t2), m, g, kl, kq)
     a4 = _accel(v + h * a3, _thrust(tau + h, lv, t1, t2), m, g, kl, kq)
-    return (z + h * (v + h / 6.0 * (a1 + a2 + a3)),
-            v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+    return (z + h * (v + h / 6.0 * (a1 + a2 + a3)), v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
 
 
 @njit(cache=True)
-def _integrate(lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, tau0: float, z: float,
-               v: float, tau_end: float, hs: float):
+def _integrate(
+    lv: np.ndarray,
+    mp: np.ndarray,
+    t1: float,
+    t2: float,
+    tau0: float,
+    z: float,
+    v: float,
+    tau_end: float,
+    hs: float,
+):
     """(z, v) at tau_end from (tau0, z, v): RK4 steps of hs, the last one shortened."""
     tau = tau0
     while tau < tau_end:
@@ -92,8 +101,9 @@ def _integrate(lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, tau0: float
 
 
 @njit(cache=True)
-def _fill_table(lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, hs: float,
-                tab: np.ndarray) -> int:
+def _fill_table(
+    lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, hs: float, tab: np.ndarray
+) -> int:
     """Rows k of ``tab`` = (z, v, a) at k * hs from rest at z = 0 until the end time;
     returns the number of rows written."""
     m, g, kl, kq = mp[0], mp[1], mp[2], mp[3]
@@ -114,8 +124,7 @@ def _fill_table(lv: np.ndarray, mp: np.ndarray, t1: float, t2: float, hs: float,
 
 
 @njit(cache=True)
-def _illinois_update(a: float, fa: float, b: float, fb: float, c: float, fc: float,
-                     side: int):
+def _illinois_update(a: float, fa: float, b: float, fb: float, c: float, fc: float, side: int):
     """Illinois regula-falsi bracket update with the new point (c, fc): c replaces the end
     whose f has the sign of fc; the kept end's f is halved when the same end was replaced
     last time (``side``: -1 b, +1 a, 0 none). Returns (a, fa, b, fb, side)."""
@@ -133,8 +142,9 @@ def _illinois_update(a: float, fa: float, b: float, fb: float, c: float, fc: flo
 
 
 @njit(cache=True)
-def _inner(lv: np.ndarray, mp: np.ndarray, t1: float, z1: float, v1: float, hs: float,
-           span: float):
+def _inner(
+    lv: np.ndarray, mp: np.ndarray, t1: float, z1: float, v1: float, hs: float, span: float
+):
     """t2 with v = 0 at the end, from the state (z1, v1) at t1 (Illinois regula falsi).
     Returns (t2, z_end)."""
     sgn = 1.0 if mp[4] > 0.0 else -1.0
@@ -222,8 +232,9 @@ class ShapedPlan:
         """Planned thrust at tau (s after the start), N."""
         lv = self._levels()
         tau = np.atleast_1d(np.asarray(tau, dtype=np.float64))
-        return np.array([_thrust(float(x), lv, self.t1, self.t2) if x < self.duration
-                         else lv[0] for x in tau])
+        return np.array(
+            [_thrust(float(x), lv, self.t1, self.t2) if x < self.duration else lv[0] for x in tau]
+        )
 
     def _levels(self) -> np.ndarray:
         th = self.hover_thrust
@@ -232,8 +243,13 @@ class ShapedPlan:
         return np.array([th, self.thrust_low, self.thrust_high, self.slew_rate])
 
 
-def plan_shaped(model: VerticalModel, height: float, thrust_range: tuple[float, float],
-                ramp_time: float, step: float = TABLE_STEP) -> ShapedPlan:
+def plan_shaped(
+    model: VerticalModel,
+    height: float,
+    thrust_range: tuple[float, float],
+    ramp_time: float,
+    step: float = TABLE_STEP,
+) -> ShapedPlan:
     """Smoothed bang-bang move of ``height`` m from rest to rest (module docstring).
 
     ``thrust_range`` = (lo, hi): the two thrust levels as fractions of T_max (the rest is
@@ -243,15 +259,17 @@ def plan_shaped(model: VerticalModel, height: float, thrust_range: tuple[float, 
     """
     lo, hi = (float(x) for x in thrust_range)
     if not (math.isfinite(ramp_time) and ramp_time > 0.0):
-        raise ConfigError(f"reference.shaping.ramp_time: {ramp_time!r} is out of range; "
-                          "allowed (0, inf) s")
+        raise ConfigError(
+            f"reference.shaping.ramp_time: {ramp_time!r} is out of range; allowed (0, inf) s"
+        )
     hover = model.mass * model.gravity
     t_hi = hi * model.max_thrust
     t_lo = lo * model.max_thrust
     if not (0.0 <= lo and hi <= 1.0 and t_lo < hover < t_hi):
         raise ConfigError(
             f"reference.shaping.thrust_range: {[lo, hi]!r} is out of range; allowed "
-            f"0 <= low < {hover / model.max_thrust:g} < high <= 1 (hover thrust fraction)")
+            f"0 <= low < {hover / model.max_thrust:g} < high <= 1 (hover thrust fraction)"
+        )
     slew = (t_hi - t_lo) / ramp_time
     if height == 0.0:
         return ShapedPlan(0.0, 0.0, 0.0, 0.0, hover, t_hi, t_lo, slew, step, np.zeros((1, 3)))
@@ -267,13 +285,22 @@ def plan_shaped(model: VerticalModel, height: float, thrust_range: tuple[float, 
     table = np.zeros((n_rows, 3))
     k = _fill_table(lv, mp, t1, t2, step, table)
     table = table[:k]
-    return ShapedPlan(float(height), float(t1), float(t2), duration, hover, t_hi, t_lo, slew,
-                      step, np.ascontiguousarray(table))
+    return ShapedPlan(
+        float(height),
+        float(t1),
+        float(t2),
+        duration,
+        hover,
+        t_hi,
+        t_lo,
+        slew,
+        step,
+        np.ascontiguousarray(table),
+    )
 
 
 @njit(cache=True)
-def _bang_bang(mp: np.ndarray, t_max: float, t_min: float, ts: float, hs: float,
-               level: float):
+def _bang_bang(mp: np.ndarray, t_max: float, t_min: float, ts: float, hs: float, level: float):
     """T_max (or T_min first for a descent) until ts, then the other level until v = 0.
     Returns (t_stop, z_stop, first time |z| reaches |level| or nan)."""
     m, g, kl, kq, h = mp[0], mp[1], mp[2], mp[3], mp[4]
@@ -316,8 +343,13 @@ class MinimumTime:
     band_entry: float  # s, earliest entry into |z - h| <= band that can stay there
 
 
-def minimum_time(model: VerticalModel, height: float, band: float = 0.05,
-                 min_thrust: float = 0.0, step: float = 1.0e-5) -> MinimumTime:
+def minimum_time(
+    model: VerticalModel,
+    height: float,
+    band: float = 0.05,
+    min_thrust: float = 0.0,
+    step: float = 1.0e-5,
+) -> MinimumTime:
     """Bang-bang bound: single switch between max and min thrust (Pontryagin, see docs).
 
     ``rest_to_rest``: stop exactly at ``height``. ``band_entry``: the bang-bang move whose
@@ -332,8 +364,12 @@ def minimum_time(model: VerticalModel, height: float, band: float = 0.05,
 
     def solve(target: float) -> tuple[float, float]:
         mp = model.packed(target)
-        lo, hi = 0.0, 4.0 * math.sqrt(2.0 * target / max(
-            model.max_thrust / model.mass - model.gravity, 1e-9)) + 10.0
+        lo, hi = (
+            0.0,
+            4.0
+            * math.sqrt(2.0 * target / max(model.max_thrust / model.mass - model.gravity, 1e-9))
+            + 10.0,
+        )
         for _ in range(_BISECT):
             ts = 0.5 * (lo + hi)
             _, z_stop, _ = _bang_bang(mp, model.max_thrust, min_thrust, ts, step, 0.0)
@@ -344,11 +380,11 @@ def minimum_time(model: VerticalModel, height: float, band: float = 0.05,
         return 0.5 * (lo + hi), mp[4]
 
     ts, _ = solve(height)
-    t_stop, _, _ = _bang_bang(model.packed(height), model.max_thrust, min_thrust, ts, step,
-                              0.0)
+    t_stop, _, _ = _bang_bang(model.packed(height), model.max_thrust, min_thrust, ts, step, 0.0)
     ts_b, _ = solve(height + band)
-    _, _, cross = _bang_bang(model.packed(height + band), model.max_thrust, min_thrust, ts_b,
-                             step, height - band)
+    _, _, cross = _bang_bang(
+        model.packed(height + band), model.max_thrust, min_thrust, ts_b, step, height - band
+    )
     return MinimumTime(float(height), float(ts), float(t_stop), float(band), float(cross))
 
 
@@ -359,4 +395,3 @@ def drag_free_minimum_time(height: float, accel_up: float, decel: float) -> tupl
     """
     ts = math.sqrt(2.0 * height * decel / (accel_up * (accel_up + decel)))
     return ts, math.sqrt(2.0 * height * (accel_up + decel) / (accel_up * decel))
-
