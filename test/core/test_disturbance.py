@@ -23,6 +23,7 @@ from quad_sim.core.disturbance import (
     load_disturbance_params,
     make_disturbance_params,
 )
+from quad_sim.core.disturbance.components import discover
 from quad_sim.core.plant import Plant, make_plant_params
 
 CASE2 = make_disturbance_params(enable=("gust", "lumped"))
@@ -40,6 +41,58 @@ def test_registry_lists_every_component_module_in_name_order():
         "gust",
         "lumped",
     )
+
+
+SWIRL = """
+from dataclasses import dataclass
+
+from quad_common.schema import Field
+from quad_sim.core.disturbance.component import Component
+
+
+@dataclass(frozen=True)
+class SwirlParams:
+    rate: float
+
+
+class Swirl(Component):
+    name = "{name}"
+    schema = (Field("{field}", float, 1.0, "wind x per s, m/s^2", low=0.0, high=10.0),)
+    params_type = SwirlParams
+
+    def add(self, d, t, state, rng):
+        d[:, 4] += self.params.rate * t
+
+
+COMPONENT = Swirl
+"""
+
+
+def test_a_new_component_is_one_module(tmp_path, monkeypatch):
+    """A package with one more module defining COMPONENT: discovered in name order, built
+    from its group like the others; a name defined twice or a field outside its group is
+    refused at import."""
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+    def package(name: str, modules: dict[str, str]) -> list[str]:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "__init__.py").write_text("")
+        for module, text in modules.items():
+            (tmp_path / name / f"{module}.py").write_text(text)
+        return [str(tmp_path / name)]
+
+    swirl = SWIRL.format(name="swirl", field="swirl.rate")
+    path = package("extra_components", {"swirl": swirl, "helpers": "X = 1\n"})  # helpers: none
+    found = discover("extra_components", path)
+    assert list(found) == ["swirl"]
+    params = found["swirl"].build({"swirl.rate": 2.0})
+    assert found["swirl"](params).sample(np.array([0.5]), None, None)[0, L.WIND_X] == 1.0
+    twice = {m: SWIRL.format(name="swirl", field="swirl.rate") for m in ("a", "b")}
+    with pytest.raises(ImportError, match="'swirl' defined twice"):
+        discover("dup_components", package("dup_components", twice))
+    outside = {"a": SWIRL.format(name="swirl", field="rate")}
+    with pytest.raises(ImportError, match="'swirl': fields must be swirl"):
+        discover("bad_components", package("bad_components", outside))
 
 
 def test_no_component_no_disturbance_and_defaults_match_the_paper():

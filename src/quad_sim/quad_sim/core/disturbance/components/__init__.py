@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from collections.abc import Sequence
 
 from quad_sim.core.disturbance.component import Component
 
 
-def _discover() -> dict[str, type[Component]]:
+def discover(package: str, path: Sequence[str]) -> dict[str, type[Component]]:
+    """``COMPONENT`` of every module of ``package`` (its ``__path__``), by name; ImportError
+    for a name defined twice or a field outside its ``<name>.`` group."""
     found: dict[str, type[Component]] = {}
-    for info in pkgutil.iter_modules(__path__):
-        cls = getattr(importlib.import_module(f"{__name__}.{info.name}"), "COMPONENT", None)
+    for info in pkgutil.iter_modules(path):
+        cls = getattr(importlib.import_module(f"{package}.{info.name}"), "COMPONENT", None)
         if cls is None:
             continue
         if cls.name in found:
@@ -28,4 +31,4 @@ def _discover() -> dict[str, type[Component]]:
 
 
 #: Component name -> class, in name order.
-COMPONENTS: dict[str, type[Component]] = _discover()
+COMPONENTS: dict[str, type[Component]] = discover(__name__, __path__)
