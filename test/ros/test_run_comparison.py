@@ -247,7 +247,8 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
 @pytest.mark.ros
 @pytest.mark.slow
 def test_interrupt_stops_every_process(tmp_path, domain_id_factory, processes):
-    """SIGINT mid-run: exit 130, and no process of the three graphs is left behind."""
+    """SIGINT mid-run with three graphs at once (--jobs 3): exit 130, and no process of the
+    runs is left behind."""
     ids = [domain_id_factory() for _ in range(3)]
     out = tmp_path / "cmp"
     run = processes.start(
@@ -259,6 +260,8 @@ def test_interrupt_stops_every_process(tmp_path, domain_id_factory, processes):
             str(out),
             "--domain-ids",
             ",".join(map(str, ids)),
+            "--jobs",
+            "3",
         ],
         env=dict(os.environ),
         name="run_comparison",
