@@ -27,53 +27,36 @@ recorder stops recording at once, closes the bag with the segments closed before
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections.abc import Sequence
 from typing import Any
 
-from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import UInt64
 
-from quad_common.conversions import TOPIC_KINDS, header_ns
 from quad_common.node_common import EXIT_FAILURE, GRAPH_SCHEMA, GraphNode, graph_group, main_for
 from quad_common.qos import LOOP_QOS, RECORDER_QOS
+from quad_common.raw import KIND_TYPES, TOPIC_KINDS, header_ns
 from quad_common.ros_params import NodeParameters, ParamGroup
 from quad_common.schema import ConfigError, Field
 from quad_control.bagio import (
-    CLOCK_T,
-    CONTROL_T,
-    DISTURBANCE_T,
-    ODOM_T,
-    PLANT_STATUS_T,
-    REFERENCE_T,
-    STATE_T,
-    STATUS_T,
     BagError,
     BagRecorder,
-)
-from quad_interfaces.msg import (
-    AttitudeAltitudeReference,
-    ControlInput,
-    ControllerStatus,
-    Disturbance,
-    PlantStatus,
-    QuadState,
 )
 
 NODE_NAME = "recorder_node"
 
-#: Recordable topics (relative names) -> (rclpy type, bag type name).
+
+def _rclpy_type(type_name: str) -> Any:
+    """The rclpy message class of a ROS type name such as ``quad_interfaces/msg/QuadState``."""
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+#: Recordable topics (relative names) -> (rclpy type, bag type name): the codec's topics.
 TOPIC_TYPES: dict[str, tuple[Any, str]] = {
-    "state": (QuadState, STATE_T),
-    "reference": (AttitudeAltitudeReference, REFERENCE_T),
-    "disturbance": (Disturbance, DISTURBANCE_T),
-    "control_input": (ControlInput, CONTROL_T),
-    "controller_status": (ControllerStatus, STATUS_T),
-    "plant_status": (PlantStatus, PLANT_STATUS_T),
-    "odom": (Odometry, ODOM_T),
-    "/clock": (Clock, CLOCK_T),
+    topic: (_rclpy_type(KIND_TYPES[kind]), KIND_TYPES[kind]) for topic, kind in TOPIC_KINDS.items()
 }
 DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
 #: States stored between two progress reports (``progress: true``).
