@@ -421,6 +421,10 @@ class Controller:
     params_type: ClassVar[type] = object
     gain_names: ClassVar[tuple[str, ...]] = ()  # per channel, kernel order
     extra_rows: ClassVar[int] = 0  # law-owned state rows buf[:, NB + j, :]
+    #: The law's numba step ``kernel(x, ref, gains, vp, cfg, buf, saturated)`` (as a
+    #: staticmethod): x [N,16], ref [N or 1,12], gains [N or 1,4,G], vp [N or 1,NV], cfg
+    #: [NCFG], buf [N,NB+extra_rows,4], saturated [N] bool, all float64 but the last.
+    kernel: ClassVar[Any] = None
 
     def __init__(
         self,
@@ -514,7 +518,9 @@ class Controller:
         return self.u.copy()
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        raise NotImplementedError
+        self.kernel(
+            x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated
+        )
 
     @property
     def integrator_state(self) -> np.ndarray:

@@ -90,15 +90,7 @@ BsmcParams = params_class(
 
 
 @njit(cache=True)
-def bsmc_kernel(
-    x: np.ndarray,
-    ref: np.ndarray,
-    gains: np.ndarray,
-    vp: np.ndarray,
-    cfg: np.ndarray,
-    buf: np.ndarray,
-    saturated: np.ndarray,
-) -> None:
+def bsmc_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
     """BSMC step for N vehicles (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
     base.py): reach = -k_s s - eta sat(s/Phi), no second state."""
     mc = model_constants(vp, 0)
@@ -119,11 +111,7 @@ class BSMC(Controller):
     schema = BSMC_SCHEMA
     params_type = BsmcParams
     gain_names = GAINS
-
-    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        bsmc_kernel(
-            x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated
-        )
+    kernel = staticmethod(bsmc_kernel)
 
 
 def switching_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarray:

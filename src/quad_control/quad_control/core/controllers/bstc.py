@@ -78,15 +78,7 @@ BstcParams = params_class(
 
 
 @njit(cache=True)
-def bstc_kernel(
-    x: np.ndarray,
-    ref: np.ndarray,
-    gains: np.ndarray,
-    vp: np.ndarray,
-    cfg: np.ndarray,
-    buf: np.ndarray,
-    saturated: np.ndarray,
-) -> None:
+def bstc_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
     """BSTC step for N vehicles (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
     base.py): reach = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)."""
     mc = model_constants(vp, 0)
@@ -109,11 +101,7 @@ class BSTC(Controller):
     schema = BSTC_SCHEMA
     params_type = BstcParams
     gain_names = GAINS
-
-    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        bstc_kernel(
-            x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated
-        )
+    kernel = staticmethod(bstc_kernel)
 
 
 def sta_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarray:

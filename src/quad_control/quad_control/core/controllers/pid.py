@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 from numba import njit
 
 from quad_control.core.controllers.base import (
@@ -102,15 +101,7 @@ G_KP, G_KI, G_KD = range(3)
 
 
 @njit(cache=True)
-def pid_kernel(
-    x: np.ndarray,
-    ref: np.ndarray,
-    gains: np.ndarray,
-    vp: np.ndarray,
-    cfg: np.ndarray,
-    buf: np.ndarray,
-    saturated: np.ndarray,
-) -> None:
+def pid_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
     """PID step for N vehicles; gains[i, ch] = (Kp, Ki, Kd) (gains [1 or N, 4, 3]);
     buffers as in base.py."""
     mc = model_constants(vp, 0)
@@ -137,9 +128,7 @@ class PID(Controller):
     schema = PID_SCHEMA
     params_type = PidParams
     gain_names = GAINS
-
-    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        pid_kernel(x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)
+    kernel = staticmethod(pid_kernel)
 
 
 LAW = Law(

@@ -225,15 +225,7 @@ def _remember(x: np.ndarray, i: int, gains: np.ndarray, ig: int, buf: np.ndarray
 
 
 @njit(cache=True)
-def px4_kernel(
-    x: np.ndarray,
-    ref: np.ndarray,
-    gains: np.ndarray,
-    vp: np.ndarray,
-    cfg: np.ndarray,
-    buf: np.ndarray,
-    saturated: np.ndarray,
-) -> None:
+def px4_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
     """PX4-style step for N vehicles (gains [1 or N, 4, 6] in ``GAINS`` order, buffers as in
     base.py plus rows R_PREV, R_PRIMED); module docstring."""
     mc = model_constants(vp, 0)
@@ -271,10 +263,8 @@ class PX4(Controller):
     schema = PX4_SCHEMA
     params_type = Px4Params
     gain_names = GAINS
+    kernel = staticmethod(px4_kernel)
     extra_rows = 2
-
-    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        px4_kernel(x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)
 
 
 LAW = Law(
