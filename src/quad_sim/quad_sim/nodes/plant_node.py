@@ -2,7 +2,9 @@
 
 Publishes ``state`` (QuadState), ``odom`` (nav_msgs/Odometry, world -> base_link),
 ``plant_status`` (PlantStatus: health counters) and, in lockstep, ``/clock``; subscribes
-``control_input`` and ``disturbance``.
+``control_input`` and ``disturbance``. :class:`PlantNode` holds what both time modes share
+(parameters, topics, input validation, one integrated control period, state and status
+publication, the summary); the mode is a strategy, :class:`Lockstep` or :class:`RealTime`.
 
 Lockstep (``mode: lockstep``, default), step k = 0 .. K-1, t_k = k * control_period:
 publish state(t_k); wait until control_input and disturbance stamped t_k are both held;
@@ -37,9 +39,10 @@ real-time factor is written as 0, so identical runs give identical messages.
 
 from __future__ import annotations
 
+import abc
 import time
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -200,7 +203,10 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
 
 
 class PlantNode(GraphNode):
-    """The plant in the node graph (see the module docstring)."""
+    """The plant in the node graph (see the module docstring): parameters, topics, the shared
+    step (validated input and disturbance in, one control period integrated, state and
+    plant_status out, the final summary); the time mode (:class:`Lockstep` or
+    :class:`RealTime`) decides when a step happens and which input it holds."""
 
     def __init__(self) -> None:
         super().__init__(PLANT_NODE)
@@ -217,18 +223,20 @@ class PlantNode(GraphNode):
         node, graph = self.par.params["node"], self.par.params["graph"]
         self.join_run(graph["graph.run_id"])
         self.mode = node["mode"]
+        time_mode = TIME_MODES[self.mode]
         # Compile the numba kernels on a throwaway plant, before the run starts.
         Plant(vehicle, pparams).step(np.zeros((1, 4)), np.zeros((1, DIST_SIZE)))
         self.plant = Plant(vehicle, pparams)
         self.substeps = self.plant.substeps_for(node["control_period"])
         self.period_ns = self.substeps * pparams.dt_ns
         self.steps = round(pparams.duration * 1e9) // self.period_ns
-        self.step_timeout = node["lockstep.step_timeout"]
 
         self.state_pub = self.create_publisher(QuadState, "state", LOOP_QOS)
         self.odom_pub = self.create_publisher(Odometry, "odom", LOOP_QOS)
         self.clock_pub = (
-            self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.mode == "lockstep" else None
+            self.create_publisher(Clock, "/clock", CLOCK_QOS)
+            if time_mode.publishes_clock
+            else None
         )
         self.status_pub = self.create_publisher(PlantStatus, "plant_status", LOOP_QOS)
         self.flush_on_exit(
@@ -241,43 +249,25 @@ class PlantNode(GraphNode):
         self.dist_sub = self.create_subscription(
             Disturbance, "disturbance", self._on_dist, LOOP_QOS, raw=True
         )
-        self._inputs: dict[int, np.ndarray] = {}
-        self._dists: dict[int, np.ndarray] = {}
-        self._u = np.zeros((1, 4))
-        self._d = np.zeros((1, DIST_SIZE))
+        self._u = np.zeros((1, 4))  # control input held over the next period
+        self._d = np.zeros((1, DIST_SIZE))  # disturbance held over the next period
         self.k = 0
-        self.round_trip = np.full(self.steps, np.nan)  # wall s, state(t_k) out -> input(t_k) in
         self._published_at = 0.0
         self.running = False
+        # PlantStatus counters (the late, stale and failsafe ones count in real time only)
         self.late_steps = 0
         self.stale_inputs = 0
         self.failsafe_steps = 0
-        self._in_failsafe = False
+        self.in_failsafe = False
         self.rejected = 0  # PlantStatus.rejected_messages: malformed + foreign + implausible
         self.implausible = 0
-        self._u_stamp = -1
-        self._deadline_ns = round(node["failsafe.input_deadline"] * 1e9)
-        self._failsafe_u = np.array(
-            [[node["failsafe.thrust_ratio"] * vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0]]
-        )
         self.published = 0  # state messages sent: their sequence numbers
         self._status_every = round(node["status_period"] * 1e9) // self.period_ns  # steps
         self._next_status_k = 0  # first step whose published state brings a plant_status
         self.status_published = 0  # plant_status messages sent: their sequence numbers
         self._mode_code = PLANT_MODES[self.mode]
-        self._waiting_since = 0.0
         self._wall_start = 0.0
-
-        # Back-pressure (lockstep): states the recorder reported stored.
-        self.recorder_lag = node["lockstep.recorder_lag"] if self.mode == "lockstep" else 0
-        self.recorded = 0
-        self._held = False  # state(t_k) integrated, not yet published: the recorder lags
-        self._progress_at = 0.0
-        self.progress_sub = None
-        if self.recorder_lag:
-            self.progress_sub = self.create_subscription(
-                UInt64, self.progress_topic(), self._on_progress, LOOP_QOS
-            )
+        self.time_mode = time_mode(self, node)  # after the topics: the same creation order
 
         need = node["lockstep.state_subscribers"]
         peers = [self.peer_name(p.strip()) for p in node["lockstep.state_peers"].split(",")]
@@ -300,17 +290,10 @@ class PlantNode(GraphNode):
                 )
             ]
             waiting_for = f"{need} state subscribers"
-        if self.progress_sub is not None:
-            state_conditions.append(
-                (
-                    f"topic '{self.progress_topic()}': no recorder progress publisher "
-                    "(recorder_node with progress: true not running?)",
-                    lambda: self.run_publishers(self.progress_sub, 1),
-                )
-            )
         self.when_connected(
             [
                 *state_conditions,
+                *self.time_mode.conditions(),
                 (
                     "topic 'control_input': no publisher matched (controller not running?)",
                     lambda: self.run_publishers(self.input_sub, 1),
@@ -329,7 +312,6 @@ class PlantNode(GraphNode):
             f"({self.substeps} RK4 substeps), waiting for {waiting_for}"
         )
 
-    # -- common ---------------------------------------------------------------------------
     def _t_ns(self, k: int) -> int:
         return k * self.period_ns
 
@@ -352,11 +334,6 @@ class PlantNode(GraphNode):
     def _publish_status(self) -> None:
         """Publish plant_status stamped t_k (ns; k = control periods integrated so far) and
         schedule the next one at the following multiple of ``status_period``."""
-        if self.mode == "realtime":
-            wall = time.monotonic() - self._wall_start  # s
-            rtf = self._t_ns(self.k) / 1e9 / wall if wall > 0.0 else 0.0
-        else:
-            rtf = 0.0  # lockstep: wall time would make the bag content non-deterministic
         counters = (
             self.k,
             self.late_steps,
@@ -371,8 +348,8 @@ class PlantNode(GraphNode):
                     self.status_published,
                     self._mode_code,
                     counters,
-                    self._in_failsafe,
-                    rtf,
+                    self.in_failsafe,
+                    self.time_mode.real_time_factor(),
                 ),
                 self.run_tag,
             )
@@ -393,29 +370,12 @@ class PlantNode(GraphNode):
         if self.steps == 0:
             self._done()
             return
-        if self.mode == "lockstep":
-            self._waiting_since = time.monotonic()
-            self.watchdog = self.wall_timer(min(0.1, self.step_timeout / 4), self._watchdog)
-            self._publish_state()
-        else:
-            self._u[0] = self.plant.u_applied[0]  # hold the initial rotors until an input
-            self._publish_state()
-            self.tick_timer = self.wall_timer(self.period_ns / 1e9, self._tick)
+        self.time_mode.start()
 
     def _done(self) -> None:
         wall = time.monotonic() - self._wall_start
         sim = self.steps * self.period_ns / 1e9
-        if self.mode == "realtime":
-            extra = (
-                f", late steps {self.late_steps}, stale inputs {self.stale_inputs}, "
-                f"failsafe steps {self.failsafe_steps}, rejected messages {self.rejected}"
-            )
-        else:
-            p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
-            extra = (
-                f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us, "
-                f"rejected messages {self.rejected}"
-            )
+        extra = self.time_mode.summary()
         extra += f" ({self.refused_text()}, implausible {self.implausible})"
         if self.plant.params.input_drop_probability > 0.0:
             extra += (
@@ -428,7 +388,6 @@ class PlantNode(GraphNode):
             f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}",
         )
 
-    # -- lockstep -------------------------------------------------------------------------
     def _valid(self, topic: str, values: np.ndarray) -> bool:
         """Non-finite or implausible inputs (beyond ``MAX_ABS[topic]``) are refused (counted,
         one throttled error): the plant never integrates them. In lockstep the step then
@@ -470,55 +429,15 @@ class PlantNode(GraphNode):
         if not self._admitted("control_input", "input", raw):
             return
         t_ns, u = unpack_input(raw)
-        if not self._valid("control_input", u):
-            return
-        if self.mode == "realtime":
-            if t_ns <= self._t_ns(self.k):
-                self._u[0] = u
-                self._u_stamp = t_ns
-            return
-        if self.running and t_ns >= self._t_ns(self.k):
-            if t_ns == self._t_ns(self.k):
-                self.round_trip[self.k] = time.perf_counter() - self._published_at
-            self._inputs[t_ns] = u
-            self._advance()
+        if self._valid("control_input", u):
+            self.time_mode.on_input(t_ns, u)
 
     def _on_dist(self, raw: bytes) -> None:
         if not self._admitted("disturbance", "disturbance", raw):
             return
         t_ns, d = unpack_disturbance(raw)
-        if not self._valid("disturbance", d):
-            return
-        if self.mode == "realtime":
-            self._dists[t_ns] = d
-            return
-        if t_ns >= self._t_ns(self.k):
-            self._dists[t_ns] = d
-            self._advance()
-
-    def _advance(self) -> None:
-        while self.running:
-            t_ns = self._t_ns(self.k)
-            if t_ns not in self._inputs or t_ns not in self._dists:
-                return
-            self._u[0] = self._inputs.pop(t_ns)
-            self._d[0] = self._dists.pop(t_ns)
-            if not self._integrate(self._u) or self._finished_last_step():
-                return
-            self._waiting_since = time.monotonic()
-            if self.recorder_lag and self.published - self.recorded >= self.recorder_lag:
-                self._held = True  # published by _on_progress once the recorder caught up
-                return
-            self._publish_state()
-
-    def _on_progress(self, msg: UInt64) -> None:
-        """The recorder stored ``msg.data`` states: publish a held state if it may go now."""
-        self.recorded = max(self.recorded, int(msg.data))
-        self._progress_at = time.monotonic()
-        if self._held and self.running and self.published - self.recorded < self.recorder_lag:
-            self._held = False
-            self._waiting_since = time.monotonic()
-            self._publish_state()
+        if self._valid("disturbance", d):
+            self.time_mode.on_dist(t_ns, d)
 
     def _integrate(self, u: np.ndarray) -> bool:
         """One control period with ``u`` [1,4] and the disturbance held; False when the
@@ -537,92 +456,272 @@ class PlantNode(GraphNode):
         self._done()
         return True
 
+
+class TimeMode(abc.ABC):
+    """When the node steps and what it holds: the strategy of one ``mode``. It calls the
+    node's shared step (``_integrate``, ``_publish_state``, ``_finished_last_step``)."""
+
+    #: Whether the node publishes simulation time on /clock in this mode.
+    publishes_clock: ClassVar[bool]
+
+    def __init__(self, node: PlantNode) -> None:
+        self.node = node
+
+    def conditions(self) -> list[tuple[str, Callable[[], bool]]]:
+        """Start-up conditions of this mode, beyond the node's topics."""
+        return []
+
+    @abc.abstractmethod
+    def start(self) -> None:
+        """Step 0: publish state(t_0) and start stepping."""
+
+    @abc.abstractmethod
+    def on_input(self, t_ns: int, u: np.ndarray) -> None:
+        """A valid control input stamped ``t_ns`` (U [4], N and N*m)."""
+
+    @abc.abstractmethod
+    def on_dist(self, t_ns: int, d: np.ndarray) -> None:
+        """A valid disturbance stamped ``t_ns`` (d [7])."""
+
+    @abc.abstractmethod
+    def real_time_factor(self) -> float:
+        """PlantStatus.real_time_factor: simulated s per wall s (0 where not reported)."""
+
+    @abc.abstractmethod
+    def summary(self) -> str:
+        """Mode-specific fragment of the final summary line."""
+
+
+class Lockstep(TimeMode):
+    """Step k happens once the control input and the disturbance stamped t_k are both held;
+    a wall-clock watchdog ends the run when one does not come (module docstring)."""
+
+    publishes_clock = True
+
+    def __init__(self, node: PlantNode, params: dict[str, Any]) -> None:
+        super().__init__(node)
+        self.step_timeout = params["lockstep.step_timeout"]
+        self.inputs: dict[int, np.ndarray] = {}
+        self.dists: dict[int, np.ndarray] = {}
+        self.round_trip = np.full(node.steps, np.nan)  # wall s, state(t_k) out -> input in
+        self.waiting_since = 0.0
+        # Back-pressure: states the recorder reported stored.
+        self.recorder_lag = params["lockstep.recorder_lag"]
+        self.recorded = 0
+        self.held = False  # state(t_k) integrated, not yet published: the recorder lags
+        self.progress_at = 0.0
+        self.progress_sub = None
+        if self.recorder_lag:
+            self.progress_sub = node.create_subscription(
+                UInt64, node.progress_topic(), self._on_progress, LOOP_QOS
+            )
+
+    def conditions(self) -> list[tuple[str, Callable[[], bool]]]:
+        if self.progress_sub is None:
+            return []
+        return [
+            (
+                f"topic '{self.node.progress_topic()}': no recorder progress publisher "
+                "(recorder_node with progress: true not running?)",
+                lambda: self.node.run_publishers(self.progress_sub, 1),
+            )
+        ]
+
+    def start(self) -> None:
+        node = self.node
+        self.waiting_since = time.monotonic()
+        self.watchdog = node.wall_timer(min(0.1, self.step_timeout / 4), self._watchdog)
+        node._publish_state()
+
+    def on_input(self, t_ns: int, u: np.ndarray) -> None:
+        node = self.node
+        t_k = node._t_ns(node.k)
+        if node.running and t_ns >= t_k:
+            if t_ns == t_k:
+                self.round_trip[node.k] = time.perf_counter() - node._published_at
+            self.inputs[t_ns] = u
+            self._advance()
+
+    def on_dist(self, t_ns: int, d: np.ndarray) -> None:
+        if t_ns >= self.node._t_ns(self.node.k):
+            self.dists[t_ns] = d
+            self._advance()
+
+    def real_time_factor(self) -> float:
+        return 0.0  # wall time would make the bag content non-deterministic
+
+    def summary(self) -> str:
+        p50, p99, top = np.nanpercentile(self.round_trip, (50, 99, 100)) * 1e6
+        return (
+            f", control round trip p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us, "
+            f"rejected messages {self.node.rejected}"
+        )
+
+    def _advance(self) -> None:
+        node = self.node
+        while node.running:
+            t_ns = node._t_ns(node.k)
+            if t_ns not in self.inputs or t_ns not in self.dists:
+                return
+            node._u[0] = self.inputs.pop(t_ns)
+            node._d[0] = self.dists.pop(t_ns)
+            if not node._integrate(node._u) or node._finished_last_step():
+                return
+            self.waiting_since = time.monotonic()
+            if self.recorder_lag and node.published - self.recorded >= self.recorder_lag:
+                self.held = True  # published by _on_progress once the recorder caught up
+                return
+            node._publish_state()
+
+    def _on_progress(self, msg: UInt64) -> None:
+        """The recorder stored ``msg.data`` states: publish a held state if it may go now."""
+        node = self.node
+        self.recorded = max(self.recorded, int(msg.data))
+        self.progress_at = time.monotonic()
+        if self.held and node.running and node.published - self.recorded < self.recorder_lag:
+            self.held = False
+            self.waiting_since = time.monotonic()
+            node._publish_state()
+
     def _watchdog(self) -> None:
-        if not self.running or time.monotonic() - self._waiting_since <= self.step_timeout:
+        node = self.node
+        if not node.running or time.monotonic() - self.waiting_since <= self.step_timeout:
             return
-        if self._held:  # waiting for the recorder: a timeout only while it makes no progress
+        if self.held:  # waiting for the recorder: a timeout only while it makes no progress
             # The recorder runs niced (off the critical path): on a loaded machine a progress
             # report can take seconds; its death is seen by run_case.sh at once anyway.
-            if time.monotonic() - self._progress_at <= RECORDER_WAIT_FACTOR * self.step_timeout:
+            if time.monotonic() - self.progress_at <= RECORDER_WAIT_FACTOR * self.step_timeout:
                 return
-            self.running = False
-            self._end(
+            node.running = False
+            node._end(
                 EXIT_FAILURE,
-                f"lockstep timeout: the recorder reported {self.recorded} of {self.published} "
+                f"lockstep timeout: the recorder reported {self.recorded} of {node.published} "
                 f"states stored (lag {self.recorder_lag}) and no progress within "
-                f"{RECORDER_WAIT_FACTOR * self.step_timeout:g} s wall (step {self.k}); is the "
+                f"{RECORDER_WAIT_FACTOR * self.step_timeout:g} s wall (step {node.k}); is the "
                 "recorder still running?",
             )
             return
-        t_ns = self._t_ns(self.k)
+        t_ns = node._t_ns(node.k)
         missing = [
             topic
-            for topic, held in (("control_input", self._inputs), ("disturbance", self._dists))
+            for topic, held in (("control_input", self.inputs), ("disturbance", self.dists))
             if t_ns not in held
         ]
         peer = "controller" if "control_input" in missing else "disturbance_node"
-        self.running = False
-        self._end(
+        node.running = False
+        node._end(
             EXIT_FAILURE,
             f"lockstep timeout: no {' and no '.join(missing)} stamped "
-            f"{t_ns / 1e9:.9f} s (step {self.k}) within {self.step_timeout:g} s "
+            f"{t_ns / 1e9:.9f} s (step {node.k}) within {self.step_timeout:g} s "
             f"wall; is the {peer} still running?",
         )
 
-    # -- real time ------------------------------------------------------------------------
+
+class RealTime(TimeMode):
+    """A wall timer at the control period; each tick integrates the elapsed period(s) with
+    the newest input held (or the failsafe input once it is too old), then publishes."""
+
+    publishes_clock = False
+
+    def __init__(self, node: PlantNode, params: dict[str, Any]) -> None:
+        super().__init__(node)
+        self.dists: dict[int, np.ndarray] = {}
+        self.u_stamp = -1  # stamp of the held control input, ns (-1: none yet)
+        self.deadline_ns = round(params["failsafe.input_deadline"] * 1e9)
+        vehicle = node.plant.vehicle
+        self.failsafe_u = np.array(
+            [[params["failsafe.thrust_ratio"] * vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0]]
+        )
+
+    def start(self) -> None:
+        node = self.node
+        node._u[0] = node.plant.u_applied[0]  # hold the initial rotors until an input
+        node._publish_state()
+        self.tick_timer = node.wall_timer(node.period_ns / 1e9, self._tick)
+
+    def on_input(self, t_ns: int, u: np.ndarray) -> None:
+        if t_ns <= self.node._t_ns(self.node.k):
+            self.node._u[0] = u
+            self.u_stamp = t_ns
+
+    def on_dist(self, t_ns: int, d: np.ndarray) -> None:
+        self.dists[t_ns] = d
+
+    def real_time_factor(self) -> float:
+        wall = time.monotonic() - self.node._wall_start  # s
+        return self.node._t_ns(self.node.k) / 1e9 / wall if wall > 0.0 else 0.0
+
+    def summary(self) -> str:
+        node = self.node
+        return (
+            f", late steps {node.late_steps}, stale inputs {node.stale_inputs}, "
+            f"failsafe steps {node.failsafe_steps}, rejected messages {node.rejected}"
+        )
+
     def _tick(self) -> None:
         """Integrate up to the wall clock (sim time t = wall time since start), then publish.
 
         Normally one period per tick; a tick that comes late integrates every missed period
         with the inputs held (those periods are counted as late steps: no state was published
         for them, so the controller could not react)."""
-        if not self.running:
+        node = self.node
+        if not node.running:
             return
-        period = self.period_ns / 1e9
-        target = min(int((time.monotonic() - self._wall_start) / period), self.steps)
-        if target <= self.k:
+        period = node.period_ns / 1e9
+        target = min(int((time.monotonic() - node._wall_start) / period), node.steps)
+        if target <= node.k:
             return
-        if target - self.k > 1:
-            self.late_steps += target - self.k - 1
-            self.get_logger().warning(
-                f"{target - self.k - 1} late steps at step {self.k} ({self.late_steps} so far)",
+        if target - node.k > 1:
+            node.late_steps += target - node.k - 1
+            node.get_logger().warning(
+                f"{target - node.k - 1} late steps at step {node.k} ({node.late_steps} so far)",
                 throttle_duration_sec=1.0,
             )
-        if self._u_stamp != self._t_ns(self.k):
-            self.stale_inputs += 1
-        while self.k < target:
-            t_prev = self._t_ns(self.k)
-            ready = [t for t in self._dists if t <= t_prev]
+        if self.u_stamp != node._t_ns(node.k):
+            node.stale_inputs += 1
+        while node.k < target:
+            t_prev = node._t_ns(node.k)
+            ready = [t for t in self.dists if t <= t_prev]
             if ready:
-                self._d[0] = self._dists[max(ready)]
+                node._d[0] = self.dists[max(ready)]
                 for t in ready:
-                    del self._dists[t]
-            # Failsafe: an input older than the deadline (or none yet past it) is not held.
-            u = self._u
-            stale = t_prev - max(self._u_stamp, 0) > self._deadline_ns
-            if stale:
-                u = self._failsafe_u
-                self.failsafe_steps += 1
-            if stale != self._in_failsafe:  # log transitions only (cheap in a catch-up)
-                self._in_failsafe = stale
-                log = self.get_logger()
-                if stale:
-                    log.error(
-                        f"control input older than {self._deadline_ns / 1e9:g} s at step "
-                        f"{self.k}: failsafe U1 = {u[0, 0]:.3f} N, no torque "
-                        f"({self.failsafe_steps} failsafe steps so far)",
-                        throttle_duration_sec=1.0,
-                    )
-                else:
-                    log.info(
-                        f"fresh control input at step {self.k}: failsafe left",
-                        throttle_duration_sec=1.0,
-                    )
-            if not self._integrate(u):
+                    del self.dists[t]
+            if not node._integrate(self._held_input(t_prev)):
                 return
-        if self._finished_last_step():
+        if node._finished_last_step():
             return
-        self._publish_state()
+        node._publish_state()
+
+    def _held_input(self, t_prev: int) -> np.ndarray:
+        """The input [1,4] for the period from ``t_prev`` (ns): the newest control input, or
+        the failsafe input when that is older than the deadline (or none came yet past it);
+        entering and leaving the failsafe is logged (transitions only: cheap in a catch-up)."""
+        node = self.node
+        u = node._u
+        stale = t_prev - max(self.u_stamp, 0) > self.deadline_ns
+        if stale:
+            u = self.failsafe_u
+            node.failsafe_steps += 1
+        if stale != node.in_failsafe:
+            node.in_failsafe = stale
+            log = node.get_logger()
+            if stale:
+                log.error(
+                    f"control input older than {self.deadline_ns / 1e9:g} s at step "
+                    f"{node.k}: failsafe U1 = {u[0, 0]:.3f} N, no torque "
+                    f"({node.failsafe_steps} failsafe steps so far)",
+                    throttle_duration_sec=1.0,
+                )
+            else:
+                log.info(
+                    f"fresh control input at step {node.k}: failsafe left",
+                    throttle_duration_sec=1.0,
+                )
+        return u
+
+
+#: The strategy of each ``mode`` value.
+TIME_MODES: dict[str, type[TimeMode]] = {"lockstep": Lockstep, "realtime": RealTime}
 
 
 def main(args: list[str] | None = None) -> int:
