@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from quad_control.core.controllers import law_names
 from quad_control.core.runner import run
 from quad_control.core.scenario import load_run
 
@@ -68,7 +69,7 @@ def main() -> None:
     args = parser.parse_args()
     print("| controller | single loop RTF | vs 50x | N=1 steps/s | N=100 | N=10000 | vs 5e6 |")
     print("|---|---|---|---|---|---|---|")
-    for name in ("bstc", "bsmc", "pid"):
+    for name in law_names():
         rtf = single_loop_rtf(name, args.duration, args.repeats)
         rates = [
             batch_rate(name, n, args.batch_steps if n > 1 else 5000, args.repeats)

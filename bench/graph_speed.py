@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from quad_control.core.controllers import law_names
+
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("plant", "controller", "reference", "disturbance", "recorder")
 _DONE = re.compile(
@@ -160,7 +162,7 @@ def micro(case: str, law: str, n: int = 20000) -> list[tuple[str, float]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench/graph_speed.py")
     parser.add_argument("--case", default="case1_climb")
-    parser.add_argument("--law", default="bstc", choices=("bstc", "bsmc", "pid"))
+    parser.add_argument("--law", default="bstc", choices=law_names())
     parser.add_argument("--duration", type=float, default=5.0, help="simulated s per run")
     parser.add_argument("--domain-id", type=int, default=42)
     parser.add_argument("--repeat", type=int, default=1)

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from quad_control.core.controllers import law_names
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -71,14 +73,14 @@ def cmdline(pid: int) -> str:
 
 def node_label(pid: int) -> str | None:
     m = re.search(r"(plant_node|reference_node|disturbance_node|recorder_node|"
-                  r"bstc_node|bsmc_node|pid_node)", cmdline(pid))
+                  r"[a-z0-9]+_node)", cmdline(pid))
     return m.group(1) if m else None
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench/soak.py", description=__doc__.split("\n")[0])
     p.add_argument("--duration", type=float, default=600.0, help="s (default 600)")
-    p.add_argument("--controller", default="bstc", choices=("bstc", "bsmc", "pid"))
+    p.add_argument("--controller", default="bstc", choices=law_names())
     p.add_argument("--case", default="case2_gust")
     p.add_argument("--out", default=None, help="bag directory (default: a new temp dir)")
     p.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 77)))

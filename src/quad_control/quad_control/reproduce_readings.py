@@ -19,10 +19,11 @@ from typing import Any
 import yaml
 
 from quad_common.vehicle import load_vehicle
+from quad_control.core.controllers import law_names
 from quad_sim.core.disturbance import load_disturbance_params
 from quad_sim.core.plant import load_plant
 
-LAWS = ("pid", "bsmc", "bstc")
+LAWS = law_names(paper=True)  # pid, bsmc, bstc: the paper's laws, in its order
 CHANNELS = ("z", "phi", "theta", "psi")
 
 #: The paper's sentences the readings rest on, exactly as printed. The two marked in
