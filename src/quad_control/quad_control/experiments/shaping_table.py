@@ -13,6 +13,7 @@ import math
 import sys
 
 from quad_common.vehicle import load_vehicle
+from quad_control.core.controllers import law_names
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.reference import Reference, load_reference_params
 from quad_control.core.runner import run_closed_loop
@@ -32,7 +33,7 @@ def model_from_files(vehicle_file: str, plant_file: str, *more: str) -> Vertical
 
 def closed_loop_table(
     case: str = "case1_shaped",
-    controllers: tuple[str, ...] = ("pid", "bsmc", "bstc"),
+    controllers: tuple[str, ...] = law_names(paper=True),
     duration: float = 20.0,
     band: float = 0.05,
     profile: str = "physical",
