@@ -9,6 +9,7 @@ at once, so a new law's module and config are all this test needs.
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -84,3 +85,23 @@ def test_lockstep_graph_equals_runner(bags: dict[str, Path], law: str) -> None:
         assert got.shape == want.shape, name
         np.testing.assert_array_equal(got, want, err_msg=name)
     assert np.any(sim.dist != 0.0)  # the disturbances act within the horizon
+
+
+def test_every_law_has_its_executable_and_the_generic_one_refuses_a_bad_name() -> None:
+    """setup.py declared ``<law>_node`` for every registered law (installed under
+    <prefix>/lib/quad_control, as scripts/ros2run finds it); ``controller_node`` without a
+    known law exits 2 with one line naming the allowed ones."""
+    prefixes = [Path(p) for p in os.environ["AMENT_PREFIX_PATH"].split(":") if p]
+    lib = next(
+        p / "lib" / "quad_control"
+        for p in prefixes
+        if (p / "share" / "ament_index" / "resource_index" / "packages" / "quad_control").exists()
+    )
+    for law in law_names():
+        assert os.access(lib / f"{law}_node", os.X_OK), law
+    proc = subprocess.run(
+        [str(lib / "controller_node"), "lqr"], capture_output=True, text=True, timeout=60
+    )
+    allowed = "|".join(law_names())
+    assert proc.returncode == 2
+    assert proc.stderr == f"error: controller: 'lqr' is not allowed; allowed one of {allowed}\n"
