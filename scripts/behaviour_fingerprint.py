@@ -172,19 +172,13 @@ def _value(v: Any) -> Any:
 
 def _gust_window_start(setup: Any) -> float | None:
     """Gust start time, s, when the setup's disturbance has an enabled gust, else None."""
-    dist = setup.disturbance
-    params = getattr(dist, "params", None)
-    if params is not None and hasattr(params, "gust_enabled"):
-        return float(params.gust_start_time) if params.gust_enabled else None
-    for comp in getattr(dist, "components", ()) or ():
-        name = type(comp).__name__.lower()
-        cparams = getattr(comp, "params", comp)
-        if "gust" in name or hasattr(cparams, "gust_start_time"):
-            enabled = getattr(cparams, "enabled", getattr(cparams, "gust_enabled", True))
-            start = getattr(cparams, "start_time", getattr(cparams, "gust_start_time", None))
-            if enabled and start is not None:
-                return float(start)
-    return None
+    params = setup.disturbance.params
+    if hasattr(params, "gust_enabled"):
+        return float(params.gust_start_time) if params.gust_enabled else None  # 8c642b6
+    if callable(getattr(params, "get", None)):  # components: DisturbanceParams.get(name)
+        gust = params.get("gust")
+        return None if gust is None else float(gust.start_time)
+    raise AttributeError(f"{type(params).__name__}: neither gust_enabled nor get('gust')")
 
 
 def _study_metrics(setup: Any, res: Any) -> dict[str, Any]:
