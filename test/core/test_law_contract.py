@@ -165,3 +165,18 @@ def test_closed_loop_hover_holds(law, mode, tmp_path):
     assert abs(res.x[-1, Z] - 5.0) < 0.01
     assert np.max(np.abs(res.x[-1, [PHI, THETA, PSI]])) < 5e-3
     assert dataclasses.is_dataclass(setup.controller.params)
+
+
+def test_overlay_groups_of_the_controllers_pass_the_other_nodes():
+    """A ``/**`` overlay's observer.* and noise.* keys reach every node: one that declares
+    none of the group (the plant) leaves them to the controller, which still refuses a
+    typo in them."""
+    from quad_common.ros_params import unknown_override
+
+    plant = ["vehicle.mass", "duration"]
+    controller = [f.name for f in law_spec(LAWS[0]).controller.schema] + ["noise.seed"]
+    keys = ["observer.enabled", "observer.bandwidth", "noise.seed"]
+    assert unknown_override(keys, plant) is None
+    assert unknown_override(keys, controller) is None
+    assert unknown_override(["observer.enabeld"], controller) == "observer.enabeld"
+    assert unknown_override(["observer.enabled", "drag"], plant) == "drag"

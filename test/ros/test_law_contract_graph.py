@@ -2,9 +2,10 @@
 
 Each law runs scripts/run_case.sh (plant, reference, disturbance, ``<law>_node``, recorder as
 separate processes, lockstep, its own ROS_DOMAIN_ID) for 0.3 s of case 2 (its lumped
-disturbance acts from t = 0) in the paper profile; the bag must equal the in-process runner to
-the last bit on every array (the reason is test/ros/test_graph.py's docstring). Two laws run
-at once, so a new law's module and config are all this test needs.
+disturbance acts from t = 0) in the paper profile with the ``dob`` overlay (its ``/**``
+observer section reaches every law's node; the plant leaves it to them); the bag must equal
+the in-process runner to the last bit on every array (the reason is test/ros/test_graph.py's
+docstring). Two laws run at once, so a new law's module and config are all this test needs.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ CASE = "case2_gust"
 DURATION = 0.3  # s simulated per run (300 lockstep steps at 1 kHz)
 RUN_TIMEOUT_S = 120.0
 AT_ONCE = 2
+OVERLAY = ("--overlay", "dob")
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +41,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
             procs = {
                 law: subprocess.Popen(
                     run_case_command(
-                        CASE, law, root / law, "--duration", str(DURATION), domain_id=d
+                        CASE, law, root / law, "--duration", str(DURATION), *OVERLAY, domain_id=d
                     ),
                     env=make_ros_env(d, root / f"log_{law}"),
                     stdout=subprocess.PIPE,
@@ -70,7 +72,9 @@ def test_lockstep_graph_equals_runner(bags: dict[str, Path], law: str) -> None:
     from quad_control.core.runner import run_closed_loop
     from quad_control.core.scenario import load_run
 
-    sim = run_closed_loop(load_run(CASE, law), duration=DURATION)
+    setup = load_run(CASE, law, overlays=(OVERLAY[1],))
+    assert setup.controller.observer_enabled
+    sim = run_closed_loop(setup, duration=DURATION)
     ros = read_run(bags[law])
     assert ros.controller == law
     np.testing.assert_array_equal(ros.t_ns, sim.t_ns)

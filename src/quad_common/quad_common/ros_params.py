@@ -34,6 +34,10 @@ from quad_common.schema import ConfigError, Field, check_values, read_params_fil
 #: Parameters every rclpy node declares itself, and override namespaces ROS consumes itself.
 ROS_OWN_PARAMETERS = ("use_sim_time", "start_type_description_service")
 ROS_OWN_PREFIXES = ("qos_overrides.",)
+#: Groups the controller nodes own that ``/**`` overlay sections (config/overlays: dob,
+#: sensor_noise) hand to every node of a run: a node that declares no parameter of such a
+#: group leaves its keys to the owner, which checks them (a typo is still refused there).
+CONTROLLER_GROUPS = ("observer.", "noise.")
 
 _INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
 
@@ -111,10 +115,12 @@ def descriptor(field: Field, read_only: bool | None = None):
 
 
 def unknown_override(names: Sequence[str], allowed: Sequence[str]) -> str | None:
-    """First override name that is neither allowed nor ROS's own, or None."""
+    """First override name that is neither allowed nor ROS's own nor of a
+    :data:`CONTROLLER_GROUPS` group the node does not declare, or None."""
     allowed_set = set(allowed) | set(ROS_OWN_PARAMETERS)
+    foreign = tuple(g for g in CONTROLLER_GROUPS if not any(a.startswith(g) for a in allowed))
     for name in names:
-        if name in allowed_set or name.startswith(ROS_OWN_PREFIXES):
+        if name in allowed_set or name.startswith(ROS_OWN_PREFIXES + foreign):
             continue
         return name
     return None
