@@ -543,8 +543,9 @@ class Controller:
 class Law:
     """A control law as the registry sees it (one ``LAW`` per module of this package).
 
-    ``name``: the module's name, node ``<name>_node``, file ``config/<name>.yaml``;
-    ``label``: its name in reports; ``paper``: one of the paper's compared laws (Tables 3-4
+    ``controller``: its Controller subclass, whose ``name`` is the law's (the module's name,
+    node ``<name>_node``, file ``config/<name>.yaml``); ``label``: its name in reports
+    (default the name in capitals); ``paper``: one of the paper's compared laws (Tables 3-4
     and the published numbers use only these); ``order``: position in reports (the paper's
     order first); ``rejection_gain``: the per-channel gain its disturbance rejection rests on
     (scaled by the observer comparison); ``constraint(gains, bound)``: margins [P] of one
@@ -554,25 +555,26 @@ class Law:
     dotted gains derived from a BstcParams (``controllers.derive``), with ``derive_note``.
     """
 
-    name: str
-    label: str
     controller: type[Controller]
-    paper: bool
     order: int
     rejection_gain: str
+    paper: bool = False
+    label: str = ""
     constraint: Callable[[Mapping[str, np.ndarray], float], np.ndarray] | None = None
     constraint_text: str = ""
     fixed_gains: tuple[str, ...] = ()
     derive: Callable[[Any], dict[str, float]] | None = None
     derive_note: str = ""
 
+    @property
+    def name(self) -> str:
+        """The law's name: its controller's."""
+        return self.controller.name
+
     def __post_init__(self) -> None:
+        if not self.label:
+            object.__setattr__(self, "label", self.name.upper())
         gains = self.controller.gain_names
-        if self.controller.name != self.name:
-            raise ConfigError(
-                f"law {self.name}: controller name {self.controller.name!r} "
-                f"differs; allowed {self.name!r}"
-            )
         for what in (self.rejection_gain, *self.fixed_gains):
             if what not in gains:
                 raise ConfigError(

@@ -120,12 +120,10 @@ def switching_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarr
 
 
 LAW = Law(
-    name="bsmc",
-    label="BSMC",
-    controller=BSMC,
-    paper=True,
+    BSMC,
     order=1,
     rejection_gain="eta",
+    paper=True,
     constraint=switching_margins,
     constraint_text="eta/L",
     fixed_gains=("boundary",),

@@ -111,12 +111,10 @@ def sta_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarray:
 
 
 LAW = Law(
-    name="bstc",
-    label="BSTC",
-    controller=BSTC,
-    paper=True,
+    BSTC,
     order=2,
     rejection_gain="k2",
+    paper=True,
     constraint=sta_margins,
     constraint_text="L_max/L (STA)",
     fixed_gains=("boundary",),

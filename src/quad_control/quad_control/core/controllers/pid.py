@@ -132,12 +132,10 @@ class PID(Controller):
 
 
 LAW = Law(
-    name="pid",
-    label="PID",
-    controller=PID,
-    paper=True,
+    PID,
     order=0,
     rejection_gain="ki",
+    paper=True,
     derive=derive_pid_gains,
     derive_note="PID gains by pole placement at the BSTC's linearised closed-loop poles"
     "\n(s + c)(s + lambda)(s + sqrt(k2/Phi)) per channel; see docs/gains.md.",

@@ -267,12 +267,4 @@ class PX4(Controller):
     extra_rows = 2
 
 
-LAW = Law(
-    name="px4",
-    label="PX4",
-    controller=PX4,
-    paper=False,
-    order=10,
-    rejection_gain="rate_i",
-    fixed_gains=("rate_max", "int_lim"),
-)
+LAW = Law(PX4, order=10, rejection_gain="rate_i", fixed_gains=("rate_max", "int_lim"))
