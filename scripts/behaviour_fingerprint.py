@@ -466,9 +466,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         lines = compare(a, b)
         for line in lines:
             print(line)
-        n = len(set(a["entries"]) | set(b["entries"]))
+        ea, eb = a["entries"], b["entries"]
+        new = sum(1 for k in set(ea) ^ set(eb) if (ea.get(k) or eb.get(k)).get("new"))
         verdict = f"{len(lines)} differing" if lines else "equal"
-        print(f"{verdict}: {n} entries", file=sys.stderr)
+        print(
+            f"{verdict}: {len(set(ea) & set(eb))} entries on both sides, {new} of a new law "
+            "on one side only (skipped)",
+            file=sys.stderr,
+        )
         return 1 if lines else 0
     parser = _Parser(prog="behaviour_fingerprint.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, help="fingerprint JSON to write")

@@ -54,7 +54,7 @@ def test_one_run_twice_compares_equal(twice: tuple[Path, Path]) -> None:
     assert repr(float(z_iae)) == z_iae
     proc = _cli("compare", str(a), str(b))
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert proc.stdout == "" and "equal: 1 entries" in proc.stderr
+    assert proc.stdout == "" and "equal: 1 entries on both sides, 0 of a new law" in proc.stderr
 
 
 def test_compare_reports_each_changed_entry(twice: tuple[Path, Path], tmp_path: Path) -> None:
