@@ -27,27 +27,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from quad_common import layout as L
 from quad_common.actuators import allocate, mix
 from quad_common.kinematics import euler_rate_matrix, rotation_zyx
-from quad_common.layout import (
-    DPHI,
-    DPSI,
-    DTHETA,
-    DZ,
-    PHI,
-    PSI,
-    STATE_SIZE,
-    VX,
-    VZ,
-    W1,
-    W4,
-    WIND_X,
-    WIND_Z,
-    P,
-    R,
-    X,
-    Z,
-)
 from quad_common.vehicle import VehicleParams
 from quad_sim.core.plant import PlantParams
 
@@ -90,12 +72,12 @@ def derivative(
     u_applied [4] (used without a motor lag) and disturbance d [7]."""
     m, g = vehicle.mass, vehicle.gravity
     ixx, iyy, izz, jr = vehicle.ixx, vehicle.iyy, vehicle.izz, vehicle.rotor_inertia
-    velocity = x[VX : VZ + 1]
-    phi, theta, psi = x[PHI : PSI + 1]
-    body_rates = x[P : R + 1]
+    velocity = x[L.VX : L.VZ + 1]
+    phi, theta, psi = x[L.PHI : L.PSI + 1]
+    body_rates = x[L.P : L.R + 1]
     p, q, r = body_rates
-    rotors = x[W1 : W4 + 1]
-    wind = d[WIND_X : WIND_Z + 1]
+    rotors = x[L.W1 : L.W4 + 1]
+    wind = d[L.WIND_X : L.WIND_Z + 1]
 
     lag = plant.motor_time_constant > 0.0
     u1, u2, u3, u4 = rotor_forces(rotors, vehicle) if lag else u_applied
@@ -105,13 +87,13 @@ def derivative(
     v_rel = velocity - wind
     drag = -(np.array(plant.drag_linear) + np.array(plant.drag_quadratic) * np.abs(v_rel)) * v_rel
     thrust_axis = rotation_zyx(phi, theta, psi) @ E_Z
-    accel = u1 / m * thrust_axis - g * E_Z + drag / m + d[DZ] * E_Z
+    accel = u1 / m * thrust_axis - g * E_Z + drag / m + d[L.DZ] * E_Z
 
     euler_dot = euler_rate_matrix(phi, theta) @ body_rates
 
-    p_dot = (iyy - izz) / ixx * q * r + jr / ixx * q * omega + u2 / ixx + d[DPHI]
-    q_dot = (izz - ixx) / iyy * p * r - jr / iyy * p * omega + u3 / iyy + d[DTHETA]
-    r_dot = (ixx - iyy) / izz * p * q + u4 / izz + d[DPSI]
+    p_dot = (iyy - izz) / ixx * q * r + jr / ixx * q * omega + u2 / ixx + d[L.DPHI]
+    q_dot = (izz - ixx) / iyy * p * r - jr / iyy * p * omega + u3 / iyy + d[L.DTHETA]
+    r_dot = (ixx - iyy) / izz * p * q + u4 / izz + d[L.DPSI]
 
     return np.concatenate((velocity, accel, euler_dot, [p_dot, q_dot, r_dot], rotors_dot))
 
@@ -127,10 +109,10 @@ def rk4_step(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, h: float) -> 
 
 def hover_state(vehicle: VehicleParams, plant: PlantParams) -> np.ndarray:
     """Start state [16]: plant.initial_position and initial_euler, at rest, rotors at hover."""
-    x = np.zeros(STATE_SIZE)
-    x[X : Z + 1] = plant.initial_position
-    x[PHI : PSI + 1] = plant.initial_euler
-    x[W1 : W4 + 1] = np.sqrt(vehicle.mass * vehicle.gravity / (4 * vehicle.thrust_coeff))
+    x = np.zeros(L.STATE_SIZE)
+    x[L.X : L.Z + 1] = plant.initial_position
+    x[L.PHI : L.PSI + 1] = plant.initial_euler
+    x[L.W1 : L.W4 + 1] = np.sqrt(vehicle.mass * vehicle.gravity / (4 * vehicle.thrust_coeff))
     return x
 
 
@@ -148,7 +130,7 @@ class Quadrotor:
         self.plant = plant
         self.h = plant.dt_ns / 1e9  # RK4 step, s
         self.x = hover_state(vehicle, plant) if x0 is None else np.array(x0, dtype=np.float64)
-        self.u_applied = rotor_forces(self.x[W1 : W4 + 1], vehicle)
+        self.u_applied = rotor_forces(self.x[L.W1 : L.W4 + 1], vehicle)
         self.saturated = False
         self.t_ns = 0
         self.previous_wind = np.zeros(3)  # air velocity of the last step, world, m/s
@@ -169,16 +151,16 @@ class Quadrotor:
             self.in_flight.append(np.array(u_des, dtype=np.float64))
             u_des = self.in_flight.popleft()
 
-        wind = d[WIND_X : WIND_Z + 1]
+        wind = d[L.WIND_X : L.WIND_Z + 1]
         if self.plant.wind_coupling == "advection":
-            self.x[VX : VZ + 1] += wind - self.previous_wind
+            self.x[L.VX : L.VZ + 1] += wind - self.previous_wind
             self.previous_wind = wind.copy()
 
         u_applied, w_sq, saturated = allocate(u_des, self.vehicle)
         self.u_applied, self.saturated = u_applied[0], bool(saturated[0])
         w_cmd = signed_sqrt(w_sq[0])
         if self.plant.motor_time_constant == 0.0:
-            self.x[W1 : W4 + 1] = w_cmd
+            self.x[L.W1 : L.W4 + 1] = w_cmd
 
         def f(x: np.ndarray) -> np.ndarray:
             return derivative(x, w_cmd, u_applied[0], d, self.vehicle, self.plant)
