@@ -6,7 +6,9 @@ stopped (SIGSTOP) for HOLD_S: it stores nothing meanwhile, so the plant must sto
 states at most 1000 + 100 (one progress report) ahead of what the recorder had stored:
 its progress (``plant_status.steps``, watched from this process) stays put while the
 recorder is stopped, at most 1000 states past the recorder's last progress report (watched
-too, on the run's progress topic: ``--run-id`` makes it known). After SIGCONT the
+too, on the run's progress topic: ``--run-id`` makes it known). The plant is first given up
+to HOLD_WAIT_S to reach that bound (under load it may run at 100 steps/s), then must stand
+still there for HOLD_S. After SIGCONT the
 run completes (exit 0; the plant's step timeout does not fire while held, because the wait
 is for the recorder and it reports again) and the bag is complete.
 """
@@ -22,8 +24,10 @@ from ros_testing import node_pid, run_case_command, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-HOLD_S = 3.0
+HOLD_S = 3.0  # s the plant must stay put once held
+HOLD_WAIT_S = 20.0  # s allowed to reach the bound (the plant's own recorder wait is 30 s)
 LAG = 1000
+REPORT_EVERY = 100  # states between two recorder progress reports
 RUN_TIMEOUT_S = 300.0
 
 
@@ -76,14 +80,31 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
         assert run.alive(), run.describe()
         return newest["steps"] >= steps
 
+    def wait_held() -> int:
+        """The plant's step once it has stood still for 1 s at the lag bound (the recorder's
+        last report + LAG, within two reports); on a loaded machine the plant may need many
+        seconds to get there, and a starved plant standing still elsewhere is not held."""
+        deadline = time.monotonic() + HOLD_WAIT_S
+        last, since = newest["steps"], time.monotonic()
+        while True:
+            executor.spin_once(timeout_sec=0.01)
+            now = time.monotonic()
+            if newest["steps"] != last:
+                last, since = newest["steps"], now
+            elif now - since >= 1.0 and last >= newest["stored"] + LAG - 2 * REPORT_EVERY:
+                return last
+            assert now < deadline, (
+                f"the plant was not held within {HOLD_WAIT_S:g} s of stopping the recorder: "
+                f"at step {last}, recorder reported {newest['stored']} stored (lag {LAG})"
+            )
+
     try:
         wait_until(lambda: past(2000), RUN_TIMEOUT_S, "the plant past 2 s")
         recorder = node_pid(run.popen.pid, "recorder_node")
         os.kill(recorder, signal.SIGSTOP)
         try:
             at_stop = newest["steps"]
-            spin_for(1.0)  # in-flight messages and the last reports settle
-            held_from = newest["steps"]
+            held_from = wait_held()
             spin_for(HOLD_S - 1.0)
             held_to, stored = newest["steps"], newest["stored"]
         finally:
@@ -93,9 +114,9 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
         executor.shutdown()
         node.destroy_node()
     print(
-        f"\nrecorder stopped at plant step {at_stop}: plant at {held_from} after 1 s, "
-        f"{held_to} after {HOLD_S:g} s; the recorder had reported {stored} states stored "
-        f"(lag bound {LAG})"
+        f"\nrecorder stopped at plant step {at_stop}: plant held at {held_from}, "
+        f"{held_to} {HOLD_S - 1.0:g} s later; the recorder had reported {stored} states "
+        f"stored (lag bound {LAG})"
     )
     assert held_to == held_from, "the plant ran on while the recorder was stopped"
     assert 0 < stored and held_to <= stored + LAG, (stored, held_to)

@@ -50,6 +50,7 @@ CASE, DURATION = "case2_gust", 10.0
 LEVELS = (0.0, 0.05, 0.1, 0.2)
 LAWS = ("bstc", "bsmc", "pid")
 PROFILE = "physical"
+ACK_TIMEOUT_S = 30.0  # the nodes' graph.ack_timeout default
 LATE_LIMIT = 0.10  # share of late plant ticks up to which a run's stability is judged
 
 
@@ -101,8 +102,13 @@ def one_run(processes, ros_env, tmp_path, law, drop):
     ]
     plant = start("quad_sim", "plant_node", "plant_node")
     assert plant.wait(DURATION + 120.0) == 0, plant.describe()
+    # Stopped as run_case.sh stops them: SIGINT to all at once; each then waits up to its
+    # graph.ack_timeout (30 s) for the niced recorder to acknowledge its last messages, which
+    # on a loaded machine takes more than the 10 s a plain stop allows.
     for p in others:
-        assert p.stop(10.0) == 0, p.describe()
+        p.signal(signal.SIGINT)
+    for p in others:
+        assert p.reap(ACK_TIMEOUT_S + 10.0) == 0, p.describe()
     controller = others[-1]
     fault = re.search(r"dropped by fault injection (\d+) of (\d+)", controller.stderr_text)
     assert fault, f"no fault-injection summary; {controller.describe()}"
