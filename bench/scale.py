@@ -43,9 +43,14 @@ def stats(times_ns: np.ndarray, period_s: float) -> dict[str, float]:
     """RTF, steps/s and latency percentiles (us) of consecutive step times (ns)."""
     d = np.diff(times_ns.astype(np.int64)) / 1e3
     wall = (times_ns[-1] - times_ns[0]) / 1e9
-    return {"steps": float(d.size), "rtf": d.size * period_s / wall, "rate": d.size / wall,
-            "p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)),
-            "max": float(d.max())}
+    return {
+        "steps": float(d.size),
+        "rtf": d.size * period_s / wall,
+        "rate": d.size / wall,
+        "p50": float(np.percentile(d, 50)),
+        "p99": float(np.percentile(d, 99)),
+        "max": float(d.max()),
+    }
 
 
 def in_process(controller: str, duration: float) -> dict[str, float]:
@@ -69,12 +74,13 @@ def in_process(controller: str, duration: float) -> dict[str, float]:
 
     setup.plant.step = timed
     run_closed_loop(setup, duration=duration)
-    return stats(times[:count[0]], setup.control_period)
+    return stats(times[: count[0]], setup.control_period)
 
 
 def _env(domain_id: int, log: Path) -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
-               ROS_LOG_DIR=str(log))
+    env = dict(
+        os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1", ROS_LOG_DIR=str(log)
+    )
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return env
 
@@ -90,17 +96,32 @@ def _check(proc: subprocess.Popen, what: str, timeout: float) -> None:
         raise RuntimeError(f"{what}: exit {proc.returncode}: {out[-2000:]}")
 
 
-def composed(controller: str, duration: float, tmp: Path, domain_id: int,
-             extra: tuple[str, ...] = ()) -> np.ndarray:
+def composed(
+    controller: str, duration: float, tmp: Path, domain_id: int, extra: tuple[str, ...] = ()
+) -> np.ndarray:
     """All nodes in one process; returns the plant's state publication times (ns)."""
     tag = "composed" + "".join(extra).replace("-", "_")
     timing = tmp / f"{tag}.npy"
     proc = subprocess.Popen(
-        [str(ROOT / "scripts" / "run_composed.sh"), CASE, controller, "--duration",
-         repr(duration), "--out", str(tmp / f"{tag}_bag"), "--timing", str(timing),
-         "--domain-id", str(domain_id), *extra],
-        env=_env(domain_id, tmp / "log_c"), stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True)
+        [
+            str(ROOT / "scripts" / "run_composed.sh"),
+            CASE,
+            controller,
+            "--duration",
+            repr(duration),
+            "--out",
+            str(tmp / f"{tag}_bag"),
+            "--timing",
+            str(timing),
+            "--domain-id",
+            str(domain_id),
+            *extra,
+        ],
+        env=_env(domain_id, tmp / "log_c"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     _check(proc, "composed", 300 + 20 * duration)
     return np.load(timing)
 
@@ -108,15 +129,37 @@ def composed(controller: str, duration: float, tmp: Path, domain_id: int,
 def multi_process(controller: str, duration: float, tmp: Path, domain_id: int) -> np.ndarray:
     """One process per node (the plant last, as run_case.sh starts them)."""
     timing = tmp / "multi.npy"
-    base = [str(ROOT / "scripts" / "run_composed.sh"), CASE, controller, "--duration",
-            repr(duration), "--out", str(tmp / "multi_bag"), "--domain-id", str(domain_id)]
+    base = [
+        str(ROOT / "scripts" / "run_composed.sh"),
+        CASE,
+        controller,
+        "--duration",
+        repr(duration),
+        "--out",
+        str(tmp / "multi_bag"),
+        "--domain-id",
+        str(domain_id),
+    ]
     env = _env(domain_id, tmp / "log_m")
-    others = [subprocess.Popen([*base, "--nodes", node], env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
-              for node in NODES if node != "plant"]
+    others = [
+        subprocess.Popen(
+            [*base, "--nodes", node],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for node in NODES
+        if node != "plant"
+    ]
     try:
-        plant = subprocess.Popen([*base, "--nodes", "plant", "--timing", str(timing)], env=env,
-                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        plant = subprocess.Popen(
+            [*base, "--nodes", "plant", "--timing", str(timing)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         _check(plant, "multi-process plant", 300 + 20 * duration)
     finally:
         for proc in reversed(others):  # recorder (first started) stops last
@@ -133,11 +176,24 @@ def multi_host(controller: str, duration: float, tmp: Path, domain_id: int) -> n
     """Plant + recorder | reference + disturbance + controller in two namespaces (veth)."""
     timing = tmp / "netns.npy"
     proc = subprocess.Popen(
-        [str(ROOT / "scripts" / "netns_lockstep.sh"), CASE, controller, "--duration",
-         repr(duration), "--out", str(tmp / "netns_bag"), "--timing", str(timing),
-         "--domain-id", str(domain_id)],
-        env=_env(domain_id, tmp / "log_n"), stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True)
+        [
+            str(ROOT / "scripts" / "netns_lockstep.sh"),
+            CASE,
+            controller,
+            "--duration",
+            repr(duration),
+            "--out",
+            str(tmp / "netns_bag"),
+            "--timing",
+            str(timing),
+            "--domain-id",
+            str(domain_id),
+        ],
+        env=_env(domain_id, tmp / "log_n"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     _check(proc, "multi-host", 300 + 20 * duration)
     return np.load(timing)
 
@@ -165,34 +221,52 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="quad-scale-") as name:
         tmp = Path(name)
         for label, procs, fn in (
-                ("composed lockstep (recorder tapping the publishers)", "1", composed),
-                ("composed lockstep, recorder subscribing over DDS", "1",
-                 lambda *a: composed(*a, extra=("--recorder-subscribe",))),
-                ("composed lockstep, no recorder (reference)", "1",
-                 lambda *a: composed(*a, extra=("--no-record",))),
-                ("multi-process lockstep", "5", multi_process),
-                ("multi-host lockstep (veth)", "2 (1 per namespace)", multi_host)):
+            ("composed lockstep (recorder tapping the publishers)", "1", composed),
+            (
+                "composed lockstep, recorder subscribing over DDS",
+                "1",
+                lambda *a: composed(*a, extra=("--recorder-subscribe",)),
+            ),
+            (
+                "composed lockstep, no recorder (reference)",
+                "1",
+                lambda *a: composed(*a, extra=("--no-record",)),
+            ),
+            ("multi-process lockstep", "5", multi_process),
+            ("multi-host lockstep (veth)", "2 (1 per namespace)", multi_host),
+        ):
             if fn is multi_host and os.geteuid() != 0:
                 rows.append((label, procs, "not run: network namespaces need root"))
                 continue
             try:
-                rows.append((label, procs, stats(fn(args.controller, args.duration, tmp,
-                                                    args.domain_id), period)))
+                rows.append(
+                    (
+                        label,
+                        procs,
+                        stats(fn(args.controller, args.duration, tmp, args.domain_id), period),
+                    )
+                )
             except RuntimeError as exc:
                 rows.append((label, procs, f"failed: {exc}"))
-    print(f"case {CASE}, {args.controller}, 1 kHz plant and control, {args.duration:g} s "
-          f"simulated per row, recorder on in every ROS row but the no-recorder one; load average "
-          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores"
-          f"{cpu_pressure()}\n")
-    print("| mode | processes | real-time factor | steps/s | p50 step us | p99 step us | "
-          "max step us |")
+    print(
+        f"case {CASE}, {args.controller}, 1 kHz plant and control, {args.duration:g} s "
+        f"simulated per row, recorder on in every ROS row but the no-recorder one; load average "
+        f"{' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} cores"
+        f"{cpu_pressure()}\n"
+    )
+    print(
+        "| mode | processes | real-time factor | steps/s | p50 step us | p99 step us | "
+        "max step us |"
+    )
     print("|---|---|---|---|---|---|---|")
     for label, procs, r in rows:
         if isinstance(r, str):
             print(f"| {label} | {procs} | {r} | | | | |")
         else:
-            print(f"| {label} | {procs} | {r['rtf']:.2f} | {r['rate']:.0f} | {r['p50']:.0f} | "
-                  f"{r['p99']:.0f} | {r['max']:.0f} |")
+            print(
+                f"| {label} | {procs} | {r['rtf']:.2f} | {r['rate']:.0f} | {r['p50']:.0f} | "
+                f"{r['p99']:.0f} | {r['max']:.0f} |"
+            )
     return 0
 
 

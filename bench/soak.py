@@ -47,8 +47,8 @@ def session_pids(sid: int) -> dict[int, str]:
             stat = Path(f"/proc/{entry}/stat").read_text()
         except OSError:
             continue
-        name = stat[stat.index("(") + 1:stat.rindex(")")]
-        fields = stat[stat.rindex(")") + 2:].split()
+        name = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2 :].split()
         if int(fields[3]) == sid:
             out[int(entry)] = name
     return out
@@ -72,8 +72,11 @@ def cmdline(pid: int) -> str:
 
 
 def node_label(pid: int) -> str | None:
-    m = re.search(r"(plant_node|reference_node|disturbance_node|recorder_node|"
-                  r"[a-z0-9]+_node)", cmdline(pid))
+    m = re.search(
+        r"(plant_node|reference_node|disturbance_node|recorder_node|"
+        r"[a-z0-9]+_node)",
+        cmdline(pid),
+    )
     return m.group(1) if m else None
 
 
@@ -123,10 +126,25 @@ def main(argv: list[str] | None = None) -> int:
     spinner.start()
 
     proc = subprocess.Popen(
-        [str(ROOT / "scripts" / "run_case.sh"), args.case, args.controller, "--mode",
-         "realtime", "--duration", str(args.duration), "--domain-id", str(args.domain_id),
-         "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True, start_new_session=True)
+        [
+            str(ROOT / "scripts" / "run_case.sh"),
+            args.case,
+            args.controller,
+            "--mode",
+            "realtime",
+            "--duration",
+            str(args.duration),
+            "--domain-id",
+            str(args.domain_id),
+            "--out",
+            str(out),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()
@@ -156,27 +174,35 @@ def main(argv: list[str] | None = None) -> int:
     period = 1e-3
     arr = np.asarray(arrivals)
     jit = np.abs(np.diff(arr) - period) * 1e3
-    print(f"soak: {args.case} {args.controller}, real time, {args.duration:g} s, "
-          f"{arr.size} states seen by the monitor")
-    print(f"loop jitter |interval - {period * 1e3:g} ms|: p50 {np.percentile(jit, 50):.3f} "
-          f"ms, p99 {np.percentile(jit, 99):.3f} ms, p99.9 {np.percentile(jit, 99.9):.3f} ms, "
-          f"max {jit.max():.3f} ms")
+    print(
+        f"soak: {args.case} {args.controller}, real time, {args.duration:g} s, "
+        f"{arr.size} states seen by the monitor"
+    )
+    print(
+        f"loop jitter |interval - {period * 1e3:g} ms|: p50 {np.percentile(jit, 50):.3f} "
+        f"ms, p99 {np.percentile(jit, 99):.3f} ms, p99.9 {np.percentile(jit, 99.9):.3f} ms, "
+        f"max {jit.max():.3f} ms"
+    )
     for label, pts in sorted(samples.items()):
         t = np.array([a for a, _ in pts])
         m = np.array([b for _, b in pts])
         late = t >= 60.0
         if late.sum() >= 3:
             slope = np.polyfit(t[late] / 60.0, m[late], 1)[0]
-            print(f"memory {label}: {m[late][0]:.1f} -> {m[-1]:.1f} MiB after warm-up "
-                  f"(growth {m[-1] - m[late][0]:+.1f} MiB, slope {slope:+.3f} MiB/min)")
+            print(
+                f"memory {label}: {m[late][0]:.1f} -> {m[-1]:.1f} MiB after warm-up "
+                f"(growth {m[-1] - m[late][0]:+.1f} MiB, slope {slope:+.3f} MiB/min)"
+            )
         else:
             print(f"memory {label}: {m[0]:.1f} -> {m[-1]:.1f} MiB (run too short for a slope)")
     summary = re.search(r"done: .*", text)
     print(f"plant: {summary.group(0) if summary else 'no summary line'}")
     run = read_run(out)
     lost = {t: lo.lost for t, lo in run.loss.items()}
-    print(f"messages lost (bag sequence gaps): {lost}; monitor saw {len(set(stamps))} "
-          f"distinct states, the bag {run.t_ns.size}")
+    print(
+        f"messages lost (bag sequence gaps): {lost}; monitor saw {len(set(stamps))} "
+        f"distinct states, the bag {run.t_ns.size}"
+    )
     return 0
 
 

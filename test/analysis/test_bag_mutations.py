@@ -63,34 +63,55 @@ def mutations(size: int, seed: int):
         keep = int(size * frac)
         out.append((f"truncate to {keep} B", True, lambda b, n=keep: _truncate(segment(b), n)))
     for short in (8, 1):
-        out.append((f"truncate {short} B short", True,
-                    lambda b, n=size - short: _truncate(segment(b), n)))
+        out.append(
+            (f"truncate {short} B short", True, lambda b, n=size - short: _truncate(segment(b), n))
+        )
     for _ in range(20):
         off, bit = rng.randrange(64, size - 64), rng.randrange(8)
-        out.append((f"flip bit {bit} at {off}", False,
-                    lambda b, o=off, k=bit: _flip(segment(b), o, k)))
+        out.append(
+            (f"flip bit {bit} at {off}", False, lambda b, o=off, k=bit: _flip(segment(b), o, k))
+        )
     for off in (rng.randrange(0, 64) for _ in range(2)):
-        out.append((f"flip header byte {off}", False,
-                    lambda b, o=off: _flip(segment(b), o, 7)))
+        out.append((f"flip header byte {off}", False, lambda b, o=off: _flip(segment(b), o, 7)))
     for off in (size - 1 - rng.randrange(0, 64) for _ in range(2)):
-        out.append((f"flip trailer byte {off}", False,
-                    lambda b, o=off: _flip(segment(b), o, 7)))
+        out.append((f"flip trailer byte {off}", False, lambda b, o=off: _flip(segment(b), o, 7)))
     mid = size // 2 // 4096 * 4096
     out.append(("zero 4 KiB block", False, lambda b: _zero(segment(b), mid, 4096)))
     out.append(("delete metadata.yaml", True, lambda b: (b / "metadata.yaml").unlink()))
     out.append(("empty metadata.yaml", True, lambda b: (b / "metadata.yaml").write_text("")))
-    out.append(("half metadata.yaml", True, lambda b: _truncate(
-        b / "metadata.yaml", (b / "metadata.yaml").stat().st_size // 2)))
-    out.append(("garbage metadata.yaml", True,
-                lambda b: (b / "metadata.yaml").write_bytes(bytes(rng.randrange(256)
-                                                                  for _ in range(300)))))
-    out.append(("metadata lists a missing file", True, lambda b: segment(b).rename(
-        segment(b).with_name("moved" + segment(b).suffix))))
+    out.append(
+        (
+            "half metadata.yaml",
+            True,
+            lambda b: _truncate(b / "metadata.yaml", (b / "metadata.yaml").stat().st_size // 2),
+        )
+    )
+    out.append(
+        (
+            "garbage metadata.yaml",
+            True,
+            lambda b: (b / "metadata.yaml").write_bytes(
+                bytes(rng.randrange(256) for _ in range(300))
+            ),
+        )
+    )
+    out.append(
+        (
+            "metadata lists a missing file",
+            True,
+            lambda b: segment(b).rename(segment(b).with_name("moved" + segment(b).suffix)),
+        )
+    )
     for i in range(2):
-        out.append((f"flip metadata.yaml byte {i}", False,
-                    lambda b, i=i: _flip(b / "metadata.yaml",
-                                         rng.randrange((b / "metadata.yaml").stat().st_size),
-                                         5)))
+        out.append(
+            (
+                f"flip metadata.yaml byte {i}",
+                False,
+                lambda b, i=i: _flip(
+                    b / "metadata.yaml", rng.randrange((b / "metadata.yaml").stat().st_size), 5
+                ),
+            )
+        )
     return out
 
 
@@ -124,9 +145,23 @@ def analyze(bag: Path, out: Path) -> tuple[int | None, str, float, dict | None]:
     env = dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg")
     try:
         proc = subprocess.run(
-            [sys.executable, "-m", "quad_control.analysis", str(bag), "--out", str(out),
-             "--no-plots", "--json"], capture_output=True, text=True, timeout=TIMEOUT_S, env=env,
-            preexec_fn=_limit, check=False)
+            [
+                sys.executable,
+                "-m",
+                "quad_control.analysis",
+                str(bag),
+                "--out",
+                str(out),
+                "--no-plots",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+            env=env,
+            preexec_fn=_limit,
+            check=False,
+        )
     except subprocess.TimeoutExpired as exc:
         err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
         return None, err, time.monotonic() - start, None
@@ -176,9 +211,11 @@ def test_damaged_bags_give_one_line_errors_no_hangs_no_tracebacks(clean_bags, tm
             accepted += 1
         else:
             failures.append(f"{label}: exit {code}, stderr {err[-400:]!r}")
-    print(f"\nbag mutations: {len(jobs)} ({', '.join(clean_bags)}): refused with one line "
-          f"{refused}, accepted (payload flips; or nothing lost) {accepted}, hangs {hangs}, "
-          f"tracebacks {tracebacks}, other failures {len(failures) - hangs - tracebacks}, "
-          f"slowest {worst:.1f} s")
+    print(
+        f"\nbag mutations: {len(jobs)} ({', '.join(clean_bags)}): refused with one line "
+        f"{refused}, accepted (payload flips; or nothing lost) {accepted}, hangs {hangs}, "
+        f"tracebacks {tracebacks}, other failures {len(failures) - hangs - tracebacks}, "
+        f"slowest {worst:.1f} s"
+    )
     assert len(jobs) >= 50
     assert not failures, "\n".join(failures)

@@ -38,9 +38,7 @@ def _layout(root, controllers=("pid", "bsmc", "bstc"), case="case2_gust"):
 
 
 def _manifest(root, rows):
-    lines = [
-        "# variant\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand"
-    ]
+    lines = ["# variant\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand"]
     lines += ["\t".join(str(c) for c in row) for row in rows]
     (root / comparison.MANIFEST).write_text("\n".join(lines) + "\n")
 

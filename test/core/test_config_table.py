@@ -45,15 +45,18 @@ def _controller_loader(name: str) -> Callable[[list[Path]], Any]:
 GROUPS: dict[str, tuple[str, tuple[Field, ...], Callable[[list[Path]], Any], bool]] = {
     "vehicle": ("/**", VEHICLE_SCHEMA, lambda f: load_vehicle(f, "plant_node"), True),
     "plant": ("plant_node", PLANT_SCHEMA, load_plant, True),
-    **{name: (f"{name}_node", cls.schema, _controller_loader(name), True)
-       for name, cls in CONTROLLERS.items()},
+    **{
+        name: (f"{name}_node", cls.schema, _controller_loader(name), True)
+        for name, cls in CONTROLLERS.items()
+    },
     "reference": ("reference_node", REFERENCE_SCHEMA, load_reference_params, True),
     # Each disturbance component is an optional group: given, every key is required.
-    **{f"disturbance.{name}": ("disturbance_node", cls.schema, load_disturbance_params, True)
-       for name, cls in COMPONENTS.items()},
+    **{
+        f"disturbance.{name}": ("disturbance_node", cls.schema, load_disturbance_params, True)
+        for name, cls in COMPONENTS.items()
+    },
     "noise": ("bstc_node", NOISE_SCHEMA, lambda f: load_noise_params(f, "bstc_node"), False),
-    "safety": ("bstc_node", SAFETY_SCHEMA, lambda f: load_safety_params(f, "bstc_node"),
-               False),
+    "safety": ("bstc_node", SAFETY_SCHEMA, lambda f: load_safety_params(f, "bstc_node"), False),
     "fault": ("pid_node", FAULT_SCHEMA, lambda f: load_fault_params(f, "pid_node"), False),
 }
 
@@ -101,12 +104,20 @@ def bad_values(f: Field) -> list[tuple[str, Any]]:
             out.append(("not a choice", "no_such_" + f.choices[0]))
     elif f.kind is list:
         good = list(f.default)
-        out += [("short list", good[:-1]), ("long list", good + [good[0]]),
-                ("nan element", [math.nan] + good[1:]), ("int element", [1] + good[1:]),
-                ("scalar for list", 1.0)]
+        out += [
+            ("short list", good[:-1]),
+            ("long list", good + [good[0]]),
+            ("nan element", [math.nan] + good[1:]),
+            ("int element", [1] + good[1:]),
+            ("scalar for list", 1.0),
+        ]
         if f.low is not None:
-            out.append(("element below range",
-                        [f.low if f.low_open else f.low - 1 - abs(f.low)] + good[1:]))
+            out.append(
+                (
+                    "element below range",
+                    [f.low if f.low_open else f.low - 1 - abs(f.low)] + good[1:],
+                )
+            )
     return out
 
 
@@ -117,21 +128,55 @@ def cases() -> list[tuple[str, str, str, str | None, str]]:
         base = defaults(schema)
         for f in schema:
             for label, value in bad_values(f):
-                out.append((f"{group}:{f.name}:{label}", group, label,
-                            params_text(section, {**base, f.name: value}), f.name))
+                out.append(
+                    (
+                        f"{group}:{f.name}:{label}",
+                        group,
+                        label,
+                        params_text(section, {**base, f.name: value}),
+                        f.name,
+                    )
+                )
         first = schema[0].name
         typo = first[:-1] + first[-1].upper() + "x"
-        out.append((f"{group}:misspelled", group, "misspelled key",
-                    params_text(section, {**base, typo: base[first]}), typo))
+        out.append(
+            (
+                f"{group}:misspelled",
+                group,
+                "misspelled key",
+                params_text(section, {**base, typo: base[first]}),
+                typo,
+            )
+        )
         if required:
             victim = next(f.name for f in schema if "shaping" not in f.name)
-            out.append((f"{group}:missing key", group, "missing key",
-                        params_text(section, {k: v for k, v in base.items() if k != victim}),
-                        victim))
-        out.append((f"{group}:broken yaml", group, "broken YAML",
-                    params_text(section, base) + "  bad: [1.0, 2.0\n", "broken YAML"))
-        out.append((f"{group}:no ros__parameters", group, "section without ros__parameters",
-                    f"{section}:\n  {first}: 1.0\n", "ros__parameters"))
+            out.append(
+                (
+                    f"{group}:missing key",
+                    group,
+                    "missing key",
+                    params_text(section, {k: v for k, v in base.items() if k != victim}),
+                    victim,
+                )
+            )
+        out.append(
+            (
+                f"{group}:broken yaml",
+                group,
+                "broken YAML",
+                params_text(section, base) + "  bad: [1.0, 2.0\n",
+                "broken YAML",
+            )
+        )
+        out.append(
+            (
+                f"{group}:no ros__parameters",
+                group,
+                "section without ros__parameters",
+                f"{section}:\n  {first}: 1.0\n",
+                "ros__parameters",
+            )
+        )
         out.append((f"{group}:missing file", group, "missing file", None, "not found"))
     return out
 
@@ -171,7 +216,9 @@ def test_every_invalid_config_is_refused_with_the_parameter_named(tmp_path):
             failures.append(f"{case_id}: {type(exc).__name__}: {exc}")
             continue
         failures.append(f"{case_id}: accepted")
-    print(f"\ninvalid configs refused with the parameter named: {refused}/{len(CASES)} "
-          f"({100.0 * refused / len(CASES):.1f} %); per group {per_group}")
+    print(
+        f"\ninvalid configs refused with the parameter named: {refused}/{len(CASES)} "
+        f"({100.0 * refused / len(CASES):.1f} %); per group {per_group}"
+    )
     assert not failures, "\n".join(failures[:30])
     assert refused == len(CASES)

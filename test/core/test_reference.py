@@ -53,8 +53,7 @@ def test_climb_settles_to_the_documented_sinusoid():
     """For t >> T the envelope is 1: phi_d -> A sin(w t) with A = 0.15 rad, w = 0.8 rad/s."""
     ref = Reference(make_reference_params())
     t = 30.0
-    assert_allclose(ref.sample(t)[ref_index(CH_PHI, 0)], 0.15 * math.sin(0.8 * t),
-                    rtol=1e-9)
+    assert_allclose(ref.sample(t)[ref_index(CH_PHI, 0)], 0.15 * math.sin(0.8 * t), rtol=1e-9)
     amp = np.abs(ref.sample_many(np.linspace(10, 40, 3001))[:, [3, 6, 9]]).max(axis=0)
     assert_allclose(amp, [0.15, 0.1, 0.2], rtol=1e-3)
 
@@ -62,16 +61,28 @@ def test_climb_settles_to_the_documented_sinusoid():
 def test_step_and_hover_shapes():
     """step: initial before step_time, final from step_time on, zero derivatives; hover:
     initial at all times."""
-    p = make_reference_params({"reference.shape": "step", "reference.step_time": 1.0,
-                               "reference.initial": [1.0, 0.0, 0.0, 0.0],
-                               "reference.final": [2.0, 0.1, -0.1, 0.3]})
+    p = make_reference_params(
+        {
+            "reference.shape": "step",
+            "reference.step_time": 1.0,
+            "reference.initial": [1.0, 0.0, 0.0, 0.0],
+            "reference.final": [2.0, 0.1, -0.1, 0.3],
+        }
+    )
     r = Reference(p).sample_many(np.array([0.0, 0.999999999, 1.0, 5.0]))
     vals = r[:, [0, 3, 6, 9]]
-    assert_allclose(vals, [[1, 0, 0, 0], [1, 0, 0, 0], [2, 0.1, -0.1, 0.3],
-                           [2, 0.1, -0.1, 0.3]], rtol=0, atol=0)
+    assert_allclose(
+        vals,
+        [[1, 0, 0, 0], [1, 0, 0, 0], [2, 0.1, -0.1, 0.3], [2, 0.1, -0.1, 0.3]],
+        rtol=0,
+        atol=0,
+    )
     assert np.all(r[:, [1, 2, 4, 5, 7, 8, 10, 11]] == 0.0)
-    h = Reference(make_reference_params({"reference.shape": "hover",
-                                         "reference.initial": [3.0, 0.0, 0.0, 0.5]}))
+    h = Reference(
+        make_reference_params(
+            {"reference.shape": "hover", "reference.initial": [3.0, 0.0, 0.0, 0.5]}
+        )
+    )
     assert_allclose(h.sample_many(np.array([0.0, 10.0]))[:, [0, 9]], [[3.0, 0.5]] * 2)
 
 
@@ -90,14 +101,17 @@ def test_scenario_files_hold_the_climb(case):
     assert p.step_time == 0.0
 
 
-@pytest.mark.parametrize("values,field", [
-    ({"reference.shape": "ramp"}, "reference.shape"),
-    ({"reference.attitude_frequency": [0.8, 0.0, 0.4]}, "reference.attitude_frequency"),
-    ({"reference.attitude_envelope": 0.0}, "reference.attitude_envelope"),
-    ({"reference.final": [20, 0.0, 0.0, 0.0]}, "reference.final"),
-    ({"reference.initial": [0.0, 0.0, 0.0]}, "reference.initial"),
-    ({"reference.step_tme": 1.0}, "reference.step_tme"),
-])
+@pytest.mark.parametrize(
+    "values,field",
+    [
+        ({"reference.shape": "ramp"}, "reference.shape"),
+        ({"reference.attitude_frequency": [0.8, 0.0, 0.4]}, "reference.attitude_frequency"),
+        ({"reference.attitude_envelope": 0.0}, "reference.attitude_envelope"),
+        ({"reference.final": [20, 0.0, 0.0, 0.0]}, "reference.final"),
+        ({"reference.initial": [0.0, 0.0, 0.0]}, "reference.initial"),
+        ({"reference.step_tme": 1.0}, "reference.step_tme"),
+    ],
+)
 def test_bad_reference_parameters(values, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         make_reference_params(values)

@@ -84,7 +84,10 @@ def test_scenario_cli_prints_the_files_and_refuses_unknown_cases():
         check=True,
     ).stdout.split()
     assert [p.rsplit("/", 1)[-1] for p in out] == [
-        "vehicle.yaml", "bstc.yaml", "paper.yaml", "case1_climb.yaml"
+        "vehicle.yaml",
+        "bstc.yaml",
+        "paper.yaml",
+        "case1_climb.yaml",
     ]
     assert out == [str(p) for p in node_param_files("case1_climb", "bstc", "bstc_node")]
     bad = subprocess.run(
@@ -128,12 +131,24 @@ def test_profiles_paper_by_default_physical_by_name_unknown_refused():
     assert phys.controller.vehicle.actuator_mode == "rotor_limited"
     ideal = load_run("case2_gust", "bstc", profile="physical", overlays=("ideal_actuators",))
     assert ideal.vehicle.actuator_mode == "ideal" and ideal.plant_params == phys.plant_params
-    with pytest.raises(ConfigError, match=r"^profile: 'wind' is not allowed; allowed one of "
-                                          r"paper\|physical$"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^profile: 'wind' is not allowed; allowed one of "
+        r"paper\|physical$",
+    ):
         load_run("case1_climb", "bstc", profile="wind")
     bad = subprocess.run(
-        [sys.executable, "-m", "quad_control.experiments.scenario_cli", "files", "case1_climb",
-         "bstc", "bstc_node", "--profile", "wind"],
+        [
+            sys.executable,
+            "-m",
+            "quad_control.experiments.scenario_cli",
+            "files",
+            "case1_climb",
+            "bstc",
+            "bstc_node",
+            "--profile",
+            "wind",
+        ],
         capture_output=True,
         text=True,
     )

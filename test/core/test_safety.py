@@ -47,10 +47,15 @@ def closed_loop(controller, duration, fault=None, n=1, params=None, case="case2_
     steps = round(duration * 1e9) // period_ns
     setup.plant.reset()
     safe.reset()
-    rec = {"u": np.empty((steps, n, 4)), "mode": np.empty((steps, n), np.uint8),
-           "reasons": np.empty((steps, n), np.int64), "integ": np.empty((steps, n, 4)),
-           "v": np.empty((steps, n, 4)), "x": np.empty((steps, n, STATE_SIZE)),
-           "ref": np.empty((steps, REF_SIZE))}
+    rec = {
+        "u": np.empty((steps, n, 4)),
+        "mode": np.empty((steps, n), np.uint8),
+        "reasons": np.empty((steps, n), np.int64),
+        "integ": np.empty((steps, n, 4)),
+        "v": np.empty((steps, n, 4)),
+        "x": np.empty((steps, n, STATE_SIZE)),
+        "ref": np.empty((steps, REF_SIZE)),
+    }
     for k in range(steps):
         t_ns = k * period_ns
         t = t_ns / 1e9
@@ -76,16 +81,30 @@ def fault_windows():
     """(name, expected reason bit, corrupt(y, ref) -> (y, ref, state_age, ref_age))."""
     out = []
     for j in range(STATE_SIZE):
-        out.append((f"state[{j}]=nan", NONFINITE_STATE,
-                    lambda y, r, j=j: (_set(y, j, np.nan), r, 0.0, 0.0)))
+        out.append(
+            (
+                f"state[{j}]=nan",
+                NONFINITE_STATE,
+                lambda y, r, j=j: (_set(y, j, np.nan), r, 0.0, 0.0),
+            )
+        )
     for j, val in ((PHI, np.inf), (VZ, -np.inf), (W1, np.inf), (Z, -np.inf)):
-        out.append((f"state[{j}]={val}", NONFINITE_STATE,
-                    lambda y, r, j=j, val=val: (_set(y, j, val), r, 0.0, 0.0)))
+        out.append(
+            (
+                f"state[{j}]={val}",
+                NONFINITE_STATE,
+                lambda y, r, j=j, val=val: (_set(y, j, val), r, 0.0, 0.0),
+            )
+        )
     for j in range(REF_SIZE):
-        out.append((f"ref[{j}]=nan", NONFINITE_REFERENCE,
-                    lambda y, r, j=j: (y, _set(r, j, np.nan), 0.0, 0.0)))
-    out.append(("ref[0]=inf", NONFINITE_REFERENCE,
-                lambda y, r: (y, _set(r, 0, np.inf), 0.0, 0.0)))
+        out.append(
+            (
+                f"ref[{j}]=nan",
+                NONFINITE_REFERENCE,
+                lambda y, r, j=j: (y, _set(r, j, np.nan), 0.0, 0.0),
+            )
+        )
+    out.append(("ref[0]=inf", NONFINITE_REFERENCE, lambda y, r: (y, _set(r, 0, np.inf), 0.0, 0.0)))
     out.append(("roll=1.2", ENVELOPE, lambda y, r: (_set(y, PHI, 1.2), r, 0.0, 0.0)))
     out.append(("pitch=-1.3", ENVELOPE, lambda y, r: (_set(y, THETA, -1.3), r, 0.0, 0.0)))
     out.append(("z=1e300", ENVELOPE, lambda y, r: (_set(y, Z, 1e300), r, 0.0, 0.0)))
@@ -94,8 +113,9 @@ def fault_windows():
     out.append(("w2=2e5", ENVELOPE, lambda y, r: (_set(y, W1 + 1, 2e5), r, 0.0, 0.0)))
     out.append(("ref z=1e300", REFERENCE_RANGE, lambda y, r: (y, _set(r, 0, 1e300), 0.0, 0.0)))
     out.append(("ref phi=1.2", REFERENCE_RANGE, lambda y, r: (y, _set(r, 3, 1.2), 0.0, 0.0)))
-    out.append(("ref theta_ddot=-1e5", REFERENCE_RANGE,
-                lambda y, r: (y, _set(r, 8, -1e5), 0.0, 0.0)))
+    out.append(
+        ("ref theta_ddot=-1e5", REFERENCE_RANGE, lambda y, r: (y, _set(r, 8, -1e5), 0.0, 0.0))
+    )
     out.append(("state age 0.2 s", STALE_STATE, lambda y, r: (y, r, 0.2, 0.0)))
     out.append(("state age -0.2 s", STALE_STATE, lambda y, r: (y, r, -0.2, 0.0)))
     out.append(("state age nan", STALE_STATE, lambda y, r: (y, r, np.nan, 0.0)))
@@ -143,21 +163,26 @@ def test_every_fault_is_caught_in_the_same_step_and_the_loop_recovers(controller
         first_bad = next(k for k in range(s, s + length + 1) if rec["mode"][k, 0] != 0)
         delays.append(first_bad - s)
         assert rec["reasons"][s, 0] & bit, (name, reason_text(int(rec["reasons"][s, 0])))
-        assert (rec["mode"][s:s + length, 0] == MODE_HOLD).all(), name
-        np.testing.assert_array_equal(rec["u"][s:s + length, 0],
-                                      np.repeat(rec["u"][s - 1:s, 0], length, axis=0))
-        np.testing.assert_array_equal(rec["integ"][s:s + length],
-                                      np.repeat(rec["integ"][s - 1:s], length, axis=0))
-        np.testing.assert_array_equal(rec["v"][s:s + length],
-                                      np.repeat(rec["v"][s - 1:s], length, axis=0))
+        assert (rec["mode"][s : s + length, 0] == MODE_HOLD).all(), name
+        np.testing.assert_array_equal(
+            rec["u"][s : s + length, 0], np.repeat(rec["u"][s - 1 : s, 0], length, axis=0)
+        )
+        np.testing.assert_array_equal(
+            rec["integ"][s : s + length], np.repeat(rec["integ"][s - 1 : s], length, axis=0)
+        )
+        np.testing.assert_array_equal(
+            rec["v"][s : s + length], np.repeat(rec["v"][s - 1 : s], length, axis=0)
+        )
         assert rec["mode"][s + length, 0] == MODE_NOMINAL, name
     dpos = np.abs(rec["x"][-1, 0, :3] - clean["x"][-1, 0, :3]).max()
     datt = np.abs(rec["x"][-1, 0, 6:9] - clean["x"][-1, 0, 6:9]).max()
-    print(f"\n{controller}: {len(windows)} fault windows, {safe.fallback_entries} fallbacks, "
-          f"{safe.recoveries} recoveries, detection delay max {max(delays)} steps, "
-          f"non-finite U 0 of {rec['u'].size}, |U1| max {np.abs(rec['u'][..., 0]).max():.2f} N, "
-          f"final deviation vs fault-free {dpos * 100:.3f} cm / {datt:.5f} rad, "
-          f"events {safe.events}")
+    print(
+        f"\n{controller}: {len(windows)} fault windows, {safe.fallback_entries} fallbacks, "
+        f"{safe.recoveries} recoveries, detection delay max {max(delays)} steps, "
+        f"non-finite U 0 of {rec['u'].size}, |U1| max {np.abs(rec['u'][..., 0]).max():.2f} N, "
+        f"final deviation vs fault-free {dpos * 100:.3f} cm / {datt:.5f} rad, "
+        f"events {safe.events}"
+    )
     assert max(delays) == 0
     assert safe.fallback_entries == len(windows) == safe.recoveries
     assert dpos < 0.05 and datt < 0.02
@@ -175,16 +200,22 @@ def test_hold_then_hover_timing(controller):
         return (_set(y, Z, np.nan) if s <= k < s + length else y), ref, 0.0, 0.0
 
     rec, safe = closed_loop(controller, 3.0, fault)
-    modes = rec["mode"][s:s + length, 0]
+    modes = rec["mode"][s : s + length, 0]
     n_hold = int(np.count_nonzero(modes == MODE_HOLD))
     n_hover = int(np.count_nonzero(modes == MODE_HOVER))
-    print(f"\n{controller}: hold {n_hold} steps then hover {n_hover} steps, hover U "
-          f"{rec['u'][s + length - 1, 0].tolist()}")
+    print(
+        f"\n{controller}: hold {n_hold} steps then hover {n_hover} steps, hover U "
+        f"{rec['u'][s + length - 1, 0].tolist()}"
+    )
     assert (modes[:100] == MODE_HOLD).all() and (modes[100:] == MODE_HOVER).all()
-    np.testing.assert_array_equal(rec["u"][s:s + 100, 0],
-                                  np.repeat(rec["u"][s - 1:s, 0], 100, axis=0))
-    np.testing.assert_allclose(rec["u"][s + 100:s + length, 0],
-                               np.tile([0.65 * 9.81, 0.0, 0.0, 0.0], (200, 1)), rtol=1e-15)
+    np.testing.assert_array_equal(
+        rec["u"][s : s + 100, 0], np.repeat(rec["u"][s - 1 : s, 0], 100, axis=0)
+    )
+    np.testing.assert_allclose(
+        rec["u"][s + 100 : s + length, 0],
+        np.tile([0.65 * 9.81, 0.0, 0.0, 0.0], (200, 1)),
+        rtol=1e-15,
+    )
     assert rec["mode"][s + length, 0] == MODE_NOMINAL
     assert np.isfinite(rec["u"]).all()
 
@@ -193,8 +224,7 @@ def test_no_safe_output_yet_goes_straight_to_hover():
     """Bad data from step 0: there is no last safe U to hold, so hover (m g, 0, 0, 0)."""
     rec, _ = closed_loop("bstc", 0.01, lambda k, t, y, r: (_set(y, PHI, np.nan), r, 0.0, 0.0))
     assert (rec["mode"][:, 0] == MODE_HOVER).all()
-    np.testing.assert_allclose(rec["u"][:, 0], np.tile([6.3765, 0, 0, 0], (10, 1)),
-                               rtol=1e-15)
+    np.testing.assert_allclose(rec["u"][:, 0], np.tile([6.3765, 0, 0, 0], (10, 1)), rtol=1e-15)
 
 
 @pytest.mark.parametrize("which", ["state", "reference"])
@@ -220,9 +250,11 @@ def test_stale_input_reaches_fallback_within_deadline_plus_one_period(which):
     first = next(k for k in range(last, resume) if rec["mode"][k, 0] != 0)
     bit = STALE_STATE if which == "state" else STALE_REFERENCE
     latency_ms = first - last
-    print(f"\nstale {which}: fallback {latency_ms} ms after the last fresh stamp "
-          f"(deadline 50 ms + period 1 ms), recovered at step {resume}: "
-          f"{rec['mode'][resume, 0] == MODE_NOMINAL}")
+    print(
+        f"\nstale {which}: fallback {latency_ms} ms after the last fresh stamp "
+        f"(deadline 50 ms + period 1 ms), recovered at step {resume}: "
+        f"{rec['mode'][resume, 0] == MODE_NOMINAL}"
+    )
     assert latency_ms == 51 and rec["reasons"][first, 0] & bit
     assert (rec["mode"][first:resume, 0] != MODE_NOMINAL).all()
     assert rec["mode"][resume, 0] == MODE_NOMINAL
@@ -247,8 +279,10 @@ def test_nominal_run_is_bit_identical_to_the_runner_and_faults_stay_per_vehicle(
         np.testing.assert_array_equal(rec["x"][:, i], ref_run.x)
         assert (rec["mode"][:, i] == MODE_NOMINAL).all()
     faulty = int(np.count_nonzero(rec["mode"][:, 1]))
-    print(f"\n{controller}: vehicles 0, 2 bit-identical to the runner; vehicle 1 in fallback "
-          f"{faulty} of {len(rec['mode'])} steps, entries {safe.fallback_entries}")
+    print(
+        f"\n{controller}: vehicles 0, 2 bit-identical to the runner; vehicle 1 in fallback "
+        f"{faulty} of {len(rec['mode'])} steps, entries {safe.fallback_entries}"
+    )
     assert faulty > 0 and np.isfinite(rec["u"]).all()
 
 
@@ -280,9 +314,11 @@ def test_controllers_leave_their_state_untouched_for_a_non_finite_input(controll
             ignored.append(j)
             continue
         np.testing.assert_array_equal(internal_state(ctrl), before)
-    print(f"\n{controller} (observer {observer}): NaN leaves state untouched for "
-          f"{STATE_SIZE - len(ignored)} "
-          f"fields; fields the law ignores: {ignored}")
+    print(
+        f"\n{controller} (observer {observer}): NaN leaves state untouched for "
+        f"{STATE_SIZE - len(ignored)} "
+        f"fields; fields the law ignores: {ignored}"
+    )
     assert set(ignored) == ({0, 1, 3, 4} | ({12, 13, 14, 15} if controller == "pid" else set()))
     before = internal_state(ctrl)
     ctrl.update(0.0, np.full((1, STATE_SIZE), np.nan), ref)
@@ -292,6 +328,7 @@ def test_controllers_leave_their_state_untouched_for_a_non_finite_input(controll
 def test_a_law_breaking_the_contract_is_reported():
     """A law that advances its integrators on a NaN row is refused with a RuntimeError
     (the layer would otherwise silently poison that vehicle)."""
+
     class LeakyPID(PID):
         def _kernel(self, x_meas, ref):
             super()._kernel(x_meas, ref)
@@ -309,6 +346,7 @@ def test_a_law_breaking_the_contract_is_reported():
 def test_a_non_finite_output_from_finite_inputs_is_replaced():
     """Defence in depth: a law answering finite, in-envelope inputs with an infinite U is
     caught (NONFINITE_OUTPUT) and the last safe U is held instead."""
+
     class BrokenPID(PID):
         def _kernel(self, x_meas, ref):
             super()._kernel(x_meas, ref)

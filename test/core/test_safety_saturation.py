@@ -35,8 +35,11 @@ def saturation_run(controller: str, anti_windup: bool) -> dict[str, float]:
     setup = load_run("case1_climb", controller, profile="physical")
     ctrl = setup.controller
     ctrl.set_gains(dataclasses.replace(ctrl.params, anti_windup=anti_windup))
-    ref = Reference(make_reference_params({"reference.shape": "hover",
-                                           "reference.initial": [Z_REF, 0.0, 0.0, 0.0]}))
+    ref = Reference(
+        make_reference_params(
+            {"reference.shape": "hover", "reference.initial": [Z_REF, 0.0, 0.0, 0.0]}
+        )
+    )
     sub = steps_per_period(setup.control_period, setup.plant_params.dt)
     period_ns = sub * setup.plant.dt_ns
     setup.plant.reset()
@@ -61,12 +64,20 @@ def saturation_run(controller: str, anti_windup: bool) -> dict[str, float]:
         setup.plant.step(u, d, sub)
     after = t >= T_OFF
     outside = np.flatnonzero(after & (np.abs(z - Z_REF) >= BAND))
-    recovery = (np.inf if outside.size and outside[-1] == steps - 1 else
-                (t[outside[-1] + 1] - T_OFF if outside.size else 0.0))
-    return {"peak_integral": float(np.abs(integ).max()), "peak_v": float(np.abs(v).max()),
-            "drop": float(Z_REF - z.min()), "overshoot": float(max(z[after].max() - Z_REF, 0)),
-            "recovery": float(recovery), "saturated_s": float(sat.sum() * period_ns / 1e9),
-            "finite": bool(np.isfinite(z).all() and np.isfinite(integ).all())}
+    recovery = (
+        np.inf
+        if outside.size and outside[-1] == steps - 1
+        else (t[outside[-1] + 1] - T_OFF if outside.size else 0.0)
+    )
+    return {
+        "peak_integral": float(np.abs(integ).max()),
+        "peak_v": float(np.abs(v).max()),
+        "drop": float(Z_REF - z.min()),
+        "overshoot": float(max(z[after].max() - Z_REF, 0)),
+        "recovery": float(recovery),
+        "saturated_s": float(sat.sum() * period_ns / 1e9),
+        "finite": bool(np.isfinite(z).all() and np.isfinite(integ).all()),
+    }
 
 
 @pytest.mark.slow
@@ -80,9 +91,11 @@ def test_anti_windup_bounds_the_integrators_and_speeds_up_recovery(controller):
     off = saturation_run(controller, False)
     for name, r in (("on", on), ("off", off)):
         rec = f"{r['recovery']:.2f} s" if np.isfinite(r["recovery"]) else "not recovered"
-        print(f"\n{controller} anti-windup {name:3s}: saturated {r['saturated_s']:.2f} s, "
-              f"peak |I_z| {r['peak_integral']:.3f}, peak |v_z| {r['peak_v']:.3f}, "
-              f"drop {r['drop']:.2f} m, overshoot {r['overshoot']:.2f} m, recovery {rec}")
+        print(
+            f"\n{controller} anti-windup {name:3s}: saturated {r['saturated_s']:.2f} s, "
+            f"peak |I_z| {r['peak_integral']:.3f}, peak |v_z| {r['peak_v']:.3f}, "
+            f"drop {r['drop']:.2f} m, overshoot {r['overshoot']:.2f} m, recovery {rec}"
+        )
     assert on["finite"] and off["finite"]
     assert on["saturated_s"] > 1.5
     assert on["peak_integral"] < off["peak_integral"]

@@ -85,10 +85,14 @@ def test_shaped_reference_is_smooth_and_consistent():
     match the reported rates (the interpolant's jerk is piecewise constant, so the error is
     O(h * jerk)); z_ddot changes by at most (S/m + drag-rate) * 1 ms between control steps;
     before the start z = initial, after the plan end z = final with zero rates."""
-    p = make_reference_params({"reference.shape": "shaped_climb",
-                               "reference.initial": [2.0, 0.0, 0.0, 0.0],
-                               "reference.final": [22.0, 0.0, 0.0, 0.0],
-                               "reference.step_time": 0.5})
+    p = make_reference_params(
+        {
+            "reference.shape": "shaped_climb",
+            "reference.initial": [2.0, 0.0, 0.0, 0.0],
+            "reference.final": [22.0, 0.0, 0.0, 0.0],
+            "reference.step_time": 0.5,
+        }
+    )
     ref = Reference(p)
     plan = ref.plan
     t = np.linspace(0.5 + 1e-3, 0.5 + plan.duration - 1e-3, 2001)
@@ -129,9 +133,11 @@ def test_scenario_model_is_the_generated_one():
     ``python -m quad_control.experiments.shaping_table model`` derives from vehicle.yaml,
     plant.yaml and the physical profile (the vehicle the shaped climb is planned for)."""
     p = load_reference_params([CONFIG / "scenarios" / "case1_shaped.yaml"])
-    assert p.vertical_model() == model_from_files(str(CONFIG / "vehicle.yaml"),
-                                                  str(CONFIG / "plant.yaml"),
-                                                  str(CONFIG / "profiles" / "physical.yaml"))
+    assert p.vertical_model() == model_from_files(
+        str(CONFIG / "vehicle.yaml"),
+        str(CONFIG / "plant.yaml"),
+        str(CONFIG / "profiles" / "physical.yaml"),
+    )
 
 
 @pytest.mark.slow

@@ -35,7 +35,7 @@ def sweep_u1(name: str, h: float, boundary: float | None = None, k: int = 200):
     if boundary is not None:
         c.set_gains(dataclasses.replace(c.params, z_boundary=boundary))
     x = np.zeros((s.size, STATE_SIZE))
-    x[:, W1:W4 + 1] = VEHICLE.hover_rotor_speed
+    x[:, W1 : W4 + 1] = VEHICLE.hover_rotor_speed
     x[:, VZ] = s
     u = c.update(0.0, x, np.zeros(12))
     return s, u[:, 0], c.params
@@ -67,8 +67,9 @@ def test_local_gain_at_the_surface_with_table_2_boundary_layer():
     -m (c + lambda) = -9.1 N s/m (measured on a 1e-9 grid, where |s|^(1/2) <= 3e-4)."""
     s, u_smc, p = sweep_u1("bsmc", 1e-9, k=20)
     slope_smc = np.polyfit(s, u_smc, 1)[0]
-    assert_allclose(slope_smc, -M * (p.z_c + p.z_lambda + p.z_k_s + p.z_eta / p.z_boundary),
-                    rtol=1e-6)
+    assert_allclose(
+        slope_smc, -M * (p.z_c + p.z_lambda + p.z_k_s + p.z_eta / p.z_boundary), rtol=1e-6
+    )
     s, u_sta, p = sweep_u1("bstc", 1e-9, k=20)
     slope_sta = np.max(np.abs(np.diff(u_sta) / np.diff(s)))
     assert slope_sta < M * (p.z_c + p.z_lambda + 1.5 * p.z_k1 * math.sqrt(2e-8) / 0.01) * 1.01
@@ -80,8 +81,9 @@ def test_local_gain_at_the_surface_with_table_2_boundary_layer():
 TABLE2_K = {"z": (33.0, 5.0), "phi": (8.0, 5.0), "theta": (12.0, 18.0), "psi": (15.0, 18.0)}
 
 
-@pytest.mark.parametrize("ch,l_max", [("z", 4.82583), ("phi", 3.29311), ("theta", 10.10795),
-                                      ("psi", 11.77046)])
+@pytest.mark.parametrize(
+    "ch,l_max", [("z", 4.82583), ("phi", 3.29311), ("theta", 10.10795), ("psi", 11.77046)]
+)
 def test_sta_condition_limits_for_table_2(ch, l_max):
     """L_max solves k1^2 (k2 - L) = 4 L (k2 + L) and is below k2; just below it the condition
     holds, just above it fails. E.g. z: b = 4*5 + 33^2 = 1109,

@@ -27,8 +27,9 @@ def test_case2_perturbation_bounds_after_the_climb():
     Measured in hover (after the climb, away from the gust instant):
     attitude |delta| and |delta_dot| ~ 1.0624; z: |delta| ~ 1.0624 + 1.674 after 8 s.
     With these L the STA condition of Table 2 holds in every channel (docs/derivation.md)."""
-    setup = load_run("case2_gust", "bstc", root=CONFIG, profile="physical",
-                     overlays=("ideal_actuators",))
+    setup = load_run(
+        "case2_gust", "bstc", root=CONFIG, profile="physical", overlays=("ideal_actuators",)
+    )
     res = run_closed_loop(setup)
     p = setup.controller.params
     chans = ("z", "phi", "theta", "psi")

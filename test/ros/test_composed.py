@@ -33,8 +33,14 @@ LAW = "bstc"
 DURATION = 0.5  # s simulated: 500 lockstep steps at 1 kHz
 OVERLAY = "seeded_noise"
 RUN_TIMEOUT_S = 120.0
-TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status",
-          "plant_status")
+TOPICS = (
+    "state",
+    "reference",
+    "disturbance",
+    "control_input",
+    "controller_status",
+    "plant_status",
+)
 
 
 def _config_with_noise(root: Path) -> Path:
@@ -44,19 +50,34 @@ def _config_with_noise(root: Path) -> Path:
     (cfg / "overlays" / f"{OVERLAY}.yaml").write_text(
         f"{LAW}_node:\n  ros__parameters:\n    noise:\n      position_std: 0.01\n"
         "      velocity_std: 0.02\n      euler_std: 0.002\n      rate_std: 0.01\n"
-        "      seed: 7\n")
+        "      seed: 7\n"
+    )
     return cfg
 
 
-def _start(script: str, out: Path, domain_id: int, log_dir: Path,
-           cfg: Path) -> subprocess.Popen:
+def _start(script: str, out: Path, domain_id: int, log_dir: Path, cfg: Path) -> subprocess.Popen:
     env = make_ros_env(domain_id, log_dir)
     env["QUAD_CONFIG_DIR"] = str(cfg)
     return subprocess.Popen(
-        [str(REPO_ROOT / "scripts" / script), CASE, LAW, "--duration", str(DURATION),
-         "--domain-id", str(domain_id), "--out", str(out), "--overlay", OVERLAY],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
+        [
+            str(REPO_ROOT / "scripts" / script),
+            CASE,
+            LAW,
+            "--duration",
+            str(DURATION),
+            "--domain-id",
+            str(domain_id),
+            "--out",
+            str(out),
+            "--overlay",
+            OVERLAY,
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _finish(proc: subprocess.Popen, what: str) -> str:
@@ -70,9 +91,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     cfg = _config_with_noise(root)
     ids = [ALLOCATOR.acquire(), ALLOCATOR.acquire()]
     try:
-        procs = {"composed": _start("run_composed.sh", root / "composed", ids[0],
-                                    root / "log_c", cfg),
-                 "multi": _start("run_case.sh", root / "multi", ids[1], root / "log_m", cfg)}
+        procs = {
+            "composed": _start("run_composed.sh", root / "composed", ids[0], root / "log_c", cfg),
+            "multi": _start("run_case.sh", root / "multi", ids[1], root / "log_m", cfg),
+        }
         outputs = {name: _finish(p, name) for name, p in procs.items()}
     finally:
         for d in ids:
@@ -90,7 +112,8 @@ def _messages(bag: Path) -> dict[str, list[tuple[int, object, bytes, str]]]:
         for conn, t_ns, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append(
-                (t_ns, msg, bytes(raw), conn.msgtype))
+                (t_ns, msg, bytes(raw), conn.msgtype)
+            )
     return out
 
 
@@ -106,7 +129,7 @@ def _canonical(raw: bytes, msg: object, msgtype: str) -> bytes:
     bytes: Fast DDS pads payloads it sends between processes to 4 bytes, a delivery inside
     one process carries the bare serialisation (same content, different length)."""
     cdr = bytes(_store().serialize_cdr(msg, msgtype))
-    assert raw[:len(cdr)] == cdr and set(raw[len(cdr):]) <= {0} and len(raw) - len(cdr) < 4
+    assert raw[: len(cdr)] == cdr and set(raw[len(cdr) :]) <= {0} and len(raw) - len(cdr) < 4
     return cdr
 
 
@@ -149,10 +172,13 @@ def test_composed_run_equals_in_process_runner_with_noise(runs: dict[str, Path])
     sim = run_closed_loop(load_run(CASE, LAW, root=cfg, overlays=[OVERLAY]), duration=DURATION)
     ros = read_run(runs["composed"])
     np.testing.assert_array_equal(ros.t_ns, sim.t_ns)
-    for name, got, want in (("x", ros.x, sim.x), ("u", ros.u, sim.u_cmd),
-                            ("dist", ros.dist, sim.dist), ("ref", ros.ref, sim.ref),
-                            *((f"status.{k}", ros.status[k], sim.status[k])
-                              for k in sim.status)):
+    for name, got, want in (
+        ("x", ros.x, sim.x),
+        ("u", ros.u, sim.u_cmd),
+        ("dist", ros.dist, sim.dist),
+        ("ref", ros.ref, sim.ref),
+        *((f"status.{k}", ros.status[k], sim.status[k]) for k in sim.status),
+    ):
         np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-9, err_msg=name)
     clean = run_closed_loop(load_run(CASE, LAW, root=cfg), duration=DURATION)
     assert np.max(np.abs(clean.status["tracking_error"] - sim.status["tracking_error"])) > 1e-6
@@ -163,9 +189,20 @@ def test_composed_run_equals_in_process_runner_with_noise(runs: dict[str, Path])
 def test_bad_node_list_is_one_line_exit_2(tmp_path: Path) -> None:
     """``--nodes`` outside the composable set: exit 2, one line naming the field and set."""
     proc = subprocess.run(
-        [str(REPO_ROOT / "scripts" / "run_composed.sh"), CASE, LAW, "--nodes", "plant,gps",
-         "--out", str(tmp_path / "bag")],
-        env=make_ros_env(0, tmp_path / "log"), capture_output=True, text=True, timeout=60)
+        [
+            str(REPO_ROOT / "scripts" / "run_composed.sh"),
+            CASE,
+            LAW,
+            "--nodes",
+            "plant,gps",
+            "--out",
+            str(tmp_path / "bag"),
+        ],
+        env=make_ros_env(0, tmp_path / "log"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr

@@ -140,8 +140,15 @@ def allocate_kernel(
     shared = vp.shape[0] == 1
     for i in range(n):
         saturated[i] = allocate_into(
-            u_des[i, 0], u_des[i, 1], u_des[i, 2], u_des[i, 3], vp, 0 if shared else i,
-            u_out, w_sq, i
+            u_des[i, 0],
+            u_des[i, 1],
+            u_des[i, 2],
+            u_des[i, 3],
+            vp,
+            0 if shared else i,
+            u_out,
+            w_sq,
+            i,
         )
 
 

@@ -448,6 +448,8 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
 
 #: A state stamp further ahead of a schedule publisher than this is ignored, s (issue 6).
 MAX_AHEAD_S = 10.0
+
+
 #: History of the polled state probe: every state queued since the last poll is looked at,
 #: so a flood of malformed or foreign states cannot hide this run's newest one (issue 14).
 class SchedulePublisher(GraphNode):
@@ -471,20 +473,32 @@ class SchedulePublisher(GraphNode):
     """
 
     @staticmethod
-    def schemas(node_name: str, label: str, schema: Sequence[Field]
-                ) -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
+    def schemas(
+        node_name: str, label: str, schema: Sequence[Field]
+    ) -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
         """Parameter groups of a schedule publisher (its model's, schedule, graph), for
         docs/interfaces.md."""
-        return {node_name: [(label, schema, False), ("schedule", SCHEDULE_SCHEMA, False),
-                            ("graph", GRAPH_SCHEMA, False)]}
+        return {
+            node_name: [
+                (label, schema, False),
+                ("schedule", SCHEDULE_SCHEMA, False),
+                ("graph", GRAPH_SCHEMA, False),
+            ]
+        }
 
-    def declare_model(self, group: str, schema: Sequence[Field],
-                      make: Callable[[dict[str, Any]], Any]) -> Any:
+    def declare_model(
+        self, group: str, schema: Sequence[Field], make: Callable[[dict[str, Any]], Any]
+    ) -> Any:
         """Declare the model's parameter group plus schedule and graph; returns the model's
         parameters (``self.par`` holds all of them)."""
-        self.par = NodeParameters(self, [ParamGroup(group, schema, make),
-                                         ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
-                                         graph_group()])
+        self.par = NodeParameters(
+            self,
+            [
+                ParamGroup(group, schema, make),
+                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+                graph_group(),
+            ],
+        )
         self.join_run(self.par.params["graph"]["graph.run_id"])
         return self.par.params[group]
 

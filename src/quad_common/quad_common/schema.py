@@ -162,16 +162,19 @@ def check_values(
     for f in schema:
         if f.name not in values:
             if require_all:
-                raise ConfigError(
-                    f"{where}{f.name}: missing parameter; allowed {f.range_text()}"
-                )
+                raise ConfigError(f"{where}{f.name}: missing parameter; allowed {f.range_text()}")
             continue
         out[f.name] = f.check(values[f.name], where)
     return out
 
 
-def build_params(cls: type[T], schema: Sequence[Field], values: Mapping[str, Any],
-                 where: str = "", prefix: str = "") -> T:
+def build_params(
+    cls: type[T],
+    schema: Sequence[Field],
+    values: Mapping[str, Any],
+    where: str = "",
+    prefix: str = "",
+) -> T:
     """Build the frozen dataclass ``cls`` from ``values`` checked against ``schema``.
 
     Every field of the schema must be given (a missing key is an error); the dataclass field
@@ -183,8 +186,7 @@ def build_params(cls: type[T], schema: Sequence[Field], values: Mapping[str, Any
     field_names = {f.name for f in dataclasses.fields(cls)}
     if set(kwargs) != field_names:
         raise TypeError(
-            f"schema and dataclass {cls.__name__} disagree: "
-            f"{sorted(set(kwargs) ^ field_names)}"
+            f"schema and dataclass {cls.__name__} disagree: {sorted(set(kwargs) ^ field_names)}"
         )
     return cls(**kwargs)
 
@@ -254,9 +256,7 @@ def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     return sections
 
 
-def params_for_node(
-    files: Sequence[str | os.PathLike[str]], node_name: str
-) -> dict[str, Any]:
+def params_for_node(files: Sequence[str | os.PathLike[str]], node_name: str) -> dict[str, Any]:
     """Merge the parameters that ROS would give node ``node_name`` from ``files``, in order.
 
     Sections apply when named ``**`` (the ``/**`` wildcard) or exactly ``node_name``;
@@ -292,8 +292,11 @@ def group_values(
         sections = read_params_file(path)
         merged.update({k: v for k, v in sections.get("**", {}).items() if k in names})
         if node_name != "**":
-            merged.update({
-                k: v for k, v in sections.get(node_name, {}).items()
-                if k not in ignore and not any(k.startswith(p) for p in ignore_prefixes)
-            })
+            merged.update(
+                {
+                    k: v
+                    for k, v in sections.get(node_name, {}).items()
+                    if k not in ignore and not any(k.startswith(p) for p in ignore_prefixes)
+                }
+            )
     return merged

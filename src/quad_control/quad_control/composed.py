@@ -68,10 +68,19 @@ def node_name(key: str, law: str) -> str:
     return f"{law}_node" if key == "controller" else f"{key}_node"
 
 
-def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), profile: str = "paper",
-                   mode: str = "lockstep",
-                   duration: float | None = None, out: str = "", storage: str = "mcap",
-                   record: bool = True, tap: bool = False) -> dict[str, dict[str, Any]]:
+def run_parameters(
+    case: str,
+    law: str,
+    *,
+    overlays: Sequence[str] = (),
+    profile: str = "paper",
+    mode: str = "lockstep",
+    duration: float | None = None,
+    out: str = "",
+    storage: str = "mcap",
+    record: bool = True,
+    tap: bool = False,
+) -> dict[str, dict[str, Any]]:
     """``{node name: {dotted parameter: value}}`` for every node of one run.
 
     The same files and run settings as ``scripts/run_case.sh`` (the multi-process graph);
@@ -86,13 +95,16 @@ def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), profile
     if duration is not None and not (np.isfinite(duration) and duration > 0.0):
         raise ConfigError(f"duration: {duration!r} is out of range; allowed (0, inf) s")
     ctrl = node_name("controller", law)
-    files = {name: node_param_files(case, law, name, overlays=overlays, profile=profile)
-             for name in ("plant_node", "reference_node", "disturbance_node", ctrl)}
+    files = {
+        name: node_param_files(case, law, name, overlays=overlays, profile=profile)
+        for name in ("plant_node", "reference_node", "disturbance_node", ctrl)
+    }
     period = load_params(controller_class(law), files[ctrl]).control_period
     values = {name: params_for_node(paths, name) for name, paths in files.items()}
     subscribers = STATE_PEERS + int(record and not tap)
-    values["plant_node"].update({"mode": mode, "control_period": period,
-                                 "lockstep.state_subscribers": subscribers})
+    values["plant_node"].update(
+        {"mode": mode, "control_period": period, "lockstep.state_subscribers": subscribers}
+    )
     if duration is not None:
         values["plant_node"]["duration"] = float(duration)
     values["reference_node"]["control_period"] = period
@@ -103,9 +115,14 @@ def run_parameters(case: str, law: str, *, overlays: Sequence[str] = (), profile
 
 def write_params_file(values: dict[str, dict[str, Any]], path: Path) -> Path:
     """Write ``values`` as a ROS params file, one ``<node>: ros__parameters:`` section each."""
-    doc = {name: {"ros__parameters": {k: list(v) if isinstance(v, tuple) else v
-                                      for k, v in params.items()}}
-           for name, params in values.items()}
+    doc = {
+        name: {
+            "ros__parameters": {
+                k: list(v) if isinstance(v, tuple) else v for k, v in params.items()
+            }
+        }
+        for name, params in values.items()
+    }
     path.write_text(yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
     return path
 
@@ -115,17 +132,22 @@ def make_node(key: str, law: str, tap: bool = False) -> Any:
     ``tap``: a recorder that taps publishers instead of subscribing."""
     if key == "plant":
         from quad_sim.nodes.plant_node import PlantNode
+
         return PlantNode()
     if key == "disturbance":
         from quad_sim.nodes.disturbance_node import DisturbanceNode
+
         return DisturbanceNode()
     if key == "reference":
         from quad_control.nodes.reference_node import ReferenceNode
+
         return ReferenceNode()
     if key == "controller":
         from quad_control.nodes.controller_node import ControllerNode
+
         return ControllerNode(law)
     from quad_control.nodes.recorder_node import RecorderNode
+
     return RecorderNode(subscribe=not tap)
 
 
@@ -152,7 +174,7 @@ class StepTimer:
 
     def save(self, path: Path) -> None:
         """Write the recorded times (int64 ns) to ``path`` (.npy)."""
-        np.save(path, self.times[:self.count])
+        np.save(path, self.times[: self.count])
 
 
 class _ExecutorThread:
@@ -181,8 +203,14 @@ class _ExecutorThread:
         return self.executor
 
 
-def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = None,
-        recorder_thread: bool = False, tap: bool = False) -> int:
+def run(
+    keys: Sequence[str],
+    law: str,
+    params_file: Path,
+    timing: Path | None = None,
+    recorder_thread: bool = False,
+    tap: bool = False,
+) -> int:
     """Run nodes ``keys`` of one graph in this process until done; returns the exit code.
     ``recorder_thread``: the recorder on its own executor thread (default: one executor);
     ``tap``: the recorder taps the other nodes' publishers (module docstring)."""
@@ -197,8 +225,10 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
     def on_signal(signum: int, _frame: Any) -> None:
         stop["signal"] = signum
 
-    rclpy.init(args=["composed", "--ros-args", "--params-file", str(params_file)],
-               signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(
+        args=["composed", "--ros-args", "--params-file", str(params_file)],
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     nodes: dict[str, Any] = {}
@@ -228,8 +258,14 @@ def run(keys: Sequence[str], law: str, params_file: Path, timing: Path | None = 
         main_node = nodes.get("plant")
 
         def failed() -> Any:
-            return next((n for n in nodes.values()
-                         if n.finished.done() and n.finished.result() != EXIT_OK), None)
+            return next(
+                (
+                    n
+                    for n in nodes.values()
+                    if n.finished.done() and n.finished.result() != EXIT_OK
+                ),
+                None,
+            )
 
         while stop["signal"] is None and failed() is None:
             if main_node is not None and main_node.finished.done():
@@ -273,8 +309,10 @@ def parse_nodes(text: str) -> list[str]:
     keys = [k.strip() for k in text.split(",") if k.strip()]
     bad = [k for k in keys if k not in NODE_KEYS]
     if bad or not keys:
-        raise ConfigError(f"nodes: {text!r} is not allowed; allowed a comma-separated subset "
-                          f"of {','.join(NODE_KEYS)}")
+        raise ConfigError(
+            f"nodes: {text!r} is not allowed; allowed a comma-separated subset "
+            f"of {','.join(NODE_KEYS)}"
+        )
     return keys
 
 
@@ -288,16 +326,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, help="simulated time, s")
     parser.add_argument("--storage", default="mcap", help="mcap|sqlite3")
     parser.add_argument("--profile", default="paper", help="plant profile: paper|physical")
-    parser.add_argument("--overlay", action="append", default=[],
-                        help="config/overlays/<name>.yaml applied last (repeatable)")
+    parser.add_argument(
+        "--overlay",
+        action="append",
+        default=[],
+        help="config/overlays/<name>.yaml applied last (repeatable)",
+    )
     parser.add_argument("--no-record", action="store_true", help="run without the recorder")
-    parser.add_argument("--nodes", default=",".join(NODE_KEYS),
-                        help=f"nodes in this process, subset of {','.join(NODE_KEYS)}")
+    parser.add_argument(
+        "--nodes",
+        default=",".join(NODE_KEYS),
+        help=f"nodes in this process, subset of {','.join(NODE_KEYS)}",
+    )
     parser.add_argument("--timing", type=Path, help="write state publication times (.npy)")
-    parser.add_argument("--recorder-thread", action="store_true",
-                        help="spin the recorder on its own executor thread (subscribing)")
-    parser.add_argument("--recorder-subscribe", action="store_true",
-                        help="record over DDS subscriptions, not by tapping the publishers")
+    parser.add_argument(
+        "--recorder-thread",
+        action="store_true",
+        help="spin the recorder on its own executor thread (subscribing)",
+    )
+    parser.add_argument(
+        "--recorder-subscribe",
+        action="store_true",
+        help="record over DDS subscriptions, not by tapping the publishers",
+    )
     args = parser.parse_args(argv)
     try:
         keys = parse_nodes(args.nodes)
@@ -310,11 +361,23 @@ def main(argv: Sequence[str] | None = None) -> int:
                 stamp = time.strftime("%Y%m%d-%H%M%S")
                 out = f"runs/{args.case}_{args.controller}_{args.mode}_composed_{stamp}"
             out = str(Path(out).resolve())
-        tap = ("recorder" in keys and set(NODE_KEYS) <= set(keys)
-               and not (args.recorder_thread or args.recorder_subscribe))
-        values = run_parameters(args.case, args.controller, overlays=args.overlay,
-                                profile=args.profile, mode=args.mode, duration=args.duration,
-                                out=out, storage=args.storage, record=record, tap=tap)
+        tap = (
+            "recorder" in keys
+            and set(NODE_KEYS) <= set(keys)
+            and not (args.recorder_thread or args.recorder_subscribe)
+        )
+        values = run_parameters(
+            args.case,
+            args.controller,
+            overlays=args.overlay,
+            profile=args.profile,
+            mode=args.mode,
+            duration=args.duration,
+            out=out,
+            storage=args.storage,
+            record=record,
+            tap=tap,
+        )
     except ConfigError as exc:
         print(f"composed_run: {exc}", file=sys.stderr, flush=True)
         return 2

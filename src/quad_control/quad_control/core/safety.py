@@ -70,49 +70,123 @@ STALE_STATE = 8
 STALE_REFERENCE = 16
 NONFINITE_OUTPUT = 32
 REFERENCE_RANGE = 64
-REASON_NAMES = {NONFINITE_STATE: "nonfinite_state", NONFINITE_REFERENCE: "nonfinite_reference",
-                ENVELOPE: "envelope", STALE_STATE: "stale_state",
-                STALE_REFERENCE: "stale_reference", NONFINITE_OUTPUT: "nonfinite_output",
-                REFERENCE_RANGE: "reference_range"}
+REASON_NAMES = {
+    NONFINITE_STATE: "nonfinite_state",
+    NONFINITE_REFERENCE: "nonfinite_reference",
+    ENVELOPE: "envelope",
+    STALE_STATE: "stale_state",
+    STALE_REFERENCE: "stale_reference",
+    NONFINITE_OUTPUT: "nonfinite_output",
+    REFERENCE_RANGE: "reference_range",
+}
 
 SAFETY_SCHEMA: tuple[Field, ...] = (
-    Field("safety.max_tilt", float, 1.0,
-          "|roll| or |pitch| beyond which the state is outside the envelope, rad",
-          low=0.0, low_open=True, high=math.pi / 2),
-    Field("safety.state_deadline", float, 0.05,
-          "largest allowed age of the state used for a control step, s", low=0.0,
-          low_open=True, high=60.0),
-    Field("safety.reference_deadline", float, 0.05,
-          "largest allowed age of the reference used for a control step, s", low=0.0,
-          low_open=True, high=60.0),
-    Field("safety.max_position", float, 1.0e5,
-          "plausibility limit of |x|, |y|, |z| of the state and |z| of the reference, m",
-          low=0.0, low_open=True, high=1.0e9),
-    Field("safety.max_speed", float, 1000.0,
-          "plausibility limit of |vx|, |vy|, |vz| of the state and |z_dot| of the reference, "
-          "m/s", low=0.0, low_open=True, high=1.0e9),
-    Field("safety.max_rate", float, 100.0,
-          "plausibility limit of |p|, |q|, |r| and of the attitude reference rates, rad/s",
-          low=0.0, low_open=True, high=1.0e9),
-    Field("safety.max_yaw", float, 1000.0,
-          "plausibility limit of |psi| of the state and of the reference, rad", low=0.0,
-          low_open=True, high=1.0e9),
-    Field("safety.max_rotor_speed", float, 1.0e5,
-          "plausibility limit of |w1..w4| of the state, rad/s", low=0.0, low_open=True,
-          high=1.0e9),
-    Field("safety.max_reference_acceleration", float, 1.0e4,
-          "plausibility limit of every second derivative in the reference, m/s^2 or rad/s^2",
-          low=0.0, low_open=True, high=1.0e12),
-    Field("safety.hold_time", float, 0.1,
-          "time the last safe U is held before the level-hover fallback, s", low=0.0,
-          high=60.0),
-    Field("safety.recovery_steps", int, 1,
-          "consecutive good steps needed to leave the fallback", low=1, high=100000),
-    Field("safety.watchdog", bool, False,
-          "node only: wall-clock ages and a watchdog (a state whose reference is older than "
-          "reference_deadline is answered with the fallback; a silent state stream is "
-          "flagged). For real-time mode; lockstep waits for its inputs by design",
-          read_only=True),
+    Field(
+        "safety.max_tilt",
+        float,
+        1.0,
+        "|roll| or |pitch| beyond which the state is outside the envelope, rad",
+        low=0.0,
+        low_open=True,
+        high=math.pi / 2,
+    ),
+    Field(
+        "safety.state_deadline",
+        float,
+        0.05,
+        "largest allowed age of the state used for a control step, s",
+        low=0.0,
+        low_open=True,
+        high=60.0,
+    ),
+    Field(
+        "safety.reference_deadline",
+        float,
+        0.05,
+        "largest allowed age of the reference used for a control step, s",
+        low=0.0,
+        low_open=True,
+        high=60.0,
+    ),
+    Field(
+        "safety.max_position",
+        float,
+        1.0e5,
+        "plausibility limit of |x|, |y|, |z| of the state and |z| of the reference, m",
+        low=0.0,
+        low_open=True,
+        high=1.0e9,
+    ),
+    Field(
+        "safety.max_speed",
+        float,
+        1000.0,
+        "plausibility limit of |vx|, |vy|, |vz| of the state and |z_dot| of the reference, m/s",
+        low=0.0,
+        low_open=True,
+        high=1.0e9,
+    ),
+    Field(
+        "safety.max_rate",
+        float,
+        100.0,
+        "plausibility limit of |p|, |q|, |r| and of the attitude reference rates, rad/s",
+        low=0.0,
+        low_open=True,
+        high=1.0e9,
+    ),
+    Field(
+        "safety.max_yaw",
+        float,
+        1000.0,
+        "plausibility limit of |psi| of the state and of the reference, rad",
+        low=0.0,
+        low_open=True,
+        high=1.0e9,
+    ),
+    Field(
+        "safety.max_rotor_speed",
+        float,
+        1.0e5,
+        "plausibility limit of |w1..w4| of the state, rad/s",
+        low=0.0,
+        low_open=True,
+        high=1.0e9,
+    ),
+    Field(
+        "safety.max_reference_acceleration",
+        float,
+        1.0e4,
+        "plausibility limit of every second derivative in the reference, m/s^2 or rad/s^2",
+        low=0.0,
+        low_open=True,
+        high=1.0e12,
+    ),
+    Field(
+        "safety.hold_time",
+        float,
+        0.1,
+        "time the last safe U is held before the level-hover fallback, s",
+        low=0.0,
+        high=60.0,
+    ),
+    Field(
+        "safety.recovery_steps",
+        int,
+        1,
+        "consecutive good steps needed to leave the fallback",
+        low=1,
+        high=100000,
+    ),
+    Field(
+        "safety.watchdog",
+        bool,
+        False,
+        "node only: wall-clock ages and a watchdog (a state whose reference is older than "
+        "reference_deadline is answered with the fallback; a silent state stream is "
+        "flagged). For real-time mode; lockstep waits for its inputs by design",
+        read_only=True,
+    ),
 )
 
 
@@ -134,21 +208,23 @@ class SafetyParams:
     watchdog: bool
 
 
-def make_safety_params(values: Mapping[str, Any] | None = None,
-                       where: str = "") -> SafetyParams:
+def make_safety_params(values: Mapping[str, Any] | None = None, where: str = "") -> SafetyParams:
     """SafetyParams from dotted ``safety.*`` values; missing keys -> schema defaults."""
     merged = {f.name: f.default for f in SAFETY_SCHEMA}
     merged.update(values or {})
     return build_params(SafetyParams, SAFETY_SCHEMA, merged, where=where, prefix=PREFIX)
 
 
-def load_safety_params(files: Sequence[str | os.PathLike[str]],
-                       node_name: str = "**") -> SafetyParams:
+def load_safety_params(
+    files: Sequence[str | os.PathLike[str]], node_name: str = "**"
+) -> SafetyParams:
     """Read ``safety.*`` for ``node_name`` from ROS params files (missing keys -> defaults,
     other groups ignored, an unknown ``safety.`` key refused)."""
     merged = params_for_node(files, node_name)
-    return make_safety_params({k: v for k, v in merged.items() if k.startswith(PREFIX)},
-                              where=f"{node_name}: " if node_name != "**" else "")
+    return make_safety_params(
+        {k: v for k, v in merged.items() if k.startswith(PREFIX)},
+        where=f"{node_name}: " if node_name != "**" else "",
+    )
 
 
 def hover_thrust(vehicle: VehicleParams | np.ndarray, n: int) -> np.ndarray:
@@ -176,15 +252,33 @@ def reason_text(flags: int) -> str:
 
 # ---------------------------------------------------------------- numba kernels
 # Configuration cfg[5] and counters cnt[N_REASONS + 2] (events per reason, entries, recoveries)
-(C_MAX_TILT, C_STATE_DL, C_REF_DL, C_HOLD, C_RECOVERY, C_POS, C_SPEED, C_RATE, C_YAW, C_ROTOR,
- C_REF_ACC) = range(11)
+(
+    C_MAX_TILT,
+    C_STATE_DL,
+    C_REF_DL,
+    C_HOLD,
+    C_RECOVERY,
+    C_POS,
+    C_SPEED,
+    C_RATE,
+    C_YAW,
+    C_ROTOR,
+    C_REF_ACC,
+) = range(11)
 N_CFG = 11
 N_REASONS = len(REASON_NAMES)
 
 
 @njit(cache=True)
-def check_kernel(x: np.ndarray, ref: np.ndarray, state_age: np.ndarray, ref_age: np.ndarray,
-                 cfg: np.ndarray, flags: np.ndarray, x_law: np.ndarray) -> int:
+def check_kernel(
+    x: np.ndarray,
+    ref: np.ndarray,
+    state_age: np.ndarray,
+    ref_age: np.ndarray,
+    cfg: np.ndarray,
+    flags: np.ndarray,
+    x_law: np.ndarray,
+) -> int:
     """Reasons bit flags of N vehicles (module docs); ``x_law`` = x for good vehicles, NaN
     rows for the others. Returns the number of good vehicles."""
     n = x.shape[0]
@@ -201,18 +295,29 @@ def check_kernel(x: np.ndarray, ref: np.ndarray, state_age: np.ndarray, ref_age:
             if not math.isfinite(r[j]):
                 f |= NONFINITE_REFERENCE
                 break
-        if (abs(x[i, PHI]) > cfg[C_MAX_TILT] or abs(x[i, THETA]) > cfg[C_MAX_TILT]
-                or abs(x[i, PSI]) > cfg[C_YAW]):
+        if (
+            abs(x[i, PHI]) > cfg[C_MAX_TILT]
+            or abs(x[i, THETA]) > cfg[C_MAX_TILT]
+            or abs(x[i, PSI]) > cfg[C_YAW]
+        ):
             f |= ENVELOPE
         for j in range(3):
-            if (abs(x[i, X + j]) > cfg[C_POS] or abs(x[i, VX + j]) > cfg[C_SPEED]
-                    or abs(x[i, P + j]) > cfg[C_RATE]):
+            if (
+                abs(x[i, X + j]) > cfg[C_POS]
+                or abs(x[i, VX + j]) > cfg[C_SPEED]
+                or abs(x[i, P + j]) > cfg[C_RATE]
+            ):
                 f |= ENVELOPE
         for j in range(4):
             if abs(x[i, W1 + j]) > cfg[C_ROTOR]:
                 f |= ENVELOPE
-        if (abs(r[0]) > cfg[C_POS] or abs(r[1]) > cfg[C_SPEED] or abs(r[3]) > cfg[C_MAX_TILT]
-                or abs(r[6]) > cfg[C_MAX_TILT] or abs(r[9]) > cfg[C_YAW]):
+        if (
+            abs(r[0]) > cfg[C_POS]
+            or abs(r[1]) > cfg[C_SPEED]
+            or abs(r[3]) > cfg[C_MAX_TILT]
+            or abs(r[6]) > cfg[C_MAX_TILT]
+            or abs(r[9]) > cfg[C_YAW]
+        ):
             f |= REFERENCE_RANGE
         for ch in range(1, 4):
             if abs(r[3 * ch + 1]) > cfg[C_RATE]:
@@ -236,10 +341,21 @@ def check_kernel(x: np.ndarray, ref: np.ndarray, state_age: np.ndarray, ref_age:
 
 
 @njit(cache=True)
-def select_kernel(t: float, flags: np.ndarray, u_law: np.ndarray, u: np.ndarray,
-                  mode: np.ndarray, last_safe: np.ndarray, have_safe: np.ndarray,
-                  since: np.ndarray, good_run: np.ndarray, hover: np.ndarray, cfg: np.ndarray,
-                  cnt: np.ndarray, use_law: np.ndarray) -> None:
+def select_kernel(
+    t: float,
+    flags: np.ndarray,
+    u_law: np.ndarray,
+    u: np.ndarray,
+    mode: np.ndarray,
+    last_safe: np.ndarray,
+    have_safe: np.ndarray,
+    since: np.ndarray,
+    good_run: np.ndarray,
+    hover: np.ndarray,
+    cfg: np.ndarray,
+    cnt: np.ndarray,
+    use_law: np.ndarray,
+) -> None:
     """Output of N vehicles from this step's ``flags`` and the law's ``u_law`` (module docs):
     the law's U (mode nominal), the last safe U (hold, ``t - since < hold_time``) or
     ``hover``. ``use_law[i]``: vehicle i's U comes from the law (its status is current)."""
@@ -323,10 +439,19 @@ class SafeController:
         if not isinstance(params, SafetyParams):
             raise ConfigError(f"safety: expected SafetyParams, got {type(params).__name__}")
         self.params = params
-        self._cfg[:] = (params.max_tilt, params.state_deadline, params.reference_deadline,
-                        params.hold_time, float(params.recovery_steps), params.max_position,
-                        params.max_speed, params.max_rate, params.max_yaw,
-                        params.max_rotor_speed, params.max_reference_acceleration)
+        self._cfg[:] = (
+            params.max_tilt,
+            params.state_deadline,
+            params.reference_deadline,
+            params.hold_time,
+            float(params.recovery_steps),
+            params.max_position,
+            params.max_speed,
+            params.max_rate,
+            params.max_yaw,
+            params.max_rotor_speed,
+            params.max_reference_acceleration,
+        )
 
     @property
     def events(self) -> dict[str, int]:
@@ -346,21 +471,37 @@ class SafeController:
     def reset(self) -> None:
         """Back to nominal with no safe U recorded and zero counters; resets the law too."""
         self.controller.reset()
-        for arr in (self.u, self._last_safe, self._since, self.mode, self.reasons,
-                    self._good_run, self._cnt, self.saturated, self._have_safe,
-                    *self.status.values()):
+        for arr in (
+            self.u,
+            self._last_safe,
+            self._since,
+            self.mode,
+            self.reasons,
+            self._good_run,
+            self._cnt,
+            self.saturated,
+            self._have_safe,
+            *self.status.values(),
+        ):
             arr.fill(0)
 
-    def update(self, t: float, x_meas: np.ndarray, ref: np.ndarray, state_age: Any = 0.0,
-               ref_age: Any = 0.0) -> np.ndarray:
+    def update(
+        self,
+        t: float,
+        x_meas: np.ndarray,
+        ref: np.ndarray,
+        state_age: Any = 0.0,
+        ref_age: Any = 0.0,
+    ) -> np.ndarray:
         """One control step at ``t`` (s): state [N,16] (or [16]), reference [N,12] or [1,12]
         (or [12]), ages of both (s, scalar or [N]; ``now - stamp``). Runs the law on the
         good vehicles, the fallback on the others; returns a copy of ``u`` [N,4], finite."""
         x_meas, ref = coerce_inputs(x_meas, ref, self.n)
         self._sage[:] = state_age
         self._rage[:] = ref_age
-        n_good = check_kernel(x_meas, ref, self._sage, self._rage, self._cfg, self.reasons,
-                              self._x)
+        n_good = check_kernel(
+            x_meas, ref, self._sage, self._rage, self._cfg, self.reasons, self._x
+        )
         ctrl = self.controller
         if n_good == 0:
             u_law = self._nan_u
@@ -371,8 +512,10 @@ class SafeController:
             before = internal_state(ctrl)[bad]
             u_law = ctrl.update(t, self._x, ref)
             if not np.array_equal(internal_state(ctrl)[bad], before):
-                raise RuntimeError(f"{ctrl.name}: internal state changed on a step with a "
-                                   "non-finite input (controller contract broken)")
+                raise RuntimeError(
+                    f"{ctrl.name}: internal state changed on a step with a "
+                    "non-finite input (controller contract broken)"
+                )
         self._select(t, u_law)
         return self.u.copy()
 
@@ -384,9 +527,21 @@ class SafeController:
         return self.u.copy()
 
     def _select(self, t: float, u_law: np.ndarray) -> None:
-        select_kernel(float(t), self.reasons, u_law, self.u, self.mode, self._last_safe,
-                      self._have_safe, self._since, self._good_run, self._hover, self._cfg,
-                      self._cnt, self._use_law)
+        select_kernel(
+            float(t),
+            self.reasons,
+            u_law,
+            self.u,
+            self.mode,
+            self._last_safe,
+            self._have_safe,
+            self._since,
+            self._good_run,
+            self._hover,
+            self._cfg,
+            self._cnt,
+            self._use_law,
+        )
         use = self._use_law
         ctrl = self.controller
         if use.all():
@@ -404,14 +559,27 @@ class SafeController:
 # ---------------------------------------------------------------- fault injection
 
 FAULT_SCHEMA: tuple[Field, ...] = (
-    Field("fault.drop_probability", float, 0.0,
-          "probability that an incoming state or reference message is dropped (testing)",
-          low=0.0, high=1.0, read_only=True),
-    Field("fault.delay", float, 0.0,
-          "extra delay before an incoming state or reference message is used (testing), s",
-          low=0.0, high=10.0, read_only=True),
-    Field("fault.seed", int, 0, "seed of the drop decisions", low=0, high=2**31 - 1,
-          read_only=True),
+    Field(
+        "fault.drop_probability",
+        float,
+        0.0,
+        "probability that an incoming state or reference message is dropped (testing)",
+        low=0.0,
+        high=1.0,
+        read_only=True,
+    ),
+    Field(
+        "fault.delay",
+        float,
+        0.0,
+        "extra delay before an incoming state or reference message is used (testing), s",
+        low=0.0,
+        high=10.0,
+        read_only=True,
+    ),
+    Field(
+        "fault.seed", int, 0, "seed of the drop decisions", low=0, high=2**31 - 1, read_only=True
+    ),
 )
 
 
@@ -424,20 +592,22 @@ class FaultParams:
     seed: int
 
 
-def make_fault_params(values: Mapping[str, Any] | None = None,
-                      where: str = "") -> FaultParams:
+def make_fault_params(values: Mapping[str, Any] | None = None, where: str = "") -> FaultParams:
     """FaultParams from dotted ``fault.*`` values; missing keys -> schema defaults (none)."""
     merged = {f.name: f.default for f in FAULT_SCHEMA}
     merged.update(values or {})
     return build_params(FaultParams, FAULT_SCHEMA, merged, where=where, prefix="fault.")
 
 
-def load_fault_params(files: Sequence[str | os.PathLike[str]],
-                      node_name: str = "**") -> FaultParams:
+def load_fault_params(
+    files: Sequence[str | os.PathLike[str]], node_name: str = "**"
+) -> FaultParams:
     """Read ``fault.*`` for ``node_name`` from ROS params files (missing keys -> defaults)."""
     merged = params_for_node(files, node_name)
-    return make_fault_params({k: v for k, v in merged.items() if k.startswith("fault.")},
-                             where=f"{node_name}: " if node_name != "**" else "")
+    return make_fault_params(
+        {k: v for k, v in merged.items() if k.startswith("fault.")},
+        where=f"{node_name}: " if node_name != "**" else "",
+    )
 
 
 class FaultInjector:
@@ -464,7 +634,8 @@ class FaultInjector:
         """Take one arriving item at wall time ``now`` (s); False when it is dropped."""
         self.offered += 1
         if self.params.drop_probability > 0.0 and (
-                self._rng.random() < self.params.drop_probability):
+            self._rng.random() < self.params.drop_probability
+        ):
             self.dropped += 1
             return False
         self._queue.append((now + self.params.delay, item))
