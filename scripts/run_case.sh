@@ -8,7 +8,7 @@
 #                       [--run-id ID] [--recorder-lag N]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
-# law (python -m quad_control.core.controllers list: pid, bsmc, bstc, ...).
+# law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
 # --profile: the plant profile config/profiles/<NAME>.yaml (default paper: the paper's own
 # model; physical: air drag, drag-borne gust, rotor limits). --overlay NAME|FILE.yaml: applied
 # after the profile (repeatable).

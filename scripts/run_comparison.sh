@@ -16,7 +16,7 @@
 # actuator mode is a variant (paper, physical, physical_ideal, paper_rotor_limited).
 # Bootstraps the workspace (scripts/setup.sh, a no-op
 # when up to date), then per variant and case runs every law of the registry
-# (python -m quad_control.core.controllers list), --jobs at once (use fewer where cores are
+# (python -m quad_control.experiments.laws list), --jobs at once (use fewer where cores are
 # short: an overloaded recorder loses messages and the report then fails the run), with
 # scripts/run_case.sh, each on its own ROS_DOMAIN_ID (one of three ids locked like the test
 # fixtures do, or the --domain-ids given, that no running run holds), one
@@ -147,8 +147,8 @@ while IFS=$'\t' read -r name prof _ extra; do
     variant_overlays[$name]="$extra"
 done <<<"$variant_lines"
 
-mapfile -t controllers < <(python -m quad_control.core.controllers list)
-((${#controllers[@]})) || die "no control law registered (python -m quad_control.core.controllers list)"
+mapfile -t controllers < <(python -m quad_control.experiments.laws list)
+((${#controllers[@]})) || die "no control law registered (python -m quad_control.experiments.laws list)"
 
 out="$(cd "$out" && pwd)"
 for act in "${modes[@]}"; do

@@ -21,8 +21,8 @@ from quad_control.core.controllers import (
 from quad_control.core.controllers.base import load_params
 from quad_control.core.controllers.bsmc import derive_bsmc_gains
 from quad_control.core.controllers.bstc import BSTC
-from quad_control.core.controllers.derive import derived_params_yaml
 from quad_control.core.controllers.pid import derive_pid_gains
+from quad_control.experiments.derive_gains import derived_params_yaml
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 VEHICLE = load_vehicle([CONFIG / "vehicle.yaml"])

@@ -5,7 +5,7 @@ A law is a module of this package that defines ``LAW = Law(...)`` (base.py) plus
 them in report order (the paper's laws first: PID, BSMC, BSTC), :func:`law_spec` looks one
 up, ``make_controller(name, params, vehicle, n=1, gains_batch=None)`` builds one and
 ``load_controller(name, files, vehicle, ...)`` reads its parameters from ROS params files
-first. ``python -m quad_control.core.controllers list [--paper|--extra]`` prints the names
+first. ``python -m quad_control.experiments.laws list [--paper|--extra]`` prints the names
 (for scripts).
 """
 

@@ -552,7 +552,7 @@ class Law:
     channel (>= 1 satisfied) from that channel's gains {gain: [P]} and the bound of the
     disturbance derivative (quad-tune's penalty), or None, with ``constraint_text`` naming
     the margin; ``fixed_gains``: gains quad-tune keeps at their file values; ``derive``:
-    dotted gains derived from a BstcParams (``controllers.derive``), with ``derive_note``.
+    dotted gains derived from a BstcParams (``experiments.derive_gains``), with ``derive_note``.
     """
 
     controller: type[Controller]

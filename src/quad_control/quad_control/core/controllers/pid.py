@@ -15,7 +15,7 @@ error obeys e''' + Kd e'' + Kp e' + Ki e = 0; place its poles at the BSTC's line
 closed-loop poles -c, -lambda and a third real pole -p3 with p3 = sqrt(k2/Phi), the natural
 frequency of the BSTC's super-twisting block linearised inside its boundary layer:
 Kd = c + lambda + p3, Kp = c lambda + (c + lambda) p3, Ki = c lambda p3.
-``python -m quad_control.core.controllers.derive pid``
+``python -m quad_control.experiments.derive_gains pid``
 prints the resulting ``pid_node`` parameters file.
 """
 

@@ -1,4 +1,4 @@
-"""``python -m quad_control.core.controllers list [--paper | --extra]``: law names, one a line.
+"""``python -m quad_control.experiments.laws list [--paper | --extra]``: law names, one a line.
 
 ``--paper``: only the paper's laws (Tables 3-4), ``--extra``: only the others; both in report
 order. Scripts read the list from here instead of writing it.
@@ -14,7 +14,7 @@ from quad_control.core.controllers import law_names
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; see the module docstring."""
     ap = argparse.ArgumentParser(
-        prog="python -m quad_control.core.controllers", description=__doc__.splitlines()[0]
+        prog="python -m quad_control.experiments.laws", description=__doc__.splitlines()[0]
     )
     ap.add_argument("command", choices=("list",))
     which = ap.add_mutually_exclusive_group()
