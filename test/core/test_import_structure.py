@@ -229,6 +229,33 @@ def test_vehicle_side_of_the_core_does_not_reach_the_simulator(graph):
     )
 
 
+def cli_markers(source: str) -> list[str]:
+    """What makes a module a command-line program: an ``if __name__ == "__main__"`` block or
+    an argparse import (the CLIs of the core's subjects live in ``quad_control.experiments``)."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.If) and "__main__" in ast.unparse(node.test):
+            found.append(f"line {node.lineno}: if {ast.unparse(node.test)}")
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
+            if "argparse" in names:
+                found.append(f"line {node.lineno}: imports argparse")
+    return found
+
+
+def test_core_holds_no_cli():
+    files = module_files()
+    bad = [
+        f"{name}: {marker}"
+        for name, path in files.items()
+        if is_core(name)
+        for marker in (["is a __main__ module"] if path.name == "__main__.py" else [])
+        + cli_markers(path.read_text(encoding="utf-8"))
+    ]
+    assert not bad, "command-line programs inside the core:\n" + "\n".join(bad)
+    assert cli_markers('import argparse\nif __name__ == "__main__":\n    pass\n')
+
+
 def test_checks_fail_on_a_synthetic_cycle_and_driver_import():
     """The checks can fail: a three-module cycle is found and printed in order, a DAG is not
     a cycle, and a function-level import of a driver or rclpy is caught."""
