@@ -34,11 +34,24 @@ Every wait is bounded and fails with the process's recent output.
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 from ros_testing import ALLOCATOR, ProcessGroup, make_ros_env
+
+# The tests stop the processes they start with SIGINT (the scripts trap it, the nodes handle
+# it). A test command started in the background of a non-interactive shell (`cmd &`, nohup)
+# begins with SIGINT and SIGQUIT ignored, every child inherits that through exec, and bash
+# cannot trap a signal ignored at its start: run_comparison.sh then ran on through SIGINT and
+# its interrupt test failed. A handler in this process (reset to the default in each child at
+# exec) gives every child the default disposition whatever started pytest.
+for _sig in (signal.SIGINT, signal.SIGQUIT):
+    if signal.getsignal(_sig) == signal.SIG_IGN:
+        signal.signal(
+            _sig, signal.default_int_handler if _sig == signal.SIGINT else signal.SIG_DFL
+        )
 
 # In-process rclpy contexts read this at init; the test process must not multicast either.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
