@@ -22,7 +22,8 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 PACKAGES = ("quad_common", "quad_sim", "quad_control")
 #: quad_common modules that are rclpy glue (QoS, parameters, node base, message classes).
 GLUE = frozenset(
-    f"quad_common.{name}" for name in ("conversions", "node_common", "qos", "ros_params")
+    f"quad_common.{name}"
+    for name in ("conversions", "diagnostics", "node_common", "qos", "ros_params")
 )
 #: Top-level packages of the ROS runtime and its messages: never imported by the core.
 ROS = frozenset(
@@ -35,6 +36,7 @@ ROS = frozenset(
         "std_msgs",
         "nav_msgs",
         "geometry_msgs",
+        "diagnostic_msgs",
         "rosgraph_msgs",
         "quad_interfaces",
     )
