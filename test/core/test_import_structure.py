@@ -23,7 +23,7 @@ PACKAGES = ("quad_common", "quad_sim", "quad_control")
 #: quad_common modules that are rclpy glue (QoS, parameters, node base, message classes).
 GLUE = frozenset(
     f"quad_common.{name}"
-    for name in ("conversions", "diagnostics", "node_common", "qos", "ros_params")
+    for name in ("conversions", "diagnostics", "node_common", "qos", "ros_params", "schedule")
 )
 #: Top-level packages of the ROS runtime and its messages: never imported by the core.
 ROS = frozenset(

@@ -162,7 +162,7 @@ def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> No
     the end, 0.5 s); reference and disturbance go out in
     blocks of B = ``lookahead`` steps, 1 to 2 blocks ahead: after state t_499 they stop at
     j < (499 // B + 2) * B (520 for B = 20)."""
-    from quad_common.node_common import SCHEDULE_SCHEMA
+    from quad_common.schedule import SCHEDULE_SCHEMA
 
     block = next(f.default for f in SCHEDULE_SCHEMA if f.name == "lookahead")
     ahead = ((STEPS - 1) // block + 2) * block

@@ -9,8 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from quad_common.conversions import pack_reference, seconds
-from quad_common.node_common import SchedulePublisher, main_for
+from quad_common.node_common import main_for
 from quad_common.qos import LOOP_QOS
+from quad_common.schedule import SchedulePublisher
 from quad_common.schema import Field
 from quad_control.core.reference import (
     NODE_NAME,

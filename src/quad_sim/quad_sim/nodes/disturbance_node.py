@@ -15,8 +15,9 @@ from collections.abc import Sequence
 
 from quad_common.conversions import pack_disturbance, seconds, unpack_state, with_run_tag
 from quad_common.layout import STATE_SIZE
-from quad_common.node_common import SchedulePublisher, main_for
+from quad_common.node_common import main_for
 from quad_common.qos import LOOP_QOS
+from quad_common.schedule import SchedulePublisher
 from quad_common.schema import Field
 from quad_interfaces.msg import Disturbance as DisturbanceMsg
 from quad_sim.core.disturbance import (

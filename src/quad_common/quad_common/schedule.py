@@ -1,0 +1,226 @@
+"""SchedulePublisher: a node that publishes a function of time on the control grid, paced by
+the plant's ``state`` (reference_node, disturbance_node), and its ``schedule.*`` parameters."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+
+from quad_common.conversions import header_ns, with_run_tag
+from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group
+from quad_common.ros_params import NodeParameters, ParamGroup
+from quad_common.schema import Field
+
+SCHEDULE_SCHEMA: tuple[Field, ...] = (
+    Field(
+        "control_period",
+        float,
+        0.001,
+        "step of the stamps published, s (must equal the plant's control_period)",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        read_only=True,
+    ),
+    Field(
+        "lookahead",
+        int,
+        20,
+        "block of steps published ahead: having seen state(t_k) the node has published "
+        "every t_j with j < (k // lookahead + 2) * lookahead (1 to 2 blocks ahead)",
+        low=1,
+        high=100000,
+        read_only=True,
+    ),
+    Field(
+        "poll_period",
+        float,
+        0.002,
+        "wall period of looking at the newest state, s (lookahead / poll_period bounds the "
+        "steps per wall second this node can keep ahead of)",
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        read_only=True,
+    ),
+)
+
+
+#: A state stamp further ahead of a schedule publisher than this is ignored, s (issue 6).
+MAX_AHEAD_S = 10.0
+
+
+#: History of the polled state probe: every state queued since the last poll is looked at,
+#: so a flood of malformed or foreign states cannot hide this run's newest one (issue 14).
+class SchedulePublisher(GraphNode):
+    """Publishes a function of time on the control grid t_j = j * control_period, paced by
+    the plant's ``state``, in blocks of B = ``lookahead`` steps: having seen state(t_k) it
+    has published every t_j with j < (k // B + 2) * B, once and in order (so seeded
+    sequences come out as in the in-process runner), 1 to 2 blocks ahead of the plant.
+
+    The state is *polled* (a subscription with the loop topics' QoS, RELIABLE with a deep
+    history, on a helper node outside the executor, emptied every ``poll_period``; only this
+    run's well-formed states count, the newest one wins: a shallow history let another run's
+    states on the same topic push this run's only state(t_k) out, and the run deadlocked)
+    instead of taken per message: the node needs only the plant's progress, and a Python wake-
+    up per state costs this 2-core machine ~0.2 ms of CPU per step and process
+    (docs/performance.md). The probe is RELIABLE: in lockstep the plant publishes state(t_k)
+    only once, and a probe that missed state(t_0) would never publish block 0 (a best-effort
+    probe was tried: ~15 % less CPU in these nodes, and a dead-locked start under load). The
+    tail is deterministic: after the plant's last state t_(K-1) the node stops at j < ((K-1) //
+    B + 2) * B (it polls once more at exit).
+    Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
+    """
+
+    @staticmethod
+    def schemas(
+        node_name: str, label: str, schema: Sequence[Field]
+    ) -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
+        """Parameter groups of a schedule publisher (its model's, schedule, graph), for
+        docs/interfaces.md."""
+        return {
+            node_name: [
+                (label, schema, False),
+                ("schedule", SCHEDULE_SCHEMA, False),
+                ("graph", GRAPH_SCHEMA, False),
+            ]
+        }
+
+    def declare_model(
+        self, group: str, schema: Sequence[Field], make: Callable[[dict[str, Any]], Any]
+    ) -> Any:
+        """Declare the model's parameter group plus schedule and graph; returns the model's
+        parameters (``self.par`` holds all of them)."""
+        self.par = NodeParameters(
+            self,
+            [
+                ParamGroup(group, schema, make),
+                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+                graph_group(),
+            ],
+        )
+        self.join_run(self.par.params["graph"]["graph.run_id"])
+        return self.par.params[group]
+
+    def start_schedule(
+        self,
+        schedule: dict[str, Any],
+        graph: dict[str, Any],
+        on_state: Callable[[bytes], None] | None = None,
+    ) -> None:
+        """Create the gated ``state`` probe once ``self.publisher`` has a subscriber. With
+        ``on_state`` the probe is not polled: it joins this node's executor and every raw
+        state goes to ``on_state`` (a node whose message depends on the state answers each
+        one instead of running ahead)."""
+        from quad_common.qos import LOOP_QOS
+        from quad_interfaces.msg import QuadState
+
+        self.period_ns = round(schedule["control_period"] * 1e9)
+        self.lookahead = schedule["lookahead"]
+        self.next_j = 0
+        self.newest_k = -1
+        self.flush_on_exit(self.publisher)
+        topic = self.publisher.topic_name
+        self._probe_node = None
+        self._probe = None
+
+        def subscribe() -> None:
+            # Part of this node: its namespace, and the topic this node resolves ``state`` to
+            # (remaps included); no global arguments (a remapped node name would clash), and
+            # (unless on_state) not in the executor: nothing wakes up per state message.
+            self._probe_node = rclpy.create_node(
+                f"{self.get_name()}_state_probe",
+                namespace=self.get_namespace(),
+                context=self.context,
+                start_parameter_services=False,
+                use_global_arguments=False,
+            )
+            probe = self._probe_node.create_subscription(
+                QuadState,
+                self.resolve_topic_name("state"),
+                (lambda _msg: None) if on_state is None else self._timed(on_state),
+                LOOP_QOS,
+                raw=True,
+            )
+            if on_state is None:
+                self._probe = probe
+                self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
+            else:
+                self._probe_node.executor = self.executor
+            self.get_logger().info(f"{topic} matched; following state")
+
+        self.when_connected(
+            [
+                (
+                    f"topic '{topic}': no subscriber matched",
+                    lambda: self.run_subscriptions(self.publisher, 1),
+                )
+            ],
+            timeout=graph["graph.match_timeout"],
+            settle=graph["graph.settle_time"],
+            on_ready=subscribe,
+        )
+
+    def poll(self) -> None:
+        """Take the newest state (if any) and publish the blocks it calls for."""
+        if self._probe is None:
+            return
+        t_ns = None  # newest stamp of this run's well-formed states queued since the last poll
+        handle, msg_type, admit = self._probe.handle, self._probe.msg_type, self.admit
+        while True:
+            with handle:
+                taken = handle.take_message(msg_type, True)
+            if taken is None:
+                break
+            if admit("state", "state", taken[0]):
+                stamp = header_ns(taken[0])
+                t_ns = stamp if t_ns is None else max(t_ns, stamp)
+        if t_ns is None:
+            return
+        k, off = divmod(t_ns, self.period_ns)
+        if off:
+            self.get_logger().error(
+                f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns: "
+                "control_period differs from the plant's",
+                throttle_duration_sec=5.0,
+            )
+            return
+        if k - max(self.newest_k, self.next_j) > MAX_AHEAD_S * 1e9 / self.period_ns or k < 0:
+            # A corrupt or foreign stamp: publishing up to it could mean billions of messages.
+            self.get_logger().error(
+                f"state stamped {t_ns} ns is more than {MAX_AHEAD_S:g} s ahead of this "
+                f"schedule (step {self.next_j}): ignored",
+                throttle_duration_sec=5.0,
+            )
+            return
+        self.newest_k = max(self.newest_k, k)
+        limit = (self.newest_k // self.lookahead + 2) * self.lookahead
+        tag = self.run_tag
+        while self.next_j < limit:
+            j = self.next_j
+            self.publisher.publish(with_run_tag(self.message(j, j * self.period_ns), tag))
+            self.next_j += 1
+
+    def drain(self, executor: Any) -> None:
+        """At a stop signal: one last look, so the tail does not depend on timing."""
+        self.poll()
+
+    def before_exit(self, ack_timeout: float) -> None:
+        """Flush (GraphNode), then one line: the states the probe refused."""
+        super().before_exit(ack_timeout)
+        published = getattr(self, "next_j", 0)
+        self.get_logger().info(f"{published} published; state refused {self.refused_text()}")
+
+    def destroy_node(self) -> None:
+        probe = getattr(self, "_probe_node", None)
+        if probe is not None:
+            if probe.executor is not None:  # joined the executor (on_state)
+                probe.executor.remove_node(probe)
+            probe.destroy_node()
+        super().destroy_node()
+
+    def message(self, j: int, t_ns: int) -> bytes:
+        """The serialized message for grid step ``j`` at ``t_ns``."""
+        raise NotImplementedError
