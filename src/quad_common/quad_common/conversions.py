@@ -140,14 +140,17 @@ def msg_to_state(msg: QuadState) -> np.ndarray:
     ).astype(np.float64, copy=False)
 
 
-def state_to_odometry(x: np.ndarray, t_ns: int) -> Odometry:
+def state_to_odometry(
+    x: np.ndarray, t_ns: int, parent_frame: str = WORLD_FRAME, child_frame: str = BODY_FRAME
+) -> Odometry:
     """nav_msgs/Odometry (REP-105): pose of base_link in world (ENU); twist in base_link
-    (FLU), as nav_msgs defines it: linear = R^T v, angular = body rates (p, q, r)."""
+    (FLU), as nav_msgs defines it: linear = R^T v, angular = body rates (p, q, r). The frame
+    ids are ``parent_frame`` / ``child_frame`` (a vehicle's prefixed ones: uav1/base_link)."""
     x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
     msg = Odometry()
     msg.header.stamp = to_stamp(t_ns)
-    msg.header.frame_id = WORLD_FRAME
-    msg.child_frame_id = BODY_FRAME
+    msg.header.frame_id = parent_frame
+    msg.child_frame_id = child_frame
     pos = msg.pose.pose.position
     pos.x, pos.y, pos.z = float(x[X]), float(x[X + 1]), float(x[X + 2])
     q = msg.pose.pose.orientation
