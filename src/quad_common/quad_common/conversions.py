@@ -20,6 +20,7 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
 from quad_common.codec import PLANT_COUNTERS, PLANT_MODES
+from quad_common.frames import euler_from_quat, nearest_angle
 from quad_common.kinematics import quaternion_zyx, rotation_zyx
 from quad_common.layout import (
     DIST_SIZE,
@@ -160,6 +161,31 @@ def state_to_odometry(
     lin.x, lin.y, lin.z = float(v_body[0]), float(v_body[1]), float(v_body[2])
     ang.x, ang.y, ang.z = float(x[P]), float(x[P + 1]), float(x[P + 2])
     return msg
+
+
+def odometry_to_state(
+    msg: Odometry, rotor_speeds: float | np.ndarray = 0.0, previous_psi: float | None = None
+) -> tuple[int, np.ndarray]:
+    """(stamp ns, x[16]) of a nav_msgs/Odometry (REP-103/105), the inverse of
+    :func:`state_to_odometry`: position = pose position (parent frame, ENU, m); Euler ZYX
+    (phi, theta, psi) from the pose quaternion, psi taken nearest ``previous_psi`` (rad) when
+    given (a continuous yaw across +-pi), else in (-pi, pi]; velocity (world, m/s) = R v_body
+    with v_body the twist's linear part (child frame, FLU); body rates (p, q, r) = the twist's
+    angular part (rad/s). Odometry carries no rotor speeds: w1..w4 = ``rotor_speeds`` (rad/s;
+    0 by default: four equal values make the laws' residual rotor speed, so their gyroscopic
+    term, zero). The frame ids are not checked here (the caller decides)."""
+    q = msg.pose.pose.orientation
+    phi, theta, psi = (float(a) for a in euler_from_quat((q.w, q.x, q.y, q.z)))
+    if previous_psi is not None:
+        psi = float(nearest_angle(psi, previous_psi))
+    x = np.empty(STATE_SIZE, dtype=np.float64)
+    pos, lin, ang = msg.pose.pose.position, msg.twist.twist.linear, msg.twist.twist.angular
+    x[X : X + 3] = (pos.x, pos.y, pos.z)
+    x[PHI : PHI + 3] = (phi, theta, psi)
+    x[VX : VX + 3] = rotation_zyx(phi, theta, psi) @ np.array((lin.x, lin.y, lin.z))
+    x[P : P + 3] = (ang.x, ang.y, ang.z)
+    x[W1 : W1 + 4] = rotor_speeds
+    return stamp_ns(msg.header.stamp), x
 
 
 def clock_msg(t_ns: int) -> Clock:
