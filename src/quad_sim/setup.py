@@ -50,6 +50,7 @@ setup(
             "plant_node = quad_sim.nodes.plant_node:main",
             "disturbance_node = quad_sim.nodes.disturbance_node:main",
             "echo_state = quad_sim.nodes.echo_node:main",
+            "standard_vehicle = quad_sim.examples.standard_vehicle:main",
         ],
     },
 )

@@ -28,10 +28,23 @@ the watchdog is off there and the run stays bit-identical to the in-process runn
 ``fault.*`` (read-only) drops and delays incoming state and reference messages for tests
 (docs/message_loss.md).
 
+Other stacks (issue 12 items 1, 4, 7; docs/interfaces.md "Plugging into another stack"):
+``input.state: odom`` takes nav_msgs/Odometry on ``odom`` instead of QuadState on ``state``
+(REP-105, :func:`quad_common.conversions.odometry_to_state`; w1..w4 = ``input.rotor_speed``);
+``input.reference: model`` evaluates the scenario's reference (``reference.*``, the
+parameters reference_node takes) in the node at scenario time ``(stamp - epoch) / 1e9``,
+epoch = ``input.epoch`` or the stamp of the first state answered, so every state is answered
+at once, whatever its stamp; ``output.wrench`` also publishes geometry_msgs/WrenchStamped on
+``wrench`` (force z = U1 N, torque = U2..U4 N*m, frame = the state's child frame). The law's
+integrators step with ``control_period``, never with stamp differences. ``/diagnostics``:
+:mod:`quad_control.nodes.controller_diagnostics` every ``diagnostics.period`` s (wall).
+
 Parameters: the law's gains (live-tunable: validated with the schema in the on-set callback,
 applied with ``Controller.set_gains`` in the post-set one; a rejected change keeps the
 running gains), ``safety.*`` (live-tunable except ``safety.watchdog``), ``fault.*``,
-``vehicle.*`` (the controller's model, read-only), ``noise.*`` (read-only), ``graph.*``.
+``vehicle.*`` (the controller's model, read-only), ``noise.*`` (read-only), ``graph.*``,
+``input.*`` / ``output.*`` / ``diagnostics.*`` (read-only), ``reference.*`` (read-only, used
+with ``input.reference: model``).
 """
 
 from __future__ import annotations
@@ -43,15 +56,23 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
 
 from quad_common.conversions import (
+    BODY_FRAME,
+    odometry_to_state,
     pack_input,
     pack_status,
     seconds,
+    to_stamp,
     unpack_reference,
     unpack_state,
     with_run_tag,
 )
+from quad_common.diagnostics import DiagnosticsPublisher
+from quad_common.layout import PSI
 from quad_common.node_common import EXIT_CONFIG, GRAPH_SCHEMA, GraphNode, graph_group, main_for
 from quad_common.qos import LOOP_QOS
 from quad_common.ros_params import NodeParameters, ParamGroup
@@ -60,6 +81,7 @@ from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
 from quad_control.core.controllers import controller_class, law_names, law_spec, laws
 from quad_control.core.controllers.base import make_params
 from quad_control.core.noise import NOISE_SCHEMA, SensorNoise, make_noise_params
+from quad_control.core.reference import REFERENCE_SCHEMA, Reference, make_reference_params
 from quad_control.core.safety import (
     FAULT_SCHEMA,
     MODE_NAMES,
@@ -72,11 +94,72 @@ from quad_control.core.safety import (
     make_safety_params,
     reason_text,
 )
+from quad_control.nodes.controller_diagnostics import ControllerHealth
 from quad_interfaces.msg import (
     AttitudeAltitudeReference,
     ControlInput,
     ControllerStatus,
     QuadState,
+)
+
+STATE_INPUTS = ("state", "odom")
+REFERENCE_SOURCES = ("topic", "model")
+IO_SCHEMA: tuple[Field, ...] = (
+    Field(
+        "input.state",
+        str,
+        "state",
+        "state input: state = QuadState on 'state'; odom = nav_msgs/Odometry on 'odom' "
+        "(REP-105: pose in the parent frame, twist in the child frame)",
+        choices=STATE_INPUTS,
+        read_only=True,
+    ),
+    Field(
+        "input.rotor_speed",
+        float,
+        0.0,
+        "rotor speed w1..w4 assumed with input.state odom (Odometry has none; 0: no "
+        "gyroscopic term), rad/s",
+        low=0.0,
+        high=1.0e4,
+        read_only=True,
+    ),
+    Field(
+        "input.reference",
+        str,
+        "topic",
+        "reference source: topic = AttitudeAltitudeReference on 'reference', paired by "
+        "stamp; model = reference.* evaluated here at every state's stamp",
+        choices=REFERENCE_SOURCES,
+        read_only=True,
+    ),
+    Field(
+        "input.epoch",
+        float,
+        -1.0,
+        "input.reference model: stamp (ROS time, s) of scenario time 0; negative: the stamp "
+        "of the first state answered",
+        low=-1.0,
+        high=2.0**31,
+        read_only=True,
+    ),
+    Field(
+        "output.wrench",
+        bool,
+        False,
+        "also publish geometry_msgs/WrenchStamped on 'wrench' (force z = U1 N, torque = "
+        "U2..U4 N*m, frame = the state's child frame)",
+        read_only=True,
+    ),
+    Field(
+        "diagnostics.period",
+        float,
+        1.0,
+        "wall period of the /diagnostics status, s; 0: none published",
+        low=0.0,
+        high=3600.0,
+        read_only=True,
+    ),
 )
 
 
@@ -89,6 +172,8 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
             ("sensor noise", NOISE_SCHEMA, False),
             ("safety layer (docs/reliability.md)", SAFETY_SCHEMA, True),
             ("fault injection (docs/message_loss.md)", FAULT_SCHEMA, False),
+            ("inputs, outputs, diagnostics (other stacks)", IO_SCHEMA, False),
+            ("reference model (input.reference: model)", REFERENCE_SCHEMA, False),
             ("graph", GRAPH_SCHEMA, False),
         ]
         for spec in laws()
@@ -118,6 +203,8 @@ class ControllerNode(GraphNode):
                 ParamGroup("noise", NOISE_SCHEMA, make_noise_params),
                 ParamGroup("safety", SAFETY_SCHEMA, make_safety_params, apply=self._set_safety),
                 ParamGroup("fault", FAULT_SCHEMA, make_fault_params),
+                ParamGroup("io", IO_SCHEMA, dict),
+                ParamGroup("reference", REFERENCE_SCHEMA, make_reference_params),
                 graph_group(),
             ],
         )
@@ -132,14 +219,33 @@ class ControllerNode(GraphNode):
         self.rng = self.noise.make_rng()
         graph = self.par.params["graph"]
         self.join_run(graph["graph.run_id"])
+        io = self.par.params["io"]
+        self.odom_input = io["input.state"] == "odom"
+        self.rotor_speed = io["input.rotor_speed"]
+        self.model = None  # input.reference model: the scenario reference, evaluated here
+        if io["input.reference"] == "model":
+            self.model = Reference(self.par.params["reference"])
+            self.model.sample(0.0)  # compile the kernel before the first state
+        self._fixed_epoch = io["input.epoch"] >= 0.0
+        #: Stamp of scenario time 0, ns (0 with the reference topic: t = stamp / 1e9).
+        self._epoch_ns = round(io["input.epoch"] * 1e9) if self._fixed_epoch else 0
+        self._epoch_set = self._fixed_epoch or self.model is None
+        self._prev_psi: float | None = None  # odom input: yaw unwrapped against it
+        self.frame = BODY_FRAME  # child frame of the last state (the wrench's frame)
 
         self.input_pub = self.create_publisher(ControlInput, "control_input", LOOP_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "controller_status", LOOP_QOS)
         self.flush_on_exit(self.input_pub, self.status_pub)
+        self.wrench_pub = None
+        if io["output.wrench"]:
+            self.wrench_pub = self.create_publisher(WrenchStamped, "wrench", LOOP_QOS)
+            self.flush_on_exit(self.wrench_pub)
         # raw: the hot path takes and sends CDR bytes (quad_common.conversions.pack_*/unpack_*)
-        self.ref_sub = self.create_subscription(
-            AttitudeAltitudeReference, "reference", self._on_reference, LOOP_QOS, raw=True
-        )
+        self.ref_sub = None
+        if self.model is None:
+            self.ref_sub = self.create_subscription(
+                AttitudeAltitudeReference, "reference", self._on_reference, LOOP_QOS, raw=True
+            )
         self.state_sub = None
         self._refs: dict[int, np.ndarray] = {}
         self._states: dict[int, np.ndarray] = {}
@@ -155,21 +261,38 @@ class ControllerNode(GraphNode):
         self._period = self.par.params["gains"].control_period
         if self.faults.active or self.watchdog:
             self.tick_timer = self.wall_timer(self._period, self._tick)
+        self.health = ControllerHealth(self)
+        if io["diagnostics.period"] > 0.0:
+            self.diagnostics = DiagnosticsPublisher(
+                self, self.health.statuses, io["diagnostics.period"]
+            )
         self.when_connected(
-            [
-                (
-                    "topic 'reference': no publisher matched (reference_node not running?)",
-                    lambda: self.run_publishers(self.ref_sub, 1),
-                ),
-                (
-                    "topic 'control_input': no subscriber matched (plant_node not running?)",
-                    lambda: self.run_subscriptions(self.input_pub, 1),
-                ),
-            ],
+            self._start_conditions(),
             timeout=graph["graph.match_timeout"],
             settle=graph["graph.settle_time"],
             on_ready=self._subscribe_state,
         )
+
+    def _start_conditions(self) -> list[tuple[str, Any]]:
+        """What must be matched before the state subscription: a reference publisher (topic
+        source) and a subscriber of an output (control_input, or wrench when published)."""
+        conditions = []
+        if self.ref_sub is not None:
+            conditions.append(
+                (
+                    "topic 'reference': no publisher matched (reference_node not running?)",
+                    lambda: self.run_publishers(self.ref_sub, 1),
+                )
+            )
+        outputs = [self.input_pub] + ([self.wrench_pub] if self.wrench_pub else [])
+        names = " or ".join(f"'{p.topic_name.rsplit('/', 1)[-1]}'" for p in outputs)
+        conditions.append(
+            (
+                f"topic {names}: no subscriber matched (plant_node not running?)",
+                lambda: any(self.run_subscriptions(p, 1) for p in outputs),
+            )
+        )
+        return conditions
 
     def before_exit(self, ack_timeout: float) -> None:
         """Flush (GraphNode), then one line of safety counters."""
@@ -189,10 +312,18 @@ class ControllerNode(GraphNode):
         self.safe.set_params(params)
 
     def _subscribe_state(self) -> None:
-        self.state_sub = self.create_subscription(
-            QuadState, "state", self._on_state, LOOP_QOS, raw=True
+        if self.odom_input:
+            self.state_sub = self.create_subscription(
+                Odometry, "odom", self._on_odometry, LOOP_QOS, raw=True
+            )
+        else:
+            self.state_sub = self.create_subscription(
+                QuadState, "state", self._on_state, LOOP_QOS, raw=True
+            )
+        source = "reference model" if self.model is not None else "reference"
+        self.get_logger().info(
+            f"{source} and outputs matched; following {self.state_sub.topic_name}"
         )
-        self.get_logger().info("reference and control_input matched; following state")
 
     def _on_reference(self, raw: bytes) -> None:
         if not self.admit("reference", "reference", raw):
@@ -209,6 +340,21 @@ class ControllerNode(GraphNode):
         if not self.admit("state", "state", raw):
             return
         t_ns, x = unpack_state(raw)
+        self._offer_state(t_ns, x)
+
+    def _on_odometry(self, raw: bytes) -> None:
+        """nav_msgs/Odometry -> x[16] (REP-105, yaw continuous across +-pi)."""
+        size = self.admit("odom", "odom", raw)
+        if not size:
+            return
+        msg = deserialize_message(bytes(raw[:size]), Odometry)
+        t_ns, x = odometry_to_state(msg, self.rotor_speed, self._prev_psi)
+        if np.isfinite(x[PSI]):
+            self._prev_psi = float(x[PSI])
+        self.frame = msg.child_frame_id or BODY_FRAME
+        self._offer_state(t_ns, x)
+
+    def _offer_state(self, t_ns: int, x: np.ndarray) -> None:
         now = time.monotonic()
         if self.faults.active:
             self.faults.offer(now, ("state", t_ns, x, now))
@@ -239,6 +385,9 @@ class ControllerNode(GraphNode):
             self._refs.clear()
             self._arrival.clear()
             self._last_ns = -1
+            self._prev_psi = None
+            if not self._fixed_epoch and self.model is not None:
+                self._epoch_set = False  # the model's scenario time restarts too
         return True
 
     def _take_reference(self, t_ns: int, ref: np.ndarray) -> None:
@@ -251,6 +400,11 @@ class ControllerNode(GraphNode):
         if self._stamp_ok(t_ns, "state") and t_ns > self._last_ns:
             self._states[t_ns] = x
             self._arrival[t_ns] = arrival
+            if self.model is not None:  # the reference at this very stamp: answered at once
+                if not self._epoch_set:
+                    self._epoch_ns, self._epoch_set = t_ns, True
+                    self.get_logger().info(f"reference model: scenario time 0 = stamp {t_ns} ns")
+                self._refs[t_ns] = self.model.sample(seconds(t_ns - self._epoch_ns))
             self._answer()
 
     def _release(self, now: float) -> None:
@@ -279,7 +433,7 @@ class ControllerNode(GraphNode):
                 return
         silent = now - self._last_state_wall
         if silent > p.state_deadline and self.safe.mode[0] == MODE_NOMINAL:
-            self.safe.fallback(self._last_ns / 1e9, STALE_STATE)
+            self.safe.fallback(seconds(self._last_ns - self._epoch_ns), STALE_STATE)
             self.get_logger().error(
                 f"no state for {silent:.3f} s (deadline "
                 f"{p.state_deadline:g} s): fallback "
@@ -320,7 +474,7 @@ class ControllerNode(GraphNode):
         safe = self.safe
         start = time.perf_counter()
         y = self.noise.apply(x[None, :], self.rng) if self.noise.enabled else x[None, :]
-        u = safe.update(seconds(t_ns), y, self._ref_row, state_age, ref_age)[0]
+        u = safe.update(seconds(t_ns - self._epoch_ns), y, self._ref_row, state_age, ref_age)[0]
         mode = int(safe.mode[0])
         compute_us = (time.perf_counter() - start) * 1e6
         if mode != MODE_NOMINAL:
@@ -332,6 +486,7 @@ class ControllerNode(GraphNode):
                 key="fallback",
             )
         saturated = bool(safe.saturated[0])
+        self.health.count(saturated)
         seq = self.sequence
         self.sequence += 1
         tag = self.run_tag
@@ -346,6 +501,18 @@ class ControllerNode(GraphNode):
             mode,
         )
         self.status_pub.publish(with_run_tag(status, tag))
+        if self.wrench_pub is not None:
+            self._publish_wrench(t_ns, u)
+
+    def _publish_wrench(self, t_ns: int, u: np.ndarray) -> None:
+        """WrenchStamped of U (body frame of the state): force z = U1 N, torque = U2..U4."""
+        msg = WrenchStamped()
+        msg.header.stamp = to_stamp(t_ns)
+        msg.header.frame_id = self.frame
+        msg.wrench.force.z = float(u[0])
+        t = msg.wrench.torque
+        t.x, t.y, t.z = float(u[1]), float(u[2]), float(u[3])
+        self.wrench_pub.publish(msg)
 
 
 def main(args: list[str] | None = None, law: str | None = None) -> int:

@@ -1,0 +1,1 @@
+"""Example integrations written only against standard ROS messages."""
