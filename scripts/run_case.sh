@@ -5,7 +5,7 @@
 #                       [--duration S] [--domain-id N] [--namespace NS]
 #                       [--storage mcap|sqlite3] [--profile paper|physical]
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
-#                       [--run-id ID] [--recorder-lag N]
+#                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -31,7 +31,9 @@
 # recorder_node default: the five loop topics and plant_status; e.g. add odom). --run-id:
 # the run's graph.run_id (default: a fresh one), for observers that must take its messages.
 # --recorder-lag N: lockstep back-pressure, the most states the plant publishes ahead of what
-# the recorder reported stored (default 1000; 0 = off).
+# the recorder reported stored (default 1000; 0 = off). --clock: the plant's clock.mode
+# (default publish: its stamps on /clock; system: no /clock, e.g. every vehicle of a fleet
+# but one; follow: realtime only, stamps and steps follow an external /clock).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -54,6 +56,7 @@ record=1
 topics=""
 overlays=()
 profile=paper
+clock=publish
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -68,6 +71,7 @@ while (($#)); do
         --topics) topics="${2:?--topics needs a comma-separated list}"; shift 2 ;;
         --run-id) run_id="${2:?--run-id needs an id}"; shift 2 ;;
         --recorder-lag) recorder_lag="${2:?--recorder-lag needs a number of states}"; shift 2 ;;
+        --clock) clock="${2:?--clock needs publish|system|follow}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -75,6 +79,13 @@ done
 case "$mode" in lockstep | realtime) ;; *)
     echo "run_case.sh: --mode: '$mode' is not allowed; allowed lockstep|realtime" >&2; exit 2 ;;
 esac
+case "$clock" in publish | system | follow) ;; *)
+    echo "run_case.sh: --clock: '$clock' is not allowed; allowed publish|system|follow" >&2; exit 2 ;;
+esac
+[[ "$clock" != follow || "$mode" == realtime ]] || {
+    echo "run_case.sh: --clock: 'follow' is not allowed with --mode $mode; allowed publish|system" >&2
+    exit 2
+}
 [[ -z "$domain_id" ]] || check_domain_id run_case.sh "$domain_id"
 [[ "$recorder_lag" =~ ^[0-9]+$ ]] && ((recorder_lag == 0 || recorder_lag >= 200)) || {
     echo "run_case.sh: --recorder-lag: '$recorder_lag' is not allowed; allowed 0 or >= 200" >&2
@@ -108,7 +119,7 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" \
+    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" \
     ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
@@ -121,7 +132,7 @@ from quad_control.core.scenario import node_param_files
 from quad_common.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
- record, recorder_lag, *overlays) = sys.argv[1:]
+ record, recorder_lag, clock, *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -145,7 +156,9 @@ if recorded and mode == "lockstep" and int(recorder_lag):
     # recorder holds the loop back instead of falling behind (docs/reliability.md).
     lockstep["recorder_lag"] = int(recorder_lag)
 run = {
-    "plant_node": {"mode": mode, "control_period": period, "lockstep": lockstep},
+    "plant_node": {
+        "mode": mode, "control_period": period, "lockstep": lockstep, "clock": {"mode": clock}
+    },
     "reference_node": {"control_period": period},
     "disturbance_node": {"control_period": period},
     "recorder_node": {"output": out, "storage": storage, "progress": recorded},

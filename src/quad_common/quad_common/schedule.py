@@ -48,17 +48,21 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
 )
 
 
-#: A state stamp further ahead of a schedule publisher than this is ignored, s (issue 6).
+#: A state stamp further ahead of a schedule publisher than this (scenario time, stamp -
+#: epoch) is ignored, s (issue 6).
 MAX_AHEAD_S = 10.0
 
 
 #: History of the polled state probe: every state queued since the last poll is looked at,
 #: so a flood of malformed or foreign states cannot hide this run's newest one (issue 14).
 class SchedulePublisher(GraphNode):
-    """Publishes a function of time on the control grid t_j = j * control_period, paced by
-    the plant's ``state``, in blocks of B = ``lookahead`` steps: having seen state(t_k) it
-    has published every t_j with j < (k // B + 2) * B, once and in order (so seeded
-    sequences come out as in the in-process runner), 1 to 2 blocks ahead of the plant.
+    """Publishes a function of time on the control grid t_j = j * control_period, paced by the
+    plant's ``state``, in blocks of B = ``lookahead`` steps. Time model: the epoch is the
+    stamp of the first state of this run seen (the plant's step 0: lockstep 0, real time a
+    ROS or /clock time); step j is stamped epoch + t_j and its scenario time is t_j. Having
+    seen state(t_k) it has published every t_j with j < (k // B + 2) * B, once and in order
+    (so seeded sequences come out as in the in-process runner), 1 to 2 blocks ahead of the
+    plant.
 
     The state is *polled* (a subscription with the loop topics' QoS, RELIABLE with a deep
     history, on a helper node outside the executor, emptied every ``poll_period``; only this
@@ -121,6 +125,7 @@ class SchedulePublisher(GraphNode):
         self.lookahead = schedule["lookahead"]
         self.next_j = 0
         self.newest_k = -1
+        self.epoch_ns: int | None = None  # stamp of step 0 (the first state seen), ns
         self.flush_on_exit(self.publisher)
         topic = self.publisher.topic_name
         self._probe_node = None
@@ -168,6 +173,7 @@ class SchedulePublisher(GraphNode):
         if self._probe is None:
             return
         t_ns = None  # newest stamp of this run's well-formed states queued since the last poll
+        first = None  # oldest of them
         handle, msg_type, admit = self._probe.handle, self._probe.msg_type, self.admit
         while True:
             with handle:
@@ -177,21 +183,18 @@ class SchedulePublisher(GraphNode):
             if admit("state", "state", taken[0]):
                 stamp = header_ns(taken[0])
                 t_ns = stamp if t_ns is None else max(t_ns, stamp)
+                first = stamp if first is None else min(first, stamp)
         if t_ns is None:
             return
-        k, off = divmod(t_ns, self.period_ns)
-        if off:
-            self.get_logger().error(
-                f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns: "
-                "control_period differs from the plant's",
-                throttle_duration_sec=5.0,
-            )
+        k = self.step_of(t_ns, first)
+        if k is None:
             return
         if k - max(self.newest_k, self.next_j) > MAX_AHEAD_S * 1e9 / self.period_ns or k < 0:
             # A corrupt or foreign stamp: publishing up to it could mean billions of messages.
             self.get_logger().error(
                 f"state stamped {t_ns} ns is more than {MAX_AHEAD_S:g} s ahead of this "
-                f"schedule (step {self.next_j}): ignored",
+                f"schedule (step {self.next_j}) or before its epoch {self.epoch_ns} ns: "
+                "ignored",
                 throttle_duration_sec=5.0,
             )
             return
@@ -200,8 +203,26 @@ class SchedulePublisher(GraphNode):
         tag = self.run_tag
         while self.next_j < limit:
             j = self.next_j
-            self.publisher.publish(with_run_tag(self.message(j, j * self.period_ns), tag))
+            t_j = j * self.period_ns
+            self.publisher.publish(with_run_tag(self.message(j, t_j, self.epoch_ns + t_j), tag))
             self.next_j += 1
+
+    def step_of(self, t_ns: int, first: int | None = None) -> int | None:
+        """Grid step of a state stamped ``t_ns`` (ns): (t_ns - epoch) / control_period; the
+        epoch is taken from the first call (``first``: the oldest stamp seen with it, else
+        ``t_ns``). None (one throttled error) when the stamp is off the grid."""
+        if self.epoch_ns is None:
+            self.epoch_ns = t_ns if first is None else first
+        k, off = divmod(t_ns - self.epoch_ns, self.period_ns)
+        if off:
+            self.error_every(
+                f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns "
+                f"from its epoch {self.epoch_ns} ns: control_period differs from the plant's",
+                key="state grid",
+                period=5.0,
+            )
+            return None
+        return k
 
     def drain(self, executor: Any) -> None:
         """At a stop signal: one last look, so the tail does not depend on timing."""
@@ -221,6 +242,7 @@ class SchedulePublisher(GraphNode):
             probe.destroy_node()
         super().destroy_node()
 
-    def message(self, j: int, t_ns: int) -> bytes:
-        """The serialized message for grid step ``j`` at ``t_ns``."""
+    def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
+        """The serialized message for grid step ``j``: scenario time ``t_ns`` (ns from the
+        epoch), stamped ``stamp_ns`` (epoch + t_ns)."""
         raise NotImplementedError

@@ -41,8 +41,8 @@ class ReferenceNode(SchedulePublisher):
         self.publisher = self.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
 
-    def message(self, j: int, t_ns: int) -> bytes:
-        return pack_reference(self.model.sample(seconds(t_ns)), t_ns, j)
+    def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
+        return pack_reference(self.model.sample(seconds(t_ns)), stamp_ns, j)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -66,8 +66,8 @@ class DisturbanceNode(SchedulePublisher):
             on_state=self._on_state if self.model.uses_state else None,
         )
 
-    def message(self, j: int, t_ns: int) -> bytes:
-        return pack_disturbance(self.model.sample(seconds(t_ns)), t_ns, j)
+    def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
+        return pack_disturbance(self.model.sample(seconds(t_ns)), stamp_ns, j)
 
     def _on_state(self, raw: bytes) -> None:
         """State-reading components: d(t_k, x_k) for this run's state(t_k), once per step,
@@ -75,18 +75,11 @@ class DisturbanceNode(SchedulePublisher):
         if not self.admit("state", "state", raw):
             return
         t_ns, x = unpack_state(raw)
-        k, off = divmod(t_ns, self.period_ns)
-        if off:
-            self.error_every(
-                f"state stamped {t_ns} ns is off this node's grid of {self.period_ns} ns: "
-                "control_period differs from the plant's",
-                key="state grid",
-            )
-            return
-        if k <= self._last_k:  # a repeat (or older): answered already
+        k = self.step_of(t_ns)
+        if k is None or k <= self._last_k:  # off the grid, or a repeat (or older): answered
             return
         self._last_k = k
-        d = self.model.sample(seconds(t_ns), x)
+        d = self.model.sample(seconds(k * self.period_ns), x)
         self.publisher.publish(with_run_tag(pack_disturbance(d, t_ns, k), self.run_tag))
         self.next_j += 1
 

@@ -1,9 +1,9 @@
 """plant_node: owns simulation time; integrates the quadrotor (quad_sim.core.plant.Plant).
 
 Publishes ``state`` (QuadState), ``odom`` (nav_msgs/Odometry, world -> base_link),
-``plant_status`` (PlantStatus: health counters) and, in lockstep, ``/clock``; subscribes
-``control_input`` and ``disturbance``. :class:`PlantNode` holds what both time modes share
-(parameters, topics, input validation, one integrated control period, state and status
+``plant_status`` (PlantStatus: health counters) and (``clock.mode: publish``) ``/clock``;
+subscribes ``control_input`` and ``disturbance``. :class:`PlantNode` holds what both time
+modes share (parameters, topics, input validation, one integrated control period, state and status
 publication, the summary); the mode is a strategy, :class:`Lockstep` or :class:`RealTime`.
 
 Lockstep (``mode: lockstep``, default), step k = 0 .. K-1, t_k = k * control_period:
@@ -21,9 +21,17 @@ published only once the recorder has reported (on :meth:`GraphNode.progress_topi
 stored all but ``recorder_lag`` of the states before it, so a starved recorder holds the
 loop back instead of falling behind (the messages are the same, only their timing changes).
 
-Real time (``mode: realtime``): a wall timer at the control period; simulated time follows
-the wall clock from the first step on. Each tick integrates the elapsed period(s) with the
-newest control input and disturbance held (zero-order hold), then publishes the state.
+Real time (``mode: realtime``): epoch = the node clock's now() at step 0 (ROS time; /clock
+time under ``clock.mode: follow``, which turns ``use_sim_time`` on); state k is stamped
+epoch + k * control_period. A wall timer at the control period reads the node clock; each
+tick integrates up to step (now - epoch) // control_period with the newest control input and
+disturbance held (zero-order hold), then publishes the state. Following, a /clock that stops
+means no steps and one that jumps back ends the run (exit 1, one line).
+
+Time source (``clock.mode``): ``publish`` (default) also sends each state's stamp on
+``/clock``; ``system`` does not (a fleet has one /clock source); ``follow`` (real time only)
+follows an external /clock. Odometry frames: ``world`` -> ``<namespace>/base_link``
+(``base_link`` at the root namespace). The time model table is in docs/interfaces.md.
 Counted and logged (also in the final summary line): late steps (periods integrated
 without a state published in between, because a tick came late) and stale inputs (ticks
 whose held input did not answer the last published state).
@@ -42,16 +50,19 @@ from __future__ import annotations
 import abc
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import UInt64
 
 from quad_common.conversions import (
+    BODY_FRAME,
     PLANT_MODES,
+    WORLD_FRAME,
     clock_msg,
     pack_plant_status,
     pack_state,
@@ -77,6 +88,8 @@ from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadStat
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
 
 MODES = ("lockstep", "realtime")
+#: ``clock.mode`` values (docs/interfaces.md, time model).
+CLOCK_MODES = ("publish", "system", "follow")
 #: Held for the recorder (back-pressure): no progress report for this many step timeouts
 #: ends the run (lockstep timeout).
 RECORDER_WAIT_FACTOR = 6
@@ -164,6 +177,16 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         read_only=True,
     ),
     Field(
+        "clock.mode",
+        str,
+        "publish",
+        "time source: publish (the plant's stamps also go out on /clock), system (the same "
+        "stamps, no /clock: every vehicle of a fleet but one) or follow (realtime only: "
+        "use_sim_time, stamps and steps follow an external /clock)",
+        choices=CLOCK_MODES,
+        read_only=True,
+    ),
+    Field(
         "status_period",
         float,
         0.1,
@@ -178,8 +201,14 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
 
 
 def check_node_params(values: dict[str, Any]) -> dict[str, Any]:
-    """Cross-field rule of the node group: ``status_period`` (s) is a whole multiple of
-    ``control_period`` (s), compared in integer ns (ConfigError naming the field)."""
+    """Cross-field rules of the node group: ``status_period`` (s) is a whole multiple of
+    ``control_period`` (s), compared in integer ns; ``clock.mode: follow`` needs ``mode:
+    realtime`` (ConfigError naming the field)."""
+    if values["clock.mode"] == "follow" and values["mode"] != "realtime":
+        raise ConfigError(
+            f"{PLANT_NODE}: clock.mode: 'follow' is not allowed with mode "
+            f"{values['mode']!r}; allowed publish|system (follow needs mode: realtime)"
+        )
     period_ns = round(values["control_period"] * 1e9)
     status_ns = round(values["status_period"] * 1e9)
     if status_ns % period_ns:
@@ -223,7 +252,14 @@ class PlantNode(GraphNode):
         node, graph = self.par.params["node"], self.par.params["graph"]
         self.join_run(graph["graph.run_id"])
         self.mode = node["mode"]
+        self.clock_mode = node["clock.mode"]
+        self._set_time_source()
         time_mode = TIME_MODES[self.mode]
+        #: Stamp of step 0, ns: 0 in lockstep, the node clock at the start in real time.
+        self.epoch_ns = 0
+        ns = self.get_namespace().strip("/")
+        #: Odometry frames: a shared world, the vehicle's own prefixed body (uav1/base_link).
+        self.child_frame = f"{ns}/{BODY_FRAME}" if ns else BODY_FRAME
         # Compile the numba kernels on a throwaway plant, before the run starts.
         Plant(vehicle, pparams).step(np.zeros((1, 4)), np.zeros((1, DIST_SIZE)))
         self.plant = Plant(vehicle, pparams)
@@ -235,7 +271,7 @@ class PlantNode(GraphNode):
         self.odom_pub = self.create_publisher(Odometry, "odom", LOOP_QOS)
         self.clock_pub = (
             self.create_publisher(Clock, "/clock", CLOCK_QOS)
-            if time_mode.publishes_clock
+            if self.clock_mode == "publish"
             else None
         )
         self.status_pub = self.create_publisher(PlantStatus, "plant_status", LOOP_QOS)
@@ -312,8 +348,25 @@ class PlantNode(GraphNode):
             f"({self.substeps} RK4 substeps), waiting for {waiting_for}"
         )
 
+    def _set_time_source(self) -> None:
+        """``clock.mode: follow`` turns ``use_sim_time`` on (the node clock is /clock); a
+        real-time plant that publishes /clock must not also follow it (ConfigError)."""
+        if self.clock_mode == "follow":
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        elif (
+            self.clock_mode == "publish"
+            and self.mode == "realtime"
+            and self.get_parameter("use_sim_time").value
+        ):
+            raise ConfigError(
+                f"{PLANT_NODE}: clock.mode: 'publish' is not allowed with use_sim_time: "
+                "true in realtime (the plant would follow its own /clock); allowed "
+                "follow|system"
+            )
+
     def _t_ns(self, k: int) -> int:
-        return k * self.period_ns
+        """Stamp of step ``k``, ns: epoch + k * period (the time model, docs/interfaces.md)."""
+        return self.epoch_ns + k * self.period_ns
 
     def _publish_state(self) -> None:
         t_ns = self._t_ns(self.k)
@@ -325,7 +378,9 @@ class PlantNode(GraphNode):
             # Not tagged: Clock is a fixed-size type, Fast DDS refuses a longer payload.
             self.clock_pub.publish(clock_msg(t_ns))
         if self.odom_pub.get_subscription_count():
-            odom = state_to_odometry(self.plant.x[0], t_ns)
+            odom = state_to_odometry(
+                self.plant.x[0], t_ns, parent_frame=WORLD_FRAME, child_frame=self.child_frame
+            )
             tag = self.run_tag
             self.odom_pub.publish(with_run_tag(serialize_message(odom), tag) if tag else odom)
         if self.k >= self._next_status_k:  # one int comparison per step otherwise
@@ -461,9 +516,6 @@ class TimeMode(abc.ABC):
     """When the node steps and what it holds: the strategy of one ``mode``. It calls the
     node's shared step (``_integrate``, ``_publish_state``, ``_finished_last_step``)."""
 
-    #: Whether the node publishes simulation time on /clock in this mode.
-    publishes_clock: ClassVar[bool]
-
     def __init__(self, node: PlantNode) -> None:
         self.node = node
 
@@ -495,8 +547,6 @@ class TimeMode(abc.ABC):
 class Lockstep(TimeMode):
     """Step k happens once the control input and the disturbance stamped t_k are both held;
     a wall-clock watchdog ends the run when one does not come (module docstring)."""
-
-    publishes_clock = True
 
     def __init__(self, node: PlantNode, params: dict[str, Any]) -> None:
         super().__init__(node)
@@ -618,23 +668,35 @@ class Lockstep(TimeMode):
 
 
 class RealTime(TimeMode):
-    """A wall timer at the control period; each tick integrates the elapsed period(s) with
-    the newest input held (or the failsafe input once it is too old), then publishes."""
-
-    publishes_clock = False
+    """A wall timer at the control period; each tick integrates the period(s) the node clock
+    advanced by (ROS time, or /clock under ``clock.mode: follow``) with the newest input held
+    (or the failsafe input once it is too old), then publishes."""
 
     def __init__(self, node: PlantNode, params: dict[str, Any]) -> None:
         super().__init__(node)
         self.dists: dict[int, np.ndarray] = {}
         self.u_stamp = -1  # stamp of the held control input, ns (-1: none yet)
+        self.follow = node.clock_mode == "follow"
+        self.last_now_ns = 0  # node clock at the last tick, ns (follow: a jump back ends)
         self.deadline_ns = round(params["failsafe.input_deadline"] * 1e9)
         vehicle = node.plant.vehicle
         self.failsafe_u = np.array(
             [[params["failsafe.thrust_ratio"] * vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0]]
         )
 
+    def conditions(self) -> list[tuple[str, Callable[[], bool]]]:
+        if not self.follow:
+            return []
+        return [
+            (
+                "topic '/clock': no time received (clock.mode follow: who publishes /clock?)",
+                lambda: self.node.get_clock().now().nanoseconds > 0,
+            )
+        ]
+
     def start(self) -> None:
         node = self.node
+        node.epoch_ns = self.last_now_ns = node.get_clock().now().nanoseconds
         node._u[0] = node.plant.u_applied[0]  # hold the initial rotors until an input
         node._publish_state()
         self.tick_timer = node.wall_timer(node.period_ns / 1e9, self._tick)
@@ -649,7 +711,7 @@ class RealTime(TimeMode):
 
     def real_time_factor(self) -> float:
         wall = time.monotonic() - self.node._wall_start  # s
-        return self.node._t_ns(self.node.k) / 1e9 / wall if wall > 0.0 else 0.0
+        return self.node.k * self.node.period_ns / 1e9 / wall if wall > 0.0 else 0.0
 
     def summary(self) -> str:
         node = self.node
@@ -659,16 +721,26 @@ class RealTime(TimeMode):
         )
 
     def _tick(self) -> None:
-        """Integrate up to the wall clock (sim time t = wall time since start), then publish.
+        """Integrate up to the node clock (step k = (now - epoch) // period), then publish.
 
         Normally one period per tick; a tick that comes late integrates every missed period
         with the inputs held (those periods are counted as late steps: no state was published
-        for them, so the controller could not react)."""
+        for them, so the controller could not react). A /clock that stops means no steps; one
+        that jumps back (follow) ends the run (exit 1, one line)."""
         node = self.node
         if not node.running:
             return
-        period = node.period_ns / 1e9
-        target = min(int((time.monotonic() - node._wall_start) / period), node.steps)
+        now_ns = node.get_clock().now().nanoseconds
+        if self.follow and now_ns < self.last_now_ns:
+            node.running = False
+            node._end(
+                EXIT_FAILURE,
+                f"/clock jumped back from {self.last_now_ns} ns to {now_ns} ns at step "
+                f"{node.k}: stopped (clock.mode follow needs a clock that never goes back)",
+            )
+            return
+        self.last_now_ns = now_ns
+        target = min(max(now_ns - node.epoch_ns, 0) // node.period_ns, node.steps)
         if target <= node.k:
             return
         if target - node.k > 1:
@@ -698,7 +770,7 @@ class RealTime(TimeMode):
         entering and leaving the failsafe is logged (transitions only: cheap in a catch-up)."""
         node = self.node
         u = node._u
-        stale = t_prev - max(self.u_stamp, 0) > self.deadline_ns
+        stale = t_prev - max(self.u_stamp, node.epoch_ns) > self.deadline_ns
         if stale:
             u = self.failsafe_u
             node.failsafe_steps += 1
