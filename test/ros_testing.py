@@ -468,3 +468,18 @@ def run_case_command(
     if domain_id is not None:
         args += ["--domain-id", str(domain_id)]
     return [*args, *extra]
+
+
+def bag_messages(bag: Path) -> dict[str, list[tuple[int, object, bytes]]]:
+    """(bag time ns, deserialized message, CDR bytes) of every message of a bag, by the last
+    component of its topic name (``/uav1/state`` -> ``state``), in bag order."""
+    from rosbags.highlevel import AnyReader
+
+    from quad_control.bagio import typestore
+
+    out: dict[str, list[tuple[int, object, bytes]]] = {}
+    with AnyReader([Path(bag)], default_typestore=typestore()) as reader:
+        for conn, t_ns, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append((t_ns, msg, bytes(raw)))
+    return out
