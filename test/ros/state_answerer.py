@@ -3,7 +3,8 @@
     python state_answerer.py --u U1 U2 U3 U4 [--silent T0 T1] --out FILE
 
 Publishes ``control_input`` (U, stamped like the state) and a zero ``disturbance`` for every
-state it receives, except ``control_input`` for stamps in [T0, T1) s (silent inputs).
+state it receives, except ``control_input`` for states T0 <= t < T1 s after the first one
+(silent inputs; a real-time plant stamps epoch + k * period, the epoch a ROS time).
 Subscribes to ``state`` only once both of its publishers are matched, so a plant gated on
 one ``state`` subscriber starts when this process's inputs already reach it (prints
 ``READY`` then). On SIGINT it writes ``{"t_ns": [...], "body_rates": [[p, q, r], ...]}`` of
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     def on_state(msg: QuadState) -> None:
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         d_pub.publish(disturbance_to_msg(zero, t_ns, 0))
-        if not silent[0] <= t_ns < silent[1]:
+        if not silent[0] <= t_ns - (stamps[0] if stamps else t_ns) < silent[1]:
             u_pub.publish(input_to_msg(u, t_ns, 0, "test", False))
         stamps.append(t_ns)
         rates.append(list(msg.body_rates))

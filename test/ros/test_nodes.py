@@ -434,5 +434,7 @@ def test_realtime_mode_follows_the_wall_clock(ros_env: dict, tmp_path: Path) -> 
     assert 0.99 <= wall <= 1.1, wall
     data = read_run(out)
     assert data.x.shape[0] == 1000 - late
-    assert np.all(np.diff(data.t_ns) > 0) and np.all(data.t_ns % 1_000_000 == 0)
+    # Time model: stamps epoch + k * 1 ms, the epoch the plant's ROS time at step 0.
+    assert data.t_ns[0] > 0
+    assert np.all(np.diff(data.t_ns) > 0) and np.all((data.t_ns - data.t_ns[0]) % 1_000_000 == 0)
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss

@@ -168,10 +168,13 @@ def test_realtime_final_plant_status_equals_the_final_log_line(
         name="run_case.sh",
     )
     node = rclpy.create_node("plant_status_probe", context=rclpy_context)
-    newest = {"t_ns": -1}
+    newest = {"t_ns": -1}  # s since the epoch (the first plant_status: step 0's stamp)
+    epoch = {"t_ns": None}
 
     def on_status(msg: PlantStatus) -> None:
-        newest["t_ns"] = max(newest["t_ns"], _stamp_ns(msg))
+        if epoch["t_ns"] is None:
+            epoch["t_ns"] = _stamp_ns(msg)
+        newest["t_ns"] = max(newest["t_ns"], _stamp_ns(msg) - epoch["t_ns"])
 
     from rclpy.executors import SingleThreadedExecutor
 
@@ -218,7 +221,9 @@ def test_realtime_final_plant_status_equals_the_final_log_line(
     )
     assert published == logged
     assert final.late_steps > 0 and final.failsafe_steps > 0
-    assert final.steps == 4000 and _stamp_ns(final) == 4000 * PERIOD_NS
+    # Time model: stamps epoch + k * period, the epoch the ROS time of step 0 (message 0).
+    assert msgs[0][1].steps == 0 and _stamp_ns(msgs[0][1]) > 0
+    assert final.steps == 4000 and _stamp_ns(final) - _stamp_ns(msgs[0][1]) == 4000 * PERIOD_NS
     assert final.mode == final.MODE_REALTIME == 1
     assert 0.5 < final.real_time_factor <= 1.0
     assert [m.sequence for _, m, _ in msgs] == list(range(len(msgs)))

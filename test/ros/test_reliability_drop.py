@@ -120,7 +120,8 @@ def one_run(processes, ros_env, tmp_path, law, drop):
     m = re.search(r"stale inputs (\d+)", log)
     late = re.search(r"late steps (\d+)", log)
     return {
-        **loss_figures(data.t, data.x, data.ref, DURATION),
+        # Real-time stamps are ROS times (epoch + k * period): scenario time from the epoch.
+        **loss_figures(data.t - data.t[0], data.x, data.ref, DURATION),
         "stale": int(m.group(1)) if m else -1,
         "late": int(late.group(1)) if late else -1,
         "states": data.t.size,

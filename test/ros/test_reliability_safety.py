@@ -219,7 +219,7 @@ def test_plant_failsafe_on_stale_control_input_and_recovery(processes, ros_env, 
     assert answerer.stop(10.0) == 0, answerer.describe()
     got = json.loads(out.read_text())
     order = np.argsort(got["t_ns"])
-    t = np.asarray(got["t_ns"])[order] / 1e9
+    t = (np.asarray(got["t_ns"])[order] - min(got["t_ns"])) / 1e9  # s from the epoch
     p = np.asarray(got["body_rates"])[order, 0]
     mid = (t[1:] + t[:-1]) / 2
     pdot = np.diff(p) / np.diff(t)
