@@ -26,6 +26,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -35,7 +36,7 @@ from quad_control.core.controllers.base import load_params
 from quad_control.core.reference import load_reference_params
 from quad_control.core.scenario import config_dir, node_param_files
 from quad_control.paper_tables import PAPER_MAX_ERROR_RAD, PAPER_RISE_TIME_S
-from quad_control.parallel import parallel_map
+from quad_control.parallel import JobError, add_backend_arguments, as_backend, make_backend
 from quad_control.reproduce_readings import (
     LAWS,
     READINGS,
@@ -236,14 +237,25 @@ def run_audit(
     chosen: Sequence[Variant],
     root: Path | None = None,
     duration: float | None = None,
-    workers: int = 1,
+    workers: Any = 1,
 ) -> dict[str, Any]:
-    """Plan, simulate and evaluate ``chosen``; the JSON-able result (without timing)."""
+    """Plan, simulate and evaluate ``chosen`` on ``workers`` (an int: local processes; or a
+    quad_control.parallel backend); the JSON-able result (without timing)."""
+    backend = as_backend(workers)
+    own_root = root is None
     root = config_dir() if root is None else Path(root)
     with tempfile.TemporaryDirectory(prefix="reproduce_") as tmp:
         jobs, index, overlays = plan(chosen, root, Path(tmp), duration)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
-        done = parallel_map(simulate_group, [jobs[i] for i in order], workers)
+        ordered = [jobs[i] for i in order]
+        if backend.name == "local":
+            done = backend.map(simulate_group, ordered, describe=_group_label)
+        else:  # other hosts: the generated file travels with its job, config/ is theirs
+            shipped = [
+                (replace(j, root=None if own_root else j.root), Path(j.overlay).read_text())
+                for j in ordered
+            ]
+            done = backend.map(simulate_shipped, shipped, describe=lambda s: _group_label(s[0]))
     results = [None] * len(jobs)
     for i, res in zip(order, done, strict=True):
         results[i] = res
@@ -303,6 +315,22 @@ def run_audit(
     }
 
 
+def _group_label(job: GroupJob) -> str:
+    """A group job in failure messages: law, cases and vehicle count."""
+    cases = "+".join(sorted({v.case for v in job.vehicles}))
+    return f"controller {job.controller}, cases {cases}, {len(job.vehicles)} vehicles"
+
+
+def simulate_shipped(shipped: tuple[GroupJob, str]) -> dict[str, Any]:
+    """simulate_group of ``(job, text of its overlay file)`` on a host that lacks the file:
+    the text is written to a temporary file there first."""
+    job, text = shipped
+    with tempfile.TemporaryDirectory(prefix="reproduce_") as tmp:
+        path = Path(tmp) / "overlay.yaml"
+        path.write_text(text)
+        return simulate_group(replace(job, overlay=str(path)))
+
+
 def summary(out_variants: Sequence[Mapping[str, Any]]) -> dict[str, list[str]]:
     """Names of the variants meeting each criterion."""
 
@@ -355,6 +383,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--workers", default=str(min(2, os.cpu_count() or 1)), help="worker processes (>= 1)"
     )
+    add_backend_arguments(ap)
     ap.add_argument(
         "--factorial",
         action="store_true",
@@ -406,11 +435,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out or Path("runs") / f"reproduce_{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.perf_counter()
     try:
-        audit = run_audit(chosen, duration=duration, workers=workers)
+        with make_backend(args.backend, workers, args.scheduler, args.connect_timeout) as be:
+            audit = run_audit(chosen, duration=duration, workers=be)
+            backend = be.describe()
     except ConfigError as exc:
         return _fail(prog, str(exc))
+    except JobError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
     audit["wall_s"] = time.perf_counter() - t0
     audit["workers"] = workers
+    audit["backend"] = backend
     command = " ".join([prog, *(sys.argv[1:] if argv is None else argv)])
     audit["command"] = command
     out.mkdir(parents=True, exist_ok=True)

@@ -43,6 +43,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +53,13 @@ from quad_control.core.controllers import law_names
 from quad_control.core.metrics import compute_metrics
 from quad_control.core.runner import run
 from quad_control.core.scenario import DEFAULT_PROFILE, RunSetup, load_run, profile_file
-from quad_control.parallel import parallel_map
+from quad_control.parallel import (
+    JobError,
+    add_backend_arguments,
+    as_backend,
+    open_backend,
+    parallel_map,
+)
 from quad_sim.core.plant import Plant, make_plant_params
 
 CONTROLLERS = law_names()  # every registered law (quad_control.core.controllers)
@@ -120,15 +127,32 @@ def montecarlo(
     spread: float = 0.2,
     ct_spread: float = 0.1,
     controllers: Sequence[str] = CONTROLLERS,
-    workers: int = 1,
+    workers: Any = 1,
     profile: str = DEFAULT_PROFILE,
 ) -> dict[str, list[dict]]:
     """Per-controller list of vehicle metrics (module docstring) in plant ``profile``;
-    ``workers`` processes."""
+    ``workers`` local processes (an int) or a quad_control.parallel backend, which gets the
+    factors [n, 5] once (scatter), not once per controller."""
     profile_file(profile)
-    factors = draw_factors(n, seed, spread, ct_spread)
+    backend = as_backend(workers)
+    factors = backend.scatter(draw_factors(n, seed, spread, ct_spread))
     jobs = [(ctrl, case, overlays, factors, duration, seed, profile) for ctrl in controllers]
-    return dict(zip(controllers, parallel_map(_montecarlo_job, jobs, workers)))
+
+    def label(job: tuple) -> str:
+        return (
+            f"controller {job[0]}, case {case}, seed {seed}, n {n}, overlays "
+            f"{'+'.join(overlays) or 'none'}, spread {spread:g}/{ct_spread:g}, {duration:g} s, "
+            f"profile {profile}"
+        )
+
+    results = backend.map(_montecarlo_job, jobs, initializer=warm_up_batch, describe=label)
+    return dict(zip(controllers, results))
+
+
+def warm_up_batch() -> None:
+    """Load every law's batch kernels (numba cache) once per worker, outside the jobs."""
+    for law in CONTROLLERS:
+        run(load_run("case1_climb", law, n=2), duration=0.002)
 
 
 def _montecarlo_job(job: tuple) -> list[dict]:
@@ -252,22 +276,33 @@ def plant_sweep(
     duration: float = 20.0,
     controllers: Sequence[str] = CONTROLLERS,
     profile: str = DEFAULT_PROFILE,
+    workers: Any = 1,
 ) -> dict[str, list[dict]]:
     """{controller: [metrics per value of plant parameter ``name``]} (module docstring) in
-    plant ``profile``."""
-    return {
-        ctrl: [
-            vehicle_metrics(
-                with_plant_value(
-                    load_run(case, ctrl, overlays=overlays, profile=profile), name, v
-                ),
-                duration,
-                seed=0,
-            )[0]
-            for v in values
-        ]
+    plant ``profile``; one job per (controller, value) on ``workers`` (an int: local
+    processes; or a quad_control.parallel backend)."""
+    jobs = [
+        (ctrl, case, tuple(overlays), profile, name, v, duration)
         for ctrl in controllers
+        for v in values
+    ]
+
+    def label(job: tuple) -> str:
+        return f"controller {job[0]}, case {case}, {name} {job[5]:g}, profile {profile}"
+
+    metrics = parallel_map(_plant_value_job, jobs, workers, describe=label)
+    return {
+        ctrl: metrics[i * len(values) : (i + 1) * len(values)]
+        for i, ctrl in enumerate(controllers)
     }
+
+
+def _plant_value_job(job: tuple) -> dict:
+    """One run of a plant sweep: (controller, case, overlays, profile, parameter name,
+    value, duration s) -> its metrics."""
+    ctrl, case, overlays, profile, name, value, duration = job
+    setup = with_plant_value(load_run(case, ctrl, overlays=overlays, profile=profile), name, value)
+    return vehicle_metrics(setup, duration, seed=0)[0]
 
 
 def passing_range(flags: Sequence[bool], factors: Sequence[float]) -> str:
@@ -312,20 +347,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--workers",
         type=int,
-        default=min(len(CONTROLLERS), os.cpu_count() or 1),
-        help="montecarlo: worker processes, one controller each (1 = serial)",
+        default=None,
+        help="worker processes (1 = serial; default: montecarlo one per controller and "
+        "core, delay and slew 1); montecarlo runs one controller per task, delay and slew "
+        "one run per task",
     )
+    add_backend_arguments(ap)
     args = ap.parse_args(argv)
     try:
         profile_file(args.profile)
-        return _run_command(args)
+        if args.workers is None:
+            mc = args.command == "montecarlo"
+            args.workers = min(len(CONTROLLERS), os.cpu_count() or 1) if mc else 1
+        with open_backend(args, args.workers) as backend:
+            return _run_command(args, backend)
     except ConfigError as exc:
         print(f"robustness: {exc}", file=sys.stderr)
         return 2
+    except JobError as exc:
+        print(f"robustness: {exc}", file=sys.stderr)
+        return 1
 
 
-def _run_command(args: argparse.Namespace) -> int:
-    """The body of :func:`main` for parsed ``args`` (profile already validated)."""
+def _run_command(args: argparse.Namespace, backend: Any) -> int:
+    """The body of :func:`main` for parsed ``args`` (profile already validated), the
+    sweeps on ``backend``."""
     if args.command == "montecarlo":
         overlays = args.overlay or ["rotor_limited", "sensor_noise"]
         duration = args.duration or 10.0
@@ -338,7 +384,7 @@ def _run_command(args: argparse.Namespace) -> int:
             duration,
             args.spread,
             args.ct_spread,
-            workers=args.workers,
+            workers=backend,
             profile=args.profile,
         )
         wall = time.perf_counter() - t0
@@ -368,7 +414,7 @@ def _run_command(args: argparse.Namespace) -> int:
                 f"N = {args.n}, seed {args.seed}",
             )
             print(f"wrote {args.plot}")
-        print(f"wall time {wall:.1f} s with {args.workers} worker(s)")
+        print(f"wall time {wall:.1f} s on {backend.describe()}")
         return 0
     if args.command in PLANT_SWEEPS:
         default = ["rotor_limited"] if args.command == "delay" else ["motor_lag", "rotor_limited"]
@@ -378,6 +424,7 @@ def _run_command(args: argparse.Namespace) -> int:
             args.overlay or default,
             args.duration or 20.0,
             args.profile,
+            backend,
         )
     overlays = args.overlay or ["rotor_limited"]
     tol = tolerance(args.case, overlays, args.duration or 20.0, profile=args.profile)
@@ -402,11 +449,12 @@ def print_plant_sweep(
     overlays: Sequence[str],
     duration: float,
     profile: str = DEFAULT_PROFILE,
+    workers: Any = 1,
 ) -> int:
-    """The markdown table of a PLANT_SWEEPS command in plant ``profile``; returns the exit
-    code 0."""
+    """The markdown table of a PLANT_SWEEPS command in plant ``profile``, run on
+    ``workers`` (an int or a backend); returns the exit code 0."""
     name, values, scale, unit, largest = PLANT_SWEEPS[command]
-    res = plant_sweep(name, values, case, overlays, duration, profile=profile)
+    res = plant_sweep(name, values, case, overlays, duration, profile=profile, workers=workers)
     print(
         f"{case}, profile {profile}, overlays {'+'.join(overlays)}, {duration:g} s: max "
         f"attitude error (rad) per {name}; pass = settled in the 5 cm band at the end and max "

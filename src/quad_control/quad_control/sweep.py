@@ -35,7 +35,13 @@ from typing import Any
 from quad_common.schema import ConfigError
 from quad_control.core.controllers import law_names
 from quad_control.core.scenario import DEFAULT_PROFILE, profile_file
-from quad_control.parallel import parallel_map
+from quad_control.parallel import (
+    JobError,
+    add_backend_arguments,
+    as_backend,
+    open_backend,
+    parallel_map,
+)
 
 #: Repo root (src/quad_control/quad_control/sweep.py -> ../../..), where scripts/ lives.
 REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -68,7 +74,8 @@ class Job:
 @dataclass
 class Outcome:
     """Result of one job: its summary numbers (or error text), wall s, and where it ran:
-    ``worker`` is the pool process id (in-process) or the ROS_DOMAIN_ID (ROS)."""
+    ``worker`` is the pool process id (in-process) or the ROS_DOMAIN_ID (ROS), ``host`` the
+    machine's name (ROS)."""
 
     job: Job
     wall_s: float
@@ -76,6 +83,7 @@ class Outcome:
     summary: dict[str, float] = field(default_factory=dict)
     error: str = ""
     bag: str = ""
+    host: str = ""
 
 
 def jobs_grid(
@@ -136,8 +144,9 @@ def _warm_up() -> None:
         run_closed_loop(load_run("case1_climb", law), duration=0.002)
 
 
-def run_in_process(jobs: Sequence[Job], workers: int) -> list[Outcome]:
-    """Run ``jobs`` on ``workers`` processes (1: in this process); results in job order."""
+def run_in_process(jobs: Sequence[Job], workers: Any) -> list[Outcome]:
+    """Run ``jobs`` on ``workers`` (an int: local processes, 1: in this process; or a
+    quad_control.parallel backend); results in job order."""
     return parallel_map(run_job_in_process, jobs, workers, initializer=_warm_up)
 
 
@@ -157,6 +166,30 @@ def _ros_command(job: Job, engine: str, out: Path, domain_id: int) -> list[str]:
     for overlay in job.overlays:
         cmd += ["--overlay", overlay]
     return cmd
+
+
+def run_graph(job: Job, engine: str, out_dir: Path, domain_id: int, timeout: float) -> Outcome:
+    """One recorded lockstep graph of ``job`` on ``domain_id``, its bag ``out_dir/<name>``
+    (``worker``: the domain id, ``host``: this machine)."""
+    bag = out_dir / job.name
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    start = time.perf_counter()
+    proc = subprocess.run(
+        _ros_command(job, engine, bag, domain_id),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=timeout,
+    )
+    wall = time.perf_counter() - start
+    error = (
+        ""
+        if proc.returncode == 0
+        else f"exit {proc.returncode}: {proc.stdout.strip().splitlines()[-1:]}"
+    )
+    return Outcome(job, wall, domain_id, {}, error, str(bag), os.uname().nodename)
 
 
 def run_ros(
@@ -189,25 +222,7 @@ def run_ros(
     def one(job: Job) -> Outcome:
         domain_id = ids.get()
         try:
-            bag = out_dir / job.name
-            env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-            env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            start = time.perf_counter()
-            proc = subprocess.run(
-                _ros_command(job, engine, bag, domain_id),
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                timeout=timeout,
-            )
-            wall = time.perf_counter() - start
-            error = (
-                ""
-                if proc.returncode == 0
-                else f"exit {proc.returncode}: {proc.stdout.strip().splitlines()[-1:]}"
-            )
-            return Outcome(job, wall, domain_id, {}, error, str(bag))
+            return run_graph(job, engine, out_dir, domain_id, timeout)
         finally:
             ids.put(domain_id)
 
@@ -257,6 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.add_argument("--overlay", action="append", default=[])
         p.add_argument("--duration", type=float, help="simulated s per run")
         p.add_argument("--workers", type=int, default=default_workers())
+        add_backend_arguments(p)
         p.add_argument(
             "--compare-serial",
             action="store_true",
@@ -269,6 +285,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ros.add_argument("--out", type=Path, required=True, help="folder for the bags")
     ros.add_argument("--graph", choices=sorted(ROS_SCRIPTS), default="composed")
     ros.add_argument("--domain-base", type=int, default=150)
+    ros.add_argument(
+        "--domain-span",
+        type=int,
+        default=32,
+        help="--backend dask: each graph locks a free id of domain-base..+span-1 on its host",
+    )
     args = parser.parse_args(argv)
     try:
         seeds = _parse_seeds(getattr(args, "seeds", ""))
@@ -280,32 +302,53 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.duration,
             args.profile,
         )
-        if args.engine == "inprocess":
-
-            def go(w: int) -> list[Outcome]:
-                return run_in_process(jobs, w)
-        else:
-
-            def go(w: int) -> list[Outcome]:
-                out = args.out / ("parallel" if w > 1 else "serial")
-                ids = range(args.domain_base, args.domain_base + w)
-                return run_ros(jobs, list(ids), out, args.graph)
-
-        overlays = "+".join(args.overlay) or "none"
-        print(
-            f"sweep {args.engine}, profile {args.profile}, overlays {overlays}, cases "
-            f"{args.cases}, controllers {args.controllers}"
-        )
-        wall, outcomes = timed(lambda: go(args.workers))
-        print(_table(outcomes))
-        print(f"{len(jobs)} runs, {args.workers} workers: {wall:.2f} s wall")
-        if args.compare_serial and args.workers > 1:
-            serial, _ = timed(lambda: go(1))
-            print(f"serial (1 worker): {serial:.2f} s wall; speed-up {serial / wall:.2f}x")
+        with open_backend(args, args.workers) as backend:
+            outcomes = _run_sweep(args, jobs, backend)
     except (ConfigError, ValueError) as exc:
         print(f"sweep: {exc}", file=sys.stderr)
         return 2
+    except JobError as exc:
+        print(f"sweep: {exc}", file=sys.stderr)
+        return 1
     return 0 if all(not o.error for o in outcomes) else 1
+
+
+def _run_sweep(args: argparse.Namespace, jobs: Sequence[Job], backend: Any) -> list[Outcome]:
+    """The body of :func:`main`: run ``jobs`` on ``backend`` (the ROS engine on a local
+    backend: ``--workers`` graphs at once from ``--domain-base``), print the table and the
+    wall time (and the serial one with --compare-serial); the outcomes."""
+    from quad_control.graph_cluster import run_ros_on_cluster, write_manifest
+
+    if args.engine == "inprocess":
+
+        def go(w: Any) -> list[Outcome]:
+            return run_in_process(jobs, w)
+    else:
+
+        def go(w: Any) -> list[Outcome]:
+            w = as_backend(w)
+            out = args.out / ("parallel" if w.name != "local" or w.workers > 1 else "serial")
+            if w.name != "local":
+                return run_ros_on_cluster(
+                    jobs, w, out, args.graph, args.domain_base, args.domain_span
+                )
+            ids = list(range(args.domain_base, args.domain_base + w.workers))
+            outcomes = run_ros(jobs, ids, out, args.graph)
+            write_manifest(out, outcomes, w.describe())
+            return outcomes
+
+    overlays = "+".join(args.overlay) or "none"
+    print(
+        f"sweep {args.engine}, profile {args.profile}, overlays {overlays}, cases "
+        f"{args.cases}, controllers {args.controllers}, backend {backend.describe()}"
+    )
+    wall, outcomes = timed(lambda: go(backend))
+    print(_table(outcomes))
+    print(f"{len(jobs)} runs, {backend.describe()}: {wall:.2f} s wall")
+    if args.compare_serial and (backend.name != "local" or backend.workers > 1):
+        serial, _ = timed(lambda: go(1))
+        print(f"serial (1 worker): {serial:.2f} s wall; speed-up {serial / wall:.2f}x")
+    return outcomes
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ from quad_control.core.controllers.base import (
     params_yaml,
 )
 from quad_control.core.scenario import DEFAULT_PROFILE, config_dir, profile_file
+from quad_control.parallel import JobError, add_backend_arguments, make_backend
 from quad_control.tuning.cost import (
     OVERLAYS,
     TRAIN,
@@ -157,6 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=min(len(TRAIN), os.cpu_count() or 1),
         help="worker processes for the scenarios of an iteration (1 = serial)",
     )
+    add_backend_arguments(ap)
     ap.add_argument(
         "--duration",
         type=float,
@@ -189,16 +191,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout.write(evaluate(law, args.evaluate, args.profile))
             return 0
         t0 = time.perf_counter()
-        with TuneProblem(
-            law,
-            args.particles,
-            duration=args.duration,
-            record_every=args.record_every,
-            w_effort=args.w_effort,
-            w_chatter=args.w_chatter,
-            workers=args.workers,
-            profile=args.profile,
-        ) as problem:
+        backend = make_backend(args.backend, args.workers, args.scheduler, args.connect_timeout)
+        with (
+            backend,
+            TuneProblem(
+                law,
+                args.particles,
+                duration=args.duration,
+                record_every=args.record_every,
+                w_effort=args.w_effort,
+                w_chatter=args.w_chatter,
+                workers=args.workers,
+                profile=args.profile,
+                backend=backend,
+            ) as problem,
+        ):
             j_hand = float(problem(np.tile(problem.x0, (args.particles, 1)))[0])
             result = pso(
                 problem,
@@ -210,10 +217,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 x0=problem.x0,
                 progress=progress_bar(args.iterations),
             )
+            where = backend.describe()
         elapsed = time.perf_counter() - t0
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except JobError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     gains = problem.gains(result.x_best)[0]
     margins = constraint_margins(law, gains)[0]
     hand_margins = constraint_margins(law, problem.g0)[0]
@@ -244,8 +255,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"{law}, profile {args.profile}: J hand {j_hand:.6f} -> tuned "
         f"{result.cost_best:.6f} in {elapsed:.1f} s "
-        f"({result.evaluations} evaluations x {len(TRAIN)} scenarios, {problem.workers} "
-        f"worker{'s' if problem.workers > 1 else ''})"
+        f"({result.evaluations} evaluations x {len(TRAIN)} scenarios, "
+        + (
+            f"{problem.workers} worker{'s' if problem.workers > 1 else ''})"
+            if args.backend == "local"
+            else f"{where})"
+        )
     )
     for name, g0, g in zip(problem.names, problem.g0[problem.columns], gains[problem.columns]):
         print(f"  {name}: {g0:.6g} -> {g:.6g}")

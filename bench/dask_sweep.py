@@ -1,0 +1,119 @@
+"""Wall time of one fixed sweep on the local pool and on the dask backend (not a test).
+
+The sweep: a Monte Carlo of ``--n`` vehicles x the paper's three laws (one task per law,
+``--duration`` simulated s each) and one ``quad-tune`` run (bstc, ``--particles``,
+``--iterations``, 2 training scenarios: one task per scenario and evaluation). Run, in one
+process and side by side, on: local 1 and 2 workers (multiprocessing), dask LocalCluster 1 and
+2 workers (each a separate ``distributed`` worker process; cluster start-up timed apart).
+Every configuration's results are checked equal to the serial ones before its time is
+reported. Also measured: the dask backend's per-task overhead (``--tasks`` no-op tasks,
+wall / task, minus the local serial cost of the same call) and, per dask worker process,
+the one-off initializer time (numba kernels loaded once per worker, quad_control.parallel
+worker_state).
+
+    . scripts/env.sh && python bench/dask_sweep.py [--n 2000 --duration 2 --particles 10
+                                                    --iterations 3 --tasks 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from quad_control.core.controllers import law_names
+from quad_control.parallel import make_backend, parallel_map
+from quad_control.robustness import montecarlo
+from quad_control.tuning.cost import TuneProblem
+from quad_control.tuning.pso import pso
+
+
+def sweep(backend, args) -> tuple[dict, dict, float, float]:
+    """(Monte Carlo result, PSO result fields, Monte Carlo wall s, tune wall s)."""
+    t0 = time.perf_counter()
+    mc = montecarlo(
+        args.n, 0, duration=args.duration, controllers=law_names(paper=True), workers=backend
+    )
+    t1 = time.perf_counter()
+    with TuneProblem(
+        "bstc",
+        args.particles,
+        duration=args.tune_duration,
+        workers=backend.workers if backend.name == "local" else 1,
+        backend=backend,
+    ) as problem:
+        res = pso(
+            problem,
+            problem.low,
+            problem.high,
+            particles=args.particles,
+            iterations=args.iterations,
+            seed=0,
+            x0=problem.x0,
+        )
+    t2 = time.perf_counter()
+    tune = {"x": res.x_best.tolist(), "cost": res.cost_best, "history": res.best_history}
+    return mc, tune, t1 - t0, t2 - t1
+
+
+def overhead(backend, tasks: int) -> float:
+    """Wall s per no-op task (math.fabs) of one map of ``tasks`` jobs on ``backend``."""
+    jobs = [float(i) for i in range(tasks)]
+    parallel_map(math.fabs, jobs[:4], backend)  # connections warm
+    t0 = time.perf_counter()
+    parallel_map(math.fabs, jobs, backend)
+    return (time.perf_counter() - t0) / tasks
+
+
+def main() -> None:
+    """Run every configuration, print one markdown table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=2000)
+    ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--particles", type=int, default=10)
+    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--tune-duration", type=float, default=4.0)
+    ap.add_argument("--tasks", type=int, default=200)
+    args = ap.parse_args()
+    print(
+        f"Monte Carlo N = {args.n} x {len(law_names(paper=True))} laws, {args.duration:g} s; "
+        f"quad-tune bstc {args.particles} particles x {args.iterations} iterations, "
+        f"{args.tune_duration:g} s; dask overhead over {args.tasks} no-op tasks"
+    )
+    print(
+        "| backend | workers | start-up s | Monte Carlo s | quad-tune s | total s | "
+        "per-task overhead ms | initializer s per worker |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    reference = None
+    for name, workers in (("local", 1), ("local", 2), ("dask", 1), ("dask", 2)):
+        t0 = time.perf_counter()
+        with make_backend(name, workers) as backend:
+            start = time.perf_counter() - t0
+            mc, tune, t_mc, t_tune = sweep(backend, args)
+            if reference is None:
+                reference = (mc, tune)
+            assert repr(mc) == repr(reference[0]), (
+                f"{name} {workers}: Monte Carlo differs from serial"
+            )
+            assert repr(tune) == repr(reference[1]), (
+                f"{name} {workers}: quad-tune differs from serial"
+            )
+            per_task = overhead(backend, args.tasks)
+            init = "-"
+            if name == "dask":
+                states = backend.worker_states().values()
+                init = ", ".join(
+                    f"{sum(s['init_s'].values()):.2f}" for s in sorted(states, key=str)
+                )
+        print(
+            f"| {name} | {workers} | {start:.1f} | {t_mc:.1f} | {t_tune:.1f} | "
+            f"{t_mc + t_tune:.1f} | {1e3 * per_task:.2f} | {init} |"
+        )
+    assert reference is not None and np.isfinite(reference[1]["cost"])
+
+
+if __name__ == "__main__":
+    main()
