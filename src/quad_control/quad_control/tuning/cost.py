@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -167,6 +168,21 @@ def _forked_terms(job: tuple[int, np.ndarray]) -> RunTerms:
     return run_terms(_FORKED.setups[case], gains, _FORKED.duration, _FORKED.record_every)
 
 
+#: A cluster worker's setups per problem (law, particles, cases, profile, duration,
+#: record_every), built on its first task of that problem and kept for the later ones.
+_HELD: dict[tuple, list[RunSetup]] = {}
+
+
+def _held_terms(job: tuple[tuple, int, np.ndarray]) -> RunTerms:
+    """Cluster worker side of TuneProblem: (problem key, scenario index, gains [P, G])."""
+    key, case, gains = job
+    law, particles, cases, profile, duration, record_every = key
+    if key not in _HELD:
+        _HELD.clear()  # one problem at a time per worker
+        _HELD[key] = [make_setup(c, law, particles, profile=profile) for c in cases]
+    return run_terms(_HELD[key][case], gains, duration, record_every)
+
+
 class TuneProblem:
     """Batch objective over the training scenarios for ``particles`` gain vectors.
 
@@ -174,7 +190,9 @@ class TuneProblem:
     scenarios' batch runs of one evaluation go to that many forked
     worker processes (one scenario each, one per core), with results identical to the serial
     evaluation (every run resets its plant and controller and draws nothing random); call
-    :meth:`close` (or use ``with``) to stop them.
+    :meth:`close` (or use ``with``) to stop them. ``backend`` (a quad_control.parallel
+    cluster backend, e.g. dask) instead: one task per scenario and evaluation; each worker
+    builds the setups of a problem once (:func:`_held_terms`) and gets only the gains.
     """
 
     def __init__(
@@ -188,8 +206,10 @@ class TuneProblem:
         w_chatter: float = 0.1,
         workers: int = 1,
         profile: str = DEFAULT_PROFILE,
+        backend: Any = None,
     ) -> None:
         profile_file(profile)
+        self.backend = None if backend is None or backend.name == "local" else backend
         self.law = law
         self.profile = profile
         self.duration = duration
@@ -209,7 +229,10 @@ class TuneProblem:
         self.base = [run_terms(s, self.g0[None, :], duration, record_every) for s in one]
         self.workers = min(check_workers(workers), len(self.cases))
         self._pool = None
-        if self.workers > 1:
+        self._key = (law, particles, self.cases, profile, duration, record_every)
+        if self.backend is not None:
+            self.workers = self.backend.workers
+        elif self.workers > 1:
             global _FORKED
             _FORKED = self
             self._pool = pool_context().Pool(self.workers)
@@ -241,7 +264,16 @@ class TuneProblem:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         g = self.gains(x)
-        if self._pool is not None:
+        if self.backend is not None:
+            terms = self.backend.map(
+                _held_terms,
+                [(self._key, i, g) for i in range(len(self.setups))],
+                describe=lambda job: (
+                    f"law {self.law}, case {self.cases[job[1]]}, "
+                    f"{g.shape[0]} particles, profile {self.profile}"
+                ),
+            )
+        elif self._pool is not None:
             terms = self._pool.map(
                 _forked_terms, [(i, g) for i in range(len(self.setups))], chunksize=1
             )
