@@ -1,4 +1,4 @@
-"""Bag writing, segmenting, crash recovery, reading and loss accounting (rosbags only)."""
+"""Bag writing, splitting, crash recovery, reading and loss accounting (rosbags only)."""
 
 from __future__ import annotations
 
@@ -242,15 +242,16 @@ CHILD = """
 import sys, time
 sys.path[:0] = {paths!r}
 from bag_synth import write_stream
-rec = write_stream({path!r}, 3500)
+rec = write_stream({path!r}, 3500, segment_seconds=None)
 print("written", flush=True)
 time.sleep(60)
 """
 
 
-def test_sigkill_loses_at_most_the_open_segment(tmp_path):
-    """A writer killed with SIGKILL after 3.5 s of data with 1 s segments: the three closed
-    segments (t < 3 s) stay readable, before and after recover(); the open one is skipped."""
+def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
+    """A writer killed with SIGKILL after 3.5 s of data in one file (chunks of 0.5 s of
+    message time): the file has no footer, so the bag needs recover(); it then holds every
+    message up to the open chunk, gap-free, losing at most 0.5 s."""
     here = str(Path(__file__).resolve().parent)
     script = CHILD.format(paths=[here] + sys.path, path=str(tmp_path / "k"))
     proc = subprocess.Popen(
@@ -264,25 +265,23 @@ def test_sigkill_loses_at_most_the_open_segment(tmp_path):
         proc.wait(timeout=10)
     assert proc.returncode == -signal.SIGKILL
     bag = tmp_path / "k"
-    assert (bag / "k_3.partial").is_dir()
-    run = bagio.read_run(bag)  # metadata.yaml is rewritten after each closed segment
-    assert run.t_ns.size == 3000 and run.t_ns[-1] == 2999 * DT_NS
-    (bag / "metadata.yaml").unlink()  # e.g. killed between closing a file and the metadata
-    with pytest.raises(bagio.BagError, match="recover"):
-        bagio.read_run(bag)
+    assert sorted(p.name for p in bag.iterdir()) == ["k_0.mcap", "metadata.yaml"]
+    with pytest.raises(bagio.BagError, match="cannot read bag"):
+        bagio.read_run(bag)  # the live metadata.yaml lists a file without a footer
     report = bagio.recover(bag)
-    assert report.files == ["k_0.mcap", "k_1.mcap", "k_2.mcap"]
-    assert report.counts == {"/state": 3000, "/reference": 3000, "/control_input": 3000}
-    assert report.skipped == ["k_3.partial"]
-    with AnyReader([bag]) as reader:
-        stamps = [t for _, t, _ in reader.messages()]
+    assert report.files == ["k_0.mcap"] and list(report.closed) == ["k_0.mcap"]
+    assert report.skipped == []
+    run = bagio.read_run(bag)
+    state = run.loss["/state"]
+    assert state.first_sequence == 0 and state.lost == 0
     written_last = 3499 * DT_NS
-    assert len(stamps) == 9000 and written_last - max(stamps) <= 10**9
+    assert 0 <= written_last - int(run.t_ns[-1]) <= bagio.record.CHUNK_SECONDS * 1e9
+    assert bagio.recover(bag).closed == {}  # a second recover finds a closed file
 
 
 def test_recover_cli_prints_summary(tmp_path):
-    rec = write_stream(tmp_path / "c", 1500)
-    rec._segment = None  # forget segment 1 unclosed, as a SIGKILL would (cheap variant)
+    rec = write_stream(tmp_path / "c", 1000, segment_seconds=None)
+    rec._segment.writer.flush()  # the last chunk on disk, then left open as a SIGKILL would
     (tmp_path / "c" / "metadata.yaml").unlink()
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     out = subprocess.run(
@@ -294,10 +293,9 @@ def test_recover_cli_prints_summary(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert (
-        "1 file(s), 3000 messages (/control_input 1000, /reference 1000, /state 1000)"
-        in out.stdout
-    )
-    assert "skipped unreadable/incomplete: c_1.partial" in out.stdout
+        "1 file(s), 3000 messages (/control_input 1000, /reference 1000, /state 1000); "
+        "closed c_0.mcap (cut 0 B)" in out.stdout
+    ), out.stdout
 
 
 def test_loss_accounting_reports_exactly_the_removed_messages(tmp_path):
@@ -421,6 +419,10 @@ def test_recorder_refuses_bad_use(tmp_path):
         bagio.BagRecorder(tmp_path / "a", storage="zip")
     with pytest.raises(bagio.BagError, match=r"segment_seconds: 0.0 is out of range"):
         bagio.BagRecorder(tmp_path / "b", segment_seconds=0.0)
+    with pytest.raises(bagio.BagError, match=r"max_bytes: -1 is out of range; allowed \(0, inf\)"):
+        bagio.BagRecorder(tmp_path / "b", max_bytes=-1)
+    with pytest.raises(bagio.BagError, match=r"chunk_seconds: nan is out of range"):
+        bagio.BagRecorder(tmp_path / "b", chunk_seconds=float("nan"))
     (tmp_path / "c").mkdir()
     (tmp_path / "c" / "keep.txt").write_text("x")
     with pytest.raises(bagio.BagError, match="not overwriting"):

@@ -1,9 +1,11 @@
-"""The recorder's segment writer (bagio.storage: SegmentWriter, FastMcapWriter) vs rosbags' own.
+"""The recorder's file writer (bagio.storage: SegmentWriter, FastMcapWriter) vs rosbags' own.
 
 Expected: the fast MCAP message record is the same bytes as rosbags' McapWriter.write builds
-field by field, so a segment written with the same connections, stamps and payloads is
-byte-identical to one written by rosbags' Writer (same directory name, since the file embeds
-it); for sqlite3 the stored rows are the same (read back and compared).
+field by field, so a file written with the same connections, stamps and payloads has a data
+section (header, chunks, message indexes) byte-identical to one written by rosbags' Writer,
+and the same summary apart from offsets (only the embedded rosbag2 metadata text differs:
+ours names ros_distro jazzy); for sqlite3 the stored rows are the same (read back and
+compared).
 """
 
 from __future__ import annotations
@@ -49,7 +51,10 @@ def _messages(n: int = 3000) -> list[tuple[int, int, bytes]]:
 
 
 def _write(cls: type, path: Path, plugin: StoragePlugin, messages: list) -> None:
+    """rosbags' Writer: ``path`` is the bag directory; SegmentWriter: the file itself."""
     store = bagio.typestore()
+    if cls is SegmentWriter:
+        path.parent.mkdir(parents=True, exist_ok=True)
     writer = cls(path, version=9, storage_plugin=plugin)
     writer.open()
     conns = [
@@ -66,25 +71,65 @@ def _write(cls: type, path: Path, plugin: StoragePlugin, messages: list) -> None
     writer.close()
 
 
-def test_fast_mcap_segment_is_byte_identical_to_rosbags(tmp_path: Path) -> None:
+def test_fast_mcap_file_is_rosbags_data_byte_for_byte(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
     msgs = _messages(30000)  # > 1 MiB: several chunks
     _write(Writer, tmp_path / "a" / "bag", StoragePlugin.MCAP, msgs)
-    _write(SegmentWriter, tmp_path / "b" / "bag", StoragePlugin.MCAP, msgs)
-    a = (tmp_path / "a" / "bag" / "bag.mcap").read_bytes()
-    b = (tmp_path / "b" / "bag" / "bag.mcap").read_bytes()
-    assert len(a) > 2**21
-    assert a == b
+    _write(SegmentWriter, tmp_path / "b" / "bag.mcap", StoragePlugin.MCAP, msgs)
+    files = (tmp_path / "a" / "bag" / "bag.mcap", tmp_path / "b" / "bag.mcap")
+    summaries = []
+    for f in files:
+        with f.open("rb") as fh:
+            summaries.append(make_reader(fh).get_summary())
+    a, b = (f.read_bytes() for f in files)
+    last = summaries[0].chunk_indexes[-1]
+    data_end = last.chunk_start_offset + last.chunk_length + last.message_index_length
+    assert len(summaries[0].chunk_indexes) > 2 and data_end > 2**21
+    assert a[:data_end] == b[:data_end]
+    assert summaries[0].statistics == summaries[1].statistics
+    assert summaries[0].schemas == summaries[1].schemas
+    assert summaries[0].channels == summaries[1].channels
+    assert summaries[0].chunk_indexes == summaries[1].chunk_indexes
 
 
 @pytest.mark.parametrize("plugin", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
 def test_segment_writer_reads_back_every_message(tmp_path: Path, plugin: StoragePlugin) -> None:
     msgs = _messages()
-    _write(SegmentWriter, tmp_path / "bag", plugin, msgs)
-    with Reader(tmp_path / "bag") as reader:
+    name = "bag.mcap" if plugin == StoragePlugin.MCAP else "bag.db3"
+    _write(SegmentWriter, tmp_path / name, plugin, msgs)
+    with Reader(tmp_path / name) as reader:
         got = sorted((c.topic, t, bytes(d)) for c, t, d in reader.messages())
         assert reader.message_count == len(msgs)
     want = sorted(("/" + TYPES[c].rsplit("/", 1)[1], t, d) for c, t, d in msgs)
     assert got == want
+
+
+def _qos() -> list:
+    """One offered QoS profile (reliable, keep last 10, infinite durations)."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    inf = QosTime(9223372036, 854775807)
+    return [
+        Qos(
+            QosHistory.KEEP_LAST,
+            10,
+            QosReliability.RELIABLE,
+            QosDurability.VOLATILE,
+            inf,
+            inf,
+            QosLiveliness.AUTOMATIC,
+            inf,
+            False,
+        )
+    ]
 
 
 def test_metadata_text_is_what_ruamel_writes(tmp_path: Path) -> None:
@@ -99,6 +144,7 @@ def test_metadata_text_is_what_ruamel_writes(tmp_path: Path) -> None:
     rec = bagio.BagRecorder(
         tmp_path / "bag", segment_seconds=0.001, custom_data={"quad_run_meta": '{"case": "x"}'}
     )
+    rec.add_topic("/state", TYPES[0], _qos())
     for i in range(50):
         rec.write_raw("/state", TYPES[0], i * 1_000_000, bytes(100))
         rec.write_raw("/control_input", TYPES[1], i * 1_000_000, bytes(40))

@@ -2,10 +2,12 @@
 
 Laid out like rosbags' own package:
 
-- :mod:`.record`: :class:`BagRecorder`, the segmented writer of the recorder node (a
-  SIGKILL loses at most the open segment);
-- :mod:`.recover`: :func:`recover` rebuilds ``metadata.yaml`` of a killed recording
-  (``python -m quad_control.bagio recover BAG``);
+- :mod:`.record`: :class:`BagRecorder`, the writer of the recorder node: one file per
+  run in small chunks (a SIGKILL loses at most the open chunk, ``chunk_seconds``), split
+  only when asked;
+- :mod:`.recover`: :func:`recover` closes the open file of a killed recording and rebuilds
+  ``metadata.yaml`` (``python -m quad_control.bagio recover BAG``);
+- :mod:`.mcap_repair`: closing an MCAP file left without summary and footer, in place;
 - :mod:`.export`: :func:`write_sim_result`, an in-process run as the graph's bag;
 - :mod:`.read`: :func:`read_run`, topics found by type and name, aligned on the state's
   stamps, with loss accounting;

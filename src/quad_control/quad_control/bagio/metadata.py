@@ -1,4 +1,9 @@
-"""rosbag2 ``metadata.yaml`` (version 9) of a multi-file bag: segment summaries and writing."""
+"""rosbag2 ``metadata.yaml`` (version 9) of a bag of one or more files: summaries and writing.
+
+``ros_distro`` is :data:`~quad_control.bagio.storage.ROS_DISTRO` (``jazzy``), and every topic
+lists the QoS profiles its publishers offer (``offered_qos_profiles``, rosbag2's version 9
+list form), as ``ros2 bag record`` writes them.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,8 @@ from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinitionFormat, Qo
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from quad_control.bagio.storage import ROS_DISTRO
 
 
 def topic_summary(
@@ -72,10 +79,10 @@ def _digest(conn: Any) -> str:
     return store.hash_rihs01(conn.msgtype)
 
 
-def write_metadata(
-    path: Path, storage: str, summaries: Sequence[Mapping[str, Any]], custom: Mapping[str, str]
-) -> None:
-    """Write ``metadata.yaml`` (rosbag2 version 9) listing every file, atomically."""
+def bag_info(
+    storage: str, summaries: Sequence[Mapping[str, Any]], custom: Mapping[str, str]
+) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping (version 9) of the files ``summaries``."""
     topics: dict[tuple[str, str], dict[str, Any]] = {}
     for s in summaries:
         for tp in s["topics"]:
@@ -116,8 +123,24 @@ def write_metadata(
             for s in summaries
         ],
         "custom_data": dict(custom) or None,
-        "ros_distro": "rosbags",
+        "ros_distro": ROS_DISTRO,
     }
+    return info
+
+
+def embedded_text(info: Mapping[str, Any]) -> str:
+    """The metadata text a rosbag2 storage file embeds (MCAP ``rosbag2`` metadata record,
+    sqlite3 ``metadata`` table): the mapping itself as YAML."""
+    return pyyaml.dump(
+        dict(info), Dumper=pyyaml.CSafeDumper, default_flow_style=False, sort_keys=True
+    ).strip()
+
+
+def write_metadata(
+    path: Path, storage: str, summaries: Sequence[Mapping[str, Any]], custom: Mapping[str, str]
+) -> None:
+    """Write ``metadata.yaml`` (rosbag2 version 9) listing every file, atomically."""
+    info = bag_info(storage, summaries, custom)
     tmp = path / "metadata.yaml.tmp"
     with tmp.open("w", encoding="utf-8") as fh:
         # libyaml (C) emitter: ~20x faster than ruamel's pure-Python one, the same text

@@ -1,16 +1,20 @@
-"""Segmented rosbag2 recording (:class:`BagRecorder`), safe against full disks and kills.
+"""rosbag2 recording (:class:`BagRecorder`): one file per run, crash-safe, full-disk safe.
 
 Bag layout (a rosbag2 directory, metadata version 9, MCAP by default, sqlite3 as option)::
 
-    <bag>/metadata.yaml        every closed segment, per-topic counts (readable by rosbags
-                               and ``ros2 bag info``)
-    <bag>/<bag>_0.mcap         segment 0: messages with receive time in [t0, t0 + segment)
-    <bag>/<bag>_1.mcap         ...
-    <bag>/<bag>_5.partial/     the segment being written (not listed in metadata.yaml)
+    <bag>/metadata.yaml        every file, per-topic counts and offered QoS, ros_distro jazzy
+                               (readable by rosbags and ``ros2 bag info``)
+    <bag>/<bag>_0.mcap         the whole run (one file unless a split was asked for)
+    <bag>/<bag>_1.mcap         ... only with ``segment_seconds`` / ``max_bytes``
 
-A segment closes every ``segment_seconds`` of message time *or* wall time, whichever comes
-first, and ``metadata.yaml`` is rewritten (atomically) after each one, so a SIGKILL loses at
-most the open segment (``python -m quad_control.bagio recover BAG`` lists the closed ones).
+Crash safety without splitting: the file is written under its final name in small chunks;
+a chunk closes (and goes to the OS) once it spans ``chunk_seconds`` of message time *or*
+wall time, so a SIGKILL loses at most the open chunk. ``python -m quad_control.bagio
+recover BAG`` then closes the file (:mod:`quad_control.bagio.mcap_repair`: every complete
+chunk kept, summary and footer appended). While recording, ``metadata.yaml`` is rewritten
+(atomically) at the first chunk flush and then at most every :data:`LIVE_METADATA_S` s,
+with the counts on disk so far (the progress readers use it); after a kill it lists a file
+without a footer, which readers refuse until ``recover`` has closed it.
 """
 
 from __future__ import annotations
@@ -18,7 +22,6 @@ from __future__ import annotations
 import errno
 import math
 import os
-import shutil
 import sqlite3
 import time
 from collections.abc import Mapping, Sequence
@@ -27,42 +30,63 @@ from pathlib import Path
 from typing import Any
 
 from rosbags.interfaces import Qos
-from rosbags.rosbag2 import Writer, WriterError
+from rosbags.rosbag2 import WriterError
 
 from quad_common.codec import typestore
-from quad_control.bagio.common import PARTIAL, STORAGES, SUFFIX, BagError
-from quad_control.bagio.metadata import file_summary, topic_summary, write_metadata
+from quad_control.bagio.common import STORAGES, SUFFIX, BagError
+from quad_control.bagio.mcap_repair import close_in_place
+from quad_control.bagio.metadata import (
+    bag_info,
+    embedded_text,
+    file_summary,
+    summarize_file,
+    topic_summary,
+    write_metadata,
+)
 from quad_control.bagio.storage import SegmentWriter
+
+#: Default crash-safety interval, s: the most of the run a SIGKILL of the recorder loses.
+CHUNK_SECONDS = 0.5
+#: Least wall time between two live rewrites of metadata.yaml, s.
+LIVE_METADATA_S = 1.0
+_WRITE_ERRORS = (OSError, sqlite3.Error, WriterError)
 
 
 @dataclass
 class _Segment:
+    """One file of the bag while it is written."""
+
     index: int
-    writer: Writer
+    name: str  # file name inside the bag directory
+    writer: SegmentWriter
     connections: dict[str, Any]
-    t0_ns: int | None
-    wall0: float
+    t0_ns: int | None = None  # first message time (None: no message yet)
+    wall0: float = 0.0  # monotonic s at the first message
+    chunk_t0: int | None = None  # first message time of the open chunk (None: empty)
+    chunk_wall0: float = 0.0  # monotonic s at the open chunk's first message
     counts: dict[str, int] = field(default_factory=dict)  # messages per topic
     t_min: int = 0  # ns, earliest message time (valid once t0_ns is set)
     t_max: int = 0  # ns, latest message time
 
 
 class BagRecorder:
-    """Segmented rosbag2 writer for live recording and for in-process results.
+    """rosbag2 writer for live recording and for in-process results.
 
     ``write_raw(topic, msgtype, t_ns, data)`` stores CDR bytes (e.g. from an rclpy
-    subscription with ``raw=True``) with receive/stamp time ``t_ns`` (int ns). A new segment
-    file starts when ``t_ns`` passes the segment's first time by ``segment_seconds`` or when
-    the segment has been open that long in wall time (call :meth:`flush_if_due` from a timer
-    to rotate while no messages arrive). ``segment_seconds=None`` writes one file.
-    ``close()`` leaves one multi-file bag. Use as a context manager: an exception inside
-    the block still closes the bag normally (nothing written is dropped).
+    subscription with ``raw=True``) with receive/stamp time ``t_ns`` (int ns). One file per
+    bag unless a split is asked for: a new file starts when ``t_ns`` passes the file's first
+    time by ``segment_seconds`` (or the file has been open that long in wall time), or when
+    the file has reached ``max_bytes`` (checked at each chunk flush, so a file may exceed it
+    by up to one chunk). ``chunk_seconds`` (message or wall time, s) bounds what a SIGKILL
+    loses; call :meth:`flush_if_due` from a timer so that a quiet topic's last chunk also
+    goes out. Use as a context manager: an exception inside the block still closes the bag
+    normally (nothing written is dropped).
 
     Write errors (a full disk: ENOSPC, a file size limit: EFBIG, any OSError or sqlite3
     error while writing) raise :class:`BagError` naming the errno, once; ``error`` keeps
-    that text and every later ``write_raw`` raises it again. ``close()`` then drops the open
-    (partial) segment and keeps the closed ones: metadata.yaml, rewritten atomically after
-    every closed segment, lists exactly those, so the bag stays readable up to the failure.
+    that text and every later ``write_raw`` raises it again. ``close()`` then closes the
+    file with what reached it (MCAP: every complete chunk, repaired in place, which needs
+    only a few KiB; sqlite3: the committed rows) and writes metadata.yaml for it.
     """
 
     def __init__(
@@ -70,18 +94,21 @@ class BagRecorder:
         path: str | os.PathLike[str],
         *,
         storage: str = "mcap",
-        segment_seconds: float | None = 1.0,
+        segment_seconds: float | None = None,
+        max_bytes: int | None = None,
+        chunk_seconds: float = CHUNK_SECONDS,
         custom_data: Mapping[str, str] | None = None,
     ) -> None:
         self.path = Path(path)
         if storage not in STORAGES:
             raise BagError(f"storage: {storage!r} is not allowed; allowed one of mcap|sqlite3")
-        if segment_seconds is not None and not (
-            math.isfinite(segment_seconds) and segment_seconds > 0.0
-        ):
-            raise BagError(
-                f"segment_seconds: {segment_seconds!r} is out of range; allowed (0, inf)"
-            )
+        for name, value in (("segment_seconds", segment_seconds), ("max_bytes", max_bytes)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise BagError(
+                    f"{name}: {value!r} is out of range; allowed (0, inf) or None (no split)"
+                )
+        if not (math.isfinite(chunk_seconds) and chunk_seconds > 0.0):
+            raise BagError(f"chunk_seconds: {chunk_seconds!r} is out of range; allowed (0, inf)")
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise BagError(f"{self.path}: exists and is not an empty directory, not overwriting")
         try:
@@ -92,6 +119,9 @@ class BagRecorder:
         self.storage = storage
         self.segment_ns = None if segment_seconds is None else int(round(segment_seconds * 1e9))
         self.segment_seconds = segment_seconds
+        self.max_bytes = max_bytes
+        self.chunk_ns = int(round(chunk_seconds * 1e9))
+        self.chunk_seconds = chunk_seconds
         self.custom_data = dict(custom_data or {})
         self.counts: dict[str, int] = {}
         self._types: dict[str, tuple[str, tuple[Qos, ...]]] = {}
@@ -100,10 +130,11 @@ class BagRecorder:
         self._next_index = 0
         self._segment: _Segment | None = None
         self._closed = False
+        self._live_at = -math.inf  # monotonic s of the last live metadata.yaml (none yet)
         try:
             self._open_segment()
-        except (OSError, sqlite3.Error, WriterError) as exc:
-            raise BagError(f"{self.path}: cannot open segment: {_errno_text(exc)}") from None
+        except _WRITE_ERRORS as exc:
+            raise BagError(f"{self.path}: cannot open the bag file: {_errno_text(exc)}") from None
 
     # -- topics ---------------------------------------------------------------------------
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> None:
@@ -141,8 +172,8 @@ class BagRecorder:
         """Record the first write error (``error``) and return the BagError to raise."""
         if self.error is None:
             self.error = (
-                f"{self.path}: write failed: {_errno_text(exc)}; the bag keeps its "
-                f"{len(self._summaries)} closed segments"
+                f"{self.path}: write failed: {_errno_text(exc)}; the bag keeps what reached "
+                f"the disk before (all but the last {self.chunk_seconds:g} s at most)"
             )
         return BagError(self.error)
 
@@ -152,7 +183,7 @@ class BagRecorder:
             raise BagError(self.error)
         try:
             self._write_raw(topic, msgtype, t_ns, data)
-        except (OSError, sqlite3.Error, WriterError) as exc:
+        except _WRITE_ERRORS as exc:
             raise self._write_failed(exc) from None
 
     def _write_raw(self, topic: str, msgtype: str, t_ns: int, data: bytes | memoryview) -> None:
@@ -161,92 +192,141 @@ class BagRecorder:
         if topic not in self._types or self._types[topic][0] != msgtype:
             self.add_topic(topic, msgtype)
         t_ns = int(t_ns)
+        now = time.monotonic()
         seg = self._segment
         if (
             seg is not None
             and self.segment_ns is not None
             and seg.t0_ns is not None
-            and (
-                t_ns - seg.t0_ns >= self.segment_ns
-                or time.monotonic() - seg.wall0 >= self.segment_seconds
-            )
+            and (t_ns - seg.t0_ns >= self.segment_ns or now - seg.wall0 >= self.segment_seconds)
         ):
             self._close_segment()
             seg = None
         if seg is None:
             seg = self._open_segment()
-        if seg.t0_ns is None:  # the segment's clocks start with its first message
-            seg.t0_ns, seg.wall0 = t_ns, time.monotonic()
+        if seg.t0_ns is None:  # the file's clocks start with its first message
+            seg.t0_ns, seg.wall0 = t_ns, now
             seg.t_min = seg.t_max = t_ns
         elif t_ns < seg.t_min:
             seg.t_min = t_ns
         elif t_ns > seg.t_max:
             seg.t_max = t_ns
+        if seg.chunk_t0 is None:
+            seg.chunk_t0, seg.chunk_wall0 = t_ns, now
         seg.writer.write(seg.connections[topic], t_ns, data)
         seg.counts[topic] += 1
         self.counts[topic] += 1
+        if t_ns - seg.chunk_t0 >= self.chunk_ns or now - seg.chunk_wall0 >= self.chunk_seconds:
+            self._flush(seg)
 
     def write(self, topic: str, msg: Any, t_ns: int) -> None:
         """Serialize a rosbags message object (from :func:`typestore`) and store it."""
         msgtype = msg.__msgtype__
         self.write_raw(topic, msgtype, t_ns, typestore().serialize_cdr(msg, msgtype))
 
-    def flush_if_due(self) -> bool:
-        """Close the open segment if it is older than ``segment_seconds`` of wall time."""
-        seg = self._segment
-        if (
-            seg is None
-            or seg.t0_ns is None
-            or self.segment_seconds is None
-            or time.monotonic() - seg.wall0 < self.segment_seconds
-            or self.error is not None
-        ):
-            return False
-        try:
+    def _flush(self, seg: _Segment) -> None:
+        """Hand the open chunk to the OS; then split by size, or rewrite the live
+        metadata.yaml if it is due."""
+        seg.writer.flush()
+        seg.chunk_t0 = None
+        if self.max_bytes is not None and seg.writer.size() >= self.max_bytes:
             self._close_segment()
-        except (OSError, sqlite3.Error, WriterError) as exc:
+        elif time.monotonic() - self._live_at >= LIVE_METADATA_S:
+            self._live_at = time.monotonic()
+            live = [*self._summaries, self._segment_summary(seg)]
+            write_metadata(self.path, self.storage, live, self.custom_data)
+
+    def flush_if_due(self) -> bool:
+        """From a timer: flush the open chunk once it is ``chunk_seconds`` old (wall time),
+        and start a new file once the open one is ``segment_seconds`` old; True if it did."""
+        seg = self._segment
+        if seg is None or seg.t0_ns is None or self.error is not None:
+            return False
+        now = time.monotonic()
+        try:
+            if self.segment_seconds is not None and now - seg.wall0 >= self.segment_seconds:
+                self._close_segment()
+                return True
+            if seg.chunk_t0 is not None and now - seg.chunk_wall0 >= self.chunk_seconds:
+                self._flush(seg)
+                return True
+        except _WRITE_ERRORS as exc:
             raise self._write_failed(exc) from None
-        return True
+        return False
 
     def close(self) -> Path:
-        """Close the open segment and write the final metadata.yaml; returns the bag path.
-        After a write error (now or before): the closed segments only (BagError if the
-        error happened here)."""
+        """Close the open file and write the final metadata.yaml; returns the bag path.
+        After a write error (now or before): the file closed with what reached the disk
+        (BagError if the error happened here)."""
         if self._closed:
             return self.path
         self._closed = True
         if self.error is not None:
-            self._drop_open_segment()
+            self._close_after_error()
             return self.path
         try:
             seg = self._segment
             if seg is not None and (seg.t0_ns is not None or not self._summaries):
                 self._close_segment()
-            elif seg is not None:  # an empty trailing segment adds nothing: drop it
+            elif seg is not None:  # an empty trailing file adds nothing: drop it
                 self._segment = None
                 seg.writer.close()
-                shutil.rmtree(seg.writer.path)
+                seg.writer.path.unlink()
             write_metadata(self.path, self.storage, self._summaries, self.custom_data)
-        except (OSError, sqlite3.Error, WriterError) as exc:
+        except _WRITE_ERRORS as exc:
             error = self._write_failed(exc)
-            self._drop_open_segment()
+            self._close_after_error()
             raise error from None
         return self.path
 
-    def _drop_open_segment(self) -> None:
-        """After a write error: discard the open segment (its file is incomplete), then try
-        once more to write the metadata of the closed ones (if that fails too, the previous
-        metadata.yaml, written atomically at the last segment close, still lists them)."""
+    def _close_after_error(self) -> None:
+        """After a write error: close the open file with what reached the disk (MCAP: the
+        complete chunks, repaired in place; sqlite3: the committed rows), then write the
+        metadata. If even that fails (the disk is still full), the file stays as it is:
+        ``python -m quad_control.bagio recover BAG`` closes it once there is room."""
         seg, self._segment = self._segment, None
         if seg is not None:
+            storage = seg.writer.storage
             try:
-                seg.writer.close()
+                if self.storage == "mcap":  # unflushed bytes are dropped, not retried:
+                    null = os.open(os.devnull, os.O_WRONLY)  # the buffer flushes into it
+                    os.dup2(null, storage.bio.fileno())
+                    os.close(null)
+                    storage.bio.close()
+                else:
+                    storage.conn.rollback()
+                    storage.conn.close()
             except Exception:  # noqa: BLE001, S110 - the disk is full: nothing to save here
                 pass
-            shutil.rmtree(seg.writer.path, ignore_errors=True)
+            try:
+                if self.storage == "mcap":
+                    fixed = close_in_place(seg.writer.path, "")
+                    topics = [
+                        topic_summary(
+                            t,
+                            self._types[t][0],
+                            self._msgdefs[self._types[t][0]][1],
+                            n,
+                            "cdr",
+                            self._types[t][1],
+                        )
+                        for t, n in fixed.counts.items()
+                    ]
+                    summary = file_summary(
+                        seg.name,
+                        fixed.start_ns,
+                        fixed.end_ns - fixed.start_ns,
+                        sum(fixed.counts.values()),
+                        topics,
+                    )
+                else:
+                    summary = summarize_file(seg.writer.path)
+                self._summaries.append(summary)
+            except Exception:  # noqa: BLE001, S110 - left for recover (docstring)
+                pass
         try:
             write_metadata(self.path, self.storage, self._summaries, self.custom_data)
-        except (OSError, sqlite3.Error):
+        except _WRITE_ERRORS:
             (self.path / "metadata.yaml.tmp").unlink(missing_ok=True)
 
     def __enter__(self) -> BagRecorder:
@@ -255,36 +335,33 @@ class BagRecorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- segments -------------------------------------------------------------------------
+    # -- files ----------------------------------------------------------------------------
     def _open_segment(self) -> _Segment:
         index = self._next_index
         self._next_index += 1
-        writer = SegmentWriter(
-            self.path / f"{self.path.name}_{index}{PARTIAL}",
-            version=9,
-            storage_plugin=STORAGES[self.storage],
-        )
+        name = f"{self.path.name}_{index}{SUFFIX[self.storage]}"
+        writer = SegmentWriter(self.path / name, version=9, storage_plugin=STORAGES[self.storage])
         writer.open()  # WriterError / OSError: __init__ and write_raw report them
-        self._segment = _Segment(index, writer, {}, None, time.monotonic())
-        for topic in self._types:  # every segment declares every known topic
+        self._segment = _Segment(index, name, writer, {})
+        for topic in self._types:  # every file declares every known topic
             self._connect(self._segment, topic)
+        writer.flush()  # the header is on disk: a killed file is recognisably ours
         return self._segment
 
     def _close_segment(self) -> None:
         seg = self._segment
         assert seg is not None
-        seg.writer.close()
-        part_dir = seg.writer.path
-        name = f"{self.path.name}_{seg.index}{SUFFIX[self.storage]}"
-        os.replace(part_dir / f"{part_dir.name}{SUFFIX[self.storage]}", self.path / name)
+        summary = self._segment_summary(seg)
+        text = embedded_text(bag_info(self.storage, [summary], self.custom_data))
+        seg.writer.close(text)
         self._segment = None  # complete: a write error from here on keeps it
-        shutil.rmtree(part_dir)
-        self._summaries.append(self._segment_summary(seg, name))
+        self._summaries.append(summary)
+        self._live_at = time.monotonic()
         write_metadata(self.path, self.storage, self._summaries, self.custom_data)
 
-    def _segment_summary(self, seg: _Segment, name: str) -> dict[str, Any]:
-        """What :func:`summarize_file` would read back from the closed segment file, from
-        what this recorder wrote (no re-read: a segment close stays cheap in the loop)."""
+    def _segment_summary(self, seg: _Segment) -> dict[str, Any]:
+        """What :func:`summarize_file` would read back from the file, from what this
+        recorder wrote (no re-read: a file close stays cheap in the loop)."""
         topics = []
         for topic in seg.connections:
             msgtype, qos = self._types[topic]
@@ -294,7 +371,7 @@ class BagRecorder:
                 )
             )
         count = sum(seg.counts.values())
-        return file_summary(name, seg.t_min, seg.t_max - seg.t_min, count, topics)
+        return file_summary(seg.name, seg.t_min, seg.t_max - seg.t_min, count, topics)
 
 
 def _errno_text(exc: BaseException) -> str:

@@ -3,9 +3,17 @@
 Subscriptions are ``raw=True`` (CDR bytes straight into the bag, no deserialization); the
 bag time of every message is its own header stamp (bytes 4..12 of the CDR payload), so two
 runs of the same configuration give identical bags. Writing goes through
-:class:`quad_control.bagio.BagRecorder`: segments of ``segment_seconds`` (a SIGKILL loses
-at most the open segment; ``python -m quad_control.bagio recover BAG`` rebuilds the
-metadata), MCAP by default, sqlite3 as option.
+:class:`quad_control.bagio.BagRecorder`: one file per run (``<bag>_0.mcap``; split only
+with ``max_bag_duration`` / ``max_bag_size``, as ``ros2 bag record``), written in chunks of
+at most ``chunk_seconds`` (a SIGKILL loses at most the open chunk; ``python -m
+quad_control.bagio recover BAG`` closes the file), MCAP by default, sqlite3 as option.
+metadata.yaml lists per topic the QoS our publishers offer (:func:`offered_qos`).
+
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray, :data:`quad_common.diagnostics.QOS`) is
+recorded by default beside the loop topics, whether or not a node publishes it (the start-up
+does not wait for a publisher of it); its messages are checked by decoding them (a buffer
+that does not decode is counted as malformed, not recorded). It is wall-clock driven, so it
+is no part of a lockstep run's determinism.
 
 Stop: SIGINT/SIGTERM set a flag; the node keeps taking messages until none has arrived for
 ``drain_time`` (wall s), then closes the bag normally and prints one line of per-topic
@@ -21,8 +29,8 @@ Back-pressure (``progress: true``, set by scripts/run_case.sh in lockstep): ever
 run's progress topic; the plant (``lockstep.recorder_lag``) publishes no state further ahead.
 
 Write errors (full disk, file size limit; :class:`quad_control.bagio.BagRecorder`): the
-recorder stops recording at once, closes the bag with the segments closed before the error
-(readable), logs ``bag write error: BAG: write failed: ENOSPC (...)`` and exits 1.
+recorder stops recording at once, closes the file with what reached the disk (readable),
+logs ``bag write error: BAG: write failed: ENOSPC (...)`` and exits 1.
 """
 
 from __future__ import annotations
@@ -32,11 +40,23 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import LivelinessPolicy, QoSProfile
 from rclpy.serialization import serialize_message
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from std_msgs.msg import UInt64
 
+from quad_common import diagnostics
+from quad_common.codec import typestore
 from quad_common.node_common import EXIT_FAILURE, GRAPH_SCHEMA, GraphNode, graph_group, main_for
-from quad_common.qos import LOOP_QOS, RECORDER_QOS
+from quad_common.qos import CLOCK_QOS, LOOP_QOS, RECORDER_QOS
 from quad_common.raw import KIND_TYPES, TOPIC_KINDS, header_ns
 from quad_common.ros_params import NodeParameters, ParamGroup
 from quad_common.schema import ConfigError, Field
@@ -58,7 +78,14 @@ def _rclpy_type(type_name: str) -> Any:
 TOPIC_TYPES: dict[str, tuple[Any, str]] = {
     topic: (_rclpy_type(KIND_TYPES[kind]), KIND_TYPES[kind]) for topic, kind in TOPIC_KINDS.items()
 }
-DEFAULT_TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
+#: Recorded topics without a codec layout: checked by decoding, no run tag, optional.
+DIAGNOSTICS_T = "diagnostic_msgs/msg/DiagnosticArray"
+TOPIC_TYPES[diagnostics.TOPIC] = (DiagnosticArray, DIAGNOSTICS_T)
+DEFAULT_TOPICS = (
+    f"state,reference,disturbance,control_input,controller_status,plant_status,{diagnostics.TOPIC}"
+)
+#: QoS profile our publishers offer per recorded topic (LOOP_QOS for the others).
+PUBLISHER_QOS: dict[str, QoSProfile] = {"/clock": CLOCK_QOS, diagnostics.TOPIC: diagnostics.QOS}
 #: States stored between two progress reports (``progress: true``).
 PROGRESS_EVERY = 100
 
@@ -77,13 +104,32 @@ RECORDER_SCHEMA: tuple[Field, ...] = (
         "storage", str, "mcap", "bag storage plugin", choices=("mcap", "sqlite3"), read_only=True
     ),
     Field(
-        "segment_seconds",
+        "max_bag_duration",
         float,
-        1.0,
-        "length of one bag segment (message or wall time), s: the most a SIGKILL loses",
+        0.0,
+        "start a new bag file after this long (message or wall time), s; 0: one file",
+        low=0.0,
+        high=86400.0,
+        read_only=True,
+    ),
+    Field(
+        "max_bag_size",
+        int,
+        0,
+        "start a new bag file once one has this many bytes (checked per chunk); 0: one file",
+        low=0,
+        high=2**50,
+        read_only=True,
+    ),
+    Field(
+        "chunk_seconds",
+        float,
+        0.5,
+        "a chunk of the file goes to disk after this long (message or wall time), s: "
+        "the most a SIGKILL loses",
         low=0.0,
         low_open=True,
-        high=3600.0,
+        high=10.0,
         read_only=True,
     ),
     Field(
@@ -148,7 +194,11 @@ class RecorderNode(GraphNode):
         self.drain_time = cfg["drain_time"]
         try:
             self.bag = BagRecorder(
-                cfg["output"], storage=cfg["storage"], segment_seconds=cfg["segment_seconds"]
+                cfg["output"],
+                storage=cfg["storage"],
+                segment_seconds=cfg["max_bag_duration"] or None,
+                max_bytes=cfg["max_bag_size"] or None,
+                chunk_seconds=cfg["chunk_seconds"],
             )
         except BagError as exc:
             raise ConfigError(f"output: {exc}") from None
@@ -166,7 +216,9 @@ class RecorderNode(GraphNode):
             if not subscribe:
                 resolved = self.resolve_topic_name(topic)
                 self._tapped[resolved] = TOPIC_TYPES[topic][1]
-                self.bag.add_topic(resolved, self._tapped[resolved])
+                self.bag.add_topic(resolved, self._tapped[resolved], offered_qos(topic))
+            elif topic == diagnostics.TOPIC:
+                self._subscribe_decoded(topic)
             elif topic != "state":
                 self._subscribe(topic)
         self.flush_timer = self.wall_timer(0.25, self._flush_if_due)
@@ -231,7 +283,7 @@ class RecorderNode(GraphNode):
     def _subscribe(self, topic: str) -> None:
         msg_type, bag_type = TOPIC_TYPES[topic]
         resolved = self.resolve_topic_name(topic)
-        self.bag.add_topic(resolved, bag_type)
+        self.bag.add_topic(resolved, bag_type, offered_qos(topic))
 
         kind, admit = TOPIC_KINDS[topic], self.admit
         tagged = topic != "/clock"  # a fixed-size type: no room for a run tag
@@ -262,6 +314,32 @@ class RecorderNode(GraphNode):
             msg_type, topic, on_raw, RECORDER_QOS, raw=True
         )
 
+    def _subscribe_decoded(self, topic: str) -> None:
+        """Record a topic without a codec layout (/diagnostics): each buffer is decoded
+        once as a check (a bad one is counted as malformed, not recorded); not waited for
+        at start-up (``self.subs`` holds only the loop topics)."""
+        msg_type, bag_type = TOPIC_TYPES[topic]
+        resolved = self.resolve_topic_name(topic)
+        self.bag.add_topic(resolved, bag_type, offered_qos(topic))
+        deserialize = typestore().deserialize_cdr
+
+        def on_raw(data: bytes) -> None:
+            try:
+                deserialize(data, bag_type)
+                t_ns = header_ns(data)
+            except Exception as exc:  # noqa: BLE001 - any undecodable buffer: one line
+                self.malformed[topic] = self.malformed.get(topic, 0) + 1
+                self.error_every(f"{topic}: malformed message refused: {exc}", key="malformed")
+                return
+            try:
+                self.bag.write_raw(resolved, bag_type, t_ns, data)
+            except BagError as exc:
+                self._write_failed(exc)
+
+        self.decoded_sub = self.create_subscription(
+            msg_type, topic, on_raw, PUBLISHER_QOS[topic], raw=True
+        )
+
     def drain(self, executor: Any) -> None:
         """Keep taking queued messages until ``drain_time`` passes without one (a tapping
         recorder has nothing in flight)."""
@@ -280,6 +358,34 @@ class RecorderNode(GraphNode):
             path = self.bag.path
         counts = " ".join(f"{t}={n}" for t, n in self.bag.counts.items())
         print(f"[{NODE_NAME}] bag {path}: {counts}; refused {self.refused_text()}", flush=True)
+
+
+def offered_qos(topic: str) -> list[Qos]:
+    """The QoS profile our publishers of ``topic`` offer (:data:`PUBLISHER_QOS`, else
+    LOOP_QOS) in rosbags' form, as ``ros2 bag record`` lists it: unset durations infinite,
+    system-default liveliness automatic (what the middleware reports for them)."""
+    profile = PUBLISHER_QOS.get(topic, LOOP_QOS)
+
+    def time_of(duration: Any) -> QosTime:
+        ns = duration.nanoseconds or 2**63 - 1  # 0: not set, i.e. infinite
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    liveliness = profile.liveliness
+    if liveliness == LivelinessPolicy.SYSTEM_DEFAULT:
+        liveliness = LivelinessPolicy.AUTOMATIC
+    return [
+        Qos(
+            QosHistory(int(profile.history)),
+            profile.depth,
+            QosReliability(int(profile.reliability)),
+            QosDurability(int(profile.durability)),
+            time_of(profile.deadline),
+            time_of(profile.lifespan),
+            QosLiveliness(int(liveliness)),
+            time_of(profile.liveliness_lease_duration),
+            profile.avoid_ros_namespace_conventions,
+        )
+    ]
 
 
 def main(args: list[str] | None = None) -> int:
