@@ -128,7 +128,8 @@ def _messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
 
     out: dict[str, list[tuple[int, object]]] = {}
     with AnyReader([bag], default_typestore=typestore()) as reader:
-        for conn, t_ns, raw in reader.messages():
+        loop = [c for c in reader.connections if c.topic != "/diagnostics"]  # wall-clock driven
+        for conn, t_ns, raw in reader.messages(connections=loop):
             msg = reader.deserialize(raw, conn.msgtype)
             out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append((t_ns, msg, bytes(raw)))
     return out
