@@ -18,6 +18,7 @@ import pytest
 import yaml
 from ros_testing import (
     REPO_ROOT,
+    bag_state_count,
     node_command,
     realtime_prefix,
     run_case_command,
@@ -324,9 +325,9 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     states 0..k. Then the recorder is stopped:
 
     * SIGINT: it drains and closes normally; the bag holds every one of the k + 1 states;
-    * SIGKILL (right away, a crash): ``recover`` rebuilds the bag from the closed segments;
-      the open one spans at most ``segment_seconds`` = 1 s of message time, i.e. at most
-      1000 steps at 1 kHz, so at least k + 1 - 1000 states, gapless from 0, are readable.
+    * SIGKILL (right away, a crash): ``recover`` closes the bag's file with its complete
+      chunks; the open one spans at most ``chunk_seconds`` = 0.5 s of message time, i.e. at
+      most 500 steps at 1 kHz, so at least k + 1 - 1000 states, gapless from 0, are readable.
     """
     from quad_control.bagio import read_run, recover
     from quad_control.core.scenario import node_param_files
@@ -359,9 +360,9 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
         WAIT_S,
         f"the controller to follow state; {controller.describe()}",
     )
-    # Let the loop run past the first closed segment (>= 1 s of data), then kill.
+    # Let the loop run past 1 s of data on disk (the live metadata.yaml), then kill.
     wait_until(
-        lambda: any(bag.glob("bag_1.mcap")) or not plant.alive(), WAIT_S, "two closed bag segments"
+        lambda: bag_state_count(bag) >= 1000 or not plant.alive(), WAIT_S, "1000 states on disk"
     )
     assert plant.alive(), plant.describe()
     controller.signal(signal.SIGKILL)
