@@ -43,6 +43,9 @@ and once more when the run ends (stamped with the simulation time reached), befo
 finishes; its publisher is flushed at exit like ``state``. In lockstep the messages fall on
 the simulation schedule (t = 0, status_period, 2 status_period, ..., duration) and the
 real-time factor is written as 0, so identical runs give identical messages.
+
+``/diagnostics`` (quad_sim.nodes.plant_diagnostics): the loop health graded OK/WARN/ERROR
+every ``diagnostics.period`` s of wall time and once at the end, beside the loop topics.
 """
 
 from __future__ import annotations
@@ -86,6 +89,7 @@ from quad_common.schema import ConfigError, Field
 from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
 from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
+from quad_sim.nodes.plant_diagnostics import PlantDiagnostics
 
 MODES = ("lockstep", "realtime")
 #: ``clock.mode`` values (docs/interfaces.md, time model).
@@ -184,6 +188,17 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         "stamps, no /clock: every vehicle of a fleet but one) or follow (realtime only: "
         "use_sim_time, stamps and steps follow an external /clock)",
         choices=CLOCK_MODES,
+        read_only=True,
+    ),
+    Field(
+        "diagnostics.period",
+        float,
+        1.0,
+        "wall time between two /diagnostics reports (loop health, graded OK/WARN/ERROR; "
+        "docs/interfaces.md), s",
+        low=0.0,
+        low_open=True,
+        high=60.0,
         read_only=True,
     ),
     Field(
@@ -304,6 +319,8 @@ class PlantNode(GraphNode):
         self._mode_code = PLANT_MODES[self.mode]
         self._wall_start = 0.0
         self.time_mode = time_mode(self, node)  # after the topics: the same creation order
+        self.diagnostics = PlantDiagnostics(self, node["diagnostics.period"])
+        self.flush_on_exit(self.diagnostics.publisher.publisher)
 
         need = node["lockstep.state_subscribers"]
         peers = [self.peer_name(p.strip()) for p in node["lockstep.state_peers"].split(",")]
@@ -417,6 +434,8 @@ class PlantNode(GraphNode):
         so it is among the messages flushed at exit."""
         if self._wall_start and not self.finished.done():  # _start ran: step 0 is out
             self._publish_status()
+        if not self.finished.done():
+            self.diagnostics.publisher.publish()  # the last word: the end of the run
         self.finish(code, message)
 
     def _start(self) -> None:
