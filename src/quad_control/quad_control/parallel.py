@@ -51,8 +51,9 @@ def check_workers(workers: object) -> int:
     return workers
 
 
-#: This process's state as a worker: initializers run (name -> s taken) and tasks run.
-_WORKER: dict[str, Any] = {"init_s": {}, "tasks": 0}
+#: This process's state as a worker: initializers run (name -> s taken, name -> times run)
+#: and tasks run.
+_WORKER: dict[str, Any] = {"init_s": {}, "init_runs": {}, "tasks": 0}
 
 
 def _qualname(fn: Callable[..., Any]) -> str:
@@ -67,6 +68,7 @@ def ensure_initialized(initializer: Callable[[], None] | None) -> None:
     name = _qualname(initializer)
     if name not in _WORKER["init_s"]:
         start = time.perf_counter()
+        _WORKER["init_runs"][name] = _WORKER["init_runs"].get(name, 0) + 1
         initializer()
         _WORKER["init_s"][name] = time.perf_counter() - start
 
