@@ -26,6 +26,9 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from quad_common.codec import CodecError
 from quad_control.bagio import (
@@ -38,8 +41,10 @@ from quad_control.bagio import (
     loss_from_sequences,
     open_reader,
 )
+from quad_control.bagio.batch import Payloads, columns, topic_payloads
 
 EXIT_INCOMPLETE = 3
+_SEC, _NANOSEC = "header.stamp.sec", "header.stamp.nanosec"
 #: Topics with exactly one message per plant step in lockstep (by type).
 ONE_PER_STEP = (STATE_T, CONTROL_T, STATUS_T)
 
@@ -99,10 +104,8 @@ def check_bag(
     Raises BagError for a bag that cannot be read."""
     path = Path(path)
     reader = open_reader(path)
-    seqs: dict[str, dict[int, set[bytes]]] = {}
-    stamps: dict[str, list[tuple[int, int]]] = {}
     types: dict[str, str] = {}
-    last_status: tuple[int, int, int] | None = None  # (sequence, mode, steps)
+    read: dict[str, tuple[Payloads, dict[str, Any]]] = {}
     try:
         conns = []
         for c in reader.connections:
@@ -117,38 +120,54 @@ def check_bag(
             conns.append(c)
             types[c.topic] = c.msgtype
         try:
-            for conn, _, raw in reader.messages(connections=conns):
-                cd = codec(conn.msgtype)
-                v = cd.unpack(raw)
-                seq = int(v["sequence"])
-                t_ns = v["header.stamp.sec"] * 1_000_000_000 + v["header.stamp.nanosec"]
-                digest = hashlib.blake2b(bytes(raw), digest_size=8).digest()
-                seqs.setdefault(conn.topic, {}).setdefault(seq, set()).add(digest)
-                stamps.setdefault(conn.topic, []).append((seq, t_ns))
-                if conn.msgtype == PLANT_STATUS_T and (
-                    last_status is None or seq >= last_status[0]
-                ):
-                    last_status = (seq, int(v["mode"]), int(v["steps"]))
+            for topic, p in topic_payloads(reader, conns).items():
+                cd = codec(types[topic])
+                extra = ("mode", "steps") if types[topic] == PLANT_STATUS_T else ()
+                read[topic] = (p, columns(cd, p, ("sequence", _SEC, _NANOSEC, *extra)))
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
     finally:
         reader.close()
+    last_status = _last_status(read)
     lockstep = None if last_status is None else last_status[1] == 0
     steps = states if states is not None else (None if last_status is None else last_status[2])
     result = BagCheck(path, lockstep, steps)
     for topic in sorted(types):
-        by_seq = seqs.get(topic, {})
-        pairs = stamps.get(topic, [])
-        count = len(pairs)
-        loss = loss_from_sequences(topic, (s for s, _ in pairs), (t for _, t in pairs))
-        extra = count - len(by_seq)  # messages beyond one per sequence number
-        foreign = sum(len(d) - 1 for d in by_seq.values())  # distinct contents per number
-        check = TopicCheck(topic, count, loss.lost, max(extra - foreign, 0), foreign)
+        p, v = read.get(topic, (None, {}))
+        seq = v["sequence"].astype(np.int64) if v else np.zeros(0, np.int64)
+        stamp = (
+            v[_SEC].astype(np.int64) * 1_000_000_000 + v[_NANOSEC] if v else np.zeros(0, np.int64)
+        )
+        loss = loss_from_sequences(topic, seq, stamp)
+        numbers, counts = np.unique(seq, return_counts=True)
+        extra = int(seq.size - numbers.size)  # messages beyond one per sequence number
+        foreign = 0  # distinct contents per number, beyond the first
+        for number in numbers[counts > 1].tolist():
+            digests = {
+                hashlib.blake2b(p.raw(i), digest_size=8).digest()
+                for i in np.flatnonzero(seq == number)
+            }
+            foreign += len(digests) - 1
+        check = TopicCheck(topic, int(seq.size), loss.lost, max(extra - foreign, 0), foreign)
         if steps is not None and types[topic] in ONE_PER_STEP:
             check.expected = steps
-            check.lost = max(steps - len(by_seq), check.lost)
+            check.lost = max(steps - int(numbers.size), check.lost)
         result.topics.append(check)
     return result
+
+
+def _last_status(read: dict[str, tuple[Payloads, dict[str, Any]]]) -> tuple[int, int, int] | None:
+    """(sequence, mode, steps) of the final PlantStatus: the highest sequence, the latest
+    received of equal ones."""
+    best: tuple[int, int, int, int] | None = None  # (sequence, log time, mode, steps)
+    for p, v in read.values():
+        if "steps" not in v or not len(p):
+            continue
+        i = int(np.lexsort((p.log_ns, v["sequence"]))[-1])
+        cand = (int(v["sequence"][i]), int(p.log_ns[i]), int(v["mode"][i]), int(v["steps"][i]))
+        if best is None or cand[:2] >= best[:2]:
+            best = cand
+    return None if best is None else (best[0], best[2], best[3])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -35,6 +35,7 @@ from quad_common.codec import (
     typestore,
 )
 from quad_common.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
+from quad_control.bagio.batch import Payloads, columns, topic_payloads
 from quad_control.bagio.common import (
     META_KEY,
     PARTIAL,
@@ -244,11 +245,7 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
     reader = open_reader(path)
     try:
         topics, missing, ns = _pick_topics(reader, path, namespace)
-        raws: dict[str, list[bytes]] = {role: [] for role in topics}
-        role_of = {topic: role for role, topic in topics.items()}
         status_topic = topic_name(ns, PLANT_STATUS_TOPIC)
-        role_of[status_topic] = PLANT_STATUS_TOPIC
-        status_raws: list[bytes] = []
         conns = [
             c
             for c in reader.connections
@@ -256,11 +253,10 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
             or (c.topic == status_topic and c.msgtype == PLANT_STATUS_T)
         ]
         try:
-            for conn, _, raw in reader.messages(connections=conns):
-                role = role_of[conn.topic]
-                (status_raws if role == PLANT_STATUS_TOPIC else raws[role]).append(raw)
-            rows = {role: _decode(role, data) for role, data in raws.items()}
-            plant = _decode_plant_status(status_raws)
+            payloads = topic_payloads(reader, conns)
+            rows = {role: _decode(role, payloads[topic]) for role, topic in topics.items()}
+            empty = Payloads.join([])
+            plant = _decode_plant_status(payloads.get(status_topic, empty))
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
         meta: dict[str, Any] = {}
@@ -287,14 +283,14 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
     return run
 
 
-def _decode_plant_status(raws: Sequence[bytes]) -> list[dict[str, Any]]:
+def _decode_plant_status(payloads: Payloads) -> list[dict[str, Any]]:
     """Every PlantStatus as a dict: stamp_ns, sequence, mode, the counters, in_failsafe,
     real_time_factor (bag order)."""
     names = ("sequence", "mode", *PLANT_COUNTERS, "in_failsafe", "real_time_factor")
-    cols = codec(PLANT_STATUS_T).columns(raws, (_SEC, _NANOSEC, *names))
+    cols = columns(codec(PLANT_STATUS_T), payloads, (_SEC, _NANOSEC, *names))
     values = {name: cols[name].tolist() for name in cols}
     out = []
-    for i in range(len(raws)):
+    for i in range(len(payloads)):
         msg = {"stamp_ns": values[_SEC][i] * 1_000_000_000 + values[_NANOSEC][i]}
         msg.update((name, values[name][i]) for name in names)
         out.append(msg)
@@ -340,18 +336,18 @@ class _Rows:
         return order[keep], self.stamp[order[keep]]
 
 
-def _decode(role: str, raws: Sequence[bytes]) -> _Rows:
+def _decode(role: str, payloads: Payloads) -> _Rows:
     """The messages of one role: stamps, sequences, the role's value columns (:data:`_VALUES`)
     and, where the message has them, ``controller`` and ``saturated``."""
     c = codec(ROLES[role][0])
-    columns, width = _VALUES[role]
+    fields, width = _VALUES[role]
     extra = [p for p in ("controller", "saturated") if p in c.by_path]
-    cols = c.columns(raws, (_SEC, _NANOSEC, "sequence", *columns, *extra))
-    n = len(raws)
+    cols = columns(c, payloads, (_SEC, _NANOSEC, "sequence", *fields, *extra))
+    n = len(payloads)
     return _Rows(
         cols[_SEC].astype(np.int64) * 1_000_000_000 + cols[_NANOSEC].astype(np.int64),
         cols["sequence"].astype(np.int64),
-        to_columns(cols, columns, width) if n else np.zeros((0, width)),
+        to_columns(cols, fields, width) if n else np.zeros((0, width)),
         cols.get("controller", []),
         cols["saturated"].astype(bool) if "saturated" in cols else np.zeros(n, bool),
     )
