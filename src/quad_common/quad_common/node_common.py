@@ -14,6 +14,13 @@ the plant, which waits for its ``state`` publisher to have matched subscriptions
 peers (:meth:`GraphNode.subscribed_peers`; or, without names, the expected number of them),
 knows the whole graph is connected before it publishes step 0.
 
+QoS overrides: every publisher and subscription created through a GraphNode (the time
+source's ``/clock`` subscription included; not rclpy's ``/parameter_events``) declares
+``qos_overrides.<topic>.<publisher|subscription>.<history|depth|reliability>`` with a
+descriptor (allowed values, read-only) and passes rclpy's ``QoSOverridingOptions``; a bad
+override is refused in one line when the node is created (quad_common.qos). Without overrides
+every endpoint keeps the profile its node asks for (LOOP_QOS: what lockstep needs).
+
 Stop: the first SIGINT/SIGTERM stops the node; publishers then wait (``graph.ack_timeout``)
 until their last messages are acknowledged. A SIGTERM that comes while the node waits for
 those acknowledgements, or after an earlier stop signal, ends the wait at once: a peer that
@@ -36,13 +43,25 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from quad_common.conversions import BadBuffer, check_raw, run_tag
-from quad_common.ros_params import ParamGroup, check_params_files
+from quad_common.qos import (
+    OVERRIDE_POLICIES,
+    check_overrides,
+    endpoint_profile,
+    overridden,
+    override_fields,
+    override_prefix,
+)
+from quad_common.ros_params import ParamGroup, check_params_files, descriptor, python_value
 from quad_common.schema import ConfigError, Field
+
+#: rclpy's own topics, created inside ``Node.__init__`` before parameters can be declared.
+NO_QOS_OVERRIDES = ("/parameter_events",)
 
 #: Exit codes: 0 done, 1 runtime failure (timeout, lost peer), 2 bad configuration.
 EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
@@ -100,6 +119,8 @@ class GraphNode(Node):
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
+        # Every qos_overrides.* value now, not when a (late) endpoint is created: one line.
+        self._check_qos_overrides()
         self.callbacks = 0
         self.worst_callback = 0.0  # s, longest subscription or timer callback
         self.finished: Future = Future()
@@ -259,11 +280,57 @@ class GraphNode(Node):
 
         return timed
 
-    def create_subscription(
-        self, msg_type: Any, topic: str, callback: Callable[..., Any], *args: Any, **kwargs: Any
+    # -- endpoints: QoS overrides (module docstring) ------------------------------------
+    def _check_qos_overrides(self, prefix: str = "") -> None:
+        """ConfigError (one line) for a bad ``qos_overrides.*`` override (under ``prefix``)."""
+        overrides = getattr(self, "_parameter_overrides", {})
+        check_overrides(
+            {n: python_value(p.value) for n, p in overrides.items() if n.startswith(prefix)},
+            where=f"{self.get_name()}: ",
+        )
+
+    def overridden_qos(self, topic: str, entity: str, qos_or_depth: QoSProfile | int) -> Any:
+        """``qos_or_depth`` (copied) with this node's ``qos_overrides.<topic>.<entity>.*``
+        applied, those parameters declared (``entity``: publisher or subscription; ``topic``
+        resolved by this node). For an endpoint on a helper node (a state probe)."""
+        profile = endpoint_profile(qos_or_depth)
+        prefix = override_prefix(self.resolve_topic_name(topic), entity)
+        self._check_qos_overrides(prefix + ".")  # the time source's /clock: before __init__'s
+        for field in override_fields(prefix, profile):
+            if not self.has_parameter(field.name):
+                self.declare_parameter(field.name, field.default, descriptor(field))
+        values = {p: self.get_parameter(f"{prefix}.{p}").value for p in OVERRIDE_POLICIES}
+        return overridden(profile, values)
+
+    def _endpoint_qos(
+        self, topic: str, entity: str, qos_or_depth: QoSProfile | int, kwargs: dict[str, Any]
     ) -> Any:
-        """``Node.create_subscription`` with the callback's wall time measured."""
-        return super().create_subscription(msg_type, topic, self._timed(callback), *args, **kwargs)
+        """The profile to create an endpoint with; adds rclpy's ``QoSOverridingOptions``
+        to ``kwargs`` unless the caller gave its own (or ``topic`` is rclpy's own)."""
+        if "qos_overriding_options" in kwargs or topic in NO_QOS_OVERRIDES:
+            return qos_or_depth
+        kwargs["qos_overriding_options"] = QoSOverridingOptions.with_default_policies()
+        return self.overridden_qos(topic, entity, qos_or_depth)
+
+    def create_publisher(
+        self, msg_type: Any, topic: str, qos_profile: QoSProfile | int, **kwargs: Any
+    ) -> Any:
+        """``Node.create_publisher`` with ``qos_overrides.<topic>.publisher.*``."""
+        qos = self._endpoint_qos(topic, "publisher", qos_profile, kwargs)
+        return super().create_publisher(msg_type, topic, qos, **kwargs)
+
+    def create_subscription(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[..., Any],
+        qos_profile: QoSProfile | int,
+        **kwargs: Any,
+    ) -> Any:
+        """``Node.create_subscription`` with the callback's wall time measured and
+        ``qos_overrides.<topic>.subscription.*``."""
+        qos = self._endpoint_qos(topic, "subscription", qos_profile, kwargs)
+        return super().create_subscription(msg_type, topic, self._timed(callback), qos, **kwargs)
 
     def create_timer(
         self, timer_period_sec: float, callback: Callable[..., Any], *args: Any, **kwargs: Any

@@ -1,0 +1,146 @@
+"""QoS overrides work on every endpoint (issue 12 item 3; quad_common.qos, node_common).
+
+- bstc_node with ``qos_overrides./state.subscription.reliability:=best_effort`` is fed by a
+  BEST_EFFORT ``state`` publisher of the test: the graph shows its subscription best effort,
+  the publisher matches it and every state sent there is answered.
+- The same bstc_node without the override: its subscription is RELIABLE and never matches the
+  best-effort publisher (count 0 while the test's reliable publisher is matched), nothing
+  sent there is answered, the same states sent reliably are.
+- A bad override (value, range, a policy that cannot be overridden, a malformed name) is
+  refused at start in one line naming the parameter and what is allowed, exit 2.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from ros_testing import node_command, run_refused, start_controller_with_peer
+
+pytestmark = pytest.mark.ros
+
+WAIT_S = 60.0
+BEST_EFFORT_STATE = "qos_overrides./state.subscription.reliability:=best_effort"
+
+
+def _best_effort_state_publisher(peer):
+    from rclpy.qos import ReliabilityPolicy
+
+    from quad_common.qos import LOOP_QOS, endpoint_profile
+    from quad_interfaces.msg import QuadState
+
+    qos = endpoint_profile(LOOP_QOS)
+    qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return peer.node.create_publisher(QuadState, "state", qos)
+
+
+def _controller_state_reliability(peer) -> str:
+    """Reliability of bstc_node's ``/state`` subscription, as the graph reports it."""
+    infos = peer.node.get_subscriptions_info_by_topic("/state")
+    infos = [i for i in infos if i.node_name == "bstc_node"]
+    assert len(infos) == 1, infos
+    return infos[0].qos_profile.reliability.name
+
+
+def _steps(n: int):
+    """``n`` (k, t_ns, reference, state) of case 1 at its first state, 1 ms apart."""
+    from quad_common.conversions import reference_to_msg, state_to_msg
+    from quad_control.core.scenario import load_run
+
+    setup = load_run("case1_climb", "bstc")
+    x = setup.plant.x[0].copy()
+    for k in range(1, n + 1):
+        t_ns = k * 1_000_000
+        ref = reference_to_msg(setup.reference.sample(t_ns / 1e9), t_ns, k)
+        yield k, t_ns, ref, state_to_msg(x, np.zeros(3), t_ns, k)
+
+
+def _answered(peer, t_ns: int, seconds: float) -> bool:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if t_ns in peer.by_stamp["controller_status"]:
+            return True
+        peer.ex.spin_once(timeout_sec=0.005)
+    return t_ns in peer.by_stamp["controller_status"]
+
+
+def test_best_effort_state_publisher_feeds_an_overridden_controller(
+    processes, ros_env, rclpy_context
+):
+    proc, peer = start_controller_with_peer(
+        processes, ros_env, rclpy_context, extra=["-p", BEST_EFFORT_STATE], wait_s=WAIT_S
+    )
+    state_pub = _best_effort_state_publisher(peer)
+    peer.spin_until(
+        lambda: state_pub.get_subscription_count() == 1,
+        WAIT_S,
+        f"the best-effort publisher matching bstc_node; {proc.describe()}",
+    )
+    reliability = _controller_state_reliability(peer)
+    resent = 0
+    for _k, t_ns, ref, state in _steps(20):
+        peer.pub["reference"].publish(ref)
+        state_pub.publish(state)
+        # Best effort may lose a sample (not seen on one host): send it again, bounded.
+        while not _answered(peer, t_ns, 5.0):
+            resent += 1
+            assert resent <= 10, f"states not answered; {proc.describe()}"
+            state_pub.publish(state)
+    print(f"\nbstc_node /state subscription {reliability}; 20 states answered, {resent} resent")
+    assert reliability == "BEST_EFFORT"
+    assert proc.stop(10.0) == 0, proc.describe()
+    peer.node.destroy_node()
+
+
+def test_without_the_override_a_best_effort_publisher_does_not_match(
+    processes, ros_env, rclpy_context
+):
+    proc, peer = start_controller_with_peer(processes, ros_env, rclpy_context, wait_s=WAIT_S)
+    state_pub = _best_effort_state_publisher(peer)
+    peer.spin_for(2.0)  # time to match, were it possible (the reliable one already has)
+    reliability = _controller_state_reliability(peer)
+    steps = list(_steps(5))
+    for _k, _t, ref, state in steps:
+        peer.pub["reference"].publish(ref)
+        state_pub.publish(state)
+    peer.spin_for(3.0)
+    unanswered = not peer.by_stamp["controller_status"]
+    matched = state_pub.get_subscription_count()
+    for _k, t_ns, _ref, state in steps:  # the same states, reliably: answered
+        peer.pub["state"].publish(state)
+        peer.spin_until(lambda t=t_ns: t in peer.by_stamp["controller_status"], 10.0, "answer")
+    print(
+        f"\nbstc_node /state subscription {reliability}; best-effort publisher matched "
+        f"{matched}, its states answered: {not unanswered}; sent reliably: answered"
+    )
+    assert reliability == "RELIABLE"
+    assert matched == 0 and peer.pub["state"].get_subscription_count() == 1
+    assert unanswered
+    assert proc.stop(10.0) == 0, proc.describe()
+    peer.node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("override", "words"),
+    [
+        (
+            "qos_overrides./state.subscription.reliability:=bogus",
+            "'bogus' is not allowed; allowed one of reliable|best_effort",
+        ),
+        (
+            "qos_overrides./control_input.publisher.depth:=0",
+            "qos_overrides./control_input.publisher.depth: 0 is out of range; allowed [1, ",
+        ),
+        (
+            "qos_overrides./state.subscription.durability:=transient_local",
+            "policy 'durability' cannot be overridden; allowed history|depth|reliability",
+        ),
+        ("qos_overrides.state.subscription.depth:=5", "not a QoS override; expected"),
+    ],
+)
+def test_a_bad_override_is_refused_in_one_line(ros_env, override: str, words: str) -> None:
+    line = run_refused(
+        node_command("quad_control", "bstc_node", extra=["-p", override]), ros_env, 120.0
+    )
+    assert words in line and "bstc_node:" in line, line
