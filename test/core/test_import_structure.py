@@ -288,11 +288,14 @@ def test_checks_fail_on_a_synthetic_cycle_and_driver_import():
 PYTHON_KEYS = {
     "numpy": "python3-numpy",
     "yaml": "python3-yaml",
-    "numba": "python3-numba-pip",
+    "numba": "python3-numba",
     "matplotlib": "python3-matplotlib",
     "rosbags": "python3-rosbags-pip",
     "ruamel": "python3-ruamel.yaml",
 }
+#: Imports without a rosdep key (rosdistro's rosdep/python.yaml has none): not declared in
+#: package.xml, pip-installed from requirements/python.txt (docs/deployment.md, Packages).
+PIP_ONLY = frozenset({"dask", "distributed"})
 #: What a controller-only install runs: the controller, reference and recorder nodes, the
 #: analysis CLI and bagcheck (quad-analyze).
 VEHICLE_ROOTS = (
@@ -325,6 +328,8 @@ def imported_keys(graph: Mapping[str, Iterable[str]], package: str) -> dict[str,
         for t in sorted(targets):
             top = t.split(".")[0]
             if top == package or top in sys.stdlib_module_names or top == "__future__":
+                continue
+            if top in PIP_ONLY:
                 continue
             out.setdefault(PYTHON_KEYS.get(top, top), name)
     return out
