@@ -25,12 +25,16 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba-pip</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Not declared, no rosdep key exists (rosdistro rosdep/python.yaml): dask and distributed
+       (the dask backend of quad_control.parallel only, imported lazily). pip installs them from
+       requirements/python.txt; docs/deployment.md, Packages. -->
 
   <test_depend>python3-pytest</test_depend>
 
