@@ -5,5 +5,5 @@ float64 u1                  # collective thrust along body z, N
 float64 u2                  # roll torque about body x, N*m
 float64 u3                  # pitch torque about body y, N*m
 float64 u4                  # yaw torque about body z, N*m
-string controller           # name of the law that produced it: bstc | bsmc | pid | (user)
+string controller           # name of the law that produced it: one of the law registry, or the user's own
 bool saturated              # true when the actuator model limited the requested input
