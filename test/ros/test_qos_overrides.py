@@ -2,7 +2,9 @@
 
 - bstc_node with ``qos_overrides./state.subscription.reliability:=best_effort`` is fed by a
   BEST_EFFORT ``state`` publisher of the test: the graph shows its subscription best effort,
-  the publisher matches it and every state sent there is answered.
+  the publisher matches it and every state sent there is answered. The same with
+  ``input.state: odom`` and a BEST_EFFORT nav_msgs/Odometry publisher on ``odom`` (as a
+  simulator bridge or PX4 offers it) and ``qos_overrides./odom.subscription.reliability``.
 - The same bstc_node without the override: its subscription is RELIABLE and never matches the
   best-effort publisher (count 0 while the test's reliable publisher is matched), nothing
   sent there is answered, the same states sent reliably are.
@@ -16,7 +18,13 @@ import time
 
 import numpy as np
 import pytest
-from ros_testing import node_command, run_refused, start_controller_with_peer
+from ros_testing import (
+    TopicPeer,
+    node_command,
+    run_refused,
+    start_controller_with_peer,
+    start_node,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -24,7 +32,10 @@ WAIT_S = 60.0
 BEST_EFFORT_STATE = "qos_overrides./state.subscription.reliability:=best_effort"
 
 
-def _best_effort_state_publisher(peer):
+def _best_effort_publisher(peer, topic: str):
+    """A BEST_EFFORT publisher (LOOP_QOS otherwise) of QuadState on ``state`` or Odometry on
+    ``odom``, on the test's node."""
+    from nav_msgs.msg import Odometry
     from rclpy.qos import ReliabilityPolicy
 
     from quad_common.qos import LOOP_QOS, endpoint_profile
@@ -32,20 +43,21 @@ def _best_effort_state_publisher(peer):
 
     qos = endpoint_profile(LOOP_QOS)
     qos.reliability = ReliabilityPolicy.BEST_EFFORT
-    return peer.node.create_publisher(QuadState, "state", qos)
+    return peer.node.create_publisher({"state": QuadState, "odom": Odometry}[topic], topic, qos)
 
 
-def _controller_state_reliability(peer) -> str:
-    """Reliability of bstc_node's ``/state`` subscription, as the graph reports it."""
-    infos = peer.node.get_subscriptions_info_by_topic("/state")
+def _controller_state_reliability(peer, topic: str = "state") -> str:
+    """Reliability of bstc_node's ``/<topic>`` subscription, as the graph reports it."""
+    infos = peer.node.get_subscriptions_info_by_topic(f"/{topic}")
     infos = [i for i in infos if i.node_name == "bstc_node"]
     assert len(infos) == 1, infos
     return infos[0].qos_profile.reliability.name
 
 
-def _steps(n: int):
-    """``n`` (k, t_ns, reference, state) of case 1 at its first state, 1 ms apart."""
-    from quad_common.conversions import reference_to_msg, state_to_msg
+def _steps(n: int, topic: str = "state"):
+    """``n`` (k, t_ns, reference, state) of case 1 at its first state, 1 ms apart; the state
+    as QuadState (``topic`` state) or Odometry (odom)."""
+    from quad_common.conversions import reference_to_msg, state_to_msg, state_to_odometry
     from quad_control.core.scenario import load_run
 
     setup = load_run("case1_climb", "bstc")
@@ -53,7 +65,8 @@ def _steps(n: int):
     for k in range(1, n + 1):
         t_ns = k * 1_000_000
         ref = reference_to_msg(setup.reference.sample(t_ns / 1e9), t_ns, k)
-        yield k, t_ns, ref, state_to_msg(x, np.zeros(3), t_ns, k)
+        state = state_to_msg(x, np.zeros(3), t_ns, k) if topic == "state" else None
+        yield k, t_ns, ref, state or state_to_odometry(x, t_ns)
 
 
 def _answered(peer, t_ns: int, seconds: float) -> bool:
@@ -65,21 +78,32 @@ def _answered(peer, t_ns: int, seconds: float) -> bool:
     return t_ns in peer.by_stamp["controller_status"]
 
 
-def test_best_effort_state_publisher_feeds_an_overridden_controller(
-    processes, ros_env, rclpy_context
+@pytest.mark.parametrize("topic", ["state", "odom"])
+def test_a_best_effort_publisher_feeds_an_overridden_controller(
+    processes, ros_env, rclpy_context, topic: str
 ):
-    proc, peer = start_controller_with_peer(
-        processes, ros_env, rclpy_context, extra=["-p", BEST_EFFORT_STATE], wait_s=WAIT_S
+    from quad_control.core.scenario import node_param_files
+    from quad_interfaces.msg import AttitudeAltitudeReference, ControlInput, ControllerStatus
+
+    extra = ["-p", f"qos_overrides./{topic}.subscription.reliability:=best_effort"]
+    if topic == "odom":
+        extra += ["-p", "input.state:=odom"]
+    files = node_param_files("case1_climb", "bstc", "controller")
+    proc = start_node(processes, ros_env, "quad_control", "bstc_node", files, extra)
+    peer = TopicPeer(
+        rclpy_context,
+        {"reference": AttitudeAltitudeReference},
+        {"control_input": ControlInput, "controller_status": ControllerStatus},
     )
-    state_pub = _best_effort_state_publisher(peer)
+    state_pub = _best_effort_publisher(peer, topic)
     peer.spin_until(
         lambda: state_pub.get_subscription_count() == 1,
         WAIT_S,
-        f"the best-effort publisher matching bstc_node; {proc.describe()}",
+        f"the best-effort {topic} publisher matching bstc_node; {proc.describe()}",
     )
-    reliability = _controller_state_reliability(peer)
+    reliability = _controller_state_reliability(peer, topic)
     resent = 0
-    for _k, t_ns, ref, state in _steps(20):
+    for _k, t_ns, ref, state in _steps(20, topic):
         peer.pub["reference"].publish(ref)
         state_pub.publish(state)
         # Best effort may lose a sample (not seen on one host): send it again, bounded.
@@ -87,7 +111,7 @@ def test_best_effort_state_publisher_feeds_an_overridden_controller(
             resent += 1
             assert resent <= 10, f"states not answered; {proc.describe()}"
             state_pub.publish(state)
-    print(f"\nbstc_node /state subscription {reliability}; 20 states answered, {resent} resent")
+    print(f"\nbstc_node /{topic} subscription {reliability}; 20 answered, {resent} resent")
     assert reliability == "BEST_EFFORT"
     assert proc.stop(10.0) == 0, proc.describe()
     peer.node.destroy_node()
@@ -97,7 +121,7 @@ def test_without_the_override_a_best_effort_publisher_does_not_match(
     processes, ros_env, rclpy_context
 ):
     proc, peer = start_controller_with_peer(processes, ros_env, rclpy_context, wait_s=WAIT_S)
-    state_pub = _best_effort_state_publisher(peer)
+    state_pub = _best_effort_publisher(peer, "state")
     peer.spin_for(2.0)  # time to match, were it possible (the reliable one already has)
     reliability = _controller_state_reliability(peer)
     steps = list(_steps(5))
