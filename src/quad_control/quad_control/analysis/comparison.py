@@ -47,7 +47,12 @@ import numpy as np
 from quad_common import layout
 from quad_common.schema import ConfigError
 from quad_control.analysis.cli import write_outputs
-from quad_control.analysis.report import RunReport, analyze, plant_health_section
+from quad_control.analysis.report import (
+    RunReport,
+    analyze,
+    diagnostics_section,
+    plant_health_section,
+)
 from quad_control.bagio import ROLES, BagError
 from quad_control.paper_tables import LABELS, ordered
 from quad_control.study import AFTER_GUST, render
@@ -384,13 +389,12 @@ def render_report(
         "",
     ]
     lines += _loss_table(results)
-    lines += [""] + plant_health_section(
-        [
-            dataclasses.replace(rep, label=f"{r.variant}/{r.case}/{ctrl}")
-            for r in results
-            for ctrl, rep in r.reports.items()
-        ]
-    )
+    every = [
+        dataclasses.replace(rep, label=f"{r.variant}/{r.case}/{ctrl}")
+        for r in results
+        for ctrl, rep in r.reports.items()
+    ]
+    lines += [""] + plant_health_section(every) + diagnostics_section(every)
     lines += ["## Plots", ""]
     for r in results:
         if not r.reports:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from quad_control.analysis.diagnostics import LEVEL_NAMES, NOT_RECORDED, summarize
 from quad_control.bagio import RunData, read_run
 from quad_control.core.metrics import CHANNELS as CH
 from quad_control.core.metrics import INPUTS as IN
@@ -39,7 +40,14 @@ class RunReport:
         }
         if self.run.plant_status is not None:
             out["plant_health"] = dict(self.run.plant_status)
+        out["diagnostics"] = self.diagnostics()
         return out
+
+    def diagnostics(self) -> dict[str, Any]:
+        """``recorded`` (the bag has /diagnostics) and the per-status summary
+        (:func:`quad_control.analysis.diagnostics.summarize`)."""
+        reports = self.run.diagnostics
+        return {"recorded": reports is not None, "statuses": summarize(reports or [])}
 
 
 def analyze(
@@ -204,6 +212,7 @@ def markdown(reports: Sequence[RunReport]) -> str:
         ["run", "topic", "messages", "lost", "missing sequence numbers", "duplicates"], rows
     )
     out += plant_health_section(reports)
+    out += diagnostics_section(reports)
     warnings = [w for r in reports for w in r.run.warnings]
     if warnings:
         out += ["## Warnings", ""] + [f"- {w}" for w in warnings] + [""]
@@ -233,6 +242,40 @@ def plant_health_section(reports: Sequence[RunReport]) -> list[str]:
         "= simulated s / wall s, written as 0 in lockstep).",
         "",
     ] + _table(header, rows)
+
+
+def diagnostics_section(reports: Sequence[RunReport]) -> list[str]:
+    """The "diagnostics" section: per run and status name the worst and final level, the
+    seconds at each level and the first WARN / ERROR message; a run without the topic says
+    so (docs/analysis.md)."""
+    levels = [LEVEL_NAMES[v] for v in sorted(LEVEL_NAMES)]
+    rows, absent = [], []
+    for r in reports:
+        d = r.diagnostics()
+        if not d["recorded"]:
+            absent.append(r.label)
+        elif not d["statuses"]:
+            rows.append([r.label, "(no status of this vehicle)"] + ["–"] * (len(levels) + 4))
+        for st in d["statuses"]:
+            p = st["first_problem"]
+            first = "–" if p is None else f"{p['level']} at {_fmt(p['t_s'])} s: {p['message']}"
+            rows.append(
+                [r.label, st["name"], st["hardware_id"], st["worst"], st["final"]]
+                + [_fmt(st["time_s"][lv]) for lv in levels]
+                + [first.replace("|", "/")]
+            )
+    out = [
+        "## Diagnostics",
+        "",
+        "`/diagnostics` statuses per name: worst and final level, seconds at each level "
+        "(a report holds until the next one of the same status), the first WARN or ERROR.",
+        "",
+    ]
+    if rows:
+        header = ["run", "status", "hardware", "worst", "final"]
+        out += _table(header + [f"{lv} (s)" for lv in levels] + ["first WARN / ERROR"], rows)
+    out += [f"- {label}: {NOT_RECORDED}" for label in absent]
+    return out + ([""] if absent else [])
 
 
 def write_markdown(reports: Sequence[RunReport], path: Path) -> Path:

@@ -48,6 +48,9 @@ from quad_control.bagio.common import (
 )
 
 _SEC, _NANOSEC = "header.stamp.sec", "header.stamp.nanosec"
+DIAGNOSTIC_ARRAY_T = "diagnostic_msgs/msg/DiagnosticArray"
+#: The absolute topic the nodes publish their health on (quad_common.diagnostics.TOPIC).
+DIAGNOSTICS_TOPIC = "/diagnostics"
 _MODE_NAMES = {value: name for name, value in PLANT_MODES.items()}
 #: ControllerStatus float fields -> column in the status rows (message order).
 _STATUS_BLOCK = FloatBlock(STATUS_T, STATUS_FIELDS[0], "compute_time_us")
@@ -143,6 +146,18 @@ def loss_from_sequences(
     )
 
 
+@dataclass(frozen=True)
+class StatusReport:
+    """One DiagnosticStatus of one recorded DiagnosticArray: the array's header stamp (ns),
+    the status's name, hardware_id, level (0 OK .. 3 STALE) and message."""
+
+    stamp_ns: int
+    name: str
+    hardware_id: str
+    level: int
+    message: str
+
+
 @dataclass
 class RunData:
     """One run read from a bag, aligned on the state's stamps (shapes as in layout.py).
@@ -169,6 +184,8 @@ class RunData:
     meta: dict[str, Any] = field(default_factory=dict)
     #: Final PlantStatus of the run (see :func:`plant_health`), None without that topic.
     plant_status: dict[str, Any] | None = None
+    #: Every /diagnostics status of the run's vehicle (bag order), None without the topic.
+    diagnostics: list[StatusReport] | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -251,12 +268,16 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
             for c in reader.connections
             if (c.topic in topics.values())
             or (c.topic == status_topic and c.msgtype == PLANT_STATUS_T)
+            or (c.topic == DIAGNOSTICS_TOPIC and c.msgtype == DIAGNOSTIC_ARRAY_T)
         ]
         try:
             payloads = topic_payloads(reader, conns)
             rows = {role: _decode(role, payloads[topic]) for role, topic in topics.items()}
             empty = Payloads.join([])
             plant = _decode_plant_status(payloads.get(status_topic, empty))
+            diagnostics = None
+            if DIAGNOSTICS_TOPIC in payloads:
+                diagnostics = _decode_diagnostics(payloads[DIAGNOSTICS_TOPIC], ns)
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
         meta: dict[str, Any] = {}
@@ -271,6 +292,7 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
     finally:
         reader.close()
     run = _assemble(path, ns, topics, missing, rows, meta)
+    run.diagnostics = diagnostics
     if plant:
         run.loss[status_topic] = loss_from_sequences(
             status_topic, (m["sequence"] for m in plant), (m["stamp_ns"] for m in plant)
@@ -294,6 +316,22 @@ def _decode_plant_status(payloads: Payloads) -> list[dict[str, Any]]:
         msg = {"stamp_ns": values[_SEC][i] * 1_000_000_000 + values[_NANOSEC][i]}
         msg.update((name, values[name][i]) for name in names)
         out.append(msg)
+    return out
+
+
+def _decode_diagnostics(payloads: Payloads, namespace: str) -> list[StatusReport]:
+    """The statuses of every DiagnosticArray (rosbags' deserializer: variable length), those
+    of vehicle ``namespace`` only (hardware_id; every one for the root namespace)."""
+    store = typestore()
+    out = []
+    for i in range(len(payloads)):
+        msg = store.deserialize_cdr(payloads.raw(i), DIAGNOSTIC_ARRAY_T)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        out += [
+            StatusReport(stamp, s.name, s.hardware_id, int(s.level), s.message)
+            for s in msg.status
+            if not namespace or s.hardware_id == namespace
+        ]
     return out
 
 

@@ -1,0 +1,205 @@
+"""Speed of the bag analysis before and after the chunk-wise decoding (not a test).
+
+Loads ``bagio/read.py`` and ``bagcheck.py`` of git revision ``--rev`` (default: the last
+commit before :mod:`quad_control.bagio.batch`; rosbags' per-message iteration and the
+codec's per-message layouts) as temporary modules and times, side by side in one run:
+
+- ``read_run`` and ``check_bag`` of the recorded bag ``BAG``, old and new, with the check
+  that both give bit-identical arrays (every field of RunData / BagCheck);
+- the decoding alone (every analysed topic's messages -> column arrays);
+- the growth with bag length: the new ``read_run`` on synthetic bags of 20 s and
+  ``--minutes`` minutes (test/analysis/bag_synth.py, 1 kHz, 5 topics, one MCAP file),
+  per message, and the old one on the long bag (``--no-old-long`` skips it: ~20 s CPU);
+- ``quad-analyze BAG`` (``--no-plots`` and with plots) and the comparison report of six
+  20 s runs (two cases x three controllers, synthetic) with plots, in-process.
+
+Times are CPU seconds, best of ``--repeats`` (the machine is shared: wall time is not a
+measure there); messages/s = messages read / CPU s; ``new/old`` < 1 is faster.
+
+    . scripts/env.sh && scripts/run_case.sh case1_climb bstc --duration 20 --out /tmp/run1
+    python bench/analysis_speed.py /tmp/run1 [--rev 1100a75] [--repeats 5] [--minutes 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import io
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "bench"))
+sys.path.insert(0, str(REPO / "test" / "analysis"))
+
+import codec_speed  # noqa: E402
+from bag_synth import first_order_run  # noqa: E402
+
+OLD_REV = "1100a75"
+OLD_FILES = {
+    "old_read": "src/quad_control/quad_control/bagio/read.py",
+    "old_bagcheck": "src/quad_control/quad_control/bagcheck.py",
+}
+
+
+def cpu_s(work: Callable[[], object], repeats: int) -> float:
+    """Smallest CPU time of one ``work()`` call over ``repeats`` calls, s."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        work()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def identical(a: object, b: object) -> bool:
+    """Bit-identical: arrays by dtype, shape and bytes; dataclasses and dicts field by field."""
+    if isinstance(a, np.ndarray):
+        return (
+            isinstance(b, np.ndarray)
+            and a.dtype == b.dtype
+            and a.shape == b.shape
+            and a.tobytes() == b.tobytes()
+        )
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        return type(a).__name__ == type(b).__name__ and all(
+            identical(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)
+        )
+    if isinstance(a, dict):
+        return (
+            isinstance(b, dict) and a.keys() == b.keys() and all(identical(a[k], b[k]) for k in a)
+        )
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(identical(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def message_count(bag: Path) -> int:
+    """Messages read_run decodes: those of its topics (the roles and plant_status)."""
+    from quad_control.bagio import read_run
+
+    run = read_run(bag)
+    return sum(lo.count for lo in run.loss.values())
+
+
+def row(name: str, n: int, old: float | None, new: float, same: bool | None = None) -> None:
+    old_txt = f"old {old:8.3f} s {n / old:10.0f} msg/s   " if old else ""
+    ratio = f"new/old {new / old:6.3f}   " if old else ""
+    same_txt = "" if same is None else f"bit-identical: {'yes' if same else 'NO'}"
+    print(
+        f"{name:34s} {n:8d} msgs   {old_txt}new {new:8.3f} s {n / new:10.0f} msg/s   "
+        f"{ratio}{same_txt}"
+    )
+
+
+def decode_new(bag: Path) -> None:
+    from quad_control.bagio import batch, codec, open_reader
+
+    reader = open_reader(bag)
+    try:
+        for topic, p in batch.topic_payloads(reader, reader.connections).items():
+            c = codec(next(x.msgtype for x in reader.connections if x.topic == topic))
+            batch.columns(c, p, [f.path for f in c.fields])
+    finally:
+        reader.close()
+
+
+def decode_old(bag: Path) -> None:
+    from quad_control.bagio import codec, open_reader
+
+    reader = open_reader(bag)
+    raws: dict[str, list[bytes]] = {}
+    try:
+        for conn, _, raw in reader.messages(connections=reader.connections):
+            raws.setdefault(conn.msgtype, []).append(raw)
+    finally:
+        reader.close()
+    for msgtype, r in raws.items():
+        c = codec(msgtype)
+        c.columns(r, [f.path for f in c.fields])
+
+
+def synthetic(root: Path, seconds: float, name: str) -> Path:
+    from quad_control import bagio
+
+    return bagio.write_sim_result(first_order_run(k=int(seconds * 1000)), root / name)
+
+
+def quiet(work: Callable[[], object]) -> Callable[[], object]:
+    def run() -> object:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            return work()
+
+    return run
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("bag", type=Path, metavar="BAG", help="a recorded bag (run_case.sh)")
+    p.add_argument("--rev", default=OLD_REV, help="git revision of the old reader")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--minutes", type=float, default=10.0, help="length of the long bag")
+    p.add_argument("--no-old-long", action="store_true", help="skip the old reader, long bag")
+    args = p.parse_args()
+
+    from quad_control import bagio
+    from quad_control.analysis import cli, comparison
+    from quad_control.bagcheck import check_bag
+    from quad_control.bagio import read_run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        codec_speed.OLD_FILES = OLD_FILES  # its loader, these files
+        old = codec_speed.load_old(args.rev, root)
+        bag = args.bag
+        n = message_count(bag)
+        print(f"bag {bag}: {n} analysed messages; old = {args.rev}, CPU s best of {args.repeats}")
+        same = identical(old["old_read"].read_run(bag), read_run(bag))
+        t_old = cpu_s(lambda: old["old_read"].read_run(bag), args.repeats)
+        row("read_run", n, t_old, cpu_s(lambda: read_run(bag), args.repeats), same)
+        same = identical(old["old_bagcheck"].check_bag(bag), check_bag(bag))
+        t_old = cpu_s(lambda: old["old_bagcheck"].check_bag(bag), args.repeats)
+        row("check_bag", n, t_old, cpu_s(lambda: check_bag(bag), args.repeats), same)
+        t_old = cpu_s(lambda: decode_old(bag), args.repeats)
+        row(
+            "decode all topics, all fields", n, t_old, cpu_s(lambda: decode_new(bag), args.repeats)
+        )
+
+        short = synthetic(root, 20.0, "short")
+        long = synthetic(root, 60.0 * args.minutes, "long")
+        n_short, n_long = message_count(short), message_count(long)
+        t_short = cpu_s(lambda: read_run(short), args.repeats)
+        row("read_run synthetic 20 s", n_short, None, t_short)
+        t_long = cpu_s(lambda: read_run(long), max(1, args.repeats // 2))
+        t_old = None if args.no_old_long else cpu_s(lambda: old["old_read"].read_run(long), 1)
+        same = (
+            None if args.no_old_long else identical(old["old_read"].read_run(long), read_run(long))
+        )
+        row(f"read_run synthetic {args.minutes:g} min", n_long, t_old, t_long, same)
+        growth = (t_long / n_long) / (t_short / n_short)
+        print(f"growth: per-message CPU, {args.minutes:g} min bag / 20 s bag = {growth:.2f}")
+
+        out = root / "qa"
+        for plots in (False, True):
+            argv = [str(bag), "--out", str(out)] + ([] if plots else ["--no-plots"])
+            t = cpu_s(quiet(lambda argv=argv: cli.main(argv)), args.repeats)
+            print(f"quad-analyze BAG {'with plots' if plots else '--no-plots':12s} {t:8.3f} s CPU")
+        six = root / "six"
+        for case in ("case1_climb", "case2_gust"):
+            for i, ctrl in enumerate(("pid", "bsmc", "bstc")):
+                bagio.write_sim_result(
+                    first_order_run(k=20_000, controller=ctrl, seed=i), six / case / ctrl
+                )
+        t = cpu_s(quiet(lambda: comparison.main(["report", str(six)])), max(1, args.repeats // 2))
+        print(f"comparison report, 6 runs of 20 s, with plots {t:8.3f} s CPU")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
