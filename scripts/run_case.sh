@@ -6,6 +6,7 @@
 #                       [--storage mcap|sqlite3] [--profile paper|physical]
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
 #                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
+#                       [--match-timeout S]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -34,12 +35,14 @@
 # the recorder reported stored (default 1000; 0 = off). --clock: the plant's clock.mode
 # (default publish: its stamps on /clock; system: no /clock, e.g. every vehicle of a fleet
 # but one; follow: realtime only, stamps and steps follow an external /clock).
+# --match-timeout S: every node's graph.match_timeout (start-up wait for its peers, default
+# 30 s; more for many graphs at once on a loaded machine, e.g. a fleet).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
-usage() { usage_lines 3 8; }
+usage() { usage_lines 3 9; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -57,6 +60,7 @@ topics=""
 overlays=()
 profile=paper
 clock=publish
+match_timeout=""
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -72,6 +76,7 @@ while (($#)); do
         --run-id) run_id="${2:?--run-id needs an id}"; shift 2 ;;
         --recorder-lag) recorder_lag="${2:?--recorder-lag needs a number of states}"; shift 2 ;;
         --clock) clock="${2:?--clock needs publish|system|follow}"; shift 2 ;;
+        --match-timeout) match_timeout="${2:?--match-timeout needs seconds}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -89,6 +94,10 @@ esac
 [[ -z "$domain_id" ]] || check_domain_id run_case.sh "$domain_id"
 [[ "$recorder_lag" =~ ^[0-9]+$ ]] && ((recorder_lag == 0 || recorder_lag >= 200)) || {
     echo "run_case.sh: --recorder-lag: '$recorder_lag' is not allowed; allowed 0 or >= 200" >&2
+    exit 2
+}
+[[ -z "$match_timeout" || "$match_timeout" =~ ^[0-9]*\.?[0-9]+$ ]] || {
+    echo "run_case.sh: --match-timeout: '$match_timeout' is not allowed; allowed (0, 3600] s" >&2
     exit 2
 }
 if [[ -n "$duration" ]]; then
@@ -119,7 +128,7 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" \
+    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" "$match_timeout" \
     ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
@@ -132,7 +141,7 @@ from quad_control.core.scenario import node_param_files
 from quad_common.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
- record, recorder_lag, clock, *overlays) = sys.argv[1:]
+ record, recorder_lag, clock, match_timeout, *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -166,6 +175,8 @@ run = {
 }
 if duration:
     run["plant_node"]["duration"] = float(duration)
+if match_timeout:
+    run["/**"]["graph"]["match_timeout"] = float(match_timeout)
 if topics:
     run["recorder_node"]["topics"] = topics
 if mode == "realtime":

@@ -4,6 +4,7 @@
 #
 #   scripts/run_fleet.sh [--vehicle NS:CASE:LAW]... [--out DIR] [--mode lockstep|realtime]
 #                        [--duration S] [--domain-id N] [--topics LIST] [--profile P]
+#                        [--match-timeout S]
 #
 # Default vehicles: uav1:case1_climb:bstc and uav2:case1_climb:pid. Each vehicle is one
 # scripts/run_case.sh run (all its checks: named peers, node watching, bag check) with
@@ -15,6 +16,7 @@
 # single-vehicle run of its case and law. Output lines are prefixed "[NS] ". Exit code: 0
 # all ok, 2 bad arguments or configuration, 1 a run failed (named; the others are stopped
 # and their bags closed), 130/143 interrupted (every run stopped, nothing left behind).
+# --duration, --topics, --profile, --match-timeout: passed to every run_case.sh.
 set -euo pipefail
 set -m  # every run in its own process group (scripts/lib/runs.sh)
 
@@ -23,7 +25,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 . "$root/scripts/lib/common.sh"
 # shellcheck source=lib/runs.sh
 . "$root/scripts/lib/runs.sh"
-usage() { usage_lines 5 6; }
+usage() { usage_lines 5 7; }
 die() {
     echo "run_fleet.sh: $*" >&2
     exit 2
@@ -40,7 +42,7 @@ while (($#)); do
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
         --mode) mode="${2:?--mode needs lockstep|realtime}"; common+=(--mode "$2"); shift 2 ;;
         --domain-id) domain_id="${2:?--domain-id needs a number}"; shift 2 ;;
-        --duration | --topics | --profile) common+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
+        --duration | --topics | --profile | --match-timeout) common+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
         -h | --help) usage ;;
         *) die "unknown option '$1'" ;;
     esac

@@ -483,3 +483,16 @@ def bag_messages(bag: Path) -> dict[str, list[tuple[int, object, bytes]]]:
             msg = reader.deserialize(raw, conn.msgtype)
             out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append((t_ns, msg, bytes(raw)))
     return out
+
+
+def popen_merged(args: Sequence[str], env: dict) -> subprocess.Popen:
+    """Start ``args`` (a script such as run_case.sh) in its own session, stdout and stderr
+    merged into one text pipe (read it with :func:`finish_run`)."""
+    return subprocess.Popen(
+        list(args),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )

@@ -13,11 +13,17 @@
 from __future__ import annotations
 
 import re
-import subprocess
 from pathlib import Path
 
 import pytest
-from ros_testing import finish_run, node_command, run_case_command, run_refused, wait_until
+from ros_testing import (
+    finish_run,
+    node_command,
+    popen_merged,
+    run_case_command,
+    run_refused,
+    wait_until,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -118,7 +124,7 @@ def test_realtime_silent_controller_is_error_failsafe(
 
 @pytest.mark.slow
 def test_lockstep_run_reports_ok(ros_env, rclpy_context, tmp_path: Path) -> None:
-    proc = subprocess.Popen(
+    proc = popen_merged(
         run_case_command(
             "case1_climb",
             "pid",
@@ -127,11 +133,7 @@ def test_lockstep_run_reports_ok(ros_env, rclpy_context, tmp_path: Path) -> None
             "0.5",
             domain_id=ros_env["ROS_DOMAIN_ID"],
         ),
-        env=ros_env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
+        ros_env,
     )
     probe = DiagnosticsProbe(rclpy_context)
     try:

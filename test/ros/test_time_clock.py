@@ -19,7 +19,6 @@ every state, its own process).
 from __future__ import annotations
 
 import re
-import subprocess
 import time
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from ros_testing import (
     bag_messages,
     finish_run,
     node_command,
+    popen_merged,
     run_case_command,
     run_refused,
 )
@@ -179,18 +179,22 @@ def test_realtime_graph_stamps_ros_time_on_the_grid(ros_env, tmp_path: Path) -> 
     answers a state; /clock is not recorded but published (the plant's log)."""
     out = tmp_path / "rt"
     before = time.time_ns()
-    proc = subprocess_run(
-        run_case_command(
-            "case1_climb",
-            "pid",
-            out,
-            "--mode",
-            "realtime",
-            "--duration",
-            "0.5",
-            domain_id=ros_env["ROS_DOMAIN_ID"],
+    proc = finish_run(
+        popen_merged(
+            run_case_command(
+                "case1_climb",
+                "pid",
+                out,
+                "--mode",
+                "realtime",
+                "--duration",
+                "0.5",
+                domain_id=ros_env["ROS_DOMAIN_ID"],
+            ),
+            ros_env,
         ),
-        ros_env,
+        "run_case.sh",
+        WAIT_S * 2,
     )
     after = time.time_ns()
     msgs = bag_messages(out)
@@ -208,19 +212,6 @@ def test_realtime_graph_stamps_ros_time_on_the_grid(ros_env, tmp_path: Path) -> 
         assert stamps[-1] >= states[-1], topic
     answered = {_stamp(m) for _, m, _ in msgs["control_input"]}
     assert answered and answered <= set(states)
-
-
-def subprocess_run(args: list[str], env: dict) -> str:
-    """Run ``args`` (run_case.sh) to completion; its output (AssertionError unless exit 0)."""
-    proc = subprocess.Popen(
-        args,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    return finish_run(proc, "run_case.sh", WAIT_S * 2)
 
 
 @pytest.mark.parametrize(

@@ -362,7 +362,8 @@ class PlantNode(GraphNode):
         )
         self.get_logger().info(
             f"{self.mode}: {self.steps} steps of {self.period_ns / 1e9:g} s "
-            f"({self.substeps} RK4 substeps), waiting for {waiting_for}"
+            f"({self.substeps} RK4 substeps), clock.mode {self.clock_mode}, odometry child "
+            f"frame {self.child_frame}, waiting for {waiting_for}"
         )
 
     def _set_time_source(self) -> None:
