@@ -3,13 +3,15 @@
 The bag directory of ``scripts/run_case.sh case1_climb pid`` (lockstep, 20 s simulated) is a
 2 MiB tmpfs (mounted on the empty ``--out`` directory; the run's logs stay beside it on the
 normal file system), which fills after a few simulated seconds. The recorder must detect the
-write error (ENOSPC), stop recording, close the bag with the segments it closed before (a
-readable, gap-free prefix of the run) and exit 1; run_case.sh then stops the run and exits
-non-zero with one stderr line naming the recorder and ENOSPC; no process is left behind.
+write error (ENOSPC), stop recording, close its one file with the chunks that reached the
+disk (cut at the last complete chunk, summary and footer appended in place: a readable,
+gap-free prefix of the run, without ``recover``) and exit 1; run_case.sh then stops the run
+and exits non-zero with one stderr line naming the recorder and ENOSPC; no process is left
+behind.
 
 Needs root (``mount -t tmpfs``; it works in this project's containers and CI): skipped with
-the reason otherwise. Without mounts, a file size limit (``ulimit -f``, EFBIG) does not fill
-a segmented bag (each 1 s segment is its own file), so it is not used here.
+the reason otherwise. The same path without root, with a file size limit (EFBIG):
+test/analysis/test_bagio_single_file.py.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ it must notice the death within 2 s (functional bound of the issue; printed: mea
 the kill to its "stopping the run" stdout line), stop the other nodes, exit non-zero with
 exactly one stderr line naming the node and ``status 137 (SIGKILL)``, leave no process of
 its process group behind, and leave a bag that reads back: gap-free, up to the failure
-(after a recorder death, recovered from its closed segments).
+(after a recorder death, recovered: its one file closed at its last complete chunk).
 """
 
 from __future__ import annotations

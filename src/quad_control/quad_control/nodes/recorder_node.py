@@ -13,7 +13,10 @@ metadata.yaml lists per topic the QoS our publishers offer (:func:`offered_qos`)
 recorded by default beside the loop topics, whether or not a node publishes it (the start-up
 does not wait for a publisher of it); its messages are checked by decoding them (a buffer
 that does not decode is counted as malformed, not recorded). It is wall-clock driven, so it
-is no part of a lockstep run's determinism.
+is no part of a lockstep run's determinism, and its header stamps are the publishing node's
+clock (wall time without ``use_sim_time``): its bag time is therefore the run time at which
+it arrived (:attr:`RecorderNode.run_ns`, the newest loop-topic stamp stored), which keeps
+the bag's time range the run's (a viewer's timeline is not stretched to 1970).
 
 Stop: SIGINT/SIGTERM set a flag; the node keeps taking messages until none has arrived for
 ``drain_time`` (wall s), then closes the bag normally and prints one line of per-topic
@@ -118,7 +121,7 @@ RECORDER_SCHEMA: tuple[Field, ...] = (
         0,
         "start a new bag file once one has this many bytes (checked per chunk); 0: one file",
         low=0,
-        high=2**50,
+        high=10**15,
         read_only=True,
     ),
     Field(
@@ -203,6 +206,7 @@ class RecorderNode(GraphNode):
         except BagError as exc:
             raise ConfigError(f"output: {exc}") from None
         self.subs: dict[str, Any] = {}
+        self.run_ns = 0  # newest loop-topic stamp stored, ns: the bag time of /diagnostics
         self.states = 0  # state messages stored
         self.progress_pub = (
             self.create_publisher(UInt64, self.progress_topic(), LOOP_QOS)
@@ -260,7 +264,13 @@ class RecorderNode(GraphNode):
             data = msg if isinstance(msg, bytes) else serialize_message(msg)
             if tag and data.endswith(tag):  # the bag holds the payload without the run tag
                 data = data[: -len(tag)]
-            write(topic, bag_type, header_ns(data), data)
+            if topic == diagnostics.TOPIC:
+                write(topic, bag_type, self.run_ns, data)
+            else:
+                t_ns = header_ns(data)
+                if t_ns > self.run_ns:
+                    self.run_ns = t_ns
+                write(topic, bag_type, t_ns, data)
 
         return publish_and_record
 
@@ -298,8 +308,11 @@ class RecorderNode(GraphNode):
                 return
             if size != len(data):  # without the run tag
                 data = data[:size]
+            t_ns = header_ns(data)
+            if t_ns > self.run_ns:
+                self.run_ns = t_ns
             try:
-                self.bag.write_raw(resolved, bag_type, header_ns(data), data)
+                self.bag.write_raw(resolved, bag_type, t_ns, data)
             except BagError as exc:
                 self._write_failed(exc)
                 return
@@ -326,13 +339,12 @@ class RecorderNode(GraphNode):
         def on_raw(data: bytes) -> None:
             try:
                 deserialize(data, bag_type)
-                t_ns = header_ns(data)
             except Exception as exc:  # noqa: BLE001 - any undecodable buffer: one line
                 self.malformed[topic] = self.malformed.get(topic, 0) + 1
                 self.error_every(f"{topic}: malformed message refused: {exc}", key="malformed")
                 return
             try:
-                self.bag.write_raw(resolved, bag_type, t_ns, data)
+                self.bag.write_raw(resolved, bag_type, self.run_ns, data)
             except BagError as exc:
                 self._write_failed(exc)
 
