@@ -235,13 +235,13 @@ cleanup() {
     wait 2>/dev/null || true  # the plant log's tee (a process substitution) too
     return 0
 }
-# stop_pid PID NAME [TERM_AFTER]: SIGINT (repeated each second: a node still importing has not
-# installed its handler yet), after TERM_AFTER tenths of a second SIGTERM (a stopping node
-# then gives up waiting for acknowledgements: a dead peer never sends them), up to 10 s in
-# all, then SIGKILL; returns the exit code.
+# stop_pid PID NAME [TERM_AFTER [KILL_AFTER]]: SIGINT (repeated each second: a node still
+# importing has not installed its handler yet), after TERM_AFTER tenths of a second SIGTERM (a
+# stopping node then gives up waiting for acknowledgements: a dead peer never sends them), up
+# to KILL_AFTER tenths (default 100: 10 s) in all, then SIGKILL; returns the exit code.
 stop_pid() {
-    local pid="$1" t=0 term_after="${3:-0}"
-    while kill -0 "$pid" 2>/dev/null && ((t < 100)); do
+    local pid="$1" t=0 term_after="${3:-0}" kill_after="${4:-100}"
+    while kill -0 "$pid" 2>/dev/null && ((t < kill_after)); do
         ((t % 10 == 0)) && kill -INT "$pid" 2>/dev/null
         ((term_after && t == term_after)) && kill -TERM "$pid" 2>/dev/null
         sleep 0.1
@@ -285,20 +285,20 @@ last_error() {
     grep -E '^\[ERROR\]|^error: ' "$f" 2>/dev/null | tail -n 1 | sed -E 's/^\[ERROR\] \[[^]]*\] \[[^]]*\]: //; s/^error: //' |
         cut -c1-300 || true
 }
-# stop_nodes TERM_AFTER: stop every node still running: the publishers all at once (plant,
-# controller, disturbance, reference: each waits for its last messages to be acknowledged;
-# SIGINT repeated each second, SIGTERM after TERM_AFTER tenths of a second if not 0, SIGKILL
-# after 10 s), then the recorder (it drains, closes the bag and prints its counts), the same
+# stop_nodes TERM_AFTER [KILL_AFTER]: stop every node still running: the publishers all at
+# once (plant, controller, disturbance, reference: each waits for its last messages to be
+# acknowledged; SIGINT repeated each second, SIGTERM after TERM_AFTER tenths of a second if
+# not 0, SIGKILL after KILL_AFTER tenths, default 100: 10 s), then the recorder (it drains, closes the bag and prints its counts), the same
 # way. Sets rec_rc; returns 1 if a publisher failed.
 stop_nodes() {
-    local i t node_rc failed=0 alive
-    for ((t = 0; t <= 100; t++)); do
+    local i t node_rc failed=0 alive kill_at="${2:-100}"
+    for ((t = 0; t <= kill_at; t++)); do
         alive=0
         for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
             [[ -z "${pids[$i]}" || "${names[$i]}" == recorder ]] && continue
             kill -0 "${pids[$i]}" 2>/dev/null || continue
             alive=1
-            if ((t == 100)); then
+            if ((t == kill_at)); then
                 note "${names[$i]} did not stop after SIGINT; killing it"
                 kill -KILL "${pids[$i]}" 2>/dev/null || true
             elif (($1 && t == $1)); then
@@ -322,7 +322,7 @@ stop_nodes() {
     done
     rec_rc=0
     if ((record)) && [[ -n "${pids[0]}" ]]; then
-        stop_pid "${pids[0]}" recorder "$1" || rec_rc=$?
+        stop_pid "${pids[0]}" recorder "$1" "$kill_at" || rec_rc=$?
         pids[0]=""
     fi
     return "$failed"
@@ -391,7 +391,10 @@ fi
 # The plant is done: stop the publishers first (each waits for its last messages to be
 # acknowledged), the recorder last (it drains, closes the bag and prints its counts).
 rc=0
-stop_nodes 0 || rc=1
+# SIGKILL only after graph.ack_timeout (30 s) + 10 s: a node that waits for its last
+# acknowledgements gives up by itself after ack_timeout (on a machine at load 50 a starved
+# reference_node took 10 s to stop, and a kill at 10 s failed a complete run).
+stop_nodes 0 400 || rc=1
 if ((record)); then
     grep -E '^\[recorder_node\] (bag|error)' "$log_dir/recorder.log" || true
     if ((rec_rc != 0)); then
