@@ -149,7 +149,7 @@ def _records(buf: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, ...]:
     return (pos + _REC_DATA)[order], (length - _REC_FIELDS)[order], log_ns[order]
 
 
-def _indexed(reader: AnyReader) -> list[McapReader] | None:
+def indexed_mcap_files(reader: AnyReader) -> list[McapReader] | None:
     """The MCAP files of ``reader`` in rosbags' order if every one has a chunk index and no
     per-message or per-file compression; else None."""
     files = []
@@ -164,9 +164,9 @@ def _indexed(reader: AnyReader) -> list[McapReader] | None:
 def topic_payloads(reader: AnyReader, connections: Collection[Any]) -> dict[str, Payloads]:
     """Every message of ``connections`` (of an open ``reader``) per topic, in the order
     ``reader.messages(connections)`` yields them: through the chunk indexes when every file
-    is an indexed MCAP file (:func:`_indexed`), else through ``reader.messages``."""
+    is an indexed MCAP file (:func:`indexed_mcap_files`), else through ``reader.messages``."""
     topics = {c.topic for c in connections}
-    files = _indexed(reader)
+    files = indexed_mcap_files(reader)
     if files is None:
         raws: dict[str, list[bytes]] = {t: [] for t in topics}
         times: dict[str, list[int]] = {t: [] for t in topics}
