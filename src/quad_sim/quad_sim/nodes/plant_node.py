@@ -367,15 +367,15 @@ class PlantNode(GraphNode):
         )
 
     def _set_time_source(self) -> None:
-        """``clock.mode: follow`` turns ``use_sim_time`` on (the node clock is /clock); a
+        """``clock.mode: follow`` turns ``use_sim_time`` on (the node clock is /clock); in real
+        time ``system`` with ``use_sim_time: true`` is follow (it waits for a /clock time); a
         real-time plant that publishes /clock must not also follow it (ConfigError)."""
+        sim_time = self.get_parameter("use_sim_time").value
+        if self.mode == "realtime" and sim_time and self.clock_mode == "system":
+            self.clock_mode = "follow"
         if self.clock_mode == "follow":
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        elif (
-            self.clock_mode == "publish"
-            and self.mode == "realtime"
-            and self.get_parameter("use_sim_time").value
-        ):
+        elif self.clock_mode == "publish" and self.mode == "realtime" and sim_time:
             raise ConfigError(
                 f"{PLANT_NODE}: clock.mode: 'publish' is not allowed with use_sim_time: "
                 "true in realtime (the plant would follow its own /clock); allowed "
