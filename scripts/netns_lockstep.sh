@@ -25,6 +25,8 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
+# shellcheck source=lib/netns.sh
+. "$root/scripts/lib/netns.sh"
 usage() { usage_lines 4 5; }
 (($# >= 2)) || usage
 case_name="$1"
@@ -80,34 +82,13 @@ cleanup() {
         kill -KILL "$pid" 2>/dev/null || true
         wait "$pid" 2>/dev/null || true
     done
-    ip netns del "$ns_a" 2>/dev/null || true
-    ip netns del "$ns_b" 2>/dev/null || true
+    netns_pair_down "$ns_a" "$ns_b"
 }
 trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-ip netns add "$ns_a"
-ip netns add "$ns_b"
-ip link add "$veth_a" netns "$ns_a" type veth peer name "$veth_b" netns "$ns_b"
-ip -n "$ns_a" addr add "$addr_a/30" dev "$veth_a"
-ip -n "$ns_b" addr add "$addr_b/30" dev "$veth_b"
-for side in "$ns_a:$veth_a" "$ns_b:$veth_b"; do
-    ip -n "${side%%:*}" link set lo up
-    ip -n "${side%%:*}" link set "${side#*:}" up
-done
-# The veth carrier comes up asynchronously after both ends are set up. Fast DDS drops a
-# whitelisted interface that is not yet running ("All whitelist interfaces were filtered
-# out") and the participant then never discovers its peer, so wait for LOWER_UP on both ends.
-link_running() { ip -n "$1" link show dev "$2" | grep -q 'LOWER_UP'; }
-for _ in $(seq 100); do
-    link_running "$ns_a" "$veth_a" && link_running "$ns_b" "$veth_b" && break
-    sleep 0.05
-done
-if ! { link_running "$ns_a" "$veth_a" && link_running "$ns_b" "$veth_b"; }; then
-    echo "netns_lockstep.sh: veth pair $veth_a/$veth_b has no carrier after 5 s" >&2
-    exit 1
-fi
+netns_pair_up "$ns_a" "$ns_b" "$veth_a" "$veth_b" "$addr_a" "$addr_b"
 
 # profile FILE OWN_ADDRESS PEER_ADDRESS: Fast DDS XML confining a participant to the link.
 profile() {
