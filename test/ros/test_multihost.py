@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from netns_testing import require_netns
 from ros_testing import REPO_ROOT, communicate_or_interrupt, make_ros_env
 
 pytestmark = pytest.mark.ros
@@ -49,34 +50,10 @@ SCRIPT = REPO_ROOT / "scripts" / "netns_lockstep.sh"
 TIMEOUT_S = 120.0
 
 
-def _namespaces_refused() -> str | None:
-    """Why this machine cannot create network namespaces, or None when it can."""
-    if os.geteuid() != 0:
-        return "network namespaces need root (CAP_NET_ADMIN)"
-    name = f"quad-probe-{os.getpid()}"
-    probe = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
-    if probe.returncode != 0:
-        return f"'ip netns add' refused: {probe.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", name], check=True)
-    return None
-
-
-REFUSED = (
-    _namespaces_refused()
-    if Path("/usr/sbin/ip").exists() or Path("/sbin/ip").exists()
-    else "iproute2 ('ip') is not installed"
-)
-REQUIRED = os.environ.get("QUAD_REQUIRE_NETNS") == "1"
-
-
 @pytest.fixture
 def netns() -> None:
     """Skip (or, with QUAD_REQUIRE_NETNS=1, fail) when network namespaces are refused."""
-    if REFUSED is None:
-        return
-    if REQUIRED:
-        pytest.fail(f"QUAD_REQUIRE_NETNS=1 but {REFUSED}", pytrace=False)
-    pytest.skip(f"{REFUSED} (QUAD_REQUIRE_NETNS=1 makes this a failure)")
+    require_netns()
 
 
 needs_netns = pytest.mark.usefixtures("netns")
