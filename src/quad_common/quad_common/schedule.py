@@ -146,7 +146,7 @@ class SchedulePublisher(GraphNode):
                 QuadState,
                 self.resolve_topic_name("state"),
                 (lambda _msg: None) if on_state is None else self._timed(on_state),
-                LOOP_QOS,
+                self.overridden_qos("state", "subscription", LOOP_QOS),  # its qos_overrides
                 raw=True,
             )
             if on_state is None:
