@@ -7,16 +7,18 @@ count: 0 messages lost.
 
 SIGKILL: a lockstep graph of 60 s simulated is started by hand (recorder, reference,
 disturbance, controller, plant) plus a state subscriber in the test process (the witness).
-Once the recorder has closed 3 segments the plant is frozen (SIGSTOP) and the recorder gets
-SIGKILL at once, mid-stream; the witness then takes what was in flight, so its newest stamp
-is the last state published before the kill. ``python -m quad_control.bagio recover BAG``
-(the documented command) must rebuild a readable bag whose states are gap-free from
-sequence 0, and the stamps lost = (test's newest stamp) - (bag's newest stamp) must be at
-most one segment (segment_seconds = 1 s of message time): a segment closes after 1 s of
-message time or wall time, whichever comes first, so only the open one can be lost, plus
-what the recorder had not stored yet: the plant's back-pressure (``lockstep.recorder_lag``,
-as run_case.sh sets it) keeps that below RECORDER_LAG states. (Without back-pressure the
-recorder fell behind a fast lockstep plant under load and 1.316 s were lost.)
+Once the recorder's one file holds 3000 states (its live metadata.yaml says so) the plant
+is frozen (SIGSTOP) and the recorder gets SIGKILL at once, mid-stream; the witness then
+takes what was in flight, so its newest stamp is the last state published before the kill.
+The file has no footer then; ``python -m quad_control.bagio recover BAG`` (the documented
+command) must close it into a readable bag (still one file, read whole by the ``mcap``
+package too) whose states are gap-free from sequence 0, and the stamps lost = (test's
+newest stamp) - (bag's newest stamp) must be at most 1 s (the issue's bound): a chunk goes
+to disk after ``chunk_seconds`` = 0.5 s of message time or wall time, whichever comes
+first, so only the open one can be lost, plus what the recorder had not stored yet: the
+plant's back-pressure (``lockstep.recorder_lag``, as run_case.sh sets it) keeps that below
+RECORDER_LAG states. (Without back-pressure the recorder fell behind a fast lockstep plant
+under load and 1.316 s were lost.)
 """
 
 from __future__ import annotations
@@ -30,9 +32,12 @@ import time
 
 import pytest
 import yaml
-from ros_testing import ALLOCATOR, REPO_ROOT, make_ros_env, wait_until
+from mcap.reader import make_reader
+from ros_testing import ALLOCATOR, REPO_ROOT, bag_state_count, make_ros_env, wait_until
 
 RECORDER_LAG = 200  # states (0.2 s) the plant may publish ahead of what the recorder stored
+CHUNK_SECONDS = 0.5  # recorder_node chunk_seconds (its default, set here explicitly)
+LOSS_BOUND_S = 1.0  # issue 12 item 9: a SIGKILL of the recorder loses at most 1 s
 
 pytestmark = pytest.mark.ros
 
@@ -61,6 +66,8 @@ def test_clean_stop_loses_no_message(tmp_path):
                     str(domain),
                     "--storage",
                     storage,
+                    "--match-timeout",
+                    "150",  # s: node start-up at load 30 outlasts the default 30 s
                     "--out",
                     str(tmp_path / storage),
                 ],
@@ -95,7 +102,7 @@ def test_clean_stop_loses_no_message(tmp_path):
             assert lost[topic] == 0
 
 
-def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_the_rest(
+def test_sigkill_of_the_recorder_loses_at_most_one_chunk_and_recover_closes_the_file(
     processes, ros_env, rclpy_context, tmp_path
 ):
     """See the module docstring; prints the lost time and the recovered counts."""
@@ -125,7 +132,7 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
                 "recorder_node": {
                     "ros__parameters": {
                         "output": str(bag),
-                        "segment_seconds": 1.0,
+                        "chunk_seconds": CHUNK_SECONDS,
                         "progress": True,
                     }
                 },
@@ -170,9 +177,9 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
         start("quad_control", "bstc_node", "controller")
         plant = start("quad_sim", "plant_node", "plant_node")
         wait_until(
-            lambda: len(list(bag.glob("bag_*.mcap"))) >= 3 or not plant.alive(),
+            lambda: bag_state_count(bag) >= 3000 or not plant.alive(),
             WAIT_S,
-            f"3 closed segments; {recorder.describe()}",
+            f"3000 states on disk; {recorder.describe()}",
         )
         assert plant.alive(), plant.describe()
         plant.signal(signal.SIGSTOP)  # freeze the publisher: the reference count is exact
@@ -211,9 +218,14 @@ def test_sigkill_of_the_recorder_loses_at_most_one_segment_and_recover_restores_
         f"\nSIGKILL at state stamp {t_kill / 1e9:.3f} s; {readable_before}; after "
         f"`python -m quad_control.bagio recover`: {data.t_ns.size} states "
         f"0..{data.t_ns[-1] / 1e9:.3f} s, gaps {state.lost}; lost the last {lost_s:.3f} s "
-        f"(bound: one segment, 1 s, + the recorder lag the plant allows, "
-        f"{RECORDER_LAG * 1e-3:g} s); recover said: {rec.stdout.strip()}"
+        f"(bound {LOSS_BOUND_S:g} s: one chunk, {CHUNK_SECONDS:g} s, + the recorder lag the "
+        f"plant allows, {RECORDER_LAG * 1e-3:g} s); recover said: {rec.stdout.strip()}"
     )
     assert state.first_sequence == 0 and state.lost == 0
-    assert len(list(bag.glob("bag_*.mcap"))) >= 3 and data.t_ns.size > 0
-    assert 0.0 <= lost_s <= 1.0 + RECORDER_LAG * 1e-3
+    assert [p.name for p in bag.glob("*.mcap")] == ["bag_0.mcap"] and data.t_ns.size >= 3000
+    assert 0.0 <= lost_s <= LOSS_BOUND_S
+    with (bag / "bag_0.mcap").open("rb") as fh:  # an independent reader: the file is whole
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        n = sum(1 for _ in reader.iter_messages())
+    assert summary is not None and summary.statistics.message_count == n > 0
