@@ -142,7 +142,7 @@ def test_standard_vehicle_flown_by_bstc_on_odometry_and_wrench(
         f"ignored {summary[3]}"
     )
     ctl_out = ctl_proc.stderr_text
-    assert "following /odom" in ctl_out, ctl_proc.describe()
+    assert "following odom" in ctl_out, ctl_proc.describe()
     assert code_ctl == 0, ctl_proc.describe()
     assert code_veh == 0, veh.describe()
     assert np.isfinite(a).all()

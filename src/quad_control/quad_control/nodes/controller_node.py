@@ -320,10 +320,10 @@ class ControllerNode(GraphNode):
             self.state_sub = self.create_subscription(
                 QuadState, "state", self._on_state, LOOP_QOS, raw=True
             )
-        source = "reference model" if self.model is not None else "reference"
-        self.get_logger().info(
-            f"{source} and outputs matched; following {self.state_sub.topic_name}"
-        )
+        source = "reference model ready" if self.model is not None else "reference"
+        outputs = "control_input" + (" or wrench" if self.wrench_pub else "")
+        topic = "odom" if self.odom_input else "state"
+        self.get_logger().info(f"{source} and {outputs} matched; following {topic}")
 
     def _on_reference(self, raw: bytes) -> None:
         if not self.admit("reference", "reference", raw):
