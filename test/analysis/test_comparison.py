@@ -195,3 +195,17 @@ def test_plan_prints_duration_and_control_periods(capsys):
     for case in ("case1_climb", "case2_gust"):
         assert comparison.main(["plan", case, "pid", "bsmc", "bstc"]) == 0
         assert [float(v) for v in capsys.readouterr().out.split()] == [20.0, 0.001, 0.001, 0.001]
+
+
+def test_report_writes_only_into_its_dir(tmp_path, monkeypatch):
+    """The report (with plots) writes under DIR only: nothing in the working directory."""
+    _layout(tmp_path / "runs", controllers=("pid", "bstc"))
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    assert comparison.main(["report", str(tmp_path / "runs")]) == 0
+    assert list(cwd.iterdir()) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cwd", "runs"]
+    assert (tmp_path / "runs" / "report.md").is_file()
+    assert (tmp_path / "runs" / "case2_gust" / comparison.ANALYSIS_DIR / "altitude.png").is_file()
+    assert "## Diagnostics" in (tmp_path / "runs" / "report.md").read_text()
