@@ -5,23 +5,22 @@ The sweep: a Monte Carlo of ``--n`` vehicles x the paper's three laws (one task 
 ``--iterations``, 2 training scenarios: one task per scenario and evaluation). Run, in one
 process and side by side, on: local 1 and 2 workers (multiprocessing), dask LocalCluster 1 and
 2 workers (each a separate ``distributed`` worker process; cluster start-up timed apart).
-Every configuration's results are checked equal to the serial ones before its time is
-reported. Also measured: the dask backend's per-task overhead (``--tasks`` no-op tasks,
-wall / task, minus the local serial cost of the same call) and, per dask worker process,
-the one-off initializer time (numba kernels loaded once per worker, quad_control.parallel
-worker_state).
+The configurations run in interleaved rounds (the machine is shared; best round reported)
+and every result is checked equal to the serial one. Also measured: the per-task overhead
+of each backend (one map of ``--tasks`` no-op tasks, wall / task) and, per dask worker
+process, the one-off initializer time (numba kernels loaded once per worker,
+quad_control.parallel worker_state).
 
-    . scripts/env.sh && python bench/dask_sweep.py [--n 2000 --duration 2 --particles 10
-                                                    --iterations 3 --tasks 200]
+    . scripts/env.sh && python bench/dask_sweep.py [--n 2000 --duration 1 --particles 10
+                                                    --iterations 3 --tasks 200 --rounds 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
-
-import numpy as np
 
 from quad_control.core.controllers import law_names
 from quad_control.parallel import make_backend, parallel_map
@@ -67,52 +66,64 @@ def overhead(backend, tasks: int) -> float:
     return (time.perf_counter() - t0) / tasks
 
 
+CONFIGS = (("local", 1), ("local", 2), ("dask", 1), ("dask", 2))
+
+
 def main() -> None:
-    """Run every configuration, print one markdown table."""
+    """Start every backend, run ``--rounds`` rounds of the sweep on each in turn (the
+    machine is shared: interleaved, best round reported), print one markdown table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
-    ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--particles", type=int, default=10)
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--tune-duration", type=float, default=4.0)
     ap.add_argument("--tasks", type=int, default=200)
+    ap.add_argument("--rounds", type=int, default=2)
     args = ap.parse_args()
     print(
         f"Monte Carlo N = {args.n} x {len(law_names(paper=True))} laws, {args.duration:g} s; "
         f"quad-tune bstc {args.particles} particles x {args.iterations} iterations, "
-        f"{args.tune_duration:g} s; dask overhead over {args.tasks} no-op tasks"
+        f"{args.tune_duration:g} s; dask overhead over {args.tasks} no-op tasks; best of "
+        f"{args.rounds} interleaved rounds; load average at start "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
-    print(
-        "| backend | workers | start-up s | Monte Carlo s | quad-tune s | total s | "
-        "per-task overhead ms | initializer s per worker |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
-    reference = None
-    for name, workers in (("local", 1), ("local", 2), ("dask", 1), ("dask", 2)):
-        t0 = time.perf_counter()
-        with make_backend(name, workers) as backend:
-            start = time.perf_counter() - t0
-            mc, tune, t_mc, t_tune = sweep(backend, args)
-            if reference is None:
-                reference = (mc, tune)
-            assert repr(mc) == repr(reference[0]), (
-                f"{name} {workers}: Monte Carlo differs from serial"
-            )
-            assert repr(tune) == repr(reference[1]), (
-                f"{name} {workers}: quad-tune differs from serial"
-            )
+    backends, start = {}, {}
+    try:
+        for cfg in CONFIGS:
+            t0 = time.perf_counter()
+            backends[cfg] = make_backend(*cfg)
+            start[cfg] = time.perf_counter() - t0
+        best: dict = {cfg: (math.inf, math.inf) for cfg in CONFIGS}
+        reference = None
+        for _ in range(args.rounds):
+            for cfg, backend in backends.items():
+                mc, tune, t_mc, t_tune = sweep(backend, args)
+                if reference is None:
+                    reference = (repr(mc), repr(tune))
+                assert repr(mc) == reference[0], f"{cfg}: Monte Carlo differs from serial"
+                assert repr(tune) == reference[1], f"{cfg}: quad-tune differs from serial"
+                best[cfg] = (min(best[cfg][0], t_mc), min(best[cfg][1], t_tune))
+        print(
+            "| backend | workers | start-up s | Monte Carlo s | quad-tune s | total s | "
+            "per-task overhead ms | initializer s per worker |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
+        for cfg, backend in backends.items():
             per_task = overhead(backend, args.tasks)
             init = "-"
-            if name == "dask":
+            if backend.name == "dask":
                 states = backend.worker_states().values()
-                init = ", ".join(
-                    f"{sum(s['init_s'].values()):.2f}" for s in sorted(states, key=str)
-                )
-        print(
-            f"| {name} | {workers} | {start:.1f} | {t_mc:.1f} | {t_tune:.1f} | "
-            f"{t_mc + t_tune:.1f} | {1e3 * per_task:.2f} | {init} |"
-        )
-    assert reference is not None and np.isfinite(reference[1]["cost"])
+                init = ", ".join(f"{sum(s['init_s'].values()):.2f}" for s in states)
+            t_mc, t_tune = best[cfg]
+            print(
+                f"| {cfg[0]} | {cfg[1]} | {start[cfg]:.1f} | {t_mc:.1f} | {t_tune:.1f} | "
+                f"{t_mc + t_tune:.1f} | {1e3 * per_task:.2f} | {init} |"
+            )
+    finally:
+        for backend in backends.values():
+            backend.close()
+    print(f"load average at end {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
