@@ -33,10 +33,11 @@ CASE = "case1_climb"
 VEHICLES = {"uav1": "bstc", "uav2": "pid"}
 DURATION = "0.3"
 TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status,odom"
-RUN_TIMEOUT_S = 400.0
+RUN_TIMEOUT_S = 900.0
 #: graph.match_timeout of every node, s: ten niced processes start at once on a loaded
-#: 2-core machine (the default 30 s was seen to expire before the recorder had imported).
-MATCH_TIMEOUT = "150"
+#: 2-core machine (with other graphs at real-time priority on it, 30 s and 150 s were seen to
+#: expire before a niced recorder had imported).
+MATCH_TIMEOUT = "300"
 
 
 def _watch_clock(context, proc: subprocess.Popen) -> list[tuple[set, list]]:

@@ -1,7 +1,8 @@
 """The time model (docs/interfaces.md, "Time"): real-time stamps from the node clock, a plant
 that follows an external /clock, and the refusals of clock.mode, over real DDS.
 
-- follow: a real-time plant with ``clock.mode: follow`` (its own process) is driven by this
+- follow: a real-time plant with ``clock.mode: follow`` (or ``use_sim_time: true`` with
+  ``clock.mode: system``; its own process) is driven by this
   test's ``/clock`` (started at T0 = 1000 s): it starts at the first /clock time (epoch =
   T0), stamps state k with T0 + k * 1 ms, integrates exactly as far as /clock went (a clock
   held at T0 + 0.3 s gives the state stamped T0 + 0.3 s and then nothing more, for 1 s of
@@ -41,15 +42,25 @@ WAIT_S = 120.0  # start-up bound (numba compile, DDS discovery) on a loaded mach
 HOVER_U = ("6.3765", "0.0", "0.0", "0.0")  # m g of the paper vehicle (0.65 kg), N
 
 
-def _follow_plant(processes, ros_env, tmp_path: Path, duration: float):
-    """A real-time plant with clock.mode follow (two state subscribers: the answerer and the
-    test's :class:`ClockDriver`) and the answerer, both started; returns the plant."""
+#: The two ways to make a real-time plant follow /clock (its params file lines).
+FOLLOW = {
+    "clock.mode follow": "    clock:\n      mode: follow\n",
+    "use_sim_time, clock.mode system": "    use_sim_time: true\n    clock:\n      mode: system\n",
+}
+
+
+def _follow_plant(
+    processes, ros_env, tmp_path: Path, duration: float, how: str = "clock.mode follow"
+):
+    """A real-time plant following /clock (``FOLLOW[how]``; two state subscribers: the
+    answerer and the test's :class:`ClockDriver`) and the answerer, both started; returns
+    the plant."""
     from quad_control.core.scenario import node_param_files
 
     run = tmp_path / "run.yaml"
     run.write_text(
         "plant_node:\n  ros__parameters:\n    mode: realtime\n"
-        f"    duration: {duration}\n    clock:\n      mode: follow\n"
+        f"    duration: {duration}\n{FOLLOW[how]}"
         "    lockstep:\n      state_subscribers: 2\n"
     )
     processes.python(
@@ -112,15 +123,16 @@ class ClockDriver:
         return [_stamp(m) for m in self.peer.got["state"]]
 
 
+@pytest.mark.parametrize("how", list(FOLLOW))
 def test_realtime_plant_follows_an_external_clock(
-    processes, ros_env, rclpy_context, tmp_path: Path
+    processes, ros_env, rclpy_context, tmp_path: Path, how: str
 ) -> None:
     """Epoch T0, stamps T0 + k ms on the grid, steps exactly as far as /clock went (held at
     T0 + 0.3 s: the newest state is stamped T0 + 0.3 s), no step while /clock stands still,
     the end once /clock passes T0 + duration (exit 0, 500 steps integrated: the done line),
     no /clock publisher but the test's."""
     duration, held_ns = 0.5, T0_NS + 300 * PERIOD_NS
-    plant = _follow_plant(processes, ros_env, tmp_path, duration)
+    plant = _follow_plant(processes, ros_env, tmp_path, duration, how)
     clock = ClockDriver(rclpy_context)
     clock.hold(T0_NS, WAIT_S, until=lambda: bool(clock.peer.got["state"]))
     assert clock.peer.got["state"], f"no state within {WAIT_S} s; {plant.describe()}"
@@ -139,7 +151,7 @@ def test_realtime_plant_follows_an_external_clock(
     stamps = clock.stamps()
     done = re.search(r"done: (\d+) steps, .*late steps (\d+)", plant.stderr_text)
     print(
-        f"\nfollow: {len(stamps)} states, first {stamps[0] - T0_NS} ns after T0, held at "
+        f"\nfollow ({how}): {len(stamps)} states, first {stamps[0] - T0_NS} ns after T0, held at "
         f"T0 + 0.3 s for 1 s wall: {count} states, none more; {done and done.group(0)}"
     )
     assert code == 0, plant.describe()
