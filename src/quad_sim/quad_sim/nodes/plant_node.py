@@ -27,11 +27,6 @@ epoch + k * control_period. A wall timer at the control period reads the node cl
 tick integrates up to step (now - epoch) // control_period with the newest control input and
 disturbance held (zero-order hold), then publishes the state. Following, a /clock that stops
 means no steps and one that jumps back ends the run (exit 1, one line).
-
-Time source (``clock.mode``): ``publish`` (default) also sends each state's stamp on
-``/clock``; ``system`` does not (a fleet has one /clock source); ``follow`` (real time only)
-follows an external /clock. Odometry frames: ``world`` -> ``<namespace>/base_link``
-(``base_link`` at the root namespace). The time model table is in docs/interfaces.md.
 Counted and logged (also in the final summary line): late steps (periods integrated
 without a state published in between, because a tick came late) and stale inputs (ticks
 whose held input did not answer the last published state).
@@ -43,6 +38,11 @@ and once more when the run ends (stamped with the simulation time reached), befo
 finishes; its publisher is flushed at exit like ``state``. In lockstep the messages fall on
 the simulation schedule (t = 0, status_period, 2 status_period, ..., duration) and the
 real-time factor is written as 0, so identical runs give identical messages.
+
+Time source (``clock.mode``): ``publish`` (default) also sends each state's stamp on
+``/clock``; ``system`` does not (a fleet has one /clock source); ``follow`` (real time only)
+follows an external /clock. Odometry frames: ``world`` -> ``<namespace>/base_link``
+(``base_link`` at the root namespace). The time model table is in docs/interfaces.md.
 
 ``/diagnostics`` (quad_sim.nodes.plant_diagnostics): the loop health graded OK/WARN/ERROR
 every ``diagnostics.period`` s of wall time and once at the end, beside the loop topics.
