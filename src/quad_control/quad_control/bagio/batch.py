@@ -27,11 +27,18 @@ from rosbags.rosbag2.storage_mcap import McapReader, decompress
 
 from quad_common.codec import MessageCodec
 
-#: MCAP Message record: opcode (1), record length (8), channel id (2), sequence (4),
-#: log time (8), publish time (8), then the payload; the record length counts from the
-#: channel id.
-_REC_LEN, _REC_CHANNEL, _REC_LOG_TIME, _REC_DATA = 1, 9, 15, 31
-_REC_FIELDS = _REC_DATA - _REC_CHANNEL
+#: MCAP Message record header: opcode, record length (counted from the channel id), channel
+#: id, sequence, log time, publish time; the payload follows.
+_MESSAGE_HEAD = np.dtype(
+    {
+        "names": ["opcode", "length", "channel", "log_time"],
+        "formats": ["u1", "<u8", "<u2", "<u8"],
+        "offsets": [0, 1, 9, 15],
+        "itemsize": 31,
+    }
+)
+_REC_DATA = _MESSAGE_HEAD.itemsize
+_REC_FIELDS = _REC_DATA - 9  # record length of an empty payload
 #: MCAP Chunk record: opcode, length, start, end, uncompressed size (8 each), crc (4), then
 #: the compression string (u32 length + bytes), the compressed size (8) and the records.
 _CHUNK_HEAD = 1 + 8 + 8 + 8 + 8 + 4 + 4
@@ -139,10 +146,11 @@ def _records(buf: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, ...]:
     (chunk ``rows[1]``, offset in it ``rows[2]``, channel ``rows[3]``) in rosbags' order:
     by log time, then chunk, then offset in the chunk."""
     pos, chunk, offset, cid = rows
-    if np.any(buf[pos] != 0x05) or np.any(_uint(buf, pos + _REC_CHANNEL, "<u2") != cid):
+    head = np.ascontiguousarray(_gather(buf, pos, _REC_DATA)).view(_MESSAGE_HEAD)[:, 0]
+    if np.any(head["opcode"] != 0x05) or np.any(head["channel"] != cid):
         raise ReaderError("a message index entry points to no message record of its channel")
-    length = _uint(buf, pos + _REC_LEN, "<u8")
-    log_ns = _uint(buf, pos + _REC_LOG_TIME, "<u8")
+    length = head["length"].astype(np.int64)
+    log_ns = head["log_time"].astype(np.int64)
     if np.any(length < _REC_FIELDS) or np.any(pos + 9 + length > buf.size):
         raise ReaderError("a message record length beyond its chunk")
     order = np.lexsort((offset, chunk, log_ns))
