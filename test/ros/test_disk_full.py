@@ -61,6 +61,8 @@ def test_full_disk_fails_the_run_and_keeps_a_readable_bag(
             small_disk,
             "--duration",
             "20.0",
+            "--match-timeout",
+            "150",  # s: node start-up at load 30 outlasts the default 30 s
             domain_id=ros_env["ROS_DOMAIN_ID"],
         ),
         env=ros_env,

@@ -43,6 +43,7 @@ pytestmark = pytest.mark.ros
 
 ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 WAIT_S = 120.0
+RUN_WAIT_S = 600.0  # two 1.5 s runs at once took > 120 s wall at load 30
 TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status")
 
 
@@ -80,7 +81,7 @@ def test_clean_stop_loses_no_message(tmp_path):
         outs = {}
         for storage, proc in procs.items():
             try:
-                outs[storage], _ = proc.communicate(timeout=WAIT_S)
+                outs[storage], _ = proc.communicate(timeout=RUN_WAIT_S)
             except subprocess.TimeoutExpired:
                 proc.send_signal(signal.SIGINT)
                 outs[storage], _ = proc.communicate(timeout=30)
