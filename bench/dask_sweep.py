@@ -13,6 +13,10 @@ quad_control.parallel worker_state).
 
     . scripts/env.sh && python bench/dask_sweep.py [--n 2000 --duration 1 --particles 10
                                                     --iterations 3 --tasks 200 --rounds 2]
+    . scripts/env.sh && python bench/dask_sweep.py --job-costs
+
+``--job-costs``: instead, the wall time of one job of each other main sweep (delay, slew,
+in-process sweep, the audit's largest group) and how many jobs its default command has.
 """
 
 from __future__ import annotations
@@ -69,6 +73,73 @@ def overhead(backend, tasks: int) -> float:
 CONFIGS = (("local", 1), ("local", 2), ("dask", 1), ("dask", 2))
 
 
+def job_costs() -> None:
+    """Wall s of one job of each main sweep (serial, in this process, kernels loaded first)
+    and the number of jobs of its default command: the inputs of docs/scale.md's model."""
+    import tempfile
+    from pathlib import Path
+
+    from quad_control import reproduce
+    from quad_control.core.scenario import config_dir
+    from quad_control.reproduce_readings import variants
+    from quad_control.reproduce_sim import simulate_group
+    from quad_control.robustness import (
+        CONTROLLERS,
+        DELAYS,
+        SLEW_LIMITS,
+        _plant_value_job,
+        warm_up_batch,
+    )
+    from quad_control.sweep import Job, _warm_up, run_job_in_process
+
+    warm_up_batch()
+    _warm_up()
+    with tempfile.TemporaryDirectory() as tmp:
+        groups, _, _ = reproduce.plan(variants(), config_dir(), Path(tmp), None)
+        biggest = max(groups, key=lambda g: g.cost)
+        rows = [
+            (
+                "robustness delay (one law, one delay, 20 s)",
+                lambda: _plant_value_job(
+                    ("bstc", "case1_climb", ("rotor_limited",), "paper", "input_delay", 0.01, 20.0)
+                ),
+                len(CONTROLLERS) * len(DELAYS),
+            ),
+            (
+                "robustness slew (one law, one limit, 20 s)",
+                lambda: _plant_value_job(
+                    (
+                        "bstc",
+                        "case1_climb",
+                        ("motor_lag", "rotor_limited"),
+                        "paper",
+                        "rotor_rate_limit",
+                        5000.0,
+                        20.0,
+                    )
+                ),
+                len(CONTROLLERS) * len(SLEW_LIMITS),
+            ),
+            (
+                "sweep inprocess (one run, case1_climb, 20 s)",
+                lambda: run_job_in_process(Job("case1_climb", "bstc")),
+                None,
+            ),
+            (
+                "reproduce (largest group of the full audit)",
+                lambda: simulate_group(biggest),
+                len(groups),
+            ),
+        ]
+        print("| job | wall s | jobs in the default command |")
+        print("|---|---|---|")
+        for name, fn, count in rows:
+            t0 = time.perf_counter()
+            fn()
+            wall = time.perf_counter() - t0
+            print(f"| {name} | {wall:.2f} | {count if count else 'cases x laws x seeds'} |")
+
+
 def main() -> None:
     """Start every backend, run ``--rounds`` rounds of the sweep on each in turn (the
     machine is shared: interleaved, best round reported), print one markdown table."""
@@ -80,7 +151,13 @@ def main() -> None:
     ap.add_argument("--tune-duration", type=float, default=4.0)
     ap.add_argument("--tasks", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument(
+        "--job-costs", action="store_true", help="only time one job of each main sweep"
+    )
     args = ap.parse_args()
+    if args.job_costs:
+        job_costs()
+        return
     print(
         f"Monte Carlo N = {args.n} x {len(law_names(paper=True))} laws, {args.duration:g} s; "
         f"quad-tune bstc {args.particles} particles x {args.iterations} iterations, "
