@@ -66,6 +66,7 @@ def _watch_clock(context, proc: subprocess.Popen) -> list[tuple[set, list]]:
 
 
 def _without_wall_time(topic: str, msg) -> str:
+    """repr of ``msg`` without what must differ (zeroed in place: read the frames first)."""
     if topic == "controller_status":
         msg.compute_time_us = 0.0
     if topic == "odom":
@@ -121,6 +122,14 @@ def test_two_vehicles_in_one_domain_equal_single_vehicle_runs(
         assert f"[{ns}] bag: {fleet / ns}" in fleet_out, fleet_out
         got, want = bag_messages(fleet / ns), bag_messages(tmp_path / law)
         assert sorted(got) == sorted(want) == sorted(TOPICS.split(",")), (ns, sorted(got))
+        frames = {
+            side: {(m.header.frame_id, m.child_frame_id) for _, m, _ in msgs["odom"]}
+            for side, msgs in (("fleet", got), ("single", want))
+        }
+        assert frames == {
+            "fleet": {("world", f"{ns}/base_link")},
+            "single": {("world", "base_link")},
+        }
         for topic in want:
             a, b = got[topic], want[topic]
             assert len(a) == len(b) > 0, (ns, topic, len(a), len(b))
@@ -130,10 +139,4 @@ def test_two_vehicles_in_one_domain_equal_single_vehicle_runs(
                 ], (ns, topic)
             else:
                 assert [(t, raw) for t, _, raw in a] == [(t, raw) for t, _, raw in b], (ns, topic)
-        odom = [m for _, m, _ in bag_messages(fleet / ns)["odom"]]
-        assert {(m.header.frame_id, m.child_frame_id) for m in odom} == {
-            ("world", f"{ns}/base_link")
-        }
-        single_odom = {(m.header.frame_id, m.child_frame_id) for _, m, _ in want["odom"]}
-        assert single_odom == {("world", "base_link")}
         print(f"{ns} ({law}): {sum(len(v) for v in got.values())} messages equal")
