@@ -6,7 +6,8 @@ codec's per-message layouts) as temporary modules and times, side by side in one
 
 - ``read_run`` and ``check_bag`` of the recorded bag ``BAG``, old and new, with the check
   that both give bit-identical arrays (every field of RunData / BagCheck);
-- the decoding alone (every analysed topic's messages -> column arrays);
+- the decoding alone: every topic's messages -> column arrays of every field, the bag
+  opened once beforehand (the per-file open cost left out);
 - the growth with bag length: the new ``read_run`` on synthetic bags of 20 s and
   ``--minutes`` minutes (test/analysis/bag_synth.py, 1 kHz, 5 topics, one MCAP file),
   per message, and the old one on the long bag (``--no-old-long`` skips it: ~20 s CPU);
@@ -98,31 +99,28 @@ def row(name: str, n: int, old: float | None, new: float, same: bool | None = No
     )
 
 
-def decode_new(bag: Path) -> None:
+def decoders(bag: Path) -> tuple[Callable[[], object], Callable[[], object], Callable[[], None]]:
+    """(old, new, close) decoding of every topic's messages into columns of all fields, the
+    bag opened once outside the timing: the reading and decoding rate alone."""
     from quad_control.bagio import batch, codec, open_reader
 
     reader = open_reader(bag)
-    try:
+    types = {c.topic: c.msgtype for c in reader.connections}
+
+    def new() -> None:
         for topic, p in batch.topic_payloads(reader, reader.connections).items():
-            c = codec(next(x.msgtype for x in reader.connections if x.topic == topic))
+            c = codec(types[topic])
             batch.columns(c, p, [f.path for f in c.fields])
-    finally:
-        reader.close()
 
-
-def decode_old(bag: Path) -> None:
-    from quad_control.bagio import codec, open_reader
-
-    reader = open_reader(bag)
-    raws: dict[str, list[bytes]] = {}
-    try:
+    def old() -> None:
+        raws: dict[str, list[bytes]] = {t: [] for t in types}
         for conn, _, raw in reader.messages(connections=reader.connections):
-            raws.setdefault(conn.msgtype, []).append(raw)
-    finally:
-        reader.close()
-    for msgtype, r in raws.items():
-        c = codec(msgtype)
-        c.columns(r, [f.path for f in c.fields])
+            raws[conn.topic].append(raw)
+        for topic, r in raws.items():
+            c = codec(types[topic])
+            c.columns(r, [f.path for f in c.fields])
+
+    return old, new, reader.close
 
 
 def synthetic(root: Path, seconds: float, name: str) -> Path:
@@ -166,10 +164,13 @@ def main() -> int:
         same = identical(old["old_bagcheck"].check_bag(bag), check_bag(bag))
         t_old = cpu_s(lambda: old["old_bagcheck"].check_bag(bag), args.repeats)
         row("check_bag", n, t_old, cpu_s(lambda: check_bag(bag), args.repeats), same)
-        t_old = cpu_s(lambda: decode_old(bag), args.repeats)
-        row(
-            "decode all topics, all fields", n, t_old, cpu_s(lambda: decode_new(bag), args.repeats)
-        )
+        dec_old, dec_new, close = decoders(bag)
+        reader = bagio.open_reader(bag)
+        n_all = sum(c.msgcount for c in reader.connections)
+        reader.close()
+        t_old = cpu_s(dec_old, args.repeats)
+        row("decode (bag open): all topics+fields", n_all, t_old, cpu_s(dec_new, args.repeats))
+        close()
 
         short = synthetic(root, 20.0, "short")
         long = synthetic(root, 60.0 * args.minutes, "long")

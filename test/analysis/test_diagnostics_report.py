@@ -1,5 +1,7 @@
 """quad-analyze reports the recorded /diagnostics per status name (issue 12 item 4, report).
 
+Times are bag times (the run time of arrival), not the arrays' wall-clock header stamps.
+
 Synthetic bags (bag_synth.write_stream, the recorder's writer) get DiagnosticArray messages
 serialized by rosbags with known levels and stamps; ``python -m quad_control.analysis`` runs
 in its own process from an empty working directory (which must stay empty).
@@ -21,6 +23,7 @@ from quad_control.bagio import read_run
 from quad_control.bagio.read import DIAGNOSTIC_ARRAY_T, DIAGNOSTICS_TOPIC
 
 N = 3000  # 3 s at 1 kHz
+WALL_S = 1.8e9  # epoch s: the header stamps of a node without use_sim_time
 PLANT = "/plant_node: health"
 CTRL = "/controller_node: loop"
 #: (stamp s, plant level, plant message); the controller is OK in every array.
@@ -60,7 +63,8 @@ def _bag(path: Path, diagnostics: bool = True) -> Path:
     rec = write_stream(path, N)
     if diagnostics:
         for t_s, level, message in PLANT_REPORTS:
-            raw = _diagnostic_array(t_s, [(PLANT, level, message), (CTRL, 0, "ok")])
+            # header stamp: the node's wall clock; bag time: the run time of arrival
+            raw = _diagnostic_array(WALL_S + t_s, [(PLANT, level, message), (CTRL, 0, "ok")])
             rec.write_raw(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY_T, round(t_s * 1e9), raw)
     rec.close()
     return path

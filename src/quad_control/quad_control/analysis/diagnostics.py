@@ -7,9 +7,10 @@ The nodes publish diagnostic_msgs/DiagnosticArray on ``/diagnostics``
 the worst level, the time spent at each level and the first WARN or ERROR message. Levels
 and their names are the message's constants (OK 0, WARN 1, ERROR 2, STALE 3).
 
-Time at a level: each report holds its level from its header stamp to the next report of the
-same status (s); the last report ends the status's span, so the times add up to last - first
-report, and a status reported once has 0 s at its level.
+Times are bag times, s (the run time at which an array arrived; the header stamp is its
+node's clock, wall time without use_sim_time). Time at a level: each report holds its level
+until the next report of the same status; the last report ends the status's span, so the
+times add up to last - first report, and a status reported once has 0 s at its level.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def level_name(level: int) -> str:
 
 
 def summarize(reports: Sequence[StatusReport]) -> list[dict[str, Any]]:
-    """Per status name (sorted): hardware_id, reports, first/last stamp (s), worst and final
+    """Per status name (sorted): hardware_id, reports, first/last bag time (s), worst and final
     level, seconds at each level (``time_s``: every level name), and the first WARN or
     ERROR report (``first_problem``: t_s, level, message; None if none)."""
     by_name: dict[str, list[StatusReport]] = {}
@@ -41,26 +42,26 @@ def summarize(reports: Sequence[StatusReport]) -> list[dict[str, Any]]:
         by_name.setdefault(r.name, []).append(r)
     out = []
     for name in sorted(by_name):
-        rows = sorted(by_name[name], key=lambda r: r.stamp_ns)  # stable: bag order on ties
+        rows = sorted(by_name[name], key=lambda r: r.bag_ns)  # stable: bag order on ties
         time_s = {level_name(v): 0.0 for v in sorted(LEVEL_NAMES)}
         for a, b in zip(rows, rows[1:], strict=False):
             key = level_name(a.level)
-            time_s[key] = time_s.get(key, 0.0) + (b.stamp_ns - a.stamp_ns) / 1e9
+            time_s[key] = time_s.get(key, 0.0) + (b.bag_ns - a.bag_ns) / 1e9
         problem = next((r for r in rows if r.level in (_WARN, _ERROR)), None)
         out.append(
             {
                 "name": name,
                 "hardware_id": rows[0].hardware_id,
                 "reports": len(rows),
-                "first_s": rows[0].stamp_ns / 1e9,
-                "last_s": rows[-1].stamp_ns / 1e9,
+                "first_s": rows[0].bag_ns / 1e9,
+                "last_s": rows[-1].bag_ns / 1e9,
                 "worst": level_name(max(r.level for r in rows)),
                 "final": level_name(rows[-1].level),
                 "time_s": time_s,
                 "first_problem": None
                 if problem is None
                 else {
-                    "t_s": problem.stamp_ns / 1e9,
+                    "t_s": problem.bag_ns / 1e9,
                     "level": level_name(problem.level),
                     "message": problem.message,
                 },

@@ -148,10 +148,11 @@ def loss_from_sequences(
 
 @dataclass(frozen=True)
 class StatusReport:
-    """One DiagnosticStatus of one recorded DiagnosticArray: the array's header stamp (ns),
-    the status's name, hardware_id, level (0 OK .. 3 STALE) and message."""
+    """One DiagnosticStatus of one recorded DiagnosticArray: the array's bag time (ns; the
+    run time at which it arrived: its header stamp is its node's clock, wall time without
+    use_sim_time), the status's name, hardware_id, level (0 OK .. 3 STALE) and message."""
 
-    stamp_ns: int
+    bag_ns: int
     name: str
     hardware_id: str
     level: int
@@ -326,9 +327,8 @@ def _decode_diagnostics(payloads: Payloads, namespace: str) -> list[StatusReport
     out = []
     for i in range(len(payloads)):
         msg = store.deserialize_cdr(payloads.raw(i), DIAGNOSTIC_ARRAY_T)
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         out += [
-            StatusReport(stamp, s.name, s.hardware_id, int(s.level), s.message)
+            StatusReport(int(payloads.log_ns[i]), s.name, s.hardware_id, int(s.level), s.message)
             for s in msg.status
             if not namespace or s.hardware_id == namespace
         ]
