@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 import yaml
-from ros_testing import realtime_prefix, start_node
+from ros_testing import node_command, realtime_prefix, run_refused, start_node
 
 pytestmark = pytest.mark.ros
 
@@ -149,3 +149,19 @@ def test_standard_vehicle_flown_by_bstc_on_odometry_and_wrench(
     assert int(summary[2]) > 0 and int(summary[3]) == 0
     assert a[:, 1].max() <= 3.0
     assert z_err <= 0.15 and tilt <= 0.05 and psi_err <= 0.05
+
+
+@pytest.mark.parametrize(
+    ("arg", "words"),
+    [
+        ("mass:=-1.0", "mass: -1.0 is not a float in range; allowed [0.001, 1000]"),
+        ("mass:=1", "mass: 1 is not a float"),
+        ("inertia:=[1.0, 2.0]", "inertia: 2 values; allowed 3"),
+        ("substeps:=2.5", "substeps: 2.5 is not a whole number"),
+    ],
+)
+def test_standard_vehicle_refuses_a_bad_parameter_in_one_line(ros_env, arg, words) -> None:
+    line = run_refused(
+        node_command("quad_sim", "standard_vehicle", extra=["-p", arg]), ros_env, 60.0
+    )
+    assert words in line, line

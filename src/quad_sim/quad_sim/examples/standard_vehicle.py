@@ -121,7 +121,9 @@ class StandardVehicle(Node):
             if not par[name]:
                 raise ParameterError(f"{name}: empty; allowed a non-empty frame id")
         if par["substeps"] != int(par["substeps"]):
-            raise ParameterError(f"substeps: {par['substeps']} is not a whole number")
+            raise ParameterError(
+                f"substeps: {par['substeps']!r} is not a whole number; allowed 1.0, 2.0, ..."
+            )
         self.par = par
         self.body = RigidBody(par["mass"], par["inertia"], par["gravity"], par["initial_position"])
         self.wrench = (None, 0.0, np.zeros(3))  # (stamp ns, thrust N, torque N*m)
@@ -139,9 +141,11 @@ class StandardVehicle(Node):
         try:
             value = self.declare_parameter(name, default, desc).value
         except (InvalidParameterTypeException, InvalidParameterValueException):
-            kind = "a list of floats" if isinstance(default, list) else "a float (e.g. 1.0)"
+            given = self._parameter_overrides.get(name)
+            kind = f"a list of {len(default)} floats" if isinstance(default, list) else "a float"
             raise ParameterError(
-                f"{name}: not {kind} in range; allowed [{low:g}, {high:g}]"
+                f"{name}: {given.value if given else default!r} is not {kind} in range; "
+                f"allowed [{low:g}, {high:g}] (write floats as 1.0, not 1)"
             ) from None
         values = list(value) if isinstance(default, list) else [value]
         if isinstance(default, list) and len(values) != len(default):
