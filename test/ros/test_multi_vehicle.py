@@ -25,6 +25,7 @@ from ros_testing import (
     make_ros_env,
     popen_merged,
     run_case_command,
+    run_refused,
 )
 
 pytestmark = pytest.mark.ros
@@ -140,3 +141,21 @@ def test_two_vehicles_in_one_domain_equal_single_vehicle_runs(
             else:
                 assert [(t, raw) for t, _, raw in a] == [(t, raw) for t, _, raw in b], (ns, topic)
         print(f"{ns} ({law}): {sum(len(v) for v in got.values())} messages equal")
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--vehicle", "uav1:case1_climb"], "allowed NS:CASE:LAW"),
+        (["--vehicle", "Uav:case1_climb:pid"], "allowed [a-z][a-z0-9_]*"),
+        (["--vehicle", "a:case1_climb:pid", "--vehicle", "a:case1_climb:bstc"], "given twice"),
+        (["--mode", "turbo"], "allowed lockstep|realtime"),
+        (["--domain-id", "999"], "allowed 0..232"),
+        (["--speed", "2"], "unknown option '--speed'"),
+    ],
+)
+def test_run_fleet_refuses_bad_arguments(ros_env, args: list[str], words: str) -> None:
+    """Bad arguments: exit 2, one stderr line naming the option and what is allowed, before
+    any domain is locked or node started."""
+    line = run_refused([str(REPO_ROOT / "scripts" / "run_fleet.sh"), *args], ros_env, 60.0)
+    assert line.startswith("run_fleet.sh: ") and words in line, line
