@@ -106,30 +106,10 @@ def test_segment_writer_reads_back_every_message(tmp_path: Path, plugin: Storage
 
 
 def _qos() -> list:
-    """One offered QoS profile (reliable, keep last 10, infinite durations)."""
-    from rosbags.interfaces import (
-        Qos,
-        QosDurability,
-        QosHistory,
-        QosLiveliness,
-        QosReliability,
-        QosTime,
-    )
+    """The QoS profile the loop publishers offer, as the recorder node lists it."""
+    from quad_control.nodes.recorder_node import offered_qos
 
-    inf = QosTime(9223372036, 854775807)
-    return [
-        Qos(
-            QosHistory.KEEP_LAST,
-            10,
-            QosReliability.RELIABLE,
-            QosDurability.VOLATILE,
-            inf,
-            inf,
-            QosLiveliness.AUTOMATIC,
-            inf,
-            False,
-        )
-    ]
+    return offered_qos("state")
 
 
 def test_metadata_text_is_what_ruamel_writes(tmp_path: Path) -> None:

@@ -39,17 +39,9 @@ def test_a_run_is_one_mcap_file_read_whole_by_the_mcap_package(
     from quad_control.bagio.record import CHUNK_SECONDS
 
     out = tmp_path / "bag"
+    extra = ("--duration", "3", "--match-timeout", MATCH_TIMEOUT)
     run = processes.start(
-        run_case_command(
-            "case1_climb",
-            "pid",
-            out,
-            "--duration",
-            "3",
-            "--match-timeout",
-            MATCH_TIMEOUT,
-            domain_id=ros_env["ROS_DOMAIN_ID"],
-        ),
+        run_case_command("case1_climb", "pid", out, *extra, domain_id=ros_env["ROS_DOMAIN_ID"]),
         env=ros_env,
         name="run_case.sh",
     )

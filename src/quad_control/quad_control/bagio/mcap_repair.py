@@ -10,7 +10,6 @@ writes only a few KiB, so it also works on a disk that just ran full.
 
 from __future__ import annotations
 
-import os
 import struct
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -19,7 +18,6 @@ from pathlib import Path
 
 from rosbags.rosbag2.storage_mcap import (
     Channel,
-    PendingChunk,
     Schema,
     write_record,
     write_uint16,
@@ -218,21 +216,10 @@ def _closing_writer(
 ) -> FastMcapWriter:
     """A FastMcapWriter on the existing file, cut at ``keep``, holding the scanned schemas
     and channels (its ``close`` then writes the summary and footer after the data)."""
-    writer = FastMcapWriter.__new__(FastMcapWriter)
-    fd = os.open(path, os.O_RDWR)
-    writer.path = path
-    writer.bio = os.fdopen(fd, "r+b")
-    writer.bio.truncate(keep)
-    writer.bio.seek(keep)
+    writer = FastMcapWriter.reopen(path, keep)
     writer.schemas = [schemas[k] for k in sorted(schemas)]
     writer.channels = [channels[k][0] for k in sorted(channels)]
-    writer.chunks = []
-    writer.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
-    writer.compression = ""
-    writer.compressor = bytes
-    writer.message_start_time = 2**63 - 1
-    writer.message_end_time = 0
-    writer.channel_stats = {k: 0 for k in channels}
+    writer.channel_stats = dict.fromkeys(channels, 0)
     return writer
 
 

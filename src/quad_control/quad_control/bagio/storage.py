@@ -54,13 +54,28 @@ class FastMcapWriter(McapWriter):
     def __init__(self, path: Path, compression: CompressionMode) -> None:
         if compression != CompressionMode.NONE:
             raise WriterError("the recorder writes uncompressed MCAP files only")
-        self.path = path
-        self.bio = path.open("xb")
+        self._start(path, path.open("xb"))
         self.bio.write(MCAP_MAGIC)
         rec = BytesIO()
         write_string(rec, "ros2")
         write_string(rec, f"rosbags-{version('rosbags')}")
         write_record(self.bio, 0x01, rec)
+
+    @classmethod
+    def reopen(cls, path: Path, keep: int) -> FastMcapWriter:
+        """A writer on the existing file ``path`` cut at byte ``keep``, with no schema,
+        channel or chunk yet (the caller fills them; ``close`` then writes the summary)."""
+        writer = cls.__new__(cls)
+        bio = path.open("r+b")
+        bio.truncate(keep)
+        bio.seek(keep)
+        writer._start(path, bio)
+        return writer
+
+    def _start(self, path: Path, bio: Any) -> None:
+        """McapWriter's state of an empty, uncompressed file open as ``bio``."""
+        self.path = path
+        self.bio = bio
         self.schemas = []
         self.channels = []
         self.chunks = []
