@@ -287,7 +287,7 @@ class RecorderNode(GraphNode):
         1 (once); main_for then closes the bag with what it holds."""
         self.finish(
             EXIT_FAILURE,
-            f"bag write error: {exc}; recording stopped, the bag holds what was written before",
+            f"bag write error: {exc}; recording stopped",
         )
 
     def _subscribe(self, topic: str) -> None:
