@@ -109,7 +109,8 @@ def _messages(bag: Path) -> dict[str, list[tuple[int, object, bytes, str]]]:
 
     out: dict[str, list[tuple[int, object, bytes, str]]] = {}
     with AnyReader([bag], default_typestore=_store()) as reader:
-        for conn, t_ns, raw in reader.messages():
+        loop = [c for c in reader.connections if c.topic != "/diagnostics"]  # wall-clock driven
+        for conn, t_ns, raw in reader.messages(connections=loop):
             msg = reader.deserialize(raw, conn.msgtype)
             out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append(
                 (t_ns, msg, bytes(raw), conn.msgtype)
