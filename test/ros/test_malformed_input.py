@@ -205,7 +205,8 @@ def bag_messages(bag: Path) -> dict[str, list[tuple[int, bytes, object]]]:
 
     out: dict[str, list[tuple[int, bytes, object]]] = {}
     with AnyReader([bag], default_typestore=typestore()) as reader:
-        for conn, t_ns, raw in reader.messages():
+        loop = [c for c in reader.connections if c.topic != "/diagnostics"]  # wall-clock driven
+        for conn, t_ns, raw in reader.messages(connections=loop):
             out.setdefault(conn.topic.rsplit("/", 1)[-1], []).append(
                 (t_ns, bytes(raw), reader.deserialize(raw, conn.msgtype))
             )
