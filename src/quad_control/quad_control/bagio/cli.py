@@ -19,7 +19,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(no rclpy).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("recover", help="rebuild metadata.yaml of a killed recording")
+    p = sub.add_parser(
+        "recover", help="close the open file of a killed recording, rebuild metadata.yaml"
+    )
     p.add_argument("bag")
     p = sub.add_parser("info", help="topics, counts and message loss of a bag")
     p.add_argument("bag")
