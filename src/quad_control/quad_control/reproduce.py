@@ -13,6 +13,8 @@ are stepped together; groups run on ``--workers`` processes). For each reading: 
 against the paper with relative errors, whether all are within 10 % and whether the paper's
 ranking (BSTC < BSMC < PID) holds. Writes DIR/reproduce.md, DIR/reproduce.json and
 DIR/reproduce.png (default DIR: runs/reproduce_<YYYYmmdd-HHMMSS> under the current folder).
+``--backend dask [--scheduler tcp://HOST:PORT]``: the groups run on a dask cluster
+(quad_control.parallel; each group's generated overlay file travels with it).
 """
 
 from __future__ import annotations

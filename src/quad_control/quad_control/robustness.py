@@ -22,6 +22,9 @@ median and p95 of the 10-90 % rise time of z and of the max |attitude error| (ph
 psi, whole run), and the fraction of vehicles settled in the 5 cm band at the end.
 ``--workers`` (default one per core): the controllers' batches run in forked worker
 processes, with the same results as one process; the command prints its wall time.
+``--backend dask [--scheduler tcp://HOST:PORT]`` runs the montecarlo, delay and slew jobs on
+a dask cluster instead (quad_control.parallel, docs/deployment.md section 7), with the same
+results.
 
 ``tolerance``: one-parameter sweeps (mass factor, inertia factor), no noise; a vehicle passes
 when it ends settled in the 5 cm band and its max attitude error stays below 0.02 rad. Prints

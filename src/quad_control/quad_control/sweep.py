@@ -15,7 +15,10 @@ stack on it; named in the header line the CLI prints, an unknown one refused in 
 
 ``--compare-serial`` runs the same jobs again with one worker and prints both wall times and
 the speed-up. ``python -m quad_control.sweep {inprocess|ros} --help`` for the options.
-The ROS engine passes the profile to the script of either graph.
+The ROS engine passes the profile to the script of either graph. ``--backend dask
+[--scheduler tcp://HOST:PORT]`` runs the jobs on a dask cluster (quad_control.parallel; ROS
+graphs: quad_control.graph_cluster, each on a domain id its worker locks, bags and
+manifest.json under ``--out`` on shared storage).
 """
 
 from __future__ import annotations

@@ -17,7 +17,9 @@ every training scenario one batch run per iteration (tuning/cost.py). Writes a p
 the format of config/<law>.yaml (node ``<law>_node``: pass it after the default file, e.g.
 ``--params-file config/tuned/bstc.yaml``) and a convergence plot; progress on stderr.
 ``--workers N`` (default: one per core, at most one per scenario): the scenarios of an
-iteration run in parallel worker processes, with the same result as ``--workers 1``.
+iteration run in parallel worker processes, with the same result as ``--workers 1``;
+``--backend dask [--scheduler tcp://HOST:PORT]``: on a dask cluster (quad_control.parallel,
+docs/deployment.md section 7), the same result again.
 ``--evaluate``: hand vs tuned on the held-out scenarios (markdown table on stdout).
 """
 
