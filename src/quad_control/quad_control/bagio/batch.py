@@ -1,7 +1,7 @@
 """Many serialized messages at once: read straight from MCAP chunks, decoded with numpy.
 
 A topic's messages are one :class:`Payloads`: a byte buffer and the start and size of each
-message's CDR payload in it, in the order rosbags' ``AnyReader.messages`` yields them (file
+message's CDR payload in it, in the order rosbags' ``Reader.messages`` yields them (file
 by file; in a file by log time, ties in chunk order then record order).
 :func:`topic_payloads` finds them in an MCAP file through the chunks' message indexes (no
 per-message Python: the index arrays, the record headers and the payloads are gathered
@@ -21,8 +21,7 @@ from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import ReaderError
+from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader, decompress
 
 from quad_common.codec import MessageCodec
@@ -157,19 +156,17 @@ def _records(buf: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, ...]:
     return (pos + _REC_DATA)[order], (length - _REC_FIELDS)[order], log_ns[order]
 
 
-def indexed_mcap_files(reader: AnyReader) -> list[McapReader] | None:
-    """The MCAP files of ``reader`` in rosbags' order if every one has a chunk index and no
-    per-message or per-file compression; else None."""
-    files = []
-    for bag in reader.readers:
-        if bag.compression_mode:
-            return None
-        files += getattr(bag.storage, "storages", [bag.storage])  # a directory, or one file
+def indexed_mcap_files(reader: Reader) -> list[McapReader] | None:
+    """The MCAP files of ``reader`` in rosbags' order if every one has a chunk index and the
+    bag no per-message or per-file compression; else None."""
+    if reader.compression_mode:
+        return None
+    files = getattr(reader.storage, "storages", [reader.storage])  # a directory, or one file
     ok = all(isinstance(s, McapReader) and s.chunks for s in files)
     return files if ok else None
 
 
-def topic_payloads(reader: AnyReader, connections: Collection[Any]) -> dict[str, Payloads]:
+def topic_payloads(reader: Reader, connections: Collection[Any]) -> dict[str, Payloads]:
     """Every message of ``connections`` (of an open ``reader``) per topic, in the order
     ``reader.messages(connections)`` yields them: through the chunk indexes when every file
     is an indexed MCAP file (:func:`indexed_mcap_files`), else through ``reader.messages``."""

@@ -18,8 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag2 import ReaderError
+from rosbags.rosbag2 import Reader, ReaderError
 
 from quad_common.codec import (
     DISTURBANCE_COLUMNS,
@@ -194,7 +193,9 @@ class RunData:
         return self.t_ns / 1e9
 
 
-def open_reader(path: Path) -> AnyReader:
+def open_reader(path: Path) -> Reader:
+    """The open rosbags ``rosbag2.Reader`` of a bag directory, .mcap or .db3 file (no
+    message-definition parsing: every type is the codec's); BagError in one line."""
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     if path.is_dir() and not (path / "metadata.yaml").exists():
@@ -205,9 +206,9 @@ def open_reader(path: Path) -> AnyReader:
     if path.is_file() and path.suffix not in (".mcap", ".db3"):
         raise BagError(f"{path}: not a rosbag2 bag (expected a bag directory, .mcap or .db3)")
     try:
-        reader = AnyReader([path], default_typestore=typestore())
+        reader = Reader(path)
         reader.open()
-    except (AnyReaderError, ReaderError) as exc:
+    except ReaderError as exc:
         raise BagError(f"{path}: cannot read bag: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - corrupt files fail in many ways; one line
         raise BagError(f"{path}: cannot read bag: {type(exc).__name__}: {exc}") from None
@@ -215,7 +216,7 @@ def open_reader(path: Path) -> AnyReader:
 
 
 def _pick_topics(
-    reader: AnyReader, path: Path, namespace: str | None
+    reader: Reader, path: Path, namespace: str | None
 ) -> tuple[dict[str, str], list[str], str]:
     by_type: dict[str, list[str]] = {}
     all_types: dict[str, str] = {}
@@ -282,14 +283,12 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
         meta: dict[str, Any] = {}
-        for r in reader.readers:
-            custom = getattr(getattr(r, "storage", None), "metadata", None)
-            custom = getattr(custom, "custom", None) or {}
-            if META_KEY in custom:
-                try:
-                    meta = json.loads(custom[META_KEY])
-                except ValueError:
-                    meta = {}
+        custom = getattr(reader.storage.metadata, "custom", None) or {}
+        if META_KEY in custom:
+            try:
+                meta = json.loads(custom[META_KEY])
+            except ValueError:
+                meta = {}
     finally:
         reader.close()
     run = _assemble(path, ns, topics, missing, rows, meta)
