@@ -406,8 +406,9 @@ def test_fuzz_plant_node_realtime(processes, ros_env, rclpy_context, tmp_path):
 
 @pytest.mark.parametrize("exe", ["reference_node", "disturbance_node"])
 def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, request):
-    """reference_node / disturbance_node follow the plant's state stamps: 1200 fuzzed states
-    (huge stamps included) must neither hang them (a huge stamp must not make them publish
+    """reference_node / disturbance_node follow the plant's state stamps: after a state
+    stamped 0 (the plant's step 0: the epoch), 1200 fuzzed states (huge stamps included)
+    must neither hang them (a huge stamp must not make them publish
     billions of catch-up messages) nor produce a non-finite output. What they publish is
     counted: the grid t_j = j * 1 ms from j = 0, once and in order, up to a block end
     ``(k // lookahead + 2) * lookahead`` of a valid fuzzed state k (at least k = 0's, at most
@@ -437,9 +438,17 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
         WAIT_S,
         f"{exe}'s state subscription; {proc.describe()}",
     )
+    # The plant's step 0 first: the time model takes a schedule publisher's epoch from the
+    # first state it sees (docs/interfaces.md), here 0, so the grid below is j * 1 ms.
+    peer.pub["state"].publish(state_to_msg(np.zeros(16), np.zeros(3), 0, 0))
+    peer.spin_until(
+        lambda: len(peer.got[topic]) >= block_end(0),
+        WAIT_S,
+        f"{block_end(0)} {topic} messages after the state at step 0; {proc.describe()}",
+    )
     clock = Stamps()
-    sent = {"state": 0}
-    grid_ks = []  # k of every fuzzed stamp on the 1 ms grid
+    sent = {"state": 1}
+    grid_ks = [0]  # k of every fuzzed stamp on the 1 ms grid
 
     @fuzzed
     @given(batch=st.lists(st.tuples(stamp_step, state_values), min_size=BATCH, max_size=BATCH))
