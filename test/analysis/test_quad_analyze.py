@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from bag_synth import sim_bag, write_stream
 from numpy.testing import assert_allclose
@@ -301,3 +302,23 @@ def test_default_output_goes_beside_the_input(tmp_path, run_bag):
         assert proc.returncode == 0, proc.stderr
         assert (expected / "metrics.json").is_file()
     assert list(cwd.iterdir()) == []
+
+
+def test_plot_envelope_keeps_every_bin_extreme():
+    """The plotted full-run line passes through each bin's min and max, first and last
+    sample, in time order; short lines are drawn whole."""
+    from quad_control.analysis.plots import envelope
+
+    rng = np.random.default_rng(3)
+    t = np.arange(20_017) * 1e-3
+    y = rng.normal(size=t.size)
+    te, ye = envelope(t, y, bins=100)
+    assert ye.size < y.size / 50 and np.all(np.diff(te) >= 0)
+    assert (te[0], te[-1], ye[0], ye[-1]) == (t[0], t[-1], y[0], y[-1])
+    k = t.size // 100
+    for b in range(100):
+        part = y[b * k : (b + 1) * k]
+        assert part.min() in ye and part.max() in ye
+    assert ye.min() == y.min() and ye.max() == y.max()
+    short = np.arange(150.0)
+    assert envelope(short, short, bins=100)[1] is short

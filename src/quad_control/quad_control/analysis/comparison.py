@@ -52,6 +52,7 @@ from quad_control.analysis.report import (
     analyze,
     diagnostics_section,
     plant_health_section,
+    reports_of,
 )
 from quad_control.bagio import ROLES, BagError
 from quad_control.paper_tables import LABELS, ordered
@@ -195,7 +196,7 @@ def analyze_case(
         res.gust_start_s[ctrl] = t0
         t_end = float(rep.run.t[-1])
         if t0 is not None and t0 < t_end:
-            (windowed,) = analyze([path], band=band, cutoff_hz=cutoff_hz, window=(t0, t_end))
+            (windowed,) = reports_of([rep.run], band=band, cutoff_hz=cutoff_hz, window=(t0, t_end))
             res.after_gust[ctrl] = windowed
     return res
 

@@ -31,6 +31,28 @@ _ANGLES = (
 )
 
 
+#: A full-run line is drawn through the min and max of each of this many bins (~0.5 px each
+#: at the figures' width and dpi): the same picture as every sample, far fewer vertices.
+DISPLAY_BINS = 2000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, bins: int = DISPLAY_BINS) -> tuple[np.ndarray, ...]:
+    """(t, y) reduced to the first and last sample plus, per bin of equal sample counts, its
+    min and max in time order; unchanged when that would not be shorter. A NaN in a bin
+    stays (a gap, as in the full line)."""
+    n = y.size
+    k = n // bins
+    if k <= 2:
+        return t, y
+    m = bins * k
+    rows = y[:m].reshape(bins, k)
+    lo, hi = np.argmin(rows, axis=1), np.argmax(rows, axis=1)
+    base = np.arange(bins) * k
+    idx = np.sort(np.stack([base + lo, base + hi], axis=1), axis=1).ravel()
+    idx = np.concatenate(([0], idx, np.arange(m, n), [n - 1]))
+    return t[idx], y[idx]
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -46,12 +68,12 @@ def plot_altitude(reports: Sequence[RunReport], path: Path) -> Path:
     t_ref = first.run.t
     z_ref = first.run.ref[:, layout.ref_index(layout.CH_Z, 0)]
     for a in (ax, zoom):
-        a.plot(t_ref, z_ref, "k--", lw=1.0, label="reference")
+        a.plot(*envelope(t_ref, z_ref), "k--", lw=1.0, label="reference")
         a.axhspan(
             target - band, target + band, color="tab:green", alpha=0.2, label=f"±{band:g} m band"
         )
         for r in reports:
-            a.plot(r.run.t, r.run.x[:, layout.Z], lw=1.2, label=r.label)
+            a.plot(*envelope(r.run.t, r.run.x[:, layout.Z]), lw=1.2, label=r.label)
         a.set_xlabel("t (s)")
         a.set_ylabel("z (m)")
         a.grid(True, alpha=0.3)
@@ -68,14 +90,13 @@ def plot_attitude(reports: Sequence[RunReport], path: Path) -> Path:
     first = reports[0]
     for a, (name, col, ch) in zip(axes, _ANGLES, strict=True):
         a.plot(
-            first.run.t,
-            first.run.ref[:, layout.ref_index(ch, 0)],
+            *envelope(first.run.t, first.run.ref[:, layout.ref_index(ch, 0)]),
             "k--",
             lw=1.0,
             label="reference",
         )
         for r in reports:
-            a.plot(r.run.t, r.run.x[:, col], lw=1.0, label=r.label)
+            a.plot(*envelope(r.run.t, r.run.x[:, col]), lw=1.0, label=r.label)
         a.set_ylabel(f"{name} (rad)")
         a.grid(True, alpha=0.3)
     axes[0].set_title("attitude tracking")
@@ -113,7 +134,7 @@ def plot_inputs(reports: Sequence[RunReport], path: Path) -> Path:
         for r in reports:
             if r.run.u is None:
                 continue
-            full.plot(r.run.t, r.run.u[:, j], lw=0.8, label=r.label)
+            full.plot(*envelope(r.run.t, r.run.u[:, j]), lw=0.8, label=r.label)
             sel = (r.run.t >= z0) & (r.run.t <= z1)
             zoom.plot(r.run.t[sel], r.run.u[sel, j], lw=0.8, marker=".", ms=2)
             values.append(r.run.u[:, j])
@@ -142,7 +163,7 @@ def plot_errors(reports: Sequence[RunReport], path: Path) -> Path:
     for r in reports:
         e = tracking_errors(r.run.x, r.run.ref)
         for ch, a in enumerate(axes):
-            a.plot(r.run.t, e[:, ch], lw=0.9, label=r.label)
+            a.plot(*envelope(r.run.t, e[:, ch]), lw=0.9, label=r.label)
     for a, name in zip(axes, names, strict=True):
         a.axvspan(w0, w1, color="tab:orange", alpha=0.08)
         a.set_ylabel(name)

@@ -63,6 +63,17 @@ def analyze(
     Labels are the controller names, with the bag name added where two runs share one.
     """
     runs = [read_run(p, namespace=namespace) for p in paths]
+    return reports_of(runs, band=band, cutoff_hz=cutoff_hz, window=window)
+
+
+def reports_of(
+    runs: Sequence[RunData],
+    *,
+    band: float = 0.05,
+    cutoff_hz: float = 20.0,
+    window: Sequence[float] | None = None,
+) -> list[RunReport]:
+    """The metrics of runs already read (:func:`analyze` without the reading)."""
     reports = []
     names = [r.controller for r in runs]
     for run in runs:
