@@ -29,6 +29,7 @@ from ros_testing import (
 pytestmark = pytest.mark.ros
 
 WAIT_S = 60.0
+OVERRIDE_DEPTH_MAX = 500_000  # quad_common.qos.OVERRIDE_DEPTH_MAX, as docs/interfaces.md says
 BEST_EFFORT_STATE = "qos_overrides./state.subscription.reliability:=best_effort"
 
 
@@ -47,11 +48,16 @@ def _best_effort_publisher(peer, topic: str):
 
 
 def _controller_state_reliability(peer, topic: str = "state") -> str:
-    """Reliability of bstc_node's ``/<topic>`` subscription, as the graph reports it."""
-    infos = peer.node.get_subscriptions_info_by_topic(f"/{topic}")
-    infos = [i for i in infos if i.node_name == "bstc_node"]
-    assert len(infos) == 1, infos
-    return infos[0].qos_profile.reliability.name
+    """Reliability of bstc_node's ``/<topic>`` subscription, as the graph reports it (the node
+    name of an endpoint arrives with ROS's discovery info, possibly after the match: waited
+    for, bounded)."""
+
+    def infos() -> list:
+        found = peer.node.get_subscriptions_info_by_topic(f"/{topic}")
+        return [i for i in found if i.node_name == "bstc_node"]
+
+    peer.spin_until(lambda: len(infos()) == 1, WAIT_S, f"bstc_node's /{topic} in the graph")
+    return infos()[0].qos_profile.reliability.name
 
 
 def _steps(n: int, topic: str = "state"):
@@ -67,6 +73,17 @@ def _steps(n: int, topic: str = "state"):
         ref = reference_to_msg(setup.reference.sample(t_ns / 1e9), t_ns, k)
         state = state_to_msg(x, np.zeros(3), t_ns, k) if topic == "state" else None
         yield k, t_ns, ref, state or state_to_odometry(x, t_ns)
+
+
+def _descriptors(peer, node: str, names: list[str]) -> list:
+    """ParameterDescriptors of ``names`` from ``node``'s describe_parameters service."""
+    from rcl_interfaces.srv import DescribeParameters
+
+    client = peer.node.create_client(DescribeParameters, f"/{node}/describe_parameters")
+    peer.spin_until(lambda: client.service_is_ready(), WAIT_S, f"{node}'s parameter service")
+    future = client.call_async(DescribeParameters.Request(names=names))
+    peer.spin_until(future.done, WAIT_S, f"{node}'s parameter descriptors")
+    return list(future.result().descriptors)
 
 
 def _answered(peer, t_ns: int, seconds: float) -> bool:
@@ -111,8 +128,16 @@ def test_a_best_effort_publisher_feeds_an_overridden_controller(
             resent += 1
             assert resent <= 10, f"states not answered; {proc.describe()}"
             state_pub.publish(state)
+    prefix = f"qos_overrides./{topic}.subscription"
+    policies = ("reliability", "history", "depth")
+    described = _descriptors(peer, "bstc_node", [f"{prefix}.{p}" for p in policies])
     print(f"\nbstc_node /{topic} subscription {reliability}; 20 answered, {resent} resent")
     assert reliability == "BEST_EFFORT"
+    assert all(d.read_only for d in described), described
+    assert described[0].additional_constraints == "one of reliable|best_effort", described[0]
+    assert described[1].additional_constraints == "one of keep_last|keep_all", described[1]
+    depth_range = described[2].integer_range[0]
+    assert (depth_range.from_value, depth_range.to_value) == (1, OVERRIDE_DEPTH_MAX)
     assert proc.stop(10.0) == 0, proc.describe()
     peer.node.destroy_node()
 
