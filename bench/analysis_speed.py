@@ -29,7 +29,6 @@ import dataclasses
 import io
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -41,22 +40,13 @@ sys.path.insert(0, str(REPO / "test" / "analysis"))
 
 import codec_speed  # noqa: E402
 from bag_synth import first_order_run  # noqa: E402
+from core_speed import best_time as cpu_s  # noqa: E402
 
 OLD_REV = "1100a75"
 OLD_FILES = {
     "old_read": "src/quad_control/quad_control/bagio/read.py",
     "old_bagcheck": "src/quad_control/quad_control/bagcheck.py",
 }
-
-
-def cpu_s(work: Callable[[], object], repeats: int) -> float:
-    """Smallest CPU time of one ``work()`` call over ``repeats`` calls, s."""
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.process_time()
-        work()
-        best = min(best, time.process_time() - t0)
-    return best
 
 
 def identical(a: object, b: object) -> bool:
