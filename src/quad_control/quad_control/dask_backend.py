@@ -54,7 +54,8 @@ class DaskBackend:
                 n_workers=check_workers(workers),
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                # its HTTP routes start even without a dashboard: a free port, not 8787
+                dashboard_address=":0",
                 host="127.0.0.1",
             )
             self.client = Client(self._cluster)
