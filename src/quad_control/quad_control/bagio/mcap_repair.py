@@ -10,6 +10,7 @@ writes only a few KiB, so it also works on a disk that just ran full.
 
 from __future__ import annotations
 
+import mmap
 import struct
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -133,51 +134,17 @@ def _parse_chunk(
 def close_in_place(path: Path, metadata: str = "") -> Repair:
     """Close the open MCAP file ``path`` (see the module docstring); ``metadata`` is the
     rosbag2 metadata text to embed. Raises BagError if not even the header is readable,
-    OSError if the file cannot be written."""
-    data = path.read_bytes()
-    view = memoryview(data)
-    if view[:8] != MCAP_MAGIC:
-        raise BagError(f"{path}: not an MCAP file (no magic at the start)")
-    try:
-        op, n = _OP_LEN.unpack_from(view, 8)
-    except struct.error:
-        raise BagError(f"{path}: cut short inside the MCAP header") from None
-    if op != 0x01 or 17 + n > len(view):
-        raise BagError(f"{path}: no complete MCAP header record")
-    pos = keep = 17 + n
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, tuple[Channel, int]] = {}
-    chunks: list[_Chunk] = []
-    while pos + 9 <= len(view):
-        op, n = _OP_LEN.unpack_from(view, pos)
-        end = pos + 9 + n
-        if end > len(view):
-            break
-        body = view[pos + 9 : end]
+    OSError if the file cannot be written. The file is scanned through a read-only memory
+    map (a long run's file is not read into memory)."""
+    size = path.stat().st_size
+    if size < 8:
+        raise BagError(f"{path}: not an MCAP file ({size} bytes)")
+    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        view = memoryview(mm)
         try:
-            if op == 0x06:
-                known = (dict(schemas), dict(channels))
-                t0, t1, size, msgs = _parse_chunk(body, schemas, channels)
-                chunks.append(_Chunk(pos, end, t0, t1, size, msgs, end))
-            elif op == 0x07 and chunks:
-                cid = _U16.unpack_from(body)[0]
-                if _U32.unpack_from(body, 2)[0] + 6 != n:
-                    raise ValueError("message index size mismatch")
-                chunks[-1].indexed[cid] = pos
-                chunks[-1].index_end = end
-            else:  # DataEnd, a metadata record or anything else: the data we know ends here
-                break
-        except (ValueError, struct.error, UnicodeDecodeError):
-            if op == 0x06:
-                schemas, channels = known
-            break
-        pos = end
-    if chunks:
-        last = chunks[-1]
-        complete = set(last.indexed) == set(last.msgs)
-        keep = last.index_end if complete else last.end
-        if not complete:
-            last.indexed = {}
+            keep, schemas, channels, chunks = _scan(path, view)
+        finally:
+            view.release()
     writer = _closing_writer(path, keep, schemas, channels)
     for c in chunks:
         if not c.indexed and c.msgs:  # the cut chunk: its message indexes again
@@ -207,8 +174,57 @@ def close_in_place(path: Path, metadata: str = "") -> Repair:
         writer.message_start_time if total else 0,
         writer.message_end_time if total else 0,
         len(chunks),
-        len(data) - keep,
+        size - keep,
     )
+
+
+def _scan(
+    path: Path, view: memoryview
+) -> tuple[int, dict[int, Schema], dict[int, tuple[Channel, int]], list[_Chunk]]:
+    """(bytes to keep, schemas, channels, complete chunks) of an MCAP file's data section."""
+    if view[:8] != MCAP_MAGIC:
+        raise BagError(f"{path}: not an MCAP file (no magic at the start)")
+    try:
+        op, n = _OP_LEN.unpack_from(view, 8)
+    except struct.error:
+        raise BagError(f"{path}: cut short inside the MCAP header") from None
+    if op != 0x01 or 17 + n > len(view):
+        raise BagError(f"{path}: no complete MCAP header record")
+    pos = keep = 17 + n
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[Channel, int]] = {}
+    chunks: list[_Chunk] = []
+    while pos + 9 <= len(view):
+        op, n = _OP_LEN.unpack_from(view, pos)
+        end = pos + 9 + n
+        if end > len(view):
+            break
+        body = view[pos + 9 : end]
+        try:
+            if op == 0x06:
+                known = (dict(schemas), dict(channels))
+                t0, t1, length, msgs = _parse_chunk(body, schemas, channels)
+                chunks.append(_Chunk(pos, end, t0, t1, length, msgs, end))
+            elif op == 0x07 and chunks:
+                cid = _U16.unpack_from(body)[0]
+                if _U32.unpack_from(body, 2)[0] + 6 != n:
+                    raise ValueError("message index size mismatch")
+                chunks[-1].indexed[cid] = pos
+                chunks[-1].index_end = end
+            else:  # DataEnd, a metadata record or anything else: the data we know ends here
+                break
+        except (ValueError, struct.error, UnicodeDecodeError):
+            if op == 0x06:
+                schemas, channels = known
+            break
+        pos = end
+    if chunks:
+        last = chunks[-1]
+        complete = set(last.indexed) == set(last.msgs)
+        keep = last.index_end if complete else last.end
+        if not complete:
+            last.indexed = {}
+    return keep, schemas, channels, chunks
 
 
 def _closing_writer(
