@@ -11,6 +11,7 @@ Laid out like rosbags' own package:
 - :mod:`.export`: :func:`write_sim_result`, an in-process run as the graph's bag;
 - :mod:`.read`: :func:`read_run`, topics found by type and name, aligned on the state's
   stamps, with loss accounting;
+- :mod:`.batch`: a topic's messages straight from the MCAP chunk indexes, decoded with numpy;
 - :mod:`.cli`: ``recover`` and ``info``;
 - :mod:`.storage`: the only override of rosbags internals (pinned to one rosbags release);
 - :mod:`.metadata`, :mod:`.common`: metadata.yaml, the error, types and topic roles.
