@@ -122,7 +122,7 @@ def test_ros2run_sources_env_sh_without_ament_prefix_path() -> None:
     env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
     result = _run([str(ROS2RUN), "quad_sim", "no_such_exe"], env)
     assert result.returncode == 2
-    assert "(available: disturbance_node echo_state plant_node)" in result.stderr
+    assert "(available: disturbance_node echo_state plant_node standard_vehicle)" in result.stderr
 
 
 @pytest.mark.parametrize(("preset", "expected"), [(None, "LOCALHOST"), ("SUBNET", "SUBNET")])
