@@ -20,18 +20,18 @@ import re
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO
 
+from quad_common.domain_lock import try_lock_domain
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID_MIN = 1  # 0 is everyone's default domain: keep tests off it
 DOMAIN_ID_MAX = 232  # highest id Fast DDS maps to valid UDP ports
 STOP_TIMEOUT_S = 5.0
-LOCK_DIR = Path(tempfile.gettempdir()) / "quad-bstc-ros-domains"
 
 
 class DomainIdAllocator:
@@ -46,18 +46,14 @@ class DomainIdAllocator:
 
     def acquire(self) -> int:
         """Lock and return a free id; raises RuntimeError when all 232 are taken."""
-        LOCK_DIR.mkdir(parents=True, exist_ok=True)
         span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
         for _ in range(span):
             domain_id = DOMAIN_ID_MIN + self._next
             self._next = (self._next + 1) % span
             if domain_id in self._held:
                 continue
-            fd = os.open(LOCK_DIR / f"{domain_id}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
+            fd = try_lock_domain(domain_id)
+            if fd is None:
                 continue
             self._held[domain_id] = fd
             return domain_id

@@ -24,7 +24,9 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_testing import LOCK_DIR, REPO_ROOT, run_case_command, wait_until
+from ros_testing import REPO_ROOT, run_case_command, wait_until
+
+from quad_common.domain_lock import LOCK_DIR
 
 pytestmark = pytest.mark.ros
 

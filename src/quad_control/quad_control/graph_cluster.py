@@ -15,16 +15,15 @@ from __future__ import annotations
 import fcntl
 import json
 import os
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from quad_common.domain_lock import try_lock_domain
 from quad_common.schema import ConfigError
 from quad_control.sweep import DOMAIN_MAX, Job, Outcome, run_graph
 
-LOCK_DIR = Path(tempfile.gettempdir()) / "quad-bstc-ros-domains"
 MANIFEST = "manifest.json"
 #: Time a task waits for a free domain id of its range before failing, s.
 LOCK_WAIT_S = 600.0
@@ -46,17 +45,12 @@ def check_domain_range(base: int, span: int) -> range:
 def lock_domain(ids: range, wait_s: float = LOCK_WAIT_S) -> tuple[int, int]:
     """(domain id, lock descriptor) of the first free id of ``ids`` on this host, waiting
     up to ``wait_s`` s for one; RuntimeError after that."""
-    LOCK_DIR.mkdir(parents=True, exist_ok=True)
     deadline = time.monotonic() + wait_s
     while True:
         for domain_id in ids:
-            fd = os.open(LOCK_DIR / f"{domain_id}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            return domain_id, fd
+            fd = try_lock_domain(domain_id)
+            if fd is not None:
+                return domain_id, fd
         if time.monotonic() > deadline:
             raise RuntimeError(f"no free ROS domain id in {ids.start}..{ids.stop - 1}")
         time.sleep(0.5)
