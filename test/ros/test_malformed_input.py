@@ -145,6 +145,8 @@ def malformed_buffers(topic: str, rng: random.Random) -> list[bytes]:
         out.append(bytes(buf))
     # Empty last: Fast DDS never delivers an empty payload, and the writer delivers nothing
     # after it to that reader (seen on this rmw), so it is sent but not expected to arrive.
+    # attack() sends it through a writer of its own: a writer that sent one is never fully
+    # acknowledged (the ack wait failed so, on every topic at once, in 12 of 13 runs in Dec 2026).
     return [*out, b""]
 
 
@@ -159,6 +161,7 @@ def attack() -> int:
     rclpy.init()
     node = rclpy.create_node("malformed_publisher")
     pubs = {t: node.create_publisher(TOPIC_TYPES[t][0], t, LOOP_QOS) for t in TOPICS}
+    empty_pubs = {t: node.create_publisher(TOPIC_TYPES[t][0], t, LOOP_QOS) for t in TOPICS}
     seen: list[bytes] = []
     node.create_subscription(TOPIC_TYPES["state"][0], "state", seen.append, LOOP_QOS, raw=True)
     deadline = time.monotonic() + 120.0
@@ -172,7 +175,7 @@ def attack() -> int:
     for topic, pub in pubs.items():
         bufs = malformed_buffers(topic, rng)
         for buf in bufs:
-            pub.publish(buf)
+            (empty_pubs[topic] if buf == b"" else pub).publish(buf)
         sent[topic] = len(bufs)
     for topic, pub in pubs.items():
         if not pub.wait_for_all_acked(Duration(seconds=60.0)):
