@@ -25,8 +25,8 @@
 # refuses (exit 2, one line) when another live run holds it (a domain its parent locked,
 # run_comparison.sh or a test, is accepted). Prints "domain: N". Every node is watched: one
 # that exits before the plant is done stops the run (exit 1, one line naming the node and its
-# exit status); the bag is closed (after a recorder death: recovered from its closed
-# segments). In lockstep a bag with lost, duplicated or foreign messages fails the run
+# exit status); the bag is closed (after a recorder death: its file repaired in place up to
+# the last complete chunk, python -m quad_control.bagio recover). In lockstep a bag with lost, duplicated or foreign messages fails the run
 # (python -m quad_control.bagcheck). An --out that cannot be written is refused (exit 2)
 # before any node starts. --topics: the recorder's comma-separated topics (default: the
 # recorder_node default: the five loop topics and plant_status; e.g. add odom). --run-id:

@@ -208,7 +208,7 @@ free_id() {
 }
 
 # sim_seconds BAG PERIOD: simulated time recorded so far = QuadState messages in the bag's
-# metadata.yaml (rewritten after every closed segment, so it lags by at most one segment)
+# metadata.yaml (rewritten at most once a second while recording, so it lags by about 1 s)
 # times the control period (one state per period, the first at t = 0).
 sim_seconds() {
     local meta="$1/metadata.yaml"

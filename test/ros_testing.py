@@ -439,8 +439,8 @@ def node_pid(group: int, exe: str) -> int:
 
 
 def bag_state_count(bag: Path) -> int:
-    """QuadState messages listed in a (live) bag's metadata.yaml (0 before the first closed
-    segment): how far a recording run has got."""
+    """QuadState messages listed in a (live) bag's metadata.yaml (0 before its first rewrite,
+    about once a second while recording): how far a recording run has got."""
     import yaml
 
     try:
