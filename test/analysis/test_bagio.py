@@ -412,6 +412,8 @@ def test_bad_bags_raise_one_line_bag_error(tmp_path, run_bag, case):
         "no_reference": "missing needed topic(s): reference",
     }[case]
     assert expected in text
+    if case in ("garbage_mcap", "truncated"):
+        assert "python -m quad_control.bagio recover BAG" in text
 
 
 def test_recorder_refuses_bad_use(tmp_path):

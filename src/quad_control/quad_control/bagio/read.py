@@ -209,10 +209,17 @@ def open_reader(path: Path) -> Reader:
         reader = Reader(path)
         reader.open()
     except ReaderError as exc:
-        raise BagError(f"{path}: cannot read bag: {exc}") from None
+        raise BagError(f"{path}: cannot read bag: {exc}{_RECOVER_HINT}") from None
     except Exception as exc:  # noqa: BLE001 - corrupt files fail in many ways; one line
-        raise BagError(f"{path}: cannot read bag: {type(exc).__name__}: {exc}") from None
+        text = f"{type(exc).__name__}: {exc}"
+        raise BagError(f"{path}: cannot read bag: {text}{_RECOVER_HINT}") from None
     return reader
+
+
+#: Appended to every open failure: a killed recording's file has no summary or footer yet.
+_RECOVER_HINT = (
+    " (a recording killed before it closed its file: python -m quad_control.bagio recover BAG)"
+)
 
 
 def _pick_topics(
