@@ -322,3 +322,27 @@ def test_plot_envelope_keeps_every_bin_extreme():
     assert ye.min() == y.min() and ye.max() == y.max()
     short = np.arange(150.0)
     assert envelope(short, short, bins=100)[1] is short
+
+
+def test_real_time_bag_in_ros_time_gives_the_scenario_time_metrics(tmp_path):
+    """A real-time bag is stamped in ROS time (epoch + k * period, docs/interfaces.md): the
+    metrics are those of the same run stamped from 0 (scenario time = stamp - first stamp)."""
+    import dataclasses
+
+    from bag_synth import first_order_run
+
+    result = first_order_run(k=3000, tau=0.3)
+    epoch_ns = 1_797_888_914_346_706_389  # a ROS time
+    shifted = dataclasses.replace(result, t_ns=result.t_ns + epoch_ns)
+    lockstep = bagio.write_sim_result(result, tmp_path / "from_zero")
+    realtime = bagio.write_sim_result(shifted, tmp_path / "ros_time")
+    assert bagio.read_run(realtime).epoch_ns == epoch_ns
+    assert bagio.read_run(lockstep).epoch_ns == 0
+    np.testing.assert_array_equal(bagio.read_run(realtime).t, bagio.read_run(lockstep).t)
+    docs = []
+    for bag in (lockstep, realtime):
+        out = analyze(bag, "--out", tmp_path / f"out_{bag.name}", "--json", "--no-plots")
+        assert out.returncode == 0, out.stderr
+        docs.append(json.loads(out.stdout)["runs"][0]["metrics"])
+    assert docs[0] == docs[1]
+    assert_allclose(docs[1]["z_band_entry_s"], 0.3 * math.log(400.0), rtol=1e-5)

@@ -163,7 +163,9 @@ class RunData:
     """One run read from a bag, aligned on the state's stamps (shapes as in layout.py).
 
     Arrays of a missing optional topic are None; rows before a topic's first message are
-    NaN. ``t_ns`` is the state header stamp (int64 ns), ``t`` the same in seconds.
+    NaN. ``t_ns`` is the state header stamp (int64 ns); ``t`` is the scenario time in seconds,
+    ``(t_ns - epoch_ns) / 1e9`` with the epoch the first state's stamp: 0 in lockstep, the
+    plant's start in ROS time in real-time mode (docs/interfaces.md, time model).
     """
 
     path: str
@@ -188,9 +190,14 @@ class RunData:
     diagnostics: list[StatusReport] | None = None
 
     @property
+    def epoch_ns(self) -> int:
+        """Stamp of the first recorded state, ns (0 in lockstep)."""
+        return int(self.t_ns[0]) if self.t_ns.size else 0
+
+    @property
     def t(self) -> np.ndarray:
-        """State time, s (t_ns / 1e9)."""
-        return self.t_ns / 1e9
+        """Scenario time of each state, s: (t_ns - epoch_ns) / 1e9."""
+        return (self.t_ns - self.epoch_ns) / 1e9
 
 
 def open_reader(path: Path) -> Reader:
