@@ -17,7 +17,8 @@ combination the config refuses is recorded with its refusal text.
 ``loop_delay``, run as the ROS graph by ``scripts/run_case.sh`` (lockstep, recorded). Per
 recorded topic: the message count and SHA-256 digests of the messages (bag time stamp plus
 CDR payload) as one stream and per block of :data:`BLOCK` messages. Measured wall-clock
-fields (:data:`WALL_CLOCK_FIELDS`) are zeroed before hashing.
+fields (:data:`WALL_CLOCK_FIELDS`) are zeroed before hashing; wall-clock topics
+(:data:`WALL_CLOCK_TYPES`, /diagnostics) are left out.
 
 ``compare`` prints one line per differing entry (a law marked ``new`` on the side that has
 it and absent on the other is skipped) and exits 0 when equal, 1 when not, 2 on bad
@@ -56,6 +57,9 @@ GRAPH_ATTEMPTS = 2
 BLOCK = 1000
 #: Bag message type -> fields measured in wall-clock time, zeroed before hashing.
 WALL_CLOCK_FIELDS = {"quad_interfaces/msg/ControllerStatus": ("compute_time_us",)}
+#: Bag message types published on a wall-clock timer (not per step), left out of the digests:
+#: /diagnostics, recorded by default since issue 12.
+WALL_CLOCK_TYPES = frozenset({"diagnostic_msgs/msg/DiagnosticArray"})
 #: The study's chattering cut-off, Hz (quad_control.study.run_study's default).
 CUTOFF_HZ = 20.0
 NONE = "none"
@@ -244,7 +248,8 @@ def bag_digests(bag: Path, store: Any) -> dict[str, Any]:
 
     topics: dict[str, Any] = {}
     with AnyReader([bag], default_typestore=store) as reader:
-        for conn, stamp, raw in reader.messages():
+        connections = [c for c in reader.connections if c.msgtype not in WALL_CLOCK_TYPES]
+        for conn, stamp, raw in reader.messages(connections=connections):
             skip = WALL_CLOCK_FIELDS.get(conn.msgtype, ())
             if skip:
                 msg = store.deserialize_cdr(raw, conn.msgtype)
