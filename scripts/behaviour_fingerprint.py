@@ -64,7 +64,7 @@ WALL_CLOCK_TYPES = frozenset({"diagnostic_msgs/msg/DiagnosticArray"})
 CUTOFF_HZ = 20.0
 NONE = "none"
 #: Entry fields that describe the run, not its results.
-UNCOMPARED = ("seconds", "new", "attempts")
+UNCOMPARED = ("seconds", "new", "attempts", "retried_after")
 FORMAT = 1
 
 
@@ -306,6 +306,8 @@ def graph_entry(job: tuple[str, str, str, str]) -> tuple[str, dict[str, Any]]:
                     status="error", error=f"exit {proc.returncode}: " + " | ".join(lines[-3:])
                 )
                 continue
+            if "error" in entry:  # an earlier attempt failed (a start-up timeout under load)
+                entry["retried_after"] = entry.pop("error")
             try:
                 entry.update(status="ok", topics=bag_digests(bag, _typestore()))
             except Exception as exc:  # noqa: BLE001 - recorded, so compare sees it
