@@ -96,6 +96,20 @@ def test_levels_times_and_first_problem(tmp_path: Path) -> None:
     assert ctrl["time_s"] == pytest.approx({"OK": 2.5, "WARN": 0, "ERROR": 0, "STALE": 0})
 
 
+def test_times_count_from_the_run_epoch(tmp_path: Path) -> None:
+    """A real-time run's bag times are ROS times (the epoch: its first state's stamp); a report
+    from before the start (bag time 0: "waiting for the graph") counts at the epoch."""
+    import dataclasses
+
+    run = read_run(_bag(tmp_path / "bag"))
+    epoch_ns = 1_797_892_520_451_474_591
+    shifted = [
+        dataclasses.replace(r, bag_ns=(r.bag_ns + epoch_ns) if r.bag_ns else 0)
+        for r in run.diagnostics
+    ]
+    assert summarize(shifted, epoch_ns) == summarize(run.diagnostics)
+
+
 def test_quad_analyze_text_and_json(tmp_path: Path) -> None:
     bag = _bag(tmp_path / "bag")
     proc = _analyze(bag, tmp_path / "cwd")

@@ -7,10 +7,13 @@ The nodes publish diagnostic_msgs/DiagnosticArray on ``/diagnostics``
 the worst level, the time spent at each level and the first WARN or ERROR message. Levels
 and their names are the message's constants (OK 0, WARN 1, ERROR 2, STALE 3).
 
-Times are bag times, s (the run time at which an array arrived; the header stamp is its
-node's clock, wall time without use_sim_time). Time at a level: each report holds its level
-until the next report of the same status; the last report ends the status's span, so the
-times add up to last - first report, and a status reported once has 0 s at its level.
+Times are scenario times, s: the bag time (the run time at which an array arrived; the
+header stamp is its node's clock, wall time without use_sim_time) minus the run's epoch (the
+first state's stamp: 0 in lockstep, a ROS time in real-time mode); a report that arrived
+before the run started (bag time before the epoch, e.g. "waiting for the graph") counts at 0.
+Time at a level: each report holds its level until the next report of the same status; the
+last report ends the status's span, so the times add up to last - first report, and a status
+reported once has 0 s at its level.
 """
 
 from __future__ import annotations
@@ -33,35 +36,39 @@ def level_name(level: int) -> str:
     return LEVEL_NAMES.get(level, f"level {level}")
 
 
-def summarize(reports: Sequence[StatusReport]) -> list[dict[str, Any]]:
-    """Per status name (sorted): hardware_id, reports, first/last bag time (s), worst and final
-    level, seconds at each level (``time_s``: every level name), and the first WARN or
-    ERROR report (``first_problem``: t_s, level, message; None if none)."""
+def summarize(reports: Sequence[StatusReport], epoch_ns: int = 0) -> list[dict[str, Any]]:
+    """Per status name (sorted): hardware_id, reports, first/last time (s, from ``epoch_ns``),
+    worst and final level, seconds at each level (``time_s``: every level name), and the first
+    WARN or ERROR report (``first_problem``: t_s, level, message; None if none)."""
     by_name: dict[str, list[StatusReport]] = {}
     for r in reports:
         by_name.setdefault(r.name, []).append(r)
+
+    def t_s(r: StatusReport) -> float:
+        return max(r.bag_ns - epoch_ns, 0) / 1e9
+
     out = []
     for name in sorted(by_name):
         rows = sorted(by_name[name], key=lambda r: r.bag_ns)  # stable: bag order on ties
         time_s = {level_name(v): 0.0 for v in sorted(LEVEL_NAMES)}
         for a, b in zip(rows, rows[1:], strict=False):
             key = level_name(a.level)
-            time_s[key] = time_s.get(key, 0.0) + (b.bag_ns - a.bag_ns) / 1e9
+            time_s[key] = time_s.get(key, 0.0) + (t_s(b) - t_s(a))
         problem = next((r for r in rows if r.level in (_WARN, _ERROR)), None)
         out.append(
             {
                 "name": name,
                 "hardware_id": rows[0].hardware_id,
                 "reports": len(rows),
-                "first_s": rows[0].bag_ns / 1e9,
-                "last_s": rows[-1].bag_ns / 1e9,
+                "first_s": t_s(rows[0]),
+                "last_s": t_s(rows[-1]),
                 "worst": level_name(max(r.level for r in rows)),
                 "final": level_name(rows[-1].level),
                 "time_s": time_s,
                 "first_problem": None
                 if problem is None
                 else {
-                    "t_s": problem.bag_ns / 1e9,
+                    "t_s": t_s(problem),
                     "level": level_name(problem.level),
                     "message": problem.message,
                 },

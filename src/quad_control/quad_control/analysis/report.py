@@ -47,7 +47,8 @@ class RunReport:
         """``recorded`` (the bag has /diagnostics) and the per-status summary
         (:func:`quad_control.analysis.diagnostics.summarize`)."""
         reports = self.run.diagnostics
-        return {"recorded": reports is not None, "statuses": summarize(reports or [])}
+        statuses = summarize(reports or [], self.run.epoch_ns)
+        return {"recorded": reports is not None, "statuses": statuses}
 
 
 def analyze(
