@@ -62,7 +62,8 @@ class _Segment:
     connections: dict[str, Any]
     t0_ns: int | None = None  # first message time (None: no message yet)
     wall0: float = 0.0  # monotonic s at the first message
-    chunk_t0: int | None = None  # first message time of the open chunk (None: empty)
+    chunk_t0: int | None = None  # earliest message time in the open chunk (None: empty)
+    chunk_t1: int = 0  # latest message time in the open chunk
     chunk_wall0: float = 0.0  # monotonic s at the open chunk's first message
     counts: dict[str, int] = field(default_factory=dict)  # messages per topic
     t_min: int = 0  # ns, earliest message time (valid once t0_ns is set)
@@ -194,6 +195,17 @@ class BagRecorder:
         t_ns = int(t_ns)
         now = time.monotonic()
         seg = self._segment
+        # Messages come out of stamp order (the schedule publishers run ahead of the plant):
+        # a message that would stretch the open chunk beyond chunk_seconds of message time
+        # starts the next one, so every chunk spans at most chunk_seconds. (A flush may split
+        # the file by size: the segment is looked up again.)
+        if (
+            seg is not None
+            and seg.chunk_t0 is not None
+            and max(seg.chunk_t1, t_ns) - min(seg.chunk_t0, t_ns) > self.chunk_ns
+        ):
+            self._flush(seg)
+            seg = self._segment
         if (
             seg is not None
             and self.segment_ns is not None
@@ -212,11 +224,14 @@ class BagRecorder:
         elif t_ns > seg.t_max:
             seg.t_max = t_ns
         if seg.chunk_t0 is None:
-            seg.chunk_t0, seg.chunk_wall0 = t_ns, now
+            seg.chunk_t0 = seg.chunk_t1 = t_ns
+            seg.chunk_wall0 = now
+        else:
+            seg.chunk_t0, seg.chunk_t1 = min(seg.chunk_t0, t_ns), max(seg.chunk_t1, t_ns)
         seg.writer.write(seg.connections[topic], t_ns, data)
         seg.counts[topic] += 1
         self.counts[topic] += 1
-        if t_ns - seg.chunk_t0 >= self.chunk_ns or now - seg.chunk_wall0 >= self.chunk_seconds:
+        if now - seg.chunk_wall0 >= self.chunk_seconds:
             self._flush(seg)
 
     def write(self, topic: str, msg: Any, t_ns: int) -> None:
