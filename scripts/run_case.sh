@@ -6,7 +6,7 @@
 #                       [--storage mcap|sqlite3] [--profile paper|physical]
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
 #                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
-#                       [--match-timeout S]
+#                       [--match-timeout S] [--rt-priority N]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -37,6 +37,11 @@
 # but one; follow: realtime only, stamps and steps follow an external /clock).
 # --match-timeout S: every node's graph.match_timeout (start-up wait for its peers, default
 # 30 s; more for many graphs at once on a loaded machine, e.g. a fleet).
+# --rt-priority N (realtime only, 1..98): every node under the SCHED_RR real-time policy (chrt
+# -r) instead of nice: plant and controller at N + 1, reference and disturbance at N, recorder
+# at N (so ordinary load cannot deschedule the loop; the kernel's RT throttling still caps
+# their CPU). Refused (exit 2) where this process may not set it (needs root or
+# CAP_SYS_NICE). docs/performance.md, Real-time mode.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -61,6 +66,7 @@ overlays=()
 profile=paper
 clock=publish
 match_timeout=""
+rt_priority=""
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -77,6 +83,7 @@ while (($#)); do
         --recorder-lag) recorder_lag="${2:?--recorder-lag needs a number of states}"; shift 2 ;;
         --clock) clock="${2:?--clock needs publish|system|follow}"; shift 2 ;;
         --match-timeout) match_timeout="${2:?--match-timeout needs seconds}"; shift 2 ;;
+        --rt-priority) rt_priority="${2:?--rt-priority needs a priority 1..98}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -100,6 +107,20 @@ esac
     echo "run_case.sh: --match-timeout: '$match_timeout' is not allowed; allowed (0, 3600] s" >&2
     exit 2
 }
+if [[ -n "$rt_priority" ]]; then
+    [[ "$rt_priority" =~ ^[0-9]+$ ]] && ((10#$rt_priority >= 1 && 10#$rt_priority <= 98)) || {
+        echo "run_case.sh: --rt-priority: '$rt_priority' is not allowed; allowed 1..98" >&2; exit 2
+    }
+    rt_priority=$((10#$rt_priority))
+    [[ "$mode" == realtime ]] || {
+        echo "run_case.sh: --rt-priority: not allowed with --mode $mode; allowed with --mode realtime" >&2
+        exit 2
+    }
+    chrt -r "$((rt_priority + 1))" true 2>/dev/null || {
+        echo "run_case.sh: --rt-priority: SCHED_RR not permitted for this process (needs root or CAP_SYS_NICE); allowed: omit --rt-priority" >&2
+        exit 2
+    }
+fi
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || {
         echo "run_case.sh: --duration: '$duration' is not a number of seconds" >&2; exit 2
@@ -259,13 +280,27 @@ trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-# start NAME NICENESS PKG EXE ARGS...: background process, output to the log dir. Nodes off
-# the critical path (recorder; reference and disturbance, which publish ahead) run at a
-# lower CPU priority so that on 2 cores the plant <-> controller round trip goes first.
+# sched_prefix NICENESS: the scheduling prefix of a node. Nodes off the critical path
+# (recorder; reference and disturbance, which publish ahead) run at a lower CPU priority so
+# that on 2 cores the plant <-> controller round trip goes first: niced, or with
+# --rt-priority N at SCHED_RR N (the critical ones, niceness 0, at N + 1).
+sched_prefix() {
+    if [[ -z "$rt_priority" ]]; then
+        echo nice -n "$1"
+    elif (($1 == 0)); then
+        echo chrt -r "$((rt_priority + 1))"
+    else
+        echo chrt -r "$rt_priority"
+    fi
+}
+
+# start NAME NICENESS PKG EXE ARGS...: background process, output to the log dir, under
+# sched_prefix NICENESS.
 start() {
     local name="$1" niceness="$2"
     shift 2
-    nice -n "$niceness" "$root/scripts/ros2run" "$@" >"$log_dir/$name.log" 2>&1 &
+    # shellcheck disable=SC2046  # the prefix's words
+    $(sched_prefix "$niceness") "$root/scripts/ros2run" "$@" >"$log_dir/$name.log" 2>&1 &
     pids+=($!)
     names+=("$name")
 }
@@ -344,7 +379,8 @@ start disturbance 5 quad_sim disturbance_node --ros-args ${ns_args[@]+"${ns_args
     "${dist_files[@]}"
 start controller 0 quad_control "${law}_node" --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${ctrl_files[@]}"
-"$root/scripts/ros2run" quad_sim plant_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
+# shellcheck disable=SC2046  # the prefix's words
+$(sched_prefix 0) "$root/scripts/ros2run" quad_sim plant_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
     "${plant_files[@]}" > >(tee "$log_dir/plant.log") 2>&1 &
 pids+=($!)
 names+=(plant)

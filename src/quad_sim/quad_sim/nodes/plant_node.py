@@ -51,6 +51,7 @@ every ``diagnostics.period`` s of wall time and once at the end, beside the loop
 from __future__ import annotations
 
 import abc
+import os
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -234,6 +235,17 @@ def check_node_params(values: dict[str, Any]) -> dict[str, Any]:
     return dict(values)
 
 
+def scheduling_text() -> str:
+    """This process's CPU scheduling, e.g. ``SCHED_RR priority 11`` or ``SCHED_OTHER nice 0``
+    (run_case.sh --rt-priority; logged at start-up)."""
+    policy = os.sched_getscheduler(0)
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_RR: "SCHED_RR", os.SCHED_FIFO: "SCHED_FIFO"}
+    name = names.get(policy, f"policy {policy}")
+    if policy in (os.SCHED_RR, os.SCHED_FIFO):
+        return f"{name} priority {os.sched_getparam(0).sched_priority}"
+    return f"{name} nice {os.getpriority(os.PRIO_PROCESS, 0)}"
+
+
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
     """Parameters of plant_node, for docs/interfaces.md."""
     return {
@@ -363,7 +375,7 @@ class PlantNode(GraphNode):
         self.get_logger().info(
             f"{self.mode}: {self.steps} steps of {self.period_ns / 1e9:g} s "
             f"({self.substeps} RK4 substeps), clock.mode {self.clock_mode}, odometry child "
-            f"frame {self.child_frame}, waiting for {waiting_for}"
+            f"frame {self.child_frame}, scheduling {scheduling_text()}, waiting for {waiting_for}"
         )
 
     def _set_time_source(self) -> None:
@@ -734,10 +746,14 @@ class RealTime(TimeMode):
         return self.node.k * self.node.period_ns / 1e9 / wall if wall > 0.0 else 0.0
 
     def summary(self) -> str:
+        """Counters, and the steps on time: periods whose start state was published at its
+        own tick (not late) and whose held input answered that state (not stale)."""
         node = self.node
+        on_time = node.k - node.late_steps - node.stale_inputs
         return (
             f", late steps {node.late_steps}, stale inputs {node.stale_inputs}, "
-            f"failsafe steps {node.failsafe_steps}, rejected messages {node.rejected}"
+            f"failsafe steps {node.failsafe_steps}, rejected messages {node.rejected}, "
+            f"on time {on_time} of {node.k} steps ({100.0 * on_time / max(node.k, 1):.2f} %)"
         )
 
     def _tick(self) -> None:
