@@ -64,6 +64,7 @@ from quad_common.layout import (
     X,
 )
 from quad_common.schema import ConfigError, Field, build_params, group_values
+from quad_common.threads import split_rows
 from quad_common.vehicle import (
     V_CD,
     V_CT,
@@ -690,7 +691,7 @@ def load_block(
 ) -> None:
     """Allocate vehicles i0 .. i0+n-1 (outputs u_applied, w_sq, saturated) and load them into
     lanes 0..n-1: state, applied U, disturbance, rotor commands (see :func:`load_inputs`) and,
-    for per-vehicle models, the coefficients (shared ones stay from :func:`step_kernel`)."""
+    for per-vehicle models, the coefficients (shared ones stay from :func:`step_rows`)."""
     shared = vp.shape[0] == 1
     for j in range(n):
         i = i0 + j
@@ -707,8 +708,8 @@ def load_block(
     load_inputs(w, n, pp[PP_TAU] > 0.0)
 
 
-@njit(cache=True)
-def step_kernel(
+@njit(cache=True, nogil=True)
+def step_rows(
     x: np.ndarray,
     u_des: np.ndarray,
     d: np.ndarray,
@@ -719,25 +720,28 @@ def step_kernel(
     w_sq: np.ndarray,
     saturated: np.ndarray,
     work: np.ndarray,
+    lo: int,
+    hi: int,
 ) -> None:
-    """Allocate once, then advance every x[i] in place by n_substeps RK4 steps of pp[PP_DT].
+    """Allocate once, then advance x[lo:hi] in place by n_substeps RK4 steps of pp[PP_DT].
 
     x [N,16], u_des [N,4], d [N,7], vp [1 or N, NV], pp [PP_SIZE]; outputs u_applied [N,4],
-    w_sq [N,4], saturated [N]; work [WORK_ROWS, BLOCK] from :func:`work_block` (nothing is
-    allocated inside). Vehicles are integrated BLOCK at a time; every lane's arithmetic is
-    the same whatever the number of lanes in use, so a batch row equals a single-vehicle run
-    bit for bit.
+    w_sq [N,4], saturated [N] (rows lo .. hi-1 written); work [WORK_ROWS, BLOCK] from
+    :func:`work_block` (nothing is allocated inside). Vehicles are integrated BLOCK at a time
+    from row lo; every lane's arithmetic is the same whatever the number of lanes in use, so
+    a batch row equals a single-vehicle run bit for bit, whichever range it is stepped in.
+    Releases the GIL: disjoint ranges with their own work blocks may run on several threads
+    (quad_common.threads).
     """
-    n_total = x.shape[0]
     lag = pp[PP_TAU] > 0.0
     if vp.shape[0] == 1:  # one model: the same coefficients in every lane
         c = work[ROW_COEF : ROW_COEF + COEF_SIZE]
         coefficients(vp, 0, pp, c, 0)
         for r in range(COEF_SIZE):
-            for j in range(1, min(BLOCK, n_total)):
+            for j in range(1, min(BLOCK, hi - lo)):
                 c[r, j] = c[r, 0]
-    for i0 in range(0, n_total, BLOCK):
-        n = min(BLOCK, n_total - i0)
+    for i0 in range(lo, hi, BLOCK):
+        n = min(BLOCK, hi - i0)
         load_block(work, i0, n, x, u_des, d, vp, pp, u_applied, w_sq, saturated)
         for _ in range(n_substeps):
             rk4_substep(work, n, pp[PP_DT], lag)
@@ -838,7 +842,7 @@ class Plant:
         self.u_applied = np.zeros((n, INPUT_SIZE))
         self.w_sq = np.zeros((n, 4))
         self.saturated = np.zeros(n, dtype=np.bool_)
-        self._work = work_block()
+        self._works = [work_block()]  # one per thread of split_rows
         self.t_ns = 0
         self._delay_ns = round(plant_params.input_delay * 1e9)
         self._advection = plant_params.wind_coupling == "advection"
@@ -911,20 +915,21 @@ class Plant:
             u_des = self._delayed(u_des, n_substeps)
         if self._advection:
             self._advect(d)
-        step_kernel(
-            self.x,
-            u_des,
-            d,
-            self.vparams,
-            self.pparams,
-            n_substeps,
-            self.u_applied,
-            self.w_sq,
-            self.saturated,
-            self._work,
+        args = (self.x, u_des, d, self.vparams, self.pparams, n_substeps)
+        outs = (self.u_applied, self.w_sq, self.saturated)
+        split_rows(
+            self.n,
+            lambda t, lo, hi: step_rows(*args, *outs, self._thread_work(t), lo, hi),
+            BLOCK,
         )
         self.t_ns += n_substeps * self.dt_ns
         return self.x
+
+    def _thread_work(self, t: int) -> np.ndarray:
+        """Work block of thread t of :func:`~quad_common.threads.split_rows` (made once)."""
+        while len(self._works) <= t:
+            self._works.append(work_block())
+        return self._works[t]
 
     def _advect(self, d: np.ndarray) -> None:
         """wind_coupling advection: add the air-velocity change since the last step (d [N,7],

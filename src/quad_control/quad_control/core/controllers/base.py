@@ -67,6 +67,7 @@ from quad_common.layout import (
     Z,
 )
 from quad_common.schema import ConfigError, Field, build_params, params_for_node
+from quad_common.threads import split_rows
 from quad_common.vehicle import (
     V_G,
     V_IXX,
@@ -421,9 +422,11 @@ class Controller:
     params_type: ClassVar[type] = object
     gain_names: ClassVar[tuple[str, ...]] = ()  # per channel, kernel order
     extra_rows: ClassVar[int] = 0  # law-owned state rows buf[:, NB + j, :]
-    #: The law's numba step ``kernel(x, ref, gains, vp, cfg, buf, saturated)`` (as a
-    #: staticmethod): x [N,16], ref [N or 1,12], gains [N or 1,4,G], vp [N or 1,NV], cfg
-    #: [NCFG], buf [N,NB+extra_rows,4], saturated [N] bool, all float64 but the last.
+    #: The law's numba step ``kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi)`` (as
+    #: a staticmethod, ``nogil=True``) of vehicles lo .. hi-1: x [N,16], ref [N or 1,12],
+    #: gains [N or 1,4,G], vp [N or 1,NV], cfg [NCFG], buf [N,NB+extra_rows,4], saturated [N]
+    #: bool, all float64 but the last; large batches are split over threads
+    #: (quad_common.threads), bit-identical to one call.
     kernel: ClassVar[Any] = None
 
     def __init__(
@@ -518,9 +521,8 @@ class Controller:
         return self.u.copy()
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        self.kernel(
-            x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated
-        )
+        args = (x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)
+        split_rows(self.n, lambda _t, lo, hi: self.kernel(*args, lo, hi))
 
     @property
     def integrator_state(self) -> np.ndarray:

@@ -89,12 +89,12 @@ BsmcParams = params_class(
 )
 
 
-@njit(cache=True)
-def bsmc_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
-    """BSMC step for N vehicles (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
+@njit(cache=True, nogil=True)
+def bsmc_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+    """BSMC step for vehicles lo .. hi-1 (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
     base.py): reach = -k_s s - eta sat(s/Phi), no second state."""
     mc = model_constants(vp, 0)
-    for i in range(x.shape[0]):
+    for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
         sig = channel_signals(x, i, mc, cfg[C_COS_MIN], True)
         for ch in range(4):

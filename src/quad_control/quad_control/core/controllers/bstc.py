@@ -77,12 +77,12 @@ BstcParams = params_class(
 )
 
 
-@njit(cache=True)
-def bstc_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
-    """BSTC step for N vehicles (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
+@njit(cache=True, nogil=True)
+def bstc_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+    """BSTC step for vehicles lo .. hi-1 (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
     base.py): reach = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)."""
     mc = model_constants(vp, 0)
-    for i in range(x.shape[0]):
+    for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
         sig = channel_signals(x, i, mc, cfg[C_COS_MIN], True)
         for ch in range(4):

@@ -224,12 +224,12 @@ def _remember(x: np.ndarray, i: int, gains: np.ndarray, ig: int, buf: np.ndarray
         buf[i, B_I, ch] = _clip(buf[i, B_I, ch], gains[ig, ch, G_INT_LIM])
 
 
-@njit(cache=True)
-def px4_kernel(x, ref, gains, vp, cfg, buf, saturated) -> None:
-    """PX4-style step for N vehicles (gains [1 or N, 4, 6] in ``GAINS`` order, buffers as in
-    base.py plus rows R_PREV, R_PRIMED); module docstring."""
+@njit(cache=True, nogil=True)
+def px4_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+    """PX4-style step for vehicles lo .. hi-1 (gains [1 or N, 4, 6] in ``GAINS`` order,
+    buffers as in base.py plus rows R_PREV, R_PRIMED); module docstring."""
     mc = model_constants(vp, 0)
-    for i in range(x.shape[0]):
+    for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
         pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cfg[C_COS_MIN], False)
         e4, sp4 = _setpoints(x, i, ref, ir, gains, ig, pos4)

@@ -1,0 +1,105 @@
+"""Large batches split over threads (quad_common.threads) equal the serial batch and the
+single-vehicle runner bit for bit: plant RK4 and every law's kernel, limited and lagged
+plants, per-vehicle gains and models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quad_common.layout import PHI, THETA, VX, P
+from quad_common.threads import PARALLEL_MIN, split_rows, thread_count, use_threads
+from quad_common.vehicle import V_MASS
+from quad_control.core.controllers import law_names
+from quad_control.core.runner import run, run_closed_loop
+from quad_control.core.scenario import load_run
+
+# Not a multiple of the plant's 64-lane blocks, and large enough to be split.
+N = PARALLEL_MIN + 37
+ROWS = (0, 1, PARALLEL_MIN // 2 + 5, N - 1)  # first, last, and rows of either thread's range
+
+
+def spread_start(setup, seed: int = 7) -> np.ndarray:
+    """Initial states [N,16] that differ per vehicle: tilts up to 0.3 rad, body rates up to
+    1 rad/s, velocities up to 1 m/s (so rows saturate and chatter differently)."""
+    rng = np.random.default_rng(seed)
+    plant = setup.plant
+    plant.reset()
+    x0 = plant.x.copy()
+    x0[:, PHI : THETA + 1] += rng.uniform(-0.3, 0.3, (plant.n, 2))
+    x0[:, P : P + 3] += rng.uniform(-1.0, 1.0, (plant.n, 3))
+    x0[:, VX : VX + 3] += rng.uniform(-1.0, 1.0, (plant.n, 3))
+    return x0
+
+
+def batch(law: str, threads: int, overlays=(), duration: float = 0.05):
+    """A run of N vehicles from :func:`spread_start` on ``threads`` threads."""
+    setup = load_run("case2_gust", law, n=N, overlays=overlays)
+    x0 = spread_start(setup)
+    with use_threads(threads):
+        return run(setup, duration=duration, x0=x0), x0
+
+
+@pytest.mark.parametrize("law", law_names())
+def test_threaded_batch_equals_serial_batch_and_single_runs(law):
+    """Two threads vs one, every recorded array equal; sampled rows equal N = 1 runs."""
+    serial, x0 = batch(law, 1)
+    threaded, _ = batch(law, 2)
+    for name in ("x", "u", "u_cmd"):
+        np.testing.assert_array_equal(getattr(threaded, name), getattr(serial, name))
+    assert np.ptp(serial.x[-1, :, PHI]) > 0.1  # the rows really differ
+    for i in ROWS:
+        single = run_closed_loop(load_run("case2_gust", law), duration=0.05, x0=x0[i])
+        np.testing.assert_array_equal(threaded.vehicle(i).x, single.x)
+        np.testing.assert_array_equal(threaded.vehicle(i).u, single.u)
+
+
+@pytest.mark.parametrize("overlays", [("rotor_limited",), ("motor_lag",), ("dob", "rotor_slew")])
+def test_threaded_limited_and_lagged_plants_equal_serial(overlays):
+    """Saturating allocation and the rotor-lag integrator (rows W1..W4) split the same way."""
+    serial, _ = batch("bstc", 1, overlays)
+    threaded, _ = batch("bstc", 3, overlays)
+    np.testing.assert_array_equal(threaded.x, serial.x)
+    np.testing.assert_array_equal(threaded.u, serial.u)
+
+
+def test_per_vehicle_models_and_gains_split_the_same_way():
+    """Per-vehicle vehicle models (plant and controller) and gains: threads == serial."""
+    out = []
+    for threads in (1, 2):
+        setup = load_run("case1_climb", "bsmc", n=N)
+        rng = np.random.default_rng(3)
+        vp = np.repeat(setup.plant.vparams, N, axis=0)
+        vp[:, V_MASS] *= rng.uniform(0.8, 1.2, N)
+        setup.plant.__init__(setup.vehicle, setup.plant_params, n=N, vparams_batch=vp)
+        ctrl = setup.controller
+        names = ctrl.gain_vector_names()
+        gains = np.array([getattr(ctrl.params, g.replace(".", "_")) for g in names])
+        ctrl.set_gains_batch(gains[None, :] * rng.uniform(0.7, 1.3, (N, len(names))))
+        with use_threads(threads):
+            out.append(run(setup, duration=0.05))
+    np.testing.assert_array_equal(out[1].x, out[0].x)
+    np.testing.assert_array_equal(out[1].u, out[0].u)
+
+
+def test_split_rows_ranges_cover_the_batch_once_aligned():
+    """Ranges are contiguous, cover [0, n) once, inner bounds on the alignment; small
+    batches and one thread run in one call."""
+    for n, threads, align in ((N, 2, 64), (PARALLEL_MIN, 3, 64), (PARALLEL_MIN + 1, 4, 1)):
+        seen = []
+        with use_threads(threads):
+            split_rows(n, lambda t, lo, hi: seen.append((t, lo, hi)), align)
+        seen.sort()
+        assert [t for t, _, _ in seen] == list(range(threads))
+        assert seen[0][1] == 0 and seen[-1][2] == n
+        assert all(a[2] == b[1] for a, b in zip(seen, seen[1:]))
+        assert all(lo % align == 0 for _, lo, _ in seen)
+    for n, threads in ((PARALLEL_MIN - 1, 2), (N, 1)):
+        seen = []
+        with use_threads(threads):
+            split_rows(n, lambda t, lo, hi: seen.append((t, lo, hi)))
+        assert seen == [(0, 0, n)]
+    with pytest.raises(ValueError, match="n: 0 is out of range"):
+        with use_threads(0):
+            pass
+    assert thread_count() >= 1
