@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quad_control.analysis.cli import _Parser  # one-line argument errors, exit 2
 from quad_control.core.controllers import law_names
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -191,7 +192,9 @@ def run_one(name: str, args: argparse.Namespace, out: Path) -> Result | int:
     spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
     extra = [a.format(rt=args.rt_priority) for a in CONFIGS[name]]
+    # The run's own scheduling is its configuration's: not the monitor's (inherited).
     cmd = [
+        *(["chrt", "-o", "0"] if os.sched_getscheduler(0) != os.SCHED_OTHER else []),
         str(ROOT / "scripts" / "run_case.sh"),
         args.case,
         args.controller,
@@ -310,7 +313,7 @@ def table(results: list[Result]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="bench/soak.py", description=__doc__.split("\n")[0])
+    p = _Parser(prog="bench/soak.py", description=__doc__.split("\n")[0])
     p.add_argument("--duration", type=float, default=600.0, help="s (default 600)")
     p.add_argument("--controller", default="bstc", choices=law_names())
     p.add_argument("--case", default="case2_gust")
@@ -323,9 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--rt-priority",
         type=int,
-        default=10,
+        default=20,
         help="SCHED_RR priority of the rt configurations (run_case.sh --rt-priority) and of "
-        "the monitor, 1..98 (default 10)",
+        "the monitor, 1..98 (default 20: above the tests' real-time graphs, chrt -r 10)",
     )
     p.add_argument("--warmup", type=float, default=10.0, help="s of run time (default 10)")
     p.add_argument("--out", default=None, help="bag parent directory (default: a temp dir)")
