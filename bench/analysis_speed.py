@@ -12,10 +12,13 @@ codec's per-message layouts) as temporary modules and times, side by side in one
   ``--minutes`` minutes (test/analysis/bag_synth.py, 1 kHz, 5 topics, one MCAP file),
   per message, and the old one on the long bag (``--no-old-long`` skips it: ~20 s CPU);
 - ``quad-analyze BAG`` (``--no-plots`` and with plots) and the comparison report of six
-  20 s runs (two cases x three controllers, synthetic) with plots, in-process.
+  20 s runs (two cases x three controllers, synthetic) with plots, in-process: in one
+  process (``--jobs 1``, CPU and wall) and with its default one worker process per case
+  (wall: the workers' CPU is not this process's).
 
-Times are CPU seconds, best of ``--repeats`` (the machine is shared: wall time is not a
-measure there); messages/s = messages read / CPU s; ``new/old`` < 1 is faster.
+Times are CPU seconds, best of ``--repeats`` (the machine is shared: wall time is only a
+measure with nothing else running; the report's wall times come with that caveat);
+messages/s = messages read / CPU s; ``new/old`` < 1 is faster.
 
     . scripts/env.sh && scripts/run_case.sh case1_climb bstc --duration 20 --out /tmp/run1
     python bench/analysis_speed.py /tmp/run1 [--rev 1100a75] [--repeats 5] [--minutes 10]
@@ -29,6 +32,7 @@ import dataclasses
 import io
 import sys
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -119,6 +123,16 @@ def synthetic(root: Path, seconds: float, name: str) -> Path:
     return bagio.write_sim_result(first_order_run(k=int(seconds * 1000)), root / name)
 
 
+def wall_s(work: Callable[[], object], repeats: int) -> float:
+    """Smallest wall time (s) of ``repeats`` calls (for work spread over worker processes)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        work()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def quiet(work: Callable[[], object]) -> Callable[[], object]:
     def run() -> object:
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -187,8 +201,14 @@ def main() -> int:
                 bagio.write_sim_result(
                     first_order_run(k=20_000, controller=ctrl, seed=i), six / case / ctrl
                 )
-        t = cpu_s(quiet(lambda: comparison.main(["report", str(six)])), max(1, args.repeats // 2))
-        print(f"comparison report, 6 runs of 20 s, with plots {t:8.3f} s CPU")
+        reps = max(1, args.repeats // 2)
+        t = cpu_s(quiet(lambda: comparison.main(["report", str(six), "--jobs", "1"])), reps)
+        w1 = wall_s(quiet(lambda: comparison.main(["report", str(six), "--jobs", "1"])), reps)
+        w = wall_s(quiet(lambda: comparison.main(["report", str(six)])), reps)
+        print(
+            f"comparison report, 6 runs of 20 s, with plots: one process {t:8.3f} s CPU, "
+            f"{w1:.3f} s wall; one worker per case (default) {w:.3f} s wall"
+        )
     return 0
 
 

@@ -176,7 +176,39 @@ def test_two_level_and_three_level_layouts(tmp_path):
     ).is_file()
 
 
-@pytest.mark.parametrize("setup", ["empty", "missing", "bad_band"])
+def test_worker_processes_change_no_output(tmp_path):
+    """Two cases analysed in two worker processes write the same files, byte for byte, as one
+    after the other in this process (the report's date line aside), plots included."""
+    for jobs in ("1", "2"):
+        root = tmp_path / f"jobs{jobs}"
+        for case in ("case1_climb", "case2_gust"):
+            _layout(root, controllers=("pid", "bstc"), case=case)
+        assert comparison.main(["report", str(root), "--jobs", jobs]) == 0
+    one, two = tmp_path / "jobs1", tmp_path / "jobs2"
+
+    def outputs(root):
+        return sorted(
+            p.relative_to(root)
+            for p in root.rglob("*")
+            if p.is_file() and (p.parent.name == comparison.ANALYSIS_DIR or p.parent == root)
+        )
+
+    files = outputs(one)
+    assert len([f for f in files if f.suffix == ".png"]) == 8
+    assert files == outputs(two)
+    for f in files:
+        a, b = (one / f).read_bytes(), (two / f).read_bytes()
+        if f.name == "report.md":
+            a, b = (
+                b"\n".join(x for x in t.split(b"\n") if not x.startswith(b"Report written"))
+                for t in (a, b)
+            )
+        if f.suffix != ".png":  # bag paths differ by the folder name
+            a, b = a.replace(b"jobs1", b"jobsN"), b.replace(b"jobs2", b"jobsN")
+        assert a == b, f
+
+
+@pytest.mark.parametrize("setup", ["empty", "missing", "bad_band", "bad_jobs"])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, setup):
     args = ["report", str(tmp_path)]
     if setup == "missing":
@@ -184,6 +216,9 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, setup):
     elif setup == "bad_band":
         _layout(tmp_path, controllers=("pid",))
         args += ["--band", "-1.0"]
+    elif setup == "bad_jobs":
+        _layout(tmp_path, controllers=("pid",))
+        args += ["--jobs", "0"]
     assert comparison.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("comparison: error:") and "\n" not in err

@@ -2,7 +2,7 @@
 
     python -m quad_control.analysis.comparison report DIR [--variant NAME] [--cutoff HZ]
                                                    [--band M] [--started EPOCH_S]
-                                                   [--fail-on-loss] [--no-plots]
+                                                   [--fail-on-loss] [--no-plots] [--jobs N]
     python -m quad_control.analysis.comparison plan CASE CONTROLLER... [--overlay NAME]
 
 ``report`` finds every bag under ``DIR`` laid out as ``DIR/<case>/<controller>/`` (one
@@ -34,10 +34,13 @@ import argparse
 import dataclasses
 import json
 import math
+import multiprocessing
+import os
 import shlex
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -480,6 +483,26 @@ def report_json(
     }
 
 
+def default_jobs(n_cases: int) -> int:
+    """Worker processes for ``n_cases`` cases: one per case, at most one per usable core."""
+    return max(1, min(n_cases, len(os.sched_getaffinity(0))))
+
+
+def _analyze_case_task(task: tuple[str, str, dict[str, Path], Path, dict[str, Any]]) -> CaseResult:
+    act, case, bags, folder, options = task
+    return analyze_case(act, case, bags, folder, **options)
+
+
+def map_cases(tasks: Sequence[tuple], jobs: int | None) -> list[CaseResult]:
+    """:func:`analyze_case` of every task, in order; in ``jobs`` forked worker processes
+    when there are several cases (each case's figures cost ~1 s of matplotlib CPU)."""
+    jobs = default_jobs(len(tasks)) if jobs is None else jobs
+    if jobs <= 1 or len(tasks) <= 1:
+        return [_analyze_case_task(t) for t in tasks]
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+        return list(pool.map(_analyze_case_task, tasks))
+
+
 def build_report(
     root: Path,
     *,
@@ -489,8 +512,12 @@ def build_report(
     started: float | None = None,
     plots: bool = True,
     fail_on_loss: bool = False,
+    jobs: int | None = None,
 ) -> tuple[Path, list[str]]:
     """Analyse every bag under ``root``, write report.md/report.json; (path, failed runs).
+
+    ``jobs``: cases analysed (and plotted) at once in worker processes; default
+    :func:`default_jobs`. The outputs do not depend on it.
 
     ``fail_on_loss``: a run whose bag misses messages (sequence gaps on any topic, or fewer
     states than the manifest expects: a loss at the end leaves no gap) counts as failed
@@ -503,12 +530,19 @@ def build_report(
     for m in manifest:  # runs that left no bag at all still get their row
         runs.setdefault((m.variant, m.case), {})
     results = []
-    for (act, case), bags in sorted(runs.items()):
-        folder = root / act / case if (root / act / case).is_dir() else root / case
+    cases = sorted(runs.items())
+    folders = [root / a / c if (root / a / c).is_dir() else root / c for (a, c), _ in cases]
+    analysed = map_cases(
+        [
+            (act, case, bags, folder, {"band": band, "cutoff_hz": cutoff_hz, "plots": plots})
+            for ((act, case), bags), folder in zip(cases, folders, strict=True)
+        ],
+        jobs,
+    )
+    for ((act, case), bags), res in zip(cases, analysed, strict=True):
         expected = {
             m.controller: m.expected_states for m in manifest if (m.variant, m.case) == (act, case)
         }
-        res = analyze_case(act, case, bags, folder, band=band, cutoff_hz=cutoff_hz, plots=plots)
         for ctrl in set(expected) - set(bags):
             res.bad[ctrl] = "no bag written"
         for ctrl, run_report in res.reports.items():
@@ -598,6 +632,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="a run whose bag lost messages counts as failed (exit 1; lockstep runs)",
     )
+    rep.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="cases analysed at once in worker processes (default: one per case, at most "
+        "one per core); the outputs do not depend on it",
+    )
     plan = sub.add_parser(
         "plan", help="print a scenario's duration and each controller's control period, s"
     )
@@ -613,6 +654,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if not (math.isfinite(args.band) and args.band > 0):
             raise ConfigError(f"--band: {args.band!r} is not allowed; allowed > 0 (m)")
+        if args.jobs is not None and not 1 <= args.jobs <= 64:
+            raise ConfigError(f"--jobs: {args.jobs} is not allowed; allowed 1..64")
         path, failed = build_report(
             args.dir,
             variant=args.variant,
@@ -621,6 +664,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             started=args.started,
             plots=not args.no_plots,
             fail_on_loss=args.fail_on_loss,
+            jobs=args.jobs,
         )
     except (BagError, ConfigError) as exc:
         print(f"comparison: error: {' '.join(str(exc).split())}", file=sys.stderr)

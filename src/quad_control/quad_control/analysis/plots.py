@@ -53,8 +53,14 @@ def envelope(t: np.ndarray, y: np.ndarray, bins: int = DISPLAY_BINS) -> tuple[np
     return t[idx], y[idx]
 
 
+#: Fixed subplot margins (figure fractions) for every figure: the figures have fixed sizes and
+#: label lengths, and ``tight_layout`` (which measures every tick label) cost a third of the
+#: plotting time.
+MARGINS = {"left": 0.1, "right": 0.97, "bottom": 0.07, "top": 0.95, "hspace": 0.32, "wspace": 0.22}
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
-    fig.tight_layout()
+    fig.subplots_adjust(**MARGINS)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
