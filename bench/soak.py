@@ -2,7 +2,7 @@
 
     python bench/soak.py [--duration 600] [--controller bstc] [--case case2_gust]
                          [--config default|rt|rt500|500]... [--rt-priority N]
-                         [--warmup S] [--out DIR] [--domain-id N]
+                         [--monitor raw|objects] [--warmup S] [--out DIR] [--domain-id N]
 
 Runs, one configuration after the other in the same invocation (so that they share the
 machine's load), ``scripts/run_case.sh CASE CONTROLLER --mode realtime --duration S`` (plant on
@@ -24,10 +24,15 @@ prints (and at the end one table of all of them):
   end (MiB), and the slope after the warm-up (MiB/min, least squares);
 - messages lost: sequence gaps per topic in the bag (``quad_control.bagio.read_run``);
 - the load average (1 min) at the start and at the end of each run.
-The monitor runs at SCHED_RR priority ``--rt-priority`` where this process may set it (the
-reference nodes' priority in ``rt`` runs; the same monitor for every configuration), so its
-own scheduling does not dominate the arrival figures. Needs the built workspace
-(``. scripts/env.sh``). Exit code 0; 2 for a bad argument; run_case.sh's on a failed run.
+The monitor (``--monitor raw``, default) takes CDR bytes on an EventsExecutor at SCHED_RR
+priority ``--rt-priority`` where this process may set it (the reference nodes' priority in
+``rt`` runs; the same monitor for every configuration; the runs themselves keep their own
+scheduling), so that it keeps up and its own scheduling does not dominate the arrival
+figures. ``--monitor objects`` is the issue-6 monitor (message objects, the default executor,
+SCHED_OTHER): on a loaded machine it lags behind 1 kHz, and the plant's state writer holds
+every sample it has not acknowledged (the memory growth of the issue-6 soak). Needs the
+built workspace (``. scripts/env.sh``). Exit code 0; 2 for a bad argument; run_case.sh's
+on a failed run.
 """
 
 from __future__ import annotations
@@ -165,8 +170,10 @@ def percentiles(values: np.ndarray) -> tuple[float, float, float]:
 def run_one(name: str, args: argparse.Namespace, out: Path) -> Result | int:
     """One soak of configuration ``name``: its :class:`Result`, or run_case.sh's exit code."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
 
+    from quad_common.conversions import stamp_ns
     from quad_common.qos import LOOP_QOS
     from quad_common.raw import unpack_state
     from quad_control.bagio import read_run
@@ -180,8 +187,16 @@ def run_one(name: str, args: argparse.Namespace, out: Path) -> Result | int:
         arrivals.append(time.time_ns())
         stamps.append(unpack_state(raw)[0])
 
-    node.create_subscription(QuadState, "state", on_state, LOOP_QOS, raw=True)
-    ex = EventsExecutor()
+    def on_state_msg(msg: QuadState) -> None:
+        arrivals.append(time.time_ns())
+        stamps.append(stamp_ns(msg.header.stamp))
+
+    if args.monitor == "raw":
+        node.create_subscription(QuadState, "state", on_state, LOOP_QOS, raw=True)
+        ex = EventsExecutor()
+    else:  # the issue-6 monitor: message objects, the default executor
+        node.create_subscription(QuadState, "state", on_state_msg, LOOP_QOS)
+        ex = SingleThreadedExecutor()
     ex.add_node(node)
     stop = threading.Event()
 
@@ -330,6 +345,14 @@ def main(argv: list[str] | None = None) -> int:
         help="SCHED_RR priority of the rt configurations (run_case.sh --rt-priority) and of "
         "the monitor, 1..98 (default 20: above the tests' real-time graphs, chrt -r 10)",
     )
+    p.add_argument(
+        "--monitor",
+        choices=("raw", "objects"),
+        default="raw",
+        help="raw (default): CDR bytes, EventsExecutor, SCHED_RR --rt-priority; objects: the "
+        "issue-6 monitor (message objects, default executor, SCHED_OTHER), a reader that lags "
+        "behind 1 kHz on a loaded machine",
+    )
     p.add_argument("--warmup", type=float, default=10.0, help="s of run time (default 10)")
     p.add_argument("--out", default=None, help="bag parent directory (default: a temp dir)")
     p.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 77)))
@@ -349,8 +372,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     os.environ["PYTHONUNBUFFERED"] = "1"
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monitor = set_monitor_priority(args.rt_priority)
-    print(f"soak: monitor scheduling {monitor}; bags under {parent}")
+    monitor = set_monitor_priority(args.rt_priority if args.monitor == "raw" else None)
+    print(f"soak: monitor {args.monitor}, scheduling {monitor}; bags under {parent}")
     rclpy.init(domain_id=args.domain_id, signal_handler_options=SignalHandlerOptions.NO)
     results = []
     try:
