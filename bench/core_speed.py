@@ -2,10 +2,13 @@
 
 Prints, per controller, the real-time factor of one closed loop (1 kHz plant, 1 kHz control,
 in-process runner) and the quadrotor-steps/s of the batch runner at N = 1, 100, 10 000
-(plant + controller stepped together as arrays, one core). Ratios against the targets of
+(plant + controller stepped together as arrays). Ratios against the targets of
 issue 3 (>= 50x real time, >= 5e6 quadrotor-steps/s at N = 10 000) are printed next to them.
-Times are CPU time of this process (time.process_time), best of ``--repeats`` runs, because
-the development machine is shared with other jobs (wall time varies by 2x with their load).
+Times are CPU time of this process (time.process_time, every thread), best of ``--repeats``
+runs, because the development machine is shared with other jobs (wall time varies by 2x with
+their load). Batches of >= 2048 vehicles are split over the process's CPUs
+(quad_common.threads): CPU time counts both threads; bench/batch_vs_crazyflow.py gives wall
+time too.
 
     python bench/core_speed.py [--duration 5.0] [--batch-steps 200] [--repeats 5]
 """
@@ -14,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -25,14 +29,21 @@ TARGET_RTF = 50.0
 TARGET_BATCH = 5e6
 
 
-def best_time(work, repeats: int) -> float:
-    """Smallest CPU time (s) of ``repeats`` calls of ``work()``."""
-    best = float("inf")
+def best_times(work: Callable[[], None], repeats: int) -> tuple[float, float]:
+    """Smallest CPU time (s, every thread of this process) and smallest wall time (s) of
+    ``repeats`` calls of ``work()``."""
+    cpu = wall = float("inf")
     for _ in range(repeats):
-        t0 = time.process_time()
+        c0, w0 = time.process_time(), time.perf_counter()
         work()
-        best = min(best, time.process_time() - t0)
-    return best
+        cpu = min(cpu, time.process_time() - c0)
+        wall = min(wall, time.perf_counter() - w0)
+    return cpu, wall
+
+
+def best_time(work: Callable[[], None], repeats: int) -> float:
+    """Smallest CPU time (s) of ``repeats`` calls of ``work()``."""
+    return best_times(work, repeats)[0]
 
 
 def single_loop_rtf(controller: str, duration: float, repeats: int) -> float:
@@ -42,8 +53,10 @@ def single_loop_rtf(controller: str, duration: float, repeats: int) -> float:
     return duration / best_time(lambda: run(setup, duration=duration), repeats)
 
 
-def batch_rate(controller: str, n: int, steps: int, repeats: int) -> float:
-    """Quadrotor-steps/s of N vehicles stepped together (controller + plant, no recording)."""
+def batch_loop(controller: str, n: int) -> Callable[[int], None]:
+    """``loop(steps)``: ``steps`` closed-loop steps of N case-1 vehicles (controller + plant
+    stepped together as arrays, 1 kHz, fixed reference, no disturbance, no recording),
+    kernels already compiled and the first step taken."""
     setup = load_run("case1_climb", controller, n=n)
     plant, ctrl = setup.plant, setup.controller
     ref = setup.reference.sample_many(np.array([0.5]))
@@ -53,12 +66,18 @@ def batch_rate(controller: str, n: int, steps: int, repeats: int) -> float:
     ctrl.update(0.0, plant.x, ref)
     plant.step(ctrl.u, d, 1)
 
-    def steps_loop() -> None:
+    def loop(steps: int) -> None:
         for k in range(steps):
             u = ctrl.update(k * 1e-3, plant.x, ref)
             plant.step(u, d, 1)
 
-    return n * steps / best_time(steps_loop, repeats)
+    return loop
+
+
+def batch_rate(controller: str, n: int, steps: int, repeats: int) -> float:
+    """Quadrotor-steps/s (CPU time) of N vehicles stepped together (:func:`batch_loop`)."""
+    loop = batch_loop(controller, n)
+    return n * steps / best_time(lambda: loop(steps), repeats)
 
 
 def main() -> None:
