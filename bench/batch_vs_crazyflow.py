@@ -104,12 +104,13 @@ def crazyflow_python(given: str | None) -> str | None:
     return sys.executable
 
 
-def run_crazyflow(python: str, n: int, steps: int, repeats: int) -> dict:
-    """:func:`crazyflow_rates` in a child ``python`` (JAX on the CPU); its JSON line."""
-    cmd = [python, __file__, "--worker", "--n", str(n), "--steps", str(steps)]
-    cmd += ["--repeats", str(repeats)]
+def run_crazyflow(python: str, n: int, steps: int, repeats: int, cwd: Path) -> dict:
+    """:func:`crazyflow_rates` in a child ``python`` (JAX on the CPU) working in ``cwd``
+    (where MuJoCo writes its MUJOCO_LOG.TXT); its JSON line."""
+    cmd = [python, str(Path(__file__).resolve()), "--worker", "--n", str(n)]
+    cmd += ["--steps", str(steps), "--repeats", str(repeats)]
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd, check=False)
     if out.returncode != 0:
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
         raise RuntimeError(f"crazyflow at N={n} failed (exit {out.returncode}): {tail}")
@@ -242,12 +243,13 @@ def main() -> int:
             "crazyflow: not installed (no `import crazyflow` here, no .venv-crazyflow): "
             "only our rates below (install: docs/performance.md, Batch core against crazyflow)"
         )
+    args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for n in args.n:
         steps = steps_for(n, args.quad_steps)
         row = {"n": n, "steps": steps, "ours": our_rates(args.controller, n, steps, args.repeats)}
         if cf_python is not None:
-            row["crazyflow"] = run_crazyflow(cf_python, n, steps, args.repeats)
+            row["crazyflow"] = run_crazyflow(cf_python, n, steps, args.repeats, args.out)
         rows.append(row)
         print(f"N={n}: done", file=sys.stderr, flush=True)
     print(table(rows, args.controller))
@@ -256,7 +258,6 @@ def main() -> int:
         versions = ", ".join(f"{k} {v}" for k, v in cf[0]["versions"].items())
         compile_s = ", ".join(f"{r['crazyflow']['compile_s']:.1f}" for r in rows)
         print(f"crazyflow: {versions}, {cf[0]['platform']}; jit compile (excluded) s: {compile_s}")
-    args.out.mkdir(parents=True, exist_ok=True)
     figure(rows, args.out / FIGURE, args.controller)
     meta = {"controller": args.controller, "repeats": args.repeats, "load": os.getloadavg()}
     (args.out / NUMBERS).write_text(json.dumps({**meta, "rows": rows}, indent=1) + "\n")
