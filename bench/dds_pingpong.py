@@ -94,19 +94,39 @@ def main(argv: list[str] | None = None) -> int:
     if args.side:
         side(args.side, args.raw, args.steps)
         return 0
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     for raw in (False, True):
         print(f"-- {'raw CDR bytes' if raw else 'message objects'}", flush=True)
-        extra = ["--raw"] if raw else []
-        base = [sys.executable, __file__, "--steps", str(args.steps), *extra]
-        pong = subprocess.Popen([*base, "--side", "pong"], env=env)
-        try:
-            subprocess.run([*base, "--side", "ping"], env=env, timeout=120, check=True)
-        finally:
-            pong.send_signal(signal.SIGINT)
-            pong.wait(30)
+        for line in exchange(raw, args.steps, args.domain_id):
+            print(line, flush=True)
     return 0
+
+
+def exchange(raw: bool, steps: int, domain_id: int) -> list[str]:
+    """Run the ping and pong processes once on ``domain_id``; returns their result lines
+    (ping's first)."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    base = [sys.executable, __file__, "--steps", str(steps), *(["--raw"] if raw else [])]
+    pong = subprocess.Popen([*base, "--side", "pong"], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        ping = subprocess.run(
+            [*base, "--side", "ping"],
+            env=env,
+            timeout=120,
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+    finally:
+        pong.send_signal(signal.SIGINT)
+        out, _ = pong.communicate(timeout=30)
+    return [*ping.stdout.splitlines(), *out.splitlines()]
+
+
+def raw_floor(steps: int, domain_id: int) -> float:
+    """The raw two-process round-trip floor: exchanges/s of the raw CDR ping-pong."""
+    line = exchange(True, steps, domain_id)[0]
+    return float(line.split()[1])
 
 
 if __name__ == "__main__":

@@ -20,6 +20,14 @@ reference/disturbance/control in, integrate), for the runner the interval betwee
 (start-up excluded). Prints one markdown table and the machine's load average.
 
     python bench/scale.py [--duration 5.0] [--controller bstc] [--domain-id 140]
+    python bench/scale.py --floor [--repeat 2] [--duration 5.0]
+
+``--floor`` (issue 16) measures, in one run, the raw two-process round-trip floor
+(``bench/dds_pingpong.py``'s raw CDR exchanges/s, one plant <-> controller exchange per step,
+as many exchanges as the graph rows have steps), the multi-process lockstep graph with the
+recorder and the composed graph (recorder tapping the publishers), ``--repeat`` times in that
+order, and prints steps/s and each graph row's share of the floor measured in the same round
+(the mean of the floor measured just before and just after it).
 """
 
 from __future__ import annotations
@@ -209,12 +217,82 @@ def cpu_pressure() -> str:
     return f"; CPU pressure (some) avg60 {fields.get('avg60', '?')} %"
 
 
+def machine_line() -> str:
+    """Load average, cores and CPU pressure, for the table's caption."""
+    load = " ".join(f"{v:.1f}" for v in os.getloadavg())
+    return f"load average {load} on {os.cpu_count()} cores{cpu_pressure()}"
+
+
+def floor_rows(controller: str, duration: float, domain_id: int, repeat: int) -> int:
+    """``--floor``: raw floor, multi-process + recorder, composed, floor again, ``repeat``
+    rounds; one markdown table (steps/s, share of the round's floor)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from dds_pingpong import raw_floor
+
+    steps = round(duration / 0.001)
+    graphs = (
+        ("multi-process lockstep + recorder", multi_process),
+        ("composed lockstep + recorder (tap)", composed),
+    )
+    print(
+        f"case {CASE}, {controller}, 1 kHz lockstep, {duration:g} s simulated per graph row, "
+        f"floor: raw CDR ping-pong of {steps} exchanges; start: {machine_line()}\n"
+    )
+    print("| round | row | steps/s | share of the floor | p50 step us | p99 step us |")
+    print("|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory(prefix="quad-floor-") as name:
+        for r in range(1, repeat + 1):
+            tmp = Path(name) / f"round{r}"
+            tmp.mkdir()
+            before = raw_floor(steps, domain_id)
+            results = []
+            for label, fn in graphs:
+                try:
+                    results.append((label, stats(fn(controller, duration, tmp, domain_id), 1e-3)))
+                except RuntimeError as exc:
+                    results.append((label, f"failed: {exc}"))
+            after = raw_floor(steps, domain_id)
+            floor = (before + after) / 2
+            print(f"| {r} | raw floor (before / after) | {before:.0f} / {after:.0f} | 100 % | | |")
+            for label, res in results:
+                if isinstance(res, str):
+                    print(f"| {r} | {label} | {res} | | | |")
+                else:
+                    print(
+                        f"| {r} | {label} | {res['rate']:.0f} | {100 * res['rate'] / floor:.0f} % "
+                        f"| {res['p50']:.0f} | {res['p99']:.0f} |"
+                    )
+            sys.stdout.flush()
+    print(f"\nend: {machine_line()}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="simulated s per row")
     parser.add_argument("--controller", default="bstc")
     parser.add_argument("--domain-id", type=int, default=140)
+    parser.add_argument(
+        "--floor", action="store_true", help="the graph against the raw DDS floor (issue 16)"
+    )
+    parser.add_argument("--repeat", type=int, default=2, help="--floor: rounds")
     args = parser.parse_args()
+    if args.repeat < 1:
+        parser.error(f"--repeat: {args.repeat} is not allowed; allowed >= 1")
+    from quad_common.domain_lock import try_lock_domain
+
+    # Held for the whole run: the row scripts (children) accept a domain an ancestor locked,
+    # so the five multi-process nodes share it, and no other run takes it meanwhile.
+    lock = try_lock_domain(args.domain_id)
+    if lock is None:
+        print(
+            f"scale.py: --domain-id {args.domain_id} is in use by another run; "
+            "allowed a free id (1-232)",
+            file=sys.stderr,
+        )
+        return 2
+    if args.floor:
+        return floor_rows(args.controller, args.duration, args.domain_id, args.repeat)
     period = 0.001
     rows: list[tuple[str, str, dict[str, float] | str]] = []
     rows.append(("in-process runner", "1, no DDS", in_process(args.controller, args.duration)))
