@@ -1,14 +1,18 @@
 """Large batches split over threads (quad_common.threads) equal the serial batch and the
 single-vehicle runner bit for bit: plant RK4 and every law's kernel, limited and lagged
-plants, per-vehicle gains and models."""
+plants, per-vehicle gains and models; the kernels' sincos equals the library sin and cos."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from numba import njit
 
 from quad_common.layout import PHI, THETA, VX, P
 from quad_common.threads import PARALLEL_MIN, split_rows, thread_count, use_threads
+from quad_common.trig import sincos
 from quad_common.vehicle import V_MASS
 from quad_control.core.controllers import law_names
 from quad_control.core.runner import run, run_closed_loop
@@ -103,3 +107,32 @@ def test_split_rows_ranges_cover_the_batch_once_aligned():
         with use_threads(0):
             pass
     assert thread_count() >= 1
+
+
+@njit(cache=True)
+def _sincos_all(a: np.ndarray, out: np.ndarray) -> None:
+    for i in range(a.size):
+        out[i, 0], out[i, 1] = sincos(a[i])
+
+
+def test_sincos_equals_the_library_sin_and_cos_to_the_bit():
+    """Angles of a flight, tiny, huge, signed zeros, inf/NaN: the same bits as math.sin/cos
+    (the kernels' results before sincos)."""
+    rng = np.random.default_rng(11)
+    a = np.concatenate(
+        [
+            rng.uniform(-4.0, 4.0, 20_000),
+            rng.normal(0.0, 0.02, 20_000),
+            rng.uniform(-1e6, 1e6, 5_000),
+            10.0 ** rng.uniform(-300, 300, 5_000) * rng.choice([-1.0, 1.0], 5_000),
+            [0.0, -0.0, math.pi, -math.pi / 2, 1e-310],
+        ]
+    )
+    out = np.empty((a.size, 2))
+    _sincos_all(a, out)
+    want = np.array([(math.sin(v), math.cos(v)) for v in a])
+    assert out.tobytes() == want.tobytes()
+    odd = np.array([math.inf, -math.inf, math.nan])
+    out_odd = np.empty((3, 2))
+    _sincos_all(odd, out_odd)
+    assert np.isnan(out_odd).all()

@@ -65,6 +65,7 @@ from quad_common.layout import (
 )
 from quad_common.schema import ConfigError, Field, build_params, group_values
 from quad_common.threads import split_rows
+from quad_common.trig import sincos
 from quad_common.vehicle import (
     V_CD,
     V_CT,
@@ -551,7 +552,7 @@ def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
 
 @njit(cache=True, inline="always")
 def start_sincos(w: np.ndarray, n: int) -> None:
-    """sin, cos of phi, theta, psi at the substep's start (library calls) into rows ROW_SC0.
+    """sin, cos of phi, theta, psi at the substep's start (library sincos) into rows ROW_SC0.
 
     The library on purpose: a polynomial within 1 ulp of it (vectorised, ~4x faster) was
     tried; its last-bit differences flipped saturation and chattering decisions of limited
@@ -559,9 +560,7 @@ def start_sincos(w: np.ndarray, n: int) -> None:
     check_block(w)
     for j in range(n):
         for a in range(3):
-            angle = w[ROW_X0 + PHI + a, j]
-            w[ROW_SC0 + 2 * a, j] = math.sin(angle)
-            w[ROW_SC0 + 2 * a + 1, j] = math.cos(angle)
+            w[ROW_SC0 + 2 * a, j], w[ROW_SC0 + 2 * a + 1, j] = sincos(w[ROW_X0 + PHI + a, j])
 
 
 @njit(cache=True)
@@ -603,9 +602,9 @@ def stage_state(w: np.ndarray, n: int, hs: float, lag: bool) -> None:
         for a in range(3):
             delta = hs * w[ROW_K + PHI + a, j]
             if abs(delta) > SMALL_ANGLE:
-                angle = w[ROW_X0 + PHI + a, j] + delta
-                w[ROW_SC + 2 * a, j] = math.sin(angle)
-                w[ROW_SC + 2 * a + 1, j] = math.cos(angle)
+                w[ROW_SC + 2 * a, j], w[ROW_SC + 2 * a + 1, j] = sincos(
+                    w[ROW_X0 + PHI + a, j] + delta
+                )
 
 
 @njit(cache=True, error_model="numpy")

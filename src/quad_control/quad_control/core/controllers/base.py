@@ -68,6 +68,7 @@ from quad_common.layout import (
 )
 from quad_common.schema import ConfigError, Field, build_params, params_for_node
 from quad_common.threads import split_rows
+from quad_common.trig import sincos
 from quad_common.vehicle import (
     V_G,
     V_IXX,
@@ -193,13 +194,14 @@ def measure_row(x: np.ndarray, i: int, cos_min: float):
     Returns (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, Omega, cc): Euler rates
     from the body rates by the exact kinematics (the plant's ``euler_rates_sc``), Omega =
     w2 + w4 - w1 - w3, cc = cos(phi) cos(theta) floored at ``cos_min`` (NaN stays NaN).
-    The library sin/cos on purpose (each once): a last-bit change here can flip a saturation
-    or anti-windup decision and so change a limited run by far more than rounding.
+    The library sin/cos on purpose (one sincos call a pair, quad_common.trig): a last-bit
+    change here can flip a saturation or anti-windup decision and so change a limited run by
+    far more than rounding.
     """
     phi = x[i, PHI]
     theta = x[i, THETA]
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
+    sphi, cphi = sincos(phi)
+    sth, cth = sincos(theta)
     phi_dot, theta_dot, psi_dot = euler_rates_sc(sphi, cphi, sth, cth, x[i, P], x[i, Q], x[i, R])
     cc = cphi * cth
     if cc < cos_min:
@@ -376,6 +378,15 @@ def store_channel(
         buf[i, B_STATUS + j, ch] = status[j]
 
 
+@njit(cache=True, nogil=True)
+def copy_slot(buf: np.ndarray, slot: int, out: np.ndarray) -> None:
+    """out[i, :] = buf[i, slot, :] for every vehicle (out [N,4]): a compiled loop, ~10x
+    faster than numpy's copy of the strided view buf[:, slot, :] (4 values per row)."""
+    for i in range(buf.shape[0]):
+        for c in range(4):
+            out[i, c] = buf[i, slot, c]
+
+
 # ---------------------------------------------------------------- Python side
 
 
@@ -518,7 +529,9 @@ class Controller:
         [N,12] (or [12] / [1,12] shared by all vehicles) -> applied U [N,4] (N, N*m)."""
         x_meas, ref = coerce_inputs(x_meas, ref, self.n)
         self._kernel(x_meas, ref)
-        return self.u.copy()
+        out = np.empty((self.n, 4))
+        copy_slot(self._buf, B_U, out)
+        return out
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
         args = (x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)

@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 
 from quad_common.layout import VZ, P, Q, R
+from quad_common.trig import sincos
 from quad_common.vehicle import VehicleParams, make_vehicle
 from quad_control.core.controllers.base import (
     B_I,
@@ -200,8 +201,8 @@ def _setpoints(
     phi_sp = gains[ig, 1, G_P] * e1 + ref[ir, 4]
     theta_sp = gains[ig, 2, G_P] * e2 + ref[ir, 7]
     psi_sp = gains[ig, 3, G_P] * e3 + ref[ir, 10]
-    sphi, cphi = math.sin(pos4[1]), math.cos(pos4[1])
-    sth, cth = math.sin(pos4[2]), math.cos(pos4[2])
+    sphi, cphi = sincos(pos4[1])
+    sth, cth = sincos(pos4[2])
     sp = (
         _clip(gains[ig, 0, G_P] * e0 + ref[ir, 1], gains[ig, 0, G_RATE_MAX]),
         _clip(phi_sp - sth * psi_sp, gains[ig, 1, G_RATE_MAX]),
