@@ -34,7 +34,7 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import rclpy
@@ -133,6 +133,7 @@ class GraphNode(Node):
         self._peers_checked: dict[str, tuple[float, set[str]]] = {}  # subscribed_peers()
         self._logged: dict[str, float] = {}  # error_every(): key -> monotonic s of last line
         self._run_checked: dict[tuple[str, bool], tuple[float, bool]] = {}  # _run_count cache
+        self._helpers: dict[str, Node] = {}  # helper_node(): suffix -> node
 
     # -- input validation and run membership (issue 14) ----------------------------------
     def join_run(self, run_id: str) -> None:
@@ -265,6 +266,44 @@ class GraphNode(Node):
         :meth:`run_subscriptions`)."""
         matched = subscription.get_publisher_count()
         return self._run_count(subscription.topic_name, matched, need, False)
+
+    # -- polled subscriptions: no executor wake-up per message (docs/performance.md) -------
+    def helper_node(self, suffix: str) -> Node:
+        """This node's helper node ``<name>_<suffix>`` (created once): same namespace and
+        context, no global arguments (a remapped node name would clash), no parameter
+        services, and in no executor, so its subscriptions wake nothing up per message;
+        :func:`take_raw` empties them. :meth:`destroy_node` destroys it."""
+        helpers = self._helpers
+        if suffix not in helpers:
+            helpers[suffix] = rclpy.create_node(
+                f"{self.get_name()}_{suffix}",
+                namespace=self.get_namespace(),
+                context=self.context,
+                start_parameter_services=False,
+                use_global_arguments=False,
+            )
+        return helpers[suffix]
+
+    def polled_subscription(
+        self, suffix: str, msg_type: Any, topic: str, qos: QoSProfile, callback: Any = None
+    ) -> Any:
+        """A raw subscription to ``topic`` (as this node resolves it, with this node's
+        ``qos_overrides``) on :meth:`helper_node` ``suffix``; emptied with :func:`take_raw`
+        (``callback``: only if the helper joins an executor)."""
+        return self.helper_node(suffix).create_subscription(
+            msg_type,
+            self.resolve_topic_name(topic),
+            callback or (lambda _msg: None),
+            self.overridden_qos(topic, "subscription", qos),
+            raw=True,
+        )
+
+    def destroy_node(self) -> None:
+        for helper in getattr(self, "_helpers", {}).values():
+            if helper.executor is not None:  # joined an executor
+                helper.executor.remove_node(helper)
+            helper.destroy_node()
+        super().destroy_node()
 
     # -- callback timing (issue 6: worst callback time, reported at exit) -----------------
     def _timed(self, callback: Callable[..., Any]) -> Callable[..., Any]:
@@ -407,6 +446,18 @@ class GraphNode(Node):
                 self.finish(EXIT_FAILURE, f"start-up timeout after {timeout:g} s: {missing}")
 
         state["timer"] = self.wall_timer(poll, poll_once)
+
+
+def take_raw(subscription: Any) -> Iterator[bytes]:
+    """The CDR bytes of every message queued on a raw ``subscription`` that is in no
+    executor (:meth:`GraphNode.polled_subscription`), oldest first, taken one by one."""
+    handle, msg_type = subscription.handle, subscription.msg_type
+    while True:
+        with handle:
+            taken = handle.take_message(msg_type, True)
+        if taken is None:
+            return
+        yield taken[0]
 
 
 def main_for(

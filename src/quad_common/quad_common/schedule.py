@@ -6,10 +6,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import rclpy
-
 from quad_common.conversions import header_ns, with_run_tag
-from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group
+from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group, take_raw
 from quad_common.ros_params import NodeParameters, ParamGroup
 from quad_common.schema import Field
 
@@ -128,32 +126,23 @@ class SchedulePublisher(GraphNode):
         self.epoch_ns: int | None = None  # stamp of step 0 (the first state seen), ns
         self.flush_on_exit(self.publisher)
         topic = self.publisher.topic_name
-        self._probe_node = None
         self._probe = None
 
         def subscribe() -> None:
-            # Part of this node: its namespace, and the topic this node resolves ``state`` to
-            # (remaps included); no global arguments (a remapped node name would clash), and
-            # (unless on_state) not in the executor: nothing wakes up per state message.
-            self._probe_node = rclpy.create_node(
-                f"{self.get_name()}_state_probe",
-                namespace=self.get_namespace(),
-                context=self.context,
-                start_parameter_services=False,
-                use_global_arguments=False,
-            )
-            probe = self._probe_node.create_subscription(
+            # On the helper node <name>_state_probe (GraphNode.helper_node): unless on_state,
+            # in no executor: nothing wakes up per state message.
+            probe = self.polled_subscription(
+                "state_probe",
                 QuadState,
-                self.resolve_topic_name("state"),
-                (lambda _msg: None) if on_state is None else self._timed(on_state),
-                self.overridden_qos("state", "subscription", LOOP_QOS),  # its qos_overrides
-                raw=True,
+                "state",
+                LOOP_QOS,
+                None if on_state is None else self._timed(on_state),
             )
             if on_state is None:
                 self._probe = probe
                 self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
             else:
-                self._probe_node.executor = self.executor
+                self.helper_node("state_probe").executor = self.executor
             self.get_logger().info(f"{topic} matched; following state")
 
         self.when_connected(
@@ -174,14 +163,10 @@ class SchedulePublisher(GraphNode):
             return
         t_ns = None  # newest stamp of this run's well-formed states queued since the last poll
         first = None  # oldest of them
-        handle, msg_type, admit = self._probe.handle, self._probe.msg_type, self.admit
-        while True:
-            with handle:
-                taken = handle.take_message(msg_type, True)
-            if taken is None:
-                break
-            if admit("state", "state", taken[0]):
-                stamp = header_ns(taken[0])
+        admit = self.admit
+        for raw in take_raw(self._probe):
+            if admit("state", "state", raw):
+                stamp = header_ns(raw)
                 t_ns = stamp if t_ns is None else max(t_ns, stamp)
                 first = stamp if first is None else min(first, stamp)
         if t_ns is None:
@@ -233,14 +218,6 @@ class SchedulePublisher(GraphNode):
         super().before_exit(ack_timeout)
         published = getattr(self, "next_j", 0)
         self.get_logger().info(f"{published} published; state refused {self.refused_text()}")
-
-    def destroy_node(self) -> None:
-        probe = getattr(self, "_probe_node", None)
-        if probe is not None:
-            if probe.executor is not None:  # joined the executor (on_state)
-                probe.executor.remove_node(probe)
-            probe.destroy_node()
-        super().destroy_node()
 
     def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
         """The serialized message for grid step ``j``: scenario time ``t_ns`` (ns from the

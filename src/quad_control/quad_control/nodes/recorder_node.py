@@ -58,7 +58,14 @@ from std_msgs.msg import UInt64
 
 from quad_common import diagnostics
 from quad_common.codec import typestore
-from quad_common.node_common import EXIT_FAILURE, GRAPH_SCHEMA, GraphNode, graph_group, main_for
+from quad_common.node_common import (
+    EXIT_FAILURE,
+    GRAPH_SCHEMA,
+    GraphNode,
+    graph_group,
+    main_for,
+    take_raw,
+)
 from quad_common.qos import CLOCK_QOS, LOOP_QOS, RECORDER_QOS
 from quad_common.raw import KIND_TYPES, TOPIC_KINDS, header_ns
 from quad_common.ros_params import NodeParameters, ParamGroup
@@ -89,6 +96,9 @@ DEFAULT_TOPICS = (
 )
 #: QoS profile our publishers offer per recorded topic (LOOP_QOS for the others).
 PUBLISHER_QOS: dict[str, QoSProfile] = {"/clock": CLOCK_QOS, diagnostics.TOPIC: diagnostics.QOS}
+#: Wall period of taking the polled topics' messages when no state comes (the last
+#: messages of a run, a recording without state) and of the chunk check, s.
+POLL_PERIOD = 0.05
 #: States stored between two progress reports (``progress: true``).
 PROGRESS_EVERY = 100
 
@@ -206,6 +216,7 @@ class RecorderNode(GraphNode):
         except BagError as exc:
             raise ConfigError(f"output: {exc}") from None
         self.subs: dict[str, Any] = {}
+        self._polled: list[tuple[Any, Any]] = []  # (helper subscription, record callable)
         self.run_ns = 0  # newest loop-topic stamp stored, ns: the bag time of /diagnostics
         self.states = 0  # state messages stored
         self.progress_pub = (
@@ -225,7 +236,7 @@ class RecorderNode(GraphNode):
                 self._subscribe_decoded(topic)
             elif topic != "state":
                 self._subscribe(topic)
-        self.flush_timer = self.wall_timer(0.25, self._flush_if_due)
+        self.flush_timer = self.wall_timer(POLL_PERIOD, self._flush_if_due)
         if subscribe and "state" in cfg["topics"]:
             self.when_connected(
                 [
@@ -275,6 +286,10 @@ class RecorderNode(GraphNode):
         return publish_and_record
 
     def _flush_if_due(self) -> None:
+        """Timer: what the polled topics queued since the last state, then a due chunk."""
+        if self.bag.error is not None:
+            return
+        self.poll()
         if self.bag.error is not None:
             return
         try:
@@ -291,6 +306,10 @@ class RecorderNode(GraphNode):
         )
 
     def _subscribe(self, topic: str) -> None:
+        """Record ``topic``: ``state`` through a callback that then also takes what the
+        other recorded topics have queued; every other topic through a subscription of the
+        helper node ``recorder_node_loop`` in no executor (:meth:`poll`), so a step costs
+        one wake-up here, not one per recorded message (docs/performance.md)."""
         msg_type, bag_type = TOPIC_TYPES[topic]
         resolved = self.resolve_topic_name(topic)
         self.bag.add_topic(resolved, bag_type, offered_qos(topic))
@@ -300,12 +319,12 @@ class RecorderNode(GraphNode):
         progress = self.progress_pub if topic == "state" else None
         report = UInt64()
 
-        def on_raw(data: bytes) -> None:
+        def on_raw(data: bytes) -> bool:
             # Validated first (malformed / foreign: counted, never recorded); the bag holds
             # the CDR payload without the run tag, as any ROS 2 writer sends it.
             size = admit(topic, kind, data, tagged)
             if not size:
-                return
+                return True
             if size != len(data):  # without the run tag
                 data = data[:size]
             t_ns = header_ns(data)
@@ -315,17 +334,35 @@ class RecorderNode(GraphNode):
                 self.bag.write_raw(resolved, bag_type, t_ns, data)
             except BagError as exc:
                 self._write_failed(exc)
-                return
+                return False
             self._last_msg = time.monotonic()
             if progress is not None:
                 self.states += 1
                 if self.states % PROGRESS_EVERY == 0:
                     report.data = self.states
                     progress.publish(report)
+            return True
 
-        self.subs[topic] = self.create_subscription(
-            msg_type, topic, on_raw, RECORDER_QOS, raw=True
-        )
+        if topic == "state":
+
+            def on_state(data: bytes) -> None:
+                if on_raw(data):
+                    self.poll()
+
+            self.subs[topic] = self.create_subscription(
+                msg_type, topic, on_state, RECORDER_QOS, raw=True
+            )
+        else:
+            self.subs[topic] = self.polled_subscription("loop", msg_type, topic, RECORDER_QOS)
+            self._polled.append((self.subs[topic], on_raw))
+
+    def poll(self) -> None:
+        """Record every message queued on the polled subscriptions (topic by topic, each
+        in arrival order); stops at a write error."""
+        for sub, record in self._polled:
+            for data in take_raw(sub):
+                if not record(data):
+                    return
 
     def _subscribe_decoded(self, topic: str) -> None:
         """Record a topic without a codec layout (/diagnostics): each buffer is decoded
@@ -360,6 +397,8 @@ class RecorderNode(GraphNode):
         self._last_msg = max(self._last_msg, time.monotonic())
         while time.monotonic() - self._last_msg < self.drain_time:
             executor.spin_once(timeout_sec=0.05)
+            if self.bag.error is None:
+                self.poll()
 
     def before_exit(self, ack_timeout: float) -> None:
         try:
