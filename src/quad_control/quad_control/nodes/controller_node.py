@@ -35,7 +35,9 @@ Other stacks (issue 12 items 1, 4, 7; docs/interfaces.md "Plugging into another 
 parameters reference_node takes) in the node at scenario time ``(stamp - epoch) / 1e9``,
 epoch = ``input.epoch`` or the stamp of the first state answered, so every state is answered
 at once, whatever its stamp; ``output.wrench`` also publishes geometry_msgs/WrenchStamped on
-``wrench`` (force z = U1 N, torque = U2..U4 N*m, frame = the state's child frame). The law's
+``wrench`` (force z = U1 N, torque = U2..U4 N*m, frame = the state's child frame);
+``output.status_every`` N publishes controller_status for every N-th step answered only
+(default 1: every step; docs/performance.md, graph against the DDS floor). The law's
 integrators step with ``control_period``, never with stamp differences. ``/diagnostics``:
 :mod:`quad_control.nodes.controller_diagnostics` every ``diagnostics.period`` s (wall).
 
@@ -152,6 +154,17 @@ IO_SCHEMA: tuple[Field, ...] = (
         read_only=True,
     ),
     Field(
+        "output.status_every",
+        int,
+        1,
+        "publish controller_status for every N-th step answered (sequence a multiple of N; "
+        "off the loop's critical path and the recorder's load); 1: every step (a bag reader "
+        "holds each status until the next)",
+        low=1,
+        high=1_000_000,
+        read_only=True,
+    ),
+    Field(
         "diagnostics.period",
         float,
         1.0,
@@ -232,6 +245,7 @@ class ControllerNode(GraphNode):
         self._epoch_set = self._fixed_epoch or self.model is None
         self._prev_psi: float | None = None  # odom input: yaw unwrapped against it
         self.frame = BODY_FRAME  # child frame of the last state (the wrench's frame)
+        self.status_every = io["output.status_every"]
 
         self.input_pub = self.create_publisher(ControlInput, "control_input", LOOP_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, "controller_status", LOOP_QOS)
@@ -491,16 +505,17 @@ class ControllerNode(GraphNode):
         self.sequence += 1
         tag = self.run_tag
         self.input_pub.publish(with_run_tag(pack_input(u, t_ns, seq, self.law, saturated), tag))
-        status = pack_status(
-            self.law,
-            {k: v[0] for k, v in safe.status.items()},
-            t_ns,
-            seq,
-            compute_us,
-            saturated,
-            mode,
-        )
-        self.status_pub.publish(with_run_tag(status, tag))
+        if seq % self.status_every == 0:
+            status = pack_status(
+                self.law,
+                {k: v[0] for k, v in safe.status.items()},
+                t_ns,
+                seq,
+                compute_us,
+                saturated,
+                mode,
+            )
+            self.status_pub.publish(with_run_tag(status, tag))
         if self.wrench_pub is not None:
             self._publish_wrench(t_ns, u)
 
