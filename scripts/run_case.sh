@@ -6,7 +6,7 @@
 #                       [--storage mcap|sqlite3] [--profile paper|physical]
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
 #                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
-#                       [--match-timeout S] [--rt-priority N]
+#                       [--match-timeout S] [--step-timeout S] [--rt-priority N]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -36,7 +36,9 @@
 # (default publish: its stamps on /clock; system: no /clock, e.g. every vehicle of a fleet
 # but one; follow: realtime only, stamps and steps follow an external /clock).
 # --match-timeout S: every node's graph.match_timeout (start-up wait for its peers, default
-# 30 s; more for many graphs at once on a loaded machine, e.g. a fleet).
+# 30 s; more for many graphs at once on a loaded machine, e.g. a fleet). --step-timeout S:
+# the plant's lockstep.step_timeout (default 5 s: the wall time one step may wait for its
+# inputs; the recorder's back-pressure waits 6x this for progress), more on a starved machine.
 # --rt-priority N (realtime only, 1..98): every node under the SCHED_RR real-time policy (chrt
 # -r) instead of nice: plant and controller at N + 1, reference and disturbance at N, recorder
 # at N (so ordinary load cannot deschedule the loop; the kernel's RT throttling still caps
@@ -66,6 +68,7 @@ overlays=()
 profile=paper
 clock=publish
 match_timeout=""
+step_timeout=""
 rt_priority=""
 while (($#)); do
     case "$1" in
@@ -83,6 +86,7 @@ while (($#)); do
         --recorder-lag) recorder_lag="${2:?--recorder-lag needs a number of states}"; shift 2 ;;
         --clock) clock="${2:?--clock needs publish|system|follow}"; shift 2 ;;
         --match-timeout) match_timeout="${2:?--match-timeout needs seconds}"; shift 2 ;;
+        --step-timeout) step_timeout="${2:?--step-timeout needs seconds}"; shift 2 ;;
         --rt-priority) rt_priority="${2:?--rt-priority needs a priority 1..98}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
@@ -103,10 +107,14 @@ esac
     echo "run_case.sh: --recorder-lag: '$recorder_lag' is not allowed; allowed 0 or >= 200" >&2
     exit 2
 }
-[[ -z "$match_timeout" || "$match_timeout" =~ ^[0-9]*\.?[0-9]+$ ]] || {
-    echo "run_case.sh: --match-timeout: '$match_timeout' is not allowed; allowed (0, 3600] s" >&2
-    exit 2
-}
+for opt in match_timeout step_timeout; do
+    value="${!opt}"
+    [[ -z "$value" ]] || { [[ "$value" =~ ^[0-9]*\.?[0-9]+$ ]] &&
+        awk -v v="$value" 'BEGIN {exit !(v > 0 && v <= 3600)}'; } || {
+        echo "run_case.sh: --${opt//_/-}: '$value' is not allowed; allowed (0, 3600] s" >&2
+        exit 2
+    }
+done
 if [[ -n "$rt_priority" ]]; then
     [[ "$rt_priority" =~ ^[0-9]+$ ]] && ((10#$rt_priority >= 1 && 10#$rt_priority <= 98)) || {
         echo "run_case.sh: --rt-priority: '$rt_priority' is not allowed; allowed 1..98" >&2; exit 2
@@ -149,7 +157,7 @@ subscribers=$((3 + record))
 # duration) wins over '/**'. With a namespace, node sections are renamed '/NS/node' (a plain
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
-    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" "$match_timeout" \
+    "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" "$match_timeout" "$step_timeout" \
     ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
@@ -162,7 +170,7 @@ from quad_control.core.scenario import node_param_files
 from quad_common.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
- record, recorder_lag, clock, match_timeout, *overlays) = sys.argv[1:]
+ record, recorder_lag, clock, match_timeout, step_timeout, *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -198,6 +206,8 @@ if duration:
     run["plant_node"]["duration"] = float(duration)
 if match_timeout:
     run["/**"]["graph"]["match_timeout"] = float(match_timeout)
+if step_timeout:
+    lockstep["step_timeout"] = float(step_timeout)
 if topics:
     run["recorder_node"]["topics"] = topics
 if mode == "realtime":

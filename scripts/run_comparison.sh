@@ -187,9 +187,15 @@ trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TER
 
 # run_cmd I: the run_case.sh command of controller I of the current case on its domain
 # id_of[I], in cmd=(...).
+# The main job waits rather than fails when the machine is starved: a node that is slow to
+# start (imports at load 40 took > 30 s) or a niced recorder that stores nothing for 30 s
+# only delays the run, while a node that dies is still noticed by run_case.sh within ~2 s.
+MATCH_TIMEOUT_S=600  # every node's start-up wait for its peers (run_case.sh default 30 s)
+STEP_TIMEOUT_S=30    # lockstep wait per step; the recorder's back-pressure waits 6x this
 run_cmd() {
     cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
-        --mode "$mode" --domain-id "${id_of[$1]}" ${overlay[@]+"${overlay[@]}"})
+        --mode "$mode" --domain-id "${id_of[$1]}" --match-timeout "$MATCH_TIMEOUT_S"
+        --step-timeout "$STEP_TIMEOUT_S" ${overlay[@]+"${overlay[@]}"})
     [[ -n "$duration" ]] && cmd+=(--duration "$duration")
     return 0
 }
@@ -223,6 +229,7 @@ printf '%s\n' "$command_line" >"$out/command.txt"
 printf '# variant\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand\n' \
     >"$manifest"
 failed=()
+sim_total=0  # simulated s of every run (for the wall time's ratio)
 t_start=$EPOCHREALTIME
 tty=0
 [[ -t 2 ]] && tty=1
@@ -241,6 +248,8 @@ for act in "${modes[@]}"; do
         read -r total periods <<<"$plan"
         read -r -a periods <<<"$periods"
         [[ -n "$duration" ]] && total="$duration"
+        sim_total="$(awk -v a="$sim_total" -v t="$total" -v n="${#controllers[@]}" \
+            'BEGIN {printf "%g", a + t * n}')"
         run_pids=()
         starts=()
         cmds=()
@@ -336,8 +345,9 @@ loss_flag=()
 python -m quad_control.analysis.comparison report "$out" --variant "${modes[0]}" \
     --started "$t_start" ${loss_flag[@]+"${loss_flag[@]}"} || report_rc=$?
 wall="$(awk -v s="$t_script" -v a="$t_start" -v r="$t_report" -v b="$EPOCHREALTIME" \
-    'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s)", \
-        b - s, a - s, r - a, b - r}')"
+    -v sim="$sim_total" 'BEGIN {printf "%.1f s (setup %.1f s, runs %.1f s, report %.1f s) for " \
+        "%g s simulated: %.2f x the simulated time", b - s, a - s, r - a, b - r, sim, \
+        (b - s) / (sim > 0 ? sim : 1)}')"
 if ((report_rc == 2)); then
     echo "run_comparison.sh: the report could not be written (see above)" >&2
     failed+=("report")

@@ -15,8 +15,10 @@ is for the recorder and it reports again) and the bag is complete.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import subprocess
 import time
 
 import pytest
@@ -123,3 +125,72 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
     assert run.wait(RUN_TIMEOUT_S) == 0, run.describe(60)
     checked = check_bag(out, states=20000)
     assert not checked.problems, checked.summary()
+
+
+def test_step_timeout_sets_the_recorder_wait(processes, ros_env, rclpy_context, tmp_path) -> None:
+    """``--step-timeout 0.5``: the plant's lockstep.step_timeout; a recorder stopped for good
+    (once the plant is past 1.5 s) ends the run after 6 x 0.5 = 3 s without progress (exit 1,
+    the plant's line names the wait) instead of the default 30 s."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from quad_common.qos import LOOP_QOS
+    from quad_interfaces.msg import PlantStatus
+
+    out = tmp_path / "bag"
+    run = processes.start(
+        run_case_command(
+            "case1_climb",
+            "pid",
+            out,
+            "--duration",
+            "20.0",
+            "--step-timeout",
+            "0.5",
+            domain_id=ros_env["ROS_DOMAIN_ID"],
+        ),
+        env=ros_env,
+        name="run_case.sh",
+    )
+    node = __import__("rclpy").create_node("step_timeout_probe", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    steps = [-1]
+    node.create_subscription(
+        PlantStatus, "plant_status", lambda m: steps.append(max(steps[-1], m.steps)), LOOP_QOS
+    )
+
+    def past(n: int) -> bool:
+        executor.spin_once(timeout_sec=0.01)
+        assert run.alive(), run.describe()
+        return steps[-1] >= n
+
+    try:
+        wait_until(lambda: past(1500), RUN_TIMEOUT_S, "the plant past 1.5 s")
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    recorder = node_pid(run.popen.pid, "recorder_node")
+    os.kill(recorder, signal.SIGSTOP)
+    try:
+        assert run.wait(RUN_TIMEOUT_S) == 1, run.describe(60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(recorder, signal.SIGCONT)
+    text = (out.parent / f"{out.name}.logs" / "plant.log").read_text()
+    assert "no progress within 3 s wall" in text, text[-2000:]
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "abc", "3601"])
+def test_bad_step_timeout_is_refused(ros_env, tmp_path, value) -> None:
+    proc = subprocess.run(
+        run_case_command("case1_climb", "pid", tmp_path / "bag", "--step-timeout", value),
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert proc.stderr.strip() == (
+        f"run_case.sh: --step-timeout: '{value}' is not allowed; allowed (0, 3600] s"
+    )
+    assert not (tmp_path / "bag").exists()

@@ -137,6 +137,24 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     done = " \\| ".join(f"{c} done 0\\.5/0\\.5 s in [0-9.]+ s" for c in CONTROLLERS)
     assert re.search(rf"^\[paper case1_climb\] {done} \| wall", proc.stderr, re.M), proc.stderr
     assert wall < RUN_TIMEOUT_S
+    # The breakdown: every run's wall time split (report.md "## Time"), and the total against
+    # the simulated time (n runs x 0.5 s).
+    n = len(CONTROLLERS)
+    sim = f"{n * DURATION_S:g}"
+    assert re.search(
+        rf"^comparison: time: {n} runs, {sim} s simulated in [0-9.]+ s of run wall time "
+        r"\(start-up and stop [0-9.]+ s, waiting for peers [0-9.]+ s, loops [0-9.]+ s\)$",
+        proc.stderr,
+        re.M,
+    ), proc.stderr
+    total = re.search(
+        rf"^run_comparison.sh: total wall time ([0-9.]+) s \(setup [0-9.]+ s, runs [0-9.]+ s, "
+        rf"report [0-9.]+ s\) for {sim} s simulated: ([0-9.]+) x the simulated time$",
+        proc.stdout,
+        re.M,
+    )
+    assert total, proc.stdout
+    assert float(total[2]) == pytest.approx(float(total[1]) / (n * DURATION_S), abs=0.01)
     # --jobs 2: the third law on waits for a free slot and a domain id no running run holds.
     first = [f"{c} [0-9.]+/0\\.5 s" for c in CONTROLLERS[:2]]
     waiting = " \\| ".join(first + [f"{c} waiting" for c in CONTROLLERS[2:]])
@@ -189,6 +207,11 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         assert got[ctrl]["after_gust_metrics"] is None  # case 1 has no gust
 
     text = (out / "report.md").read_text()
+    for ctrl in CONTROLLERS:
+        cells = _row(text, "## Time", f"paper/case1_climb/{ctrl}")
+        run_wall, start_stop, waiting, loop = (float(c) for c in cells[1:5])
+        assert run_wall == pytest.approx(start_stop + waiting + loop, abs=0.15)
+        assert float(cells[5]) > 0.0 and loop > 0.0
     for ctrl in CONTROLLERS:
         m, label = expected[ctrl]["metrics"], LABEL[ctrl]
         if ctrl in PAPER:

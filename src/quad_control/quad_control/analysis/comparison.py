@@ -57,6 +57,7 @@ from quad_control.analysis.report import (
     plant_health_section,
     reports_of,
 )
+from quad_control.analysis.run_timing import RunTiming, plant_timing, timing_line, timing_table
 from quad_control.bagio import ROLES, BagError
 from quad_control.paper_tables import LABELS, ordered
 from quad_control.study import AFTER_GUST, render
@@ -336,6 +337,20 @@ def failed_runs(results: Sequence[CaseResult], manifest: Sequence[ManifestRow]) 
     return sorted(bad)
 
 
+def run_timings(root: Path, manifest: Sequence[ManifestRow]) -> list[RunTiming]:
+    """:class:`RunTiming` of every finished run of the manifest (exit 0, plant log found)."""
+    out = []
+    for m in manifest:
+        if m.exit_code != 0 or m.wall_s is None:
+            continue
+        folder = root / m.variant / m.case
+        folder = folder if folder.is_dir() else root / m.case
+        plant = plant_timing(folder / f"{m.controller}.logs" / "plant.log")
+        if plant is not None:
+            out.append(RunTiming(f"{m.variant}/{m.case}/{m.controller}", m.wall_s, plant))
+    return out
+
+
 def render_report(
     results: Sequence[CaseResult],
     root: Path,
@@ -384,6 +399,18 @@ def render_report(
     ]
     lines.append(render_results(_study_dict(results)))
     lines += ["## Runs", ""] + _runs_table(results, manifest, root) + [""]
+    timings = run_timings(root, manifest)
+    if timings:
+        lines += [
+            "## Time",
+            "",
+            'Where each finished run\'s wall time went (docs/analysis.md, "Run time"): '
+            "start-up and stop (process launch, imports, shutdown, closing the bag), waiting "
+            "for the graph's peers to match, and the lockstep loop; read from the plant's log.",
+            "",
+            *timing_table(timings),
+            "",
+        ]
     lines += [
         "## Message loss per topic",
         "",
@@ -670,6 +697,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"comparison: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     print(f"comparison: wrote {path}", file=sys.stderr)
+    timings = run_timings(args.dir, read_manifest(args.dir))
+    if timings:
+        print(f"comparison: time: {timing_line(timings)}", file=sys.stderr)
     if failed:
         print(f"comparison: failed runs: {', '.join(failed)}", file=sys.stderr)
         return 1
