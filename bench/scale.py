@@ -8,7 +8,8 @@ Rows (case 1, 1 kHz plant and control, recorder on for every ROS row):
 * the same with ``--recorder-subscribe`` (the recorder subscribes over DDS, as in its own
   process) and without recording (``--no-record``: what the loop alone costs);
 * multi-process lockstep -- the same five node classes, one process each
-  (``composed_run --nodes <one node>`` per process: run_case.sh's layout);
+  (``composed_run --nodes <one node>`` per process: run_case.sh's layout, the recorder at
+  nice 10, reference and disturbance at nice 5);
 * multi-host lockstep (veth) -- plant + recorder in one network namespace, reference +
   disturbance + controller in another, over a veth pair (``scripts/netns_lockstep.sh``;
   needs root, else the row says why it is missing).
@@ -20,22 +21,27 @@ reference/disturbance/control in, integrate), for the runner the interval betwee
 (start-up excluded). Prints one markdown table and the machine's load average.
 
     python bench/scale.py [--duration 5.0] [--controller bstc] [--domain-id 140]
-    python bench/scale.py --floor [--repeat 2] [--duration 5.0]
+    python bench/scale.py --floor [--repeat 2] [--duration 5.0] [--rev REV]
 
 ``--floor`` (issue 16) measures, in one run, the raw two-process round-trip floor
 (``bench/dds_pingpong.py``'s raw CDR exchanges/s, one plant <-> controller exchange per step,
 as many exchanges as the graph rows have steps), the multi-process lockstep graph with the
 recorder and the composed graph (recorder tapping the publishers), ``--repeat`` times in that
 order, and prints steps/s and each graph row's share of the floor measured in the same round
-(the mean of the floor measured just before and just after it).
+(the mean of the floor measured just before and just after it). ``--rev REV`` runs every
+graph row twice per round, first with the Python packages of git revision REV (extracted
+from git, searched first on PYTHONPATH: messages and config stay the installed ones), then
+with this tree's: before and after in one run, under the same load.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import os
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -45,6 +51,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CASE = "case1_climb"
 NODES = ("recorder", "reference", "disturbance", "controller", "plant")
+#: Niceness of the multi-process row's nodes off the critical path (run_case.sh's).
+NICENESS = {"recorder": 10, "reference": 5, "disturbance": 5}
 
 
 def stats(times_ns: np.ndarray, period_s: float) -> dict[str, float]:
@@ -85,12 +93,32 @@ def in_process(controller: str, duration: float) -> dict[str, float]:
     return stats(times[: count[0]], setup.control_period)
 
 
-def _env(domain_id: int, log: Path) -> dict[str, str]:
+def _env(domain_id: int, log: Path, pythonpath: str = "") -> dict[str, str]:
+    """The row's environment; ``pythonpath``: package sources searched first (``--rev``)."""
     env = dict(
         os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1", ROS_LOG_DIR=str(log)
     )
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if pythonpath:
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (pythonpath, env.get("PYTHONPATH")) if p)
     return env
+
+
+#: Python packages of the workspace (``src/<pkg>/<pkg>``) that ``--rev`` takes from git.
+PACKAGES = ("quad_common", "quad_control", "quad_sim")
+
+
+def rev_pythonpath(rev: str, tmp: Path) -> str:
+    """The Python packages of git revision ``rev`` extracted under ``tmp``: the PYTHONPATH
+    that runs a row with that revision's node code (messages and config as installed)."""
+    dest = tmp / "rev"
+    paths = [f"src/{p}/{p}" for p in PACKAGES]
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", rev, *paths], capture_output=True, check=True
+    ).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(dest, filter="data")
+    return os.pathsep.join(str(dest / "src" / p) for p in PACKAGES)
 
 
 def _check(proc: subprocess.Popen, what: str, timeout: float) -> None:
@@ -105,7 +133,12 @@ def _check(proc: subprocess.Popen, what: str, timeout: float) -> None:
 
 
 def composed(
-    controller: str, duration: float, tmp: Path, domain_id: int, extra: tuple[str, ...] = ()
+    controller: str,
+    duration: float,
+    tmp: Path,
+    domain_id: int,
+    extra: tuple[str, ...] = (),
+    pythonpath: str = "",
 ) -> np.ndarray:
     """All nodes in one process; returns the plant's state publication times (ns)."""
     tag = "composed" + "".join(extra).replace("-", "_")
@@ -125,7 +158,7 @@ def composed(
             str(domain_id),
             *extra,
         ],
-        env=_env(domain_id, tmp / "log_c"),
+        env=_env(domain_id, tmp / "log_c", pythonpath),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -134,8 +167,10 @@ def composed(
     return np.load(timing)
 
 
-def multi_process(controller: str, duration: float, tmp: Path, domain_id: int) -> np.ndarray:
-    """One process per node (the plant last, as run_case.sh starts them)."""
+def multi_process(
+    controller: str, duration: float, tmp: Path, domain_id: int, pythonpath: str = ""
+) -> np.ndarray:
+    """One process per node (the plant last, niceness as run_case.sh starts them)."""
     timing = tmp / "multi.npy"
     base = [
         str(ROOT / "scripts" / "run_composed.sh"),
@@ -148,10 +183,10 @@ def multi_process(controller: str, duration: float, tmp: Path, domain_id: int) -
         "--domain-id",
         str(domain_id),
     ]
-    env = _env(domain_id, tmp / "log_m")
+    env = _env(domain_id, tmp / "log_m", pythonpath)
     others = [
         subprocess.Popen(
-            [*base, "--nodes", node],
+            ["nice", "-n", str(NICENESS.get(node, 0)), *base, "--nodes", node],
             env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -223,44 +258,58 @@ def machine_line() -> str:
     return f"load average {load} on {os.cpu_count()} cores{cpu_pressure()}"
 
 
-def floor_rows(controller: str, duration: float, domain_id: int, repeat: int) -> int:
+def floor_rows(
+    controller: str, duration: float, domain_id: int, repeat: int, rev: str | None
+) -> int:
     """``--floor``: raw floor, multi-process + recorder, composed, floor again, ``repeat``
-    rounds; one markdown table (steps/s, share of the round's floor)."""
+    rounds (with ``rev``: each graph row with that revision's code first, then with this
+    tree's); one markdown table (steps/s, share of the round's floor)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from dds_pingpong import raw_floor
 
     steps = round(duration / 0.001)
-    graphs = (
-        ("multi-process lockstep + recorder", multi_process),
-        ("composed lockstep + recorder (tap)", composed),
-    )
     print(
         f"case {CASE}, {controller}, 1 kHz lockstep, {duration:g} s simulated per graph row, "
         f"floor: raw CDR ping-pong of {steps} exchanges; start: {machine_line()}\n"
     )
-    print("| round | row | steps/s | share of the floor | p50 step us | p99 step us |")
-    print("|---|---|---|---|---|---|")
+    print("| round | row | code | steps/s | share of the floor | p50 step us | p99 step us |")
+    print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory(prefix="quad-floor-") as name:
+        codes = [("this tree", "")]
+        if rev is not None:
+            codes.insert(0, (rev, rev_pythonpath(rev, Path(name))))
+        graphs = [
+            (label, code, fn, path)
+            for label, fn in (
+                ("multi-process lockstep + recorder", multi_process),
+                ("composed lockstep + recorder (tap)", composed),
+            )
+            for code, path in codes
+        ]
         for r in range(1, repeat + 1):
-            tmp = Path(name) / f"round{r}"
-            tmp.mkdir()
             before = raw_floor(steps, domain_id)
             results = []
-            for label, fn in graphs:
+            for i, (label, code, fn, path) in enumerate(graphs):
+                tmp = Path(name) / f"round{r}_{i}"
+                tmp.mkdir()
                 try:
-                    results.append((label, stats(fn(controller, duration, tmp, domain_id), 1e-3)))
+                    times = fn(controller, duration, tmp, domain_id, pythonpath=path)
+                    results.append((label, code, stats(times, 1e-3)))
                 except RuntimeError as exc:
-                    results.append((label, f"failed: {exc}"))
+                    results.append((label, code, f"failed: {exc}"))
             after = raw_floor(steps, domain_id)
             floor = (before + after) / 2
-            print(f"| {r} | raw floor (before / after) | {before:.0f} / {after:.0f} | 100 % | | |")
-            for label, res in results:
+            print(
+                f"| {r} | raw floor (before / after) | | {before:.0f} / {after:.0f} | 100 % | | |"
+            )
+            for label, code, res in results:
                 if isinstance(res, str):
-                    print(f"| {r} | {label} | {res} | | | |")
+                    print(f"| {r} | {label} | {code} | {res} | | | |")
                 else:
                     print(
-                        f"| {r} | {label} | {res['rate']:.0f} | {100 * res['rate'] / floor:.0f} % "
-                        f"| {res['p50']:.0f} | {res['p99']:.0f} |"
+                        f"| {r} | {label} | {code} | {res['rate']:.0f} | "
+                        f"{100 * res['rate'] / floor:.0f} % | {res['p50']:.0f} | "
+                        f"{res['p99']:.0f} |"
                     )
             sys.stdout.flush()
     print(f"\nend: {machine_line()}")
@@ -276,6 +325,9 @@ def main() -> int:
         "--floor", action="store_true", help="the graph against the raw DDS floor (issue 16)"
     )
     parser.add_argument("--repeat", type=int, default=2, help="--floor: rounds")
+    parser.add_argument(
+        "--rev", help="--floor: also run each graph row with this git revision's node code"
+    )
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error(f"--repeat: {args.repeat} is not allowed; allowed >= 1")
@@ -292,7 +344,7 @@ def main() -> int:
         )
         return 2
     if args.floor:
-        return floor_rows(args.controller, args.duration, args.domain_id, args.repeat)
+        return floor_rows(args.controller, args.duration, args.domain_id, args.repeat, args.rev)
     period = 0.001
     rows: list[tuple[str, str, dict[str, float] | str]] = []
     rows.append(("in-process runner", "1, no DDS", in_process(args.controller, args.duration)))
