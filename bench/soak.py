@@ -63,6 +63,9 @@ CONFIGS: dict[str, tuple[str, ...]] = {
 }
 NODE_RE = re.compile(r"(plant_node|reference_node|disturbance_node|recorder_node|[a-z0-9]+_node)")
 SAMPLE_EVERY = 2.0  # s between two VmRSS samples
+#: run_case.sh --match-timeout: start-up wait of every node for its peers, s (the default 30 s
+#: ran out for the recorder once at load 20: the plant's imports and numba compilation, niced).
+MATCH_TIMEOUT_S = 120
 
 
 def session_pids(sid: int) -> dict[int, str]:
@@ -221,6 +224,8 @@ def run_one(name: str, args: argparse.Namespace, out: Path) -> Result | int:
         str(args.domain_id),
         "--out",
         str(out),
+        "--match-timeout",
+        str(MATCH_TIMEOUT_S),
         *extra,
     ]
     load0 = load1()
