@@ -44,6 +44,7 @@ def batch(law: str, threads: int, overlays=(), duration: float = 0.05):
         return run(setup, duration=duration, x0=x0), x0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", law_names())
 def test_threaded_batch_equals_serial_batch_and_single_runs(law):
     """Two threads vs one, every recorded array equal; sampled rows equal N = 1 runs."""
@@ -58,6 +59,7 @@ def test_threaded_batch_equals_serial_batch_and_single_runs(law):
         np.testing.assert_array_equal(threaded.vehicle(i).u, single.u)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("overlays", [("rotor_limited",), ("motor_lag",), ("dob", "rotor_slew")])
 def test_threaded_limited_and_lagged_plants_equal_serial(overlays):
     """Saturating allocation and the rotor-lag integrator (rows W1..W4) split the same way."""
@@ -67,6 +69,7 @@ def test_threaded_limited_and_lagged_plants_equal_serial(overlays):
     np.testing.assert_array_equal(threaded.u, serial.u)
 
 
+@pytest.mark.slow
 def test_per_vehicle_models_and_gains_split_the_same_way():
     """Per-vehicle vehicle models (plant and controller) and gains: threads == serial."""
     out = []
