@@ -5,7 +5,9 @@ and format) of 0.5 s of case 2 are damaged in 84 ways: truncations of the segmen
 from 0 bytes to 1 byte short, single bit flips at seeded offsets (anywhere, in the first
 and the last 64 bytes), a zeroed 4 KiB block, and damaged / missing metadata.yaml. Each
 damaged copy is analysed by ``python -m quad_control.analysis`` in its own process with a
-60 s timeout and a 6 GiB address-space limit.
+60 s CPU-time limit (a spinning analysis is killed by SIGXCPU, whatever the machine's load),
+a 600 s wall timeout (one that blocks) and a 6 GiB address-space limit. A wall limit alone
+was load-dependent: at load average 28 an undamaged-bag analysis once took over 60 s.
 
 Required for every mutation: no hang, no traceback, exit code 0 or 2, and on 2 exactly one
 stderr line ``quad-analyze: error: ...``. A truncation or a damaged / missing metadata.yaml
@@ -27,6 +29,7 @@ import os
 import random
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -39,7 +42,8 @@ from quad_control.bagio import write_sim_result
 from quad_control.core.runner import run_closed_loop
 from quad_control.core.scenario import load_run
 
-TIMEOUT_S = 60.0
+CPU_LIMIT_S = 60  # CPU s per analysis (an analysis of a 0.5 s bag takes ~2-3 s CPU)
+TIMEOUT_S = 600.0  # wall s: only a blocked (not spinning) analysis reaches it
 MEM_LIMIT = 6 * 1024**3
 pytestmark = pytest.mark.slow
 
@@ -136,11 +140,12 @@ def _zero(path: Path, offset: int, n: int) -> None:
 
 def _limit() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (MEM_LIMIT, MEM_LIMIT))
+    resource.setrlimit(resource.RLIMIT_CPU, (CPU_LIMIT_S, CPU_LIMIT_S + 5))
 
 
 def analyze(bag: Path, out: Path) -> tuple[int | None, str, float, dict | None]:
-    """(exit code or None on timeout, stderr, wall s, {topic: count} from --json or None)
-    of quad-analyze on ``bag``."""
+    """(exit code or None on a hang: the CPU or wall limit hit; stderr, wall s, {topic:
+    count} from --json or None) of quad-analyze on ``bag``."""
     start = time.monotonic()
     env = dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg")
     try:
@@ -165,6 +170,8 @@ def analyze(bag: Path, out: Path) -> tuple[int | None, str, float, dict | None]:
     except subprocess.TimeoutExpired as exc:
         err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
         return None, err, time.monotonic() - start, None
+    if proc.returncode == -signal.SIGXCPU:
+        return None, proc.stderr, time.monotonic() - start, None
     counts = None
     if proc.returncode == 0:
         try:
@@ -189,7 +196,7 @@ def test_damaged_bags_give_one_line_errors_no_hangs_no_tracebacks(clean_bags, tm
             shutil.copytree(bag, copy)
             apply(copy)
             jobs.append((storage, name, must_refuse, copy))
-    with ThreadPoolExecutor(max_workers=4) as pool:
+    with ThreadPoolExecutor(max_workers=max(1, len(os.sched_getaffinity(0)))) as pool:
         results = list(pool.map(lambda j: analyze(j[3], j[3].parent / "out"), jobs))
     refused = accepted = hangs = tracebacks = 0
     worst = 0.0
@@ -201,7 +208,7 @@ def test_damaged_bags_give_one_line_errors_no_hangs_no_tracebacks(clean_bags, tm
         label = f"{storage}: {name}"
         if code is None:
             hangs += 1
-            failures.append(f"{label}: no exit within {TIMEOUT_S} s")
+            failures.append(f"{label}: no exit within {CPU_LIMIT_S} s CPU / {TIMEOUT_S:g} s wall")
         elif "Traceback" in err:
             tracebacks += 1
             failures.append(f"{label}: traceback (exit {code}): {err[-600:]}")
