@@ -26,6 +26,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -104,13 +105,14 @@ def crazyflow_python(given: str | None) -> str | None:
     return sys.executable
 
 
-def run_crazyflow(python: str, n: int, steps: int, repeats: int, cwd: Path) -> dict:
-    """:func:`crazyflow_rates` in a child ``python`` (JAX on the CPU) working in ``cwd``
-    (where MuJoCo writes its MUJOCO_LOG.TXT); its JSON line."""
+def run_crazyflow(python: str, n: int, steps: int, repeats: int) -> dict:
+    """:func:`crazyflow_rates` in a child ``python`` (JAX on the CPU) working in a temporary
+    folder (MuJoCo writes a MUJOCO_LOG.TXT there); its JSON line."""
     cmd = [python, str(Path(__file__).resolve()), "--worker", "--n", str(n)]
     cmd += ["--steps", str(steps), "--repeats", str(repeats)]
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd, check=False)
+    with tempfile.TemporaryDirectory() as cwd:
+        out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd, check=False)
     if out.returncode != 0:
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
         raise RuntimeError(f"crazyflow at N={n} failed (exit {out.returncode}): {tail}")
@@ -249,7 +251,7 @@ def main() -> int:
         steps = steps_for(n, args.quad_steps)
         row = {"n": n, "steps": steps, "ours": our_rates(args.controller, n, steps, args.repeats)}
         if cf_python is not None:
-            row["crazyflow"] = run_crazyflow(cf_python, n, steps, args.repeats, args.out)
+            row["crazyflow"] = run_crazyflow(cf_python, n, steps, args.repeats)
         rows.append(row)
         print(f"N={n}: done", file=sys.stderr, flush=True)
     print(table(rows, args.controller))
