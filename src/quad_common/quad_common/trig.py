@@ -8,15 +8,13 @@ two calls. The plant's RK4 start and the controllers' measurement take their pai
 
 from __future__ import annotations
 
-import ctypes.util
-
-from llvmlite import binding, ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-# The kernels resolve the symbol in the running process: make sure libm is loaded into it.
-binding.load_library_permanently(ctypes.util.find_library("m"))
+# numba's own LLVM IR builder (llvmlite.ir, as numba's cgutils uses it): quad_common depends
+# on numba only. The symbol resolves in libm, already loaded for numba's math.sin/math.cos.
+ir = cgutils.ir
 
 
 @intrinsic
