@@ -22,6 +22,7 @@ reference/disturbance/control in, integrate), for the runner the interval betwee
 
     python bench/scale.py [--duration 5.0] [--controller bstc] [--domain-id 140]
     python bench/scale.py --floor [--repeat 2] [--duration 5.0] [--rev REV]
+    python bench/scale.py --cpu [--duration 5.0] [--rev REV]
 
 ``--floor`` (issue 16) measures, in one run, the raw two-process round-trip floor
 (``bench/dds_pingpong.py``'s raw CDR exchanges/s, one plant <-> controller exchange per step,
@@ -31,7 +32,10 @@ order, and prints steps/s and each graph row's share of the floor measured in th
 (the mean of the floor measured just before and just after it). ``--rev REV`` runs every
 graph row twice per round, first with the Python packages of git revision REV (extracted
 from git, searched first on PYTHONPATH: messages and config stay the installed ones), then
-with this tree's: before and after in one run, under the same load.
+with this tree's: before and after in one run, under the same load, and says whether the
+two bags of each row hold the same messages bit for bit. ``--cpu`` prints the
+CPU per lockstep step of each process of the multi-process row (a run of ``--duration`` s
+minus one of a fifth of it, divided by the steps between: start-up cancels out).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from __future__ import annotations
 import argparse
 import io
 import os
+import signal
 import subprocess
 import sys
 import tarfile
@@ -118,7 +123,16 @@ def rev_pythonpath(rev: str, tmp: Path) -> str:
     ).stdout
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
         tar.extractall(dest, filter="data")
-    return os.pathsep.join(str(dest / "src" / p) for p in PACKAGES)
+    path = os.pathsep.join(str(dest / "src" / p) for p in PACKAGES)
+    # Compile (and cache) that code's numba kernels once, in one process: five node
+    # processes compiling them at once outlast the graph's 30 s start-up wait on 2 cores.
+    warm = "from quad_control.core.runner import run_closed_loop as r; "
+    warm += "from quad_control.core.scenario import load_run as l; "
+    warm += f"[r(l({CASE!r}, c), duration=0.01) for c in ('bstc', 'bsmc', 'pid')]"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (path, env.get("PYTHONPATH")) if p)
+    subprocess.run([sys.executable, "-c", warm], env=env, check=True, capture_output=True)
+    return path
 
 
 def _check(proc: subprocess.Popen, what: str, timeout: float) -> None:
@@ -167,10 +181,32 @@ def composed(
     return np.load(timing)
 
 
+def _wait_cpu(proc: subprocess.Popen, what: str, timeout: float) -> float:
+    """Reap ``proc`` (its output goes to a file) within ``timeout`` s; returns the CPU it
+    used, user + system s (``os.wait4``: the process and its reaped children)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            return usage.ru_utime + usage.ru_stime
+        if time.monotonic() > deadline:
+            os.kill(proc.pid, signal.SIGKILL)
+            os.wait4(proc.pid, 0)
+            raise RuntimeError(f"{what}: timed out")
+        time.sleep(0.05)
+
+
 def multi_process(
-    controller: str, duration: float, tmp: Path, domain_id: int, pythonpath: str = ""
+    controller: str,
+    duration: float,
+    tmp: Path,
+    domain_id: int,
+    pythonpath: str = "",
+    cpu: dict[str, float] | None = None,
 ) -> np.ndarray:
-    """One process per node (the plant last, niceness as run_case.sh starts them)."""
+    """One process per node (the plant last, niceness as run_case.sh starts them); ``cpu``
+    receives each node's CPU s (start-up included)."""
     timing = tmp / "multi.npy"
     base = [
         str(ROOT / "scripts" / "run_composed.sh"),
@@ -184,35 +220,72 @@ def multi_process(
         str(domain_id),
     ]
     env = _env(domain_id, tmp / "log_m", pythonpath)
-    others = [
-        subprocess.Popen(
-            ["nice", "-n", str(NICENESS.get(node, 0)), *base, "--nodes", node],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        for node in NODES
-        if node != "plant"
-    ]
+    used = {} if cpu is None else cpu
+
+    def start(node: str, *extra: str) -> subprocess.Popen:
+        with open(tmp / f"{node}.log", "w") as log:
+            nice = ["nice", "-n", str(NICENESS[node])] if node in NICENESS else []
+            return subprocess.Popen(
+                [*nice, *base, "--nodes", node, *extra],
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+
+    others = {node: start(node) for node in NODES if node != "plant"}
     try:
-        plant = subprocess.Popen(
-            [*base, "--nodes", "plant", "--timing", str(timing)],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        _check(plant, "multi-process plant", 300 + 20 * duration)
+        plant = start("plant", "--timing", str(timing))
+        # Generous: a first start compiles the numba kernels (--rev code: in every process).
+        used["plant"] = _wait_cpu(plant, "multi-process plant", 900 + 20 * duration)
+        if plant.returncode != 0:
+            tail = (tmp / "plant.log").read_text()[-2000:]
+            raise RuntimeError(f"multi-process plant: exit {plant.returncode}: {tail}")
     finally:
-        for proc in reversed(others):  # recorder (first started) stops last
-            proc.send_signal(2)
+        for node, proc in reversed(others.items()):  # recorder (first started) stops last
+            # os.kill, not proc.send_signal: that polls, and a reaped child has no rusage.
+            os.kill(proc.pid, signal.SIGINT)
             try:
-                proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate()
+                used[node] = _wait_cpu(proc, node, 60)
+            except RuntimeError:
+                pass  # killed and reaped
     return np.load(timing)
+
+
+def cpu_rows(controller: str, duration: float, domain_id: int, rev: str | None) -> int:
+    """``--cpu``: CPU per lockstep step of each process of the multi-process graph with the
+    recorder: (CPU of a ``duration`` run - CPU of a ``duration / 5`` run) / the steps between
+    (start-up cancels out); with ``rev`` also for that revision's code."""
+    steps = round(duration / 0.001)
+    short = duration / 5
+    print(
+        f"case {CASE}, {controller}, multi-process lockstep + recorder; CPU us per step = "
+        f"(CPU of {duration:g} s - CPU of {short:g} s simulated) / {steps - round(steps / 5)}"
+        f" steps; start: {machine_line()}\n"
+    )
+    order = ("plant", "controller", "reference", "disturbance", "recorder")
+    print(f"| code | {' | '.join(order)} | all | steps/s ({duration:g} s run) |")
+    print("|---|" + "---|" * (len(order) + 2))
+    with tempfile.TemporaryDirectory(prefix="quad-cpu-") as name:
+        codes = [("this tree", "")]
+        if rev is not None:
+            codes.insert(0, (rev, rev_pythonpath(rev, Path(name))))
+        for i, (code, path) in enumerate(codes):
+            runs = []
+            for length in (short, duration):
+                tmp = Path(name) / f"{i}_{length:g}"
+                tmp.mkdir()
+                used: dict[str, float] = {}
+                times = multi_process(controller, length, tmp, domain_id, path, used)
+                runs.append((used, stats(times, 1e-3)))
+            (short_cpu, _), (long_cpu, long_stats) = runs
+            per_step = {
+                n: (long_cpu[n] - short_cpu[n]) / (steps - round(steps / 5)) * 1e6 for n in order
+            }
+            cells = " | ".join(f"{per_step[n]:.0f}" for n in order)
+            total = sum(per_step.values())
+            print(f"| {code} | {cells} | {total:.0f} | {long_stats['rate']:.0f} |", flush=True)
+    print(f"\nend: {machine_line()}")
+    return 0
 
 
 def multi_host(controller: str, duration: float, tmp: Path, domain_id: int) -> np.ndarray:
@@ -286,15 +359,18 @@ def floor_rows(
             )
             for code, path in codes
         ]
+        notes: list[str] = []
         for r in range(1, repeat + 1):
             before = raw_floor(steps, domain_id)
             results = []
+            bags: dict[str, list[Path]] = {}
             for i, (label, code, fn, path) in enumerate(graphs):
                 tmp = Path(name) / f"round{r}_{i}"
                 tmp.mkdir()
                 try:
                     times = fn(controller, duration, tmp, domain_id, pythonpath=path)
                     results.append((label, code, stats(times, 1e-3)))
+                    bags.setdefault(label, []).extend(tmp.glob("*_bag"))
                 except RuntimeError as exc:
                     results.append((label, code, f"failed: {exc}"))
             after = raw_floor(steps, domain_id)
@@ -311,9 +387,31 @@ def floor_rows(
                         f"{100 * res['rate'] / floor:.0f} % | {res['p50']:.0f} | "
                         f"{res['p99']:.0f} |"
                     )
+            if rev is not None:
+                for label, pair in bags.items():
+                    if len(pair) == 2:  # both codes ran
+                        notes.append(f"round {r}, {label}: {same_bags(*pair)}")
             sys.stdout.flush()
+    print("", *notes, sep="\n")
     print(f"\nend: {machine_line()}")
     return 0
+
+
+def same_bags(old: Path, new: Path) -> str:
+    """Whether two bags hold the same messages: per topic the count and SHA-256 of (bag
+    time, payload) as scripts/behaviour_fingerprint.py digests them (wall-clock topics and
+    fields left out)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from behaviour_fingerprint import bag_digests
+
+    from quad_control.bagio import typestore
+
+    a, b = bag_digests(old, typestore()), bag_digests(new, typestore())
+    differ = [t for t in sorted(set(a) | set(b)) if a.get(t) != b.get(t)]
+    if differ:
+        return f"bags differ on {', '.join(differ)}"
+    counts = ", ".join(f"{t} {d['count']}" for t, d in a.items())
+    return f"bags identical, bit for bit, on every topic ({counts})"
 
 
 def main() -> int:
@@ -326,7 +424,10 @@ def main() -> int:
     )
     parser.add_argument("--repeat", type=int, default=2, help="--floor: rounds")
     parser.add_argument(
-        "--rev", help="--floor: also run each graph row with this git revision's node code"
+        "--cpu", action="store_true", help="CPU per step of each multi-process node"
+    )
+    parser.add_argument(
+        "--rev", help="--floor/--cpu: also run the graph rows with this git revision's code"
     )
     args = parser.parse_args()
     if args.repeat < 1:
@@ -343,6 +444,8 @@ def main() -> int:
             file=sys.stderr,
         )
         return 2
+    if args.cpu:
+        return cpu_rows(args.controller, args.duration, args.domain_id, args.rev)
     if args.floor:
         return floor_rows(args.controller, args.duration, args.domain_id, args.repeat, args.rev)
     period = 0.001
