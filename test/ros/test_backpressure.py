@@ -4,11 +4,12 @@
 ``lockstep.recorder_lag`` 1000). Once the plant is past 2 s, the recorder process is
 stopped (SIGSTOP) for HOLD_S: it stores nothing meanwhile, so the plant must stop publishing
 states at most 1000 + 100 (one progress report) ahead of what the recorder had stored:
-its progress (``plant_status.steps``, watched from this process) stays put while the
-recorder is stopped, at most 1000 states past the recorder's last progress report (watched
-too, on the run's progress topic: ``--run-id`` makes it known). The plant is first given up
-to HOLD_WAIT_S to reach that bound (under load it may run at 100 steps/s), then must stand
-still there for HOLD_S. After SIGCONT the
+its progress (``plant_status.steps``, watched from this process) stays at most 1000 states
+past the recorder's last progress report while the recorder is stopped (the report watched
+too, on the run's progress topic: ``--run-id`` makes it known; a report still in flight when
+the recorder stopped may arrive late and count). The plant is first given up
+to HOLD_WAIT_S to reach that bound (under load it may run at 100 steps/s), then must stay
+within it for HOLD_S. After SIGCONT the
 run completes (exit 0; the plant's step timeout does not fire while held, because the wait
 is for the recorder and it reports again) and the bag is complete.
 """
@@ -33,8 +34,25 @@ REPORT_EVERY = 100  # states between two recorder progress reports
 RUN_TIMEOUT_S = 300.0
 
 
-def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, tmp_path) -> None:
+def _start_pid_run(processes, ros_env, out, *extra: str):
+    """``run_case.sh case1_climb pid`` for 20 s into ``out`` on the test's domain."""
+    command = run_case_command(
+        "case1_climb", "pid", out, "--duration", "20.0", *extra, domain_id=ros_env["ROS_DOMAIN_ID"]
+    )
+    return processes.start(command, env=ros_env, name="run_case.sh")
+
+
+def _probe(rclpy_context, name: str):
+    """(node, executor) of a probe node in this process, spun by the test."""
     from rclpy.executors import SingleThreadedExecutor
+
+    node = __import__("rclpy").create_node(name, context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    return node, executor
+
+
+def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, tmp_path) -> None:
     from std_msgs.msg import UInt64
 
     from quad_common.conversions import run_tag
@@ -43,23 +61,8 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
     from quad_interfaces.msg import PlantStatus
 
     out = tmp_path / "bag"
-    run = processes.start(
-        run_case_command(
-            "case1_climb",
-            "pid",
-            out,
-            "--duration",
-            "20.0",
-            "--run-id",
-            "backpressure-test",
-            domain_id=ros_env["ROS_DOMAIN_ID"],
-        ),
-        env=ros_env,
-        name="run_case.sh",
-    )
-    node = __import__("rclpy").create_node("backpressure_probe", context=rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(node)
+    run = _start_pid_run(processes, ros_env, out, "--run-id", "backpressure-test")
+    node, executor = _probe(rclpy_context, "backpressure_probe")
     newest = {"steps": -1, "stored": -1}
 
     def on_status(msg: PlantStatus) -> None:
@@ -120,8 +123,12 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
         f"{held_to} {HOLD_S - 1.0:g} s later; the recorder had reported {stored} states "
         f"stored (lag bound {LAG})"
     )
-    assert held_to == held_from, "the plant ran on while the recorder was stopped"
+    # The property: never more than LAG states past the recorder's last report. Not "no step
+    # at all while stopped": a report the recorder sent just before SIGSTOP may reach the
+    # plant seconds later on a loaded machine and release up to 100 more states (measured:
+    # held at 2800, 2900 after HOLD_S, at load 15); ``stored`` includes such late reports.
     assert 0 < stored and held_to <= stored + LAG, (stored, held_to)
+    assert held_to - held_from <= LAG, "the plant ran on while the recorder was stopped"
     assert run.wait(RUN_TIMEOUT_S) == 0, run.describe(60)
     checked = check_bag(out, states=20000)
     assert not checked.problems, checked.summary()
@@ -131,29 +138,12 @@ def test_step_timeout_sets_the_recorder_wait(processes, ros_env, rclpy_context, 
     """``--step-timeout 0.5``: the plant's lockstep.step_timeout; a recorder stopped for good
     (once the plant is past 1.5 s) ends the run after 6 x 0.5 = 3 s without progress (exit 1,
     the plant's line names the wait) instead of the default 30 s."""
-    from rclpy.executors import SingleThreadedExecutor
-
     from quad_common.qos import LOOP_QOS
     from quad_interfaces.msg import PlantStatus
 
     out = tmp_path / "bag"
-    run = processes.start(
-        run_case_command(
-            "case1_climb",
-            "pid",
-            out,
-            "--duration",
-            "20.0",
-            "--step-timeout",
-            "0.5",
-            domain_id=ros_env["ROS_DOMAIN_ID"],
-        ),
-        env=ros_env,
-        name="run_case.sh",
-    )
-    node = __import__("rclpy").create_node("step_timeout_probe", context=rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(node)
+    run = _start_pid_run(processes, ros_env, out, "--step-timeout", "0.5")
+    node, executor = _probe(rclpy_context, "step_timeout_probe")
     steps = [-1]
     node.create_subscription(
         PlantStatus, "plant_status", lambda m: steps.append(max(steps[-1], m.steps)), LOOP_QOS
