@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -183,7 +185,18 @@ def test_worker_processes_change_no_output(tmp_path):
         root = tmp_path / f"jobs{jobs}"
         for case in ("case1_climb", "case2_gust"):
             _layout(root, controllers=("pid", "bstc"), case=case)
-        assert comparison.main(["report", str(root), "--jobs", jobs]) == 0
+        # Its own process: the pytest process may have loaded rclpy, where it never forks.
+        proc = subprocess.run(
+            [sys.executable, "-m", "quad_control.analysis.comparison", "report", str(root)]
+            + ["--jobs", jobs],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=False,
+        )
+        assert proc.returncode == 0, proc.stderr
+        pool_line = "comparison: 2 cases in 2 worker processes"
+        assert (pool_line in proc.stderr.splitlines()) == (jobs == "2"), proc.stderr
     one, two = tmp_path / "jobs1", tmp_path / "jobs2"
 
     def outputs(root):

@@ -522,10 +522,14 @@ def _analyze_case_task(task: tuple[str, str, dict[str, Path], Path, dict[str, An
 
 def map_cases(tasks: Sequence[tuple], jobs: int | None) -> list[CaseResult]:
     """:func:`analyze_case` of every task, in order; in ``jobs`` forked worker processes
-    when there are several cases (each case's figures cost ~1 s of matplotlib CPU)."""
+    when there are several cases (each case's figures cost ~1 s of matplotlib CPU). Never
+    forks a process that has loaded rclpy (its DDS threads may hold locks a child would
+    need): there the cases run one after the other."""
     jobs = default_jobs(len(tasks)) if jobs is None else jobs
-    if jobs <= 1 or len(tasks) <= 1:
+    if jobs <= 1 or len(tasks) <= 1 or "rclpy" in sys.modules:
         return [_analyze_case_task(t) for t in tasks]
+    jobs = min(jobs, len(tasks))
+    print(f"comparison: {len(tasks)} cases in {jobs} worker processes", file=sys.stderr)
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
         return list(pool.map(_analyze_case_task, tasks))
 
