@@ -8,11 +8,13 @@
 #                             [--profile paper|physical|all]
 #                             [--actuators profile|ideal|rotor_limited|both]
 #                             [--domain-ids A,B,C] [--jobs 1|2|3]
+#                             [--graph processes|composed]
 #
 # Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
 # (20 s), --profile paper (the paper's own model: no drag, ideal U1..U4), --actuators profile
 # (the profile's own: paper ideal, physical rotor_limited), --jobs from the machine: one
-# less than the cores (nproc), at least 1, at most 3 (2 cores: 1). A profile with an
+# less than the cores (nproc), at least 1, at most 3 (2 cores: 1; --graph composed: the
+# cores, at most 3). A profile with an
 # actuator mode is a variant (paper, physical, physical_ideal, paper_rotor_limited).
 # Bootstraps the workspace (scripts/setup.sh, a no-op
 # when up to date), then per variant and case runs every law of the registry
@@ -22,7 +24,10 @@
 # fixtures do, or the --domain-ids given, that no running run holds), one
 # bag each in DIR/<case>/<controller>/ (with more than one variant:
 # DIR/<variant>/<case>/<controller>/), the run's output in <controller>.log and its node
-# logs in <controller>.logs/ beside it. Shows the simulated time recorded so far of every
+# logs in <controller>.logs/ beside it. --graph composed runs each graph's five nodes in one
+# process (scripts/run_composed.sh: the same node classes, parameters and lockstep protocol;
+# equal messages, test/ros/test_composed.py) instead of five (the default, processes); its
+# output, node logs included, is all in <controller>.log. Shows the simulated time recorded so far of every
 # run. Then writes DIR/report.md (and report.json, per-case metrics and plots in
 # <case>/analysis/) from the bags only: python -m quad_control.analysis.comparison report DIR.
 # Exit code: 0 all runs ok, 1 a run failed (named on stderr; the report is still written
@@ -39,7 +44,7 @@ controllers=()  # the registry's laws, read after the set-up
 all_cases=(case1_climb case2_gust)
 
 usage() {
-    sed -n '5,9p' "$0" | sed 's/^# \{0,1\}//' >&2
+    sed -n '5,11p' "$0" | sed 's/^# \{0,1\}//' >&2
     exit 2
 }
 die() {
@@ -56,6 +61,7 @@ actuators=profile
 profile=paper
 domain_ids=""
 jobs=""
+graph=processes
 while (($#)); do
     case "$1" in
         --case) case_arg="${2:?--case needs case1_climb|case2_gust|all}"; shift 2 ;;
@@ -67,6 +73,7 @@ while (($#)); do
         --profile) profile="${2:?--profile needs paper|physical|all}"; shift 2 ;;
         --domain-ids) domain_ids="${2:?--domain-ids needs three ids A,B,C}"; shift 2 ;;
         --jobs) jobs="${2:?--jobs needs 1|2|3}"; shift 2 ;;
+        --graph) graph="${2:?--graph needs processes|composed}"; shift 2 ;;
         -h | --help) usage ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
@@ -75,6 +82,9 @@ case "$case_arg" in
     all) cases=("${all_cases[@]}") ;;
     case1_climb | case2_gust) cases=("$case_arg") ;;
     *) die "--case: '$case_arg' is not allowed; allowed case1_climb|case2_gust|all" ;;
+esac
+case "$graph" in processes | composed) ;; *)
+    die "--graph: '$graph' is not allowed; allowed processes|composed" ;;
 esac
 case "$mode" in lockstep | realtime) ;; *)
     die "--mode: '$mode' is not allowed; allowed lockstep|realtime" ;;
@@ -87,8 +97,10 @@ if [[ -z "$jobs" ]]; then
     # A graph is five processes and its plant <-> controller round trip is the critical
     # path: with a core left over for the recorders and the rest of the machine, runs at
     # once never starve each other (3 graphs on 2 cores did: a recorder 16 k messages behind).
+    # Composed, a graph is one process: one per core.
     cores="$(nproc 2>/dev/null || echo 1)"
     jobs=$((cores - 1))
+    [[ "$graph" == composed ]] && jobs=$cores
     ((jobs < 1)) && jobs=1
     ((jobs > 3)) && jobs=3
 fi
@@ -193,9 +205,14 @@ trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TER
 MATCH_TIMEOUT_S=600  # every node's start-up wait for its peers (run_case.sh default 30 s)
 STEP_TIMEOUT_S=30    # lockstep wait per step; the recorder's back-pressure waits 6x this
 run_cmd() {
-    cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
-        --mode "$mode" --domain-id "${id_of[$1]}" --match-timeout "$MATCH_TIMEOUT_S"
-        --step-timeout "$STEP_TIMEOUT_S" ${overlay[@]+"${overlay[@]}"})
+    if [[ "$graph" == composed ]]; then  # one process: no peer processes to wait for
+        cmd=(scripts/run_composed.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
+            --mode "$mode" --domain-id "${id_of[$1]}" ${overlay[@]+"${overlay[@]}"})
+    else
+        cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
+            --mode "$mode" --domain-id "${id_of[$1]}" --match-timeout "$MATCH_TIMEOUT_S"
+            --step-timeout "$STEP_TIMEOUT_S" ${overlay[@]+"${overlay[@]}"})
+    fi
     [[ -n "$duration" ]] && cmd+=(--duration "$duration")
     return 0
 }

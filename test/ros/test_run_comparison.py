@@ -87,6 +87,7 @@ def _table(text: str, after: str) -> list[str]:
         (["--duration", "0"], "--duration: '0' is not allowed"),
         (["--domain-ids", "1,2"], "--domain-ids: '1,2' is not allowed; allowed A,B,C"),
         (["--jobs", "0"], "--jobs: '0' is not allowed; allowed 1|2|3"),
+        (["--graph", "one"], "--graph: 'one' is not allowed; allowed processes|composed"),
         (["--bogus"], "unknown option '--bogus'"),
     ],
 )
@@ -304,3 +305,48 @@ def test_interrupt_stops_every_process(tmp_path, domain_id_factory, processes):
     wait_until(
         lambda: not _processes_mentioning(str(out)), timeout=5.0, what="no process left behind"
     )
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_composed_graphs_give_the_report_of_their_bags(tmp_path, domain_id_factory):
+    """``--graph composed``: each law's five nodes in one process (run_composed.sh), two runs
+    at once by default on 2 cores; every run complete (500 states, no loss), the report's
+    metrics equal quad-analyze of the same bags, and its Time table read from the runs' one
+    log each. (That composed and multi-process graphs send equal messages:
+    test_composed.py.)"""
+    ids = [domain_id_factory() for _ in range(3)]
+    out = tmp_path / "cmp"
+    proc = subprocess.run(
+        [str(SCRIPT), "--case", "case1_climb", "--duration", str(DURATION_S), "--out", str(out)]
+        + ["--domain-ids", ",".join(map(str, ids)), "--graph", "composed"],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    jobs = min(3, len(__import__("os").sched_getaffinity(0)))
+    assert f"{jobs} at a time" in proc.stderr, proc.stderr
+    bags = [out / "case1_climb" / c for c in CONTROLLERS]
+    qa = subprocess.run(
+        [str(ROS2RUN), "quad_control", "quad-analyze", "--json", "--out", str(tmp_path / "qa")]
+        + [str(b) for b in bags],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    expected = {r["controller"]: r for r in json.loads(qa.stdout)["runs"]}
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["failed"] == [] and sorted(r["controller"] for r in doc["runs"]) == sorted(
+        CONTROLLERS
+    )
+    for r in doc["runs"]:
+        assert r["metrics"] == expected[r["controller"]]["metrics"]
+        assert r["metrics"]["samples"] == round(DURATION_S / CONTROL_PERIOD_S)
+        assert all(lo["lost"] == 0 for lo in r["loss"].values()), r["loss"]
+    text = (out / "report.md").read_text()
+    for ctrl in CONTROLLERS:
+        cells = _row(text, "## Time", f"paper/case1_climb/{ctrl}")
+        assert float(cells[4]) > 0.0  # the loop, from the plant's lines in <law>.log

@@ -346,6 +346,8 @@ def run_timings(root: Path, manifest: Sequence[ManifestRow]) -> list[RunTiming]:
         folder = root / m.variant / m.case
         folder = folder if folder.is_dir() else root / m.case
         plant = plant_timing(folder / f"{m.controller}.logs" / "plant.log")
+        if plant is None:  # a composed run: every node's log lines in the run's one log
+            plant = plant_timing(folder / f"{m.controller}.log")
         if plant is not None:
             out.append(RunTiming(f"{m.variant}/{m.case}/{m.controller}", m.wall_s, plant))
     return out
