@@ -3,8 +3,9 @@
 Runs, one after the other on this machine (about 25 min with nothing else running):
 
 - ``main``: the main job, ``scripts/run_comparison.sh`` with its defaults (8 runs of 20 s,
-  recorded, analysed): its total wall time against the simulated time, and report.md's
-  per-run breakdown (start-up and stop, waiting for peers, loop);
+  recorded, analysed; five processes per graph) and with ``--graph composed``: total wall
+  time against the simulated time, and report.md's per-run breakdown (start-up and stop,
+  waiting for peers, loop);
 - ``graph``: ``python bench/scale.py --floor``: the lockstep graphs' steps/s as a share of the
   raw two-process DDS round trip measured in the same run;
 - ``analysis``: ``python bench/analysis_speed.py`` on the main job's case1_climb/bstc bag;
@@ -95,32 +96,45 @@ def block(command: str, body: str) -> str:
     return f"Measured {machine()}:\n\n```\n{command}\n```\n\n{body.strip()}\n"
 
 
-def main_job(tmp: Path) -> Section:
-    """The main job with its defaults."""
-    out = tmp / "main"
+def one_main_job(out: Path, graph: str) -> tuple[str, tuple[str, str, str, str], str]:
+    """(the command, its summary row, its markdown) of one main job with ``--graph``."""
     argv = ["scripts/run_comparison.sh", "--out", str(out)]
-    text = run(argv, "main", 4 * 3600)
+    argv += [] if graph == "processes" else ["--graph", graph]
+    text = run(argv, f"main ({graph})", 4 * 3600)
     m = need(
         r"total wall time ([0-9.]+) s \(setup ([0-9.]+) s, runs ([0-9.]+) s, report ([0-9.]+) "
         r"s\) for ([0-9.]+) s simulated: ([0-9.]+) x the simulated time",
         text,
-        "main",
+        f"main ({graph})",
     )
     wall, setup, runs, report, sim, ratio = (float(v) for v in m.groups())
     md = (out / "report.md").read_text(encoding="utf-8")
     table = need(r"^## Time\n\n.*?\n\n((?:\|.*\n)+)", md, "main (report.md)", re.M | re.S)
+    command = shlex.join(argv).replace(str(out), "DIR")
     body = (
-        f"Total {wall:.1f} s (setup {setup:.1f} s, runs {runs:.1f} s, report {report:.1f} s) "
-        f"for {sim:g} s simulated: **{ratio:.2f} x the simulated time** (goal "
-        f"<= {MAIN_TARGET}). Per run, from report.md:\n\n{table.group(1)}"
+        f"`{command}`: total {wall:.1f} s (setup {setup:.1f} s, runs {runs:.1f} s, report "
+        f"{report:.1f} s) for {sim:g} s simulated: **{ratio:.2f} x the simulated time** (goal "
+        f"<= {MAIN_TARGET}). Per run, from its report.md:\n\n{table.group(1)}"
     )
+    label = "default: five processes per graph" if graph == "processes" else "`--graph composed`"
     row = (
-        "main job (`scripts/run_comparison.sh`, defaults)",
+        f"main job (`scripts/run_comparison.sh`, {label})",
         f"{wall:.0f} s wall for {sim:g} s simulated",
         f"goal {MAIN_TARGET} x simulated = {MAIN_TARGET * sim:.0f} s",
         f"{ratio:.2f} x simulated",
     )
-    return Section("main", shlex.join(argv), block(shlex.join(argv), body), [row])
+    return command, row, body
+
+
+def main_job(tmp: Path) -> Section:
+    """The main job with its defaults (its bags feed the analysis section), then composed."""
+    runs = [
+        one_main_job(tmp / name, graph)
+        for name, graph in (("main", "processes"), ("composed", "composed"))
+    ]
+    command = " ; ".join(c for c, _, _ in runs)
+    body = "\n\n".join(b for _, _, b in runs)
+    return Section("main", command, f"Measured {machine()}.\n\n{body}\n", [r for _, r, _ in runs])
 
 
 def graph(_tmp: Path) -> Section:
