@@ -36,7 +36,8 @@
 # (default publish: its stamps on /clock; system: no /clock, e.g. every vehicle of a fleet
 # but one; follow: realtime only, stamps and steps follow an external /clock).
 # --match-timeout S: every node's graph.match_timeout (start-up wait for its peers, default
-# 30 s; more for many graphs at once on a loaded machine, e.g. a fleet). --step-timeout S:
+# 120 s: a niced recorder took over 30 s to start at load 15; more for many graphs at once
+# on a loaded machine, e.g. a fleet). --step-timeout S:
 # the plant's lockstep.step_timeout (default 5 s: the wall time one step may wait for its
 # inputs; the recorder's back-pressure waits 6x this for progress), more on a starved machine.
 # --rt-priority N (realtime only, 1..98): every node under the SCHED_RR real-time policy (chrt

@@ -202,7 +202,7 @@ trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TER
 # The main job waits rather than fails when the machine is starved: a node that is slow to
 # start (imports at load 40 took > 30 s) or a niced recorder that stores nothing for 30 s
 # only delays the run, while a node that dies is still noticed by run_case.sh within ~2 s.
-MATCH_TIMEOUT_S=600  # every node's start-up wait for its peers (run_case.sh default 30 s)
+MATCH_TIMEOUT_S=600  # every node's start-up wait for its peers (default 120 s)
 STEP_TIMEOUT_S=30    # lockstep wait per step; the recorder's back-pressure waits 6x this
 run_cmd() {
     if [[ "$graph" == composed ]]; then  # one process: no peer processes to wait for

@@ -70,7 +70,7 @@ GRAPH_SCHEMA: tuple[Field, ...] = (
     Field(
         "graph.match_timeout",
         float,
-        30.0,
+        120.0,
         "wall time allowed for the peers to connect at start-up, s",
         low=0.0,
         low_open=True,
