@@ -62,6 +62,19 @@ def _row(text: str, after: str, first_cell: str) -> list[str]:
     raise AssertionError(f"no row {first_cell!r} after {after!r}")
 
 
+def _quad_analyze(bags, out) -> dict:
+    """``quad-analyze --json`` of ``bags`` (its own process): the runs by controller."""
+    qa = subprocess.run(
+        [str(ROS2RUN), "quad_control", "quad-analyze", "--json", "--out", str(out)]
+        + [str(b) for b in bags],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    return {r["controller"]: r for r in json.loads(qa.stdout)["runs"]}
+
+
 def _table(text: str, after: str) -> list[str]:
     """The rows (header and separator included) of the first table after the line ``after``."""
     lines = text.splitlines()
@@ -155,7 +168,9 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
         re.M,
     )
     assert total, proc.stdout
-    assert float(total[2]) == pytest.approx(float(total[1]) / (n * DURATION_S), abs=0.01)
+    # The wall time is printed to 0.1 s and the ratio to 0.01: both rounded.
+    ratio_tol = 0.05 / (n * DURATION_S) + 0.005
+    assert float(total[2]) == pytest.approx(float(total[1]) / (n * DURATION_S), abs=ratio_tol)
     # --jobs 2: the third law on waits for a free slot and a domain id no running run holds.
     first = [f"{c} [0-9.]+/0\\.5 s" for c in CONTROLLERS[:2]]
     waiting = " \\| ".join(first + [f"{c} waiting" for c in CONTROLLERS[2:]])
@@ -177,22 +192,7 @@ def test_short_comparison_report_equals_quad_analyze(tmp_path, domain_id_factory
     )
     assert {r[3] for r in manifest} <= {str(i) for i in ids}
 
-    qa = subprocess.run(
-        [
-            str(ROS2RUN),
-            "quad_control",
-            "quad-analyze",
-            "--json",
-            "--out",
-            str(tmp_path / "qa"),
-            *map(str, bags),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    )
-    expected = {r["controller"]: r for r in json.loads(qa.stdout)["runs"]}
+    expected = _quad_analyze(bags, tmp_path / "qa")
     doc = json.loads((out / "report.json").read_text())
     got = {r["controller"]: r for r in doc["runs"]}
     assert sorted(got) == sorted(CONTROLLERS) and doc["failed"] == []
@@ -329,15 +329,7 @@ def test_composed_graphs_give_the_report_of_their_bags(tmp_path, domain_id_facto
     jobs = min(3, len(__import__("os").sched_getaffinity(0)))
     assert f"{jobs} at a time" in proc.stderr, proc.stderr
     bags = [out / "case1_climb" / c for c in CONTROLLERS]
-    qa = subprocess.run(
-        [str(ROS2RUN), "quad_control", "quad-analyze", "--json", "--out", str(tmp_path / "qa")]
-        + [str(b) for b in bags],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    )
-    expected = {r["controller"]: r for r in json.loads(qa.stdout)["runs"]}
+    expected = _quad_analyze(bags, tmp_path / "qa")
     doc = json.loads((out / "report.json").read_text())
     assert doc["failed"] == [] and sorted(r["controller"] for r in doc["runs"]) == sorted(
         CONTROLLERS
