@@ -99,22 +99,36 @@ def decoders(bag: Path) -> tuple[Callable[[], object], Callable[[], object], Cal
     from quad_control.bagio import batch, codec, open_reader
 
     reader = open_reader(bag)
-    types = {c.topic: c.msgtype for c in reader.connections}
+    # Topics of fixed layout (strings aside): /diagnostics (variable-length arrays) is read
+    # per message by rosbags in both codes, so it is left out of this figure.
+    conns = [c for c in reader.connections if _fixed_layout(codec, c.msgtype)]
+    types = {c.topic: c.msgtype for c in conns}
 
     def new() -> None:
-        for topic, p in batch.topic_payloads(reader, reader.connections).items():
+        for topic, p in batch.topic_payloads(reader, conns).items():
             c = codec(types[topic])
             batch.columns(c, p, [f.path for f in c.fields])
 
     def old() -> None:
         raws: dict[str, list[bytes]] = {t: [] for t in types}
-        for conn, _, raw in reader.messages(connections=reader.connections):
+        for conn, _, raw in reader.messages(connections=conns):
             raws[conn.topic].append(raw)
         for topic, r in raws.items():
             c = codec(types[topic])
             c.columns(r, [f.path for f in c.fields])
 
     return old, new, reader.close
+
+
+def _fixed_layout(codec: Callable[[str], object], msgtype: str) -> bool:
+    """Whether the column codec can decode ``msgtype`` (no variable-length arrays)."""
+    from quad_common.codec import CodecError
+
+    try:
+        codec(msgtype)
+    except CodecError:
+        return False
+    return True
 
 
 def synthetic(root: Path, seconds: float, name: str) -> Path:
@@ -165,15 +179,28 @@ def main() -> int:
         same = identical(old["old_read"].read_run(bag), read_run(bag))
         t_old = cpu_s(lambda: old["old_read"].read_run(bag), args.repeats)
         row("read_run", n, t_old, cpu_s(lambda: read_run(bag), args.repeats), same)
-        same = identical(old["old_bagcheck"].check_bag(bag), check_bag(bag))
-        t_old = cpu_s(lambda: old["old_bagcheck"].check_bag(bag), args.repeats)
+        try:
+            same = identical(old["old_bagcheck"].check_bag(bag), check_bag(bag))
+            t_old = cpu_s(lambda: old["old_bagcheck"].check_bag(bag), args.repeats)
+        except Exception as exc:  # noqa: BLE001 - the old code's own failure, reported
+            # e.g. a bag with /diagnostics (variable-length arrays), which the old codec
+            # could not decode: only the new check_bag is timed then.
+            print(f"check_bag (old {args.rev}): cannot check this bag: {exc}")
+            same, t_old = None, None
         row("check_bag", n, t_old, cpu_s(lambda: check_bag(bag), args.repeats), same)
         dec_old, dec_new, close = decoders(bag)
         reader = bagio.open_reader(bag)
-        n_all = sum(c.msgcount for c in reader.connections)
+        n_all = sum(
+            c.msgcount for c in reader.connections if _fixed_layout(bagio.codec, c.msgtype)
+        )
         reader.close()
         t_old = cpu_s(dec_old, args.repeats)
-        row("decode (bag open): all topics+fields", n_all, t_old, cpu_s(dec_new, args.repeats))
+        row(
+            "decode (bag open): fixed-layout topics, all fields",
+            n_all,
+            t_old,
+            cpu_s(dec_new, args.repeats),
+        )
         close()
 
         short = synthetic(root, 20.0, "short")
