@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from quad_control import bagio
-from quad_control.bagio.mcap_repair import is_closed
+from quad_control.bagio.mcap_repair import close_in_place, is_closed
 
 TOPICS = ("/state", "/reference", "/control_input")
 
@@ -131,6 +131,29 @@ def test_recover_of_a_file_cut_anywhere_keeps_every_complete_chunk(tmp_path: Pat
             for topic, lo in run.loss.items():
                 assert lo.first_sequence == 0 and lo.lost == 0, (cut, topic)
         shutil.rmtree(bag)
+
+
+def test_closing_without_the_last_chunks_makes_room(tmp_path: Path) -> None:
+    """On a disk that is still full the recorder closes its file again without the last
+    complete chunk(s) (close_in_place drop_last): the file is then closed and readable, a
+    gap-free prefix holding exactly the chunks before the dropped ones."""
+    write_stream(tmp_path / "src", 2500, segment_seconds=None).close()  # 2.5 s: 5 chunks
+    src = tmp_path / "src" / "src_0.mcap"
+    with src.open("rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    assert len(chunks) >= 3
+    open_file = src.read_bytes()[: chunks[-1].chunk_start_offset + chunks[-1].chunk_length]
+    for drop in (1, 2, len(chunks) + 5):
+        bag = tmp_path / f"drop{drop}"
+        bag.mkdir()
+        path = bag / f"drop{drop}_0.mcap"
+        path.write_bytes(open_file)  # as a failed writer leaves it: no summary, no footer
+        close_in_place(path, "", drop_last=drop)
+        assert is_closed(path)
+        kept = chunks[: max(0, len(chunks) - drop)]
+        summary, msgs = _mcap_messages(path)
+        assert len(msgs) == sum(sum(_chunk_counts(src, c).values()) for c in kept)
+        assert summary.statistics.message_count == len(msgs)
 
 
 def _chunk_counts(path: Path, chunk: object) -> dict[int, int]:

@@ -131,11 +131,13 @@ def _parse_chunk(
     return t0, t1, size, dict(msgs)
 
 
-def close_in_place(path: Path, metadata: str = "") -> Repair:
+def close_in_place(path: Path, metadata: str = "", drop_last: int = 0) -> Repair:
     """Close the open MCAP file ``path`` (see the module docstring); ``metadata`` is the
-    rosbag2 metadata text to embed. Raises BagError if not even the header is readable,
-    OSError if the file cannot be written. The file is scanned through a read-only memory
-    map (a long run's file is not read into memory)."""
+    rosbag2 metadata text to embed. ``drop_last``: also cut off that many of the last
+    complete chunks (on a disk that is still full, the space the summary needs). Raises
+    BagError if not even the header is readable, OSError if the file cannot be written.
+    The file is scanned through a read-only memory map (a long run's file is not read into
+    memory)."""
     size = path.stat().st_size
     if size < 8:
         raise BagError(f"{path}: not an MCAP file ({size} bytes)")
@@ -145,6 +147,10 @@ def close_in_place(path: Path, metadata: str = "") -> Repair:
             keep, schemas, channels, chunks = _scan(path, view)
         finally:
             view.release()
+    if drop_last > 0 and chunks:
+        dropped = chunks[max(0, len(chunks) - drop_last) :]
+        chunks = chunks[: len(chunks) - len(dropped)]
+        keep = dropped[0].start  # the kept chunks' message indexes end where it starts
     writer = _closing_writer(path, keep, schemas, channels)
     for c in chunks:
         if not c.indexed and c.msgs:  # the cut chunk: its message indexes again

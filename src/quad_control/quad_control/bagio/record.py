@@ -45,6 +45,24 @@ from quad_control.bagio.metadata import (
 )
 from quad_control.bagio.storage import SegmentWriter
 
+#: After a full disk: how many more complete chunks the recorder may give up to make room
+#: for the file's summary and footer (each ``chunk_seconds`` of the run).
+MAX_DROPPED_CHUNKS = 4
+_NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def _close_with_room(path: Path) -> Any:
+    """:func:`close_in_place` of ``path``; when even the summary does not fit (the disk is
+    still full), again without the last complete chunk, up to ``MAX_DROPPED_CHUNKS``."""
+    for drop in range(MAX_DROPPED_CHUNKS + 1):
+        try:
+            return close_in_place(path, "", drop_last=drop)
+        except OSError as exc:
+            if exc.errno not in _NO_ROOM or drop == MAX_DROPPED_CHUNKS:
+                raise
+    raise AssertionError("unreachable")
+
+
 #: Default crash-safety interval, s: the most of the run a SIGKILL of the recorder loses.
 CHUNK_SECONDS = 0.5
 #: Least wall time between two live rewrites of metadata.yaml, s.
@@ -315,7 +333,7 @@ class BagRecorder:
                 pass
             try:
                 if self.storage == "mcap":
-                    fixed = close_in_place(seg.writer.path, "")
+                    fixed = _close_with_room(seg.writer.path)
                     topics = [
                         topic_summary(
                             t,
