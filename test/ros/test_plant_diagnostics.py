@@ -115,7 +115,13 @@ def test_realtime_silent_controller_is_error_failsafe(
     assert waiting.level[0] == 1 and "waiting for the graph" in waiting.message
     assert waiting.hardware_id == "quad"
     errors = [s for s in probe.got if s.level[0] == 2]
-    assert errors and all("failsafe" in s.message for s in errors), [s.message for s in errors]
+    # Every ERROR is the failsafe, except that a starved machine may also stall the wall
+    # timer for a whole report period (seen in a fresh-clone suite at load ~10:
+    # 'ERROR: rtf_shortfall=1'): that is the machine, reported as it should be.
+    assert errors and all(
+        "failsafe" in s.message or s.message.startswith("ERROR: rtf_shortfall") for s in errors
+    ), [s.message for s in errors]
+    assert any("failsafe" in s.message for s in errors), [s.message for s in errors]
     assert last.level[0] == 2 and "failsafe" in last.message
     done = re.search(r"failsafe steps (\d+)", plant.stderr_text)
     assert done and _values(last)["failsafe_steps"] == done.group(1), plant.describe()
