@@ -182,8 +182,8 @@ def analysis(tmp: Path) -> Section:
     text = run(argv, "analysis", 3600)
     read = need(r"^read_run\s+(\d+) msgs .* new\s+([0-9.]+) s\s+(\d+) msg/s", text, "analysis")
     rep = need(
-        r"comparison report, 6 runs of 20 s, with plots: one process ([0-9.]+) s CPU, "
-        r"([0-9.]+) s wall; one worker per case \(default\) ([0-9.]+) s wall",
+        r"comparison report, 6 runs of 20 s, with plots: one process\s+([0-9.]+) s CPU, "
+        r"([0-9.]+) s wall; one worker per case \(default\)\s+([0-9.]+) s wall",
         text,
         "analysis",
     )
