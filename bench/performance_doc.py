@@ -307,8 +307,9 @@ def main() -> int:
         text = args.out.read_text(encoding="utf-8")
         with tempfile.TemporaryDirectory(prefix="quad-perf-") as name:
             done = [jobs[s](Path(name)) for s in SECTIONS if s in chosen]
-        for s in done:
-            text = replace_block(text, s.name, s.block)
+        for s in done:  # the run's temporary folder is no path of the repository: TMP
+            block = re.sub(r"/tmp/soak_\w+", "TMP_SOAK", s.block.replace(name, "TMP"))
+            text = replace_block(text, s.name, block)
         if set(chosen) == set(SECTIONS):
             text = replace_block(text, "summary", summary(done))
     except BenchError as exc:
