@@ -93,6 +93,7 @@ def need(pattern: str, text: str, name: str, flags: int = re.M) -> re.Match[str]
 
 
 def block(command: str, body: str) -> str:
+    command = command.replace(shlex.quote(sys.executable), "python")  # no machine path
     return f"Measured {machine()}:\n\n```\n{command}\n```\n\n{body.strip()}\n"
 
 
