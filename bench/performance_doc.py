@@ -213,8 +213,8 @@ def analysis(tmp: Path) -> Section:
 def realtime(_tmp: Path, soak_s: float) -> Section:
     """bench/soak.py: the default real-time configuration and the real-time one."""
     argv = [sys.executable, "bench/soak.py", "--duration", f"{soak_s:g}"]
-    text = run(argv + ["--config", "default", "--config", "rt500"], "realtime", 3600)
     argv += ["--config", "default", "--config", "rt500"]
+    text = run(argv, "realtime", 3600)
     rows = []
     for name in ("default", "rt500"):
         m = need(rf"^\| {name} \| ([0-9.]+) \|.*?\| ([0-9.]+) % \|", text, "realtime")

@@ -81,22 +81,30 @@ def timing_table(runs: Sequence[RunTiming]) -> list[str]:
             f"| {r.name} | {r.wall_s:.1f} | {r.start_stop_s:.1f} | {r.plant.waiting_s:.1f} | "
             f"{r.plant.loop_s:.1f} | {r.plant.simulated_s / max(r.plant.loop_s, 1e-9):.2f} |"
         )
-    sim, loop = sum(r.plant.simulated_s for r in runs), sum(r.plant.loop_s for r in runs)
+    wall, start_stop, waiting, loop, sim = _totals(runs)
     lines.append(
-        f"| total | {sum(r.wall_s for r in runs):.1f} | "
-        f"{sum(r.start_stop_s for r in runs):.1f} | "
-        f"{sum(r.plant.waiting_s for r in runs):.1f} | {loop:.1f} | {sim / max(loop, 1e-9):.2f} |"
+        f"| total | {wall:.1f} | {start_stop:.1f} | {waiting:.1f} | {loop:.1f} | "
+        f"{sim / max(loop, 1e-9):.2f} |"
     )
     return lines
 
 
+def _totals(runs: Sequence[RunTiming]) -> tuple[float, float, float, float, float]:
+    """Sums over ``runs`` (s): wall, start-up and stop, waiting, loop, simulated."""
+    return (
+        sum(r.wall_s for r in runs),
+        sum(r.start_stop_s for r in runs),
+        sum(r.plant.waiting_s for r in runs),
+        sum(r.plant.loop_s for r in runs),
+        sum(r.plant.simulated_s for r in runs),
+    )
+
+
 def timing_line(runs: Sequence[RunTiming]) -> str:
     """One line for the terminal: the totals of :func:`timing_table`."""
-    sim = sum(r.plant.simulated_s for r in runs)
-    wall = sum(r.wall_s for r in runs)
+    wall, start_stop, waiting, loop, sim = _totals(runs)
     return (
         f"{len(runs)} runs, {sim:g} s simulated in {wall:.1f} s of run wall time "
-        f"(start-up and stop {sum(r.start_stop_s for r in runs):.1f} s, waiting for peers "
-        f"{sum(r.plant.waiting_s for r in runs):.1f} s, loops "
-        f"{sum(r.plant.loop_s for r in runs):.1f} s)"
+        f"(start-up and stop {start_stop:.1f} s, waiting for peers {waiting:.1f} s, loops "
+        f"{loop:.1f} s)"
     )

@@ -54,13 +54,13 @@ _NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 def _close_with_room(path: Path) -> Any:
     """:func:`close_in_place` of ``path``; when even the summary does not fit (the disk is
     still full), again without the last complete chunk, up to ``MAX_DROPPED_CHUNKS``."""
-    for drop in range(MAX_DROPPED_CHUNKS + 1):
+    for drop in range(MAX_DROPPED_CHUNKS):
         try:
             return close_in_place(path, "", drop_last=drop)
         except OSError as exc:
-            if exc.errno not in _NO_ROOM or drop == MAX_DROPPED_CHUNKS:
+            if exc.errno not in _NO_ROOM:
                 raise
-    raise AssertionError("unreachable")
+    return close_in_place(path, "", drop_last=MAX_DROPPED_CHUNKS)
 
 
 #: Default crash-safety interval, s: the most of the run a SIGKILL of the recorder loses.
