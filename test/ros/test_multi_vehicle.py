@@ -39,6 +39,9 @@ RUN_TIMEOUT_S = 900.0
 #: 2-core machine (with other graphs at real-time priority on it, 30 s and 150 s were seen to
 #: expire before a niced recorder had imported).
 MATCH_TIMEOUT = "300"
+#: How the ROS graph names an endpoint whose node's name has not been discovered yet
+#: (rmw_dds_common's graph cache: the endpoint's participant is known, its node info is not).
+UNKNOWN_NODE = "_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_"
 
 
 def _watch_clock(context, proc: subprocess.Popen) -> list[tuple[set, list]]:
@@ -116,7 +119,11 @@ def test_two_vehicles_in_one_domain_equal_single_vehicle_runs(
     )
     assert both, f"never saw both plants at once: {seen[:5]}\n{fleet_out}"
     assert ["/uav1/plant_node"] in both, both  # uav2's plant fully up, uav1's the only source
-    assert all(set(pubs) <= {"/uav1/plant_node"} for _, pubs in seen), seen  # never another
+    # never another source: at most one /clock publisher at every poll, and every one the graph
+    # has named is uav1's plant (a publisher can be seen before its node's name has arrived)
+    named = [set(pubs) - {UNKNOWN_NODE} for _, pubs in seen]
+    assert all(len(pubs) <= 1 for _, pubs in seen), [p for _, p in seen if len(p) > 1]
+    assert all(n <= {"/uav1/plant_node"} for n in named), [n for n in named if n]
     for ns, clock in (("uav1", "publish"), ("uav2", "system")):  # the plants' start lines
         assert re.search(rf"\[{ns}\] .*clock\.mode {clock}, odometry child frame {ns}/", fleet_out)
     for ns, law in VEHICLES.items():
