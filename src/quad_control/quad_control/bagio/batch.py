@@ -43,6 +43,7 @@ _REC_FIELDS = _REC_DATA - 9  # record length of an empty payload
 _CHUNK_HEAD = 1 + 8 + 8 + 8 + 8 + 4 + 4
 #: MCAP Message Index record: opcode, length (8), channel id (2), array bytes (4), pairs.
 _INDEX_HEAD = 1 + 8 + 2 + 4
+_U32 = struct.Struct("<I")
 
 
 @dataclass
@@ -96,18 +97,23 @@ def _mcap_file(
     """Messages of the channels ``wanted`` ({channel id: topic}) of one indexed MCAP file
     through the chunks' message indexes: the file's buffers (the file, then each
     decompressed chunk) and per topic (payload start in those buffers joined, size, log
-    time), in rosbags' order."""
+    time), in rosbags' order. Python work per chunk and channel only (a few header reads);
+    the per-message arrays are built once per topic."""
     file = np.fromfile(storage.path, np.uint8)
+    raw_file = memoryview(file)
     parts: list[np.ndarray] = [file]
     size = file.size
-    found: dict[str, list[np.ndarray]] = {}  # topic -> [position, chunk, offset, channel]
+    #: topic -> per (chunk, channel): [index pairs, data offset, chunk start, channel, chunk size]
+    found: dict[str, list[tuple[np.ndarray, int, int, int, int]]] = {}
     for chunk in sorted(storage.chunks, key=lambda c: c.chunk_start_offset):
         ids = [cid for cid in chunk.message_index_offsets if cid in wanted]
         if not ids:
             continue
         data_at = chunk.chunk_start_offset + _CHUNK_HEAD + len(chunk.compression.encode()) + 8
-        crc = int(_uint(file, np.array([chunk.chunk_start_offset + 33]), "<u4")[0])
-        stored = memoryview(file)[data_at : data_at + chunk.compressed_size]
+        if chunk.chunk_start_offset + 37 > size:
+            raise ReaderError(f"chunk at offset {chunk.chunk_start_offset} is truncated")
+        crc = _U32.unpack_from(raw_file, chunk.chunk_start_offset + 33)[0]
+        stored = raw_file[data_at : data_at + chunk.compressed_size]
         if len(stored) != chunk.compressed_size:
             raise ReaderError(f"chunk at offset {chunk.chunk_start_offset} is truncated")
         raw = decompress(stored, chunk.compression, chunk.uncompressed_size, crc)
@@ -116,28 +122,30 @@ def _mcap_file(
             data_at, size = size, size + len(raw)
         for cid in ids:
             at = chunk.message_index_offsets[cid]
-            head = file[at : at + _INDEX_HEAD]
-            if head.size < _INDEX_HEAD or head[0] != 0x07:
+            if at < 0 or at + _INDEX_HEAD > file.size or file[at] != 0x07:
                 raise ReaderError(f"no message index record at offset {at}")
-            count = int(head[11:15].view("<u4")[0]) // 16
-            pairs = np.frombuffer(file, "<u8", 2 * count, at + _INDEX_HEAD).reshape(count, 2)
-            offset = pairs[:, 1].astype(np.int64)
-            if count and int(offset.max()) + _REC_DATA > chunk.uncompressed_size:
-                raise ReaderError(f"message index of channel {cid} beyond its chunk")
+            count = _U32.unpack_from(raw_file, at + 11)[0] // 16
+            pairs = np.frombuffer(file, "<u8", 2 * count, at + _INDEX_HEAD)
             found.setdefault(wanted[cid], []).append(
-                np.stack(
-                    [
-                        offset + data_at,
-                        np.full(count, chunk.chunk_start_offset, np.int64),
-                        offset,
-                        np.full(count, cid, np.int64),
-                    ]
-                )
+                (pairs, data_at, chunk.chunk_start_offset, cid, chunk.uncompressed_size)
             )
     buf = np.concatenate(parts) if len(parts) > 1 else file
-    return parts, {
-        topic: _records(buf, np.concatenate(rows, axis=1)) for topic, rows in found.items()
-    }
+    return parts, {topic: _records(buf, _index_rows(runs)) for topic, runs in found.items()}
+
+
+def _index_rows(runs: list[tuple[np.ndarray, int, int, int, int]]) -> np.ndarray:
+    """[4, n] (record position in the joined buffers, chunk start, offset in the chunk,
+    channel) of the message index runs of one topic (:func:`_mcap_file`); ReaderError if an
+    entry lies beyond its chunk."""
+    counts = np.array([r[0].size // 2 for r in runs], np.int64)
+    offset = np.concatenate([r[0][1::2] for r in runs]).astype(np.int64)
+    data_at, chunk, cid, chunk_size = (
+        np.repeat(np.array([r[k] for r in runs], np.int64), counts) for k in range(1, 5)
+    )
+    beyond = offset + _REC_DATA > chunk_size
+    if np.any(beyond):
+        raise ReaderError(f"message index of channel {int(cid[beyond][0])} beyond its chunk")
+    return np.stack([offset + data_at, chunk, offset, cid])
 
 
 def _records(buf: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, ...]:

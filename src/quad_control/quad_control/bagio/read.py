@@ -125,8 +125,10 @@ def loss_from_sequences(
 
     O(n log n) in the number of messages, whatever the sequence values are.
     """
-    seq = np.asarray(list(sequences), dtype=np.int64)
-    st = np.asarray(list(stamps_ns), dtype=np.int64)
+    seq, st = (
+        np.asarray(v if isinstance(v, np.ndarray) else list(v), dtype=np.int64)
+        for v in (sequences, stamps_ns)
+    )
     if seq.size == 0:
         return TopicLoss(topic, 0, -1, -1, [], 0, 0)
     uniq = np.unique(seq)
