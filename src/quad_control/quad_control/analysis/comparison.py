@@ -357,12 +357,13 @@ def render_report(
     results: Sequence[CaseResult],
     root: Path,
     manifest: Sequence[ManifestRow],
+    timings: Sequence[RunTiming],
     command: str | None,
     elapsed_s: float | None,
     band: float,
     cutoff_hz: float,
 ) -> str:
-    """The markdown of ``DIR/report.md``."""
+    """The markdown of ``DIR/report.md`` (``timings``: :func:`run_timings` of ``manifest``)."""
     lines = ["# BSTC vs BSMC vs PID: the paper's comparison, recorded through the ROS graph", ""]
     when = time.strftime("%Y-%m-%d %H:%M:%S %Z")
     lines.append(
@@ -401,7 +402,6 @@ def render_report(
     ]
     lines.append(render_results(_study_dict(results)))
     lines += ["## Runs", ""] + _runs_table(results, manifest, root) + [""]
-    timings = run_timings(root, manifest)
     if timings:
         lines += [
             "## Time",
@@ -546,8 +546,9 @@ def build_report(
     plots: bool = True,
     fail_on_loss: bool = False,
     jobs: int | None = None,
-) -> tuple[Path, list[str]]:
-    """Analyse every bag under ``root``, write report.md/report.json; (path, failed runs).
+) -> tuple[Path, list[str], list[RunTiming]]:
+    """Analyse every bag under ``root``, write report.md/report.json; (path, failed runs,
+    :func:`run_timings` of the finished runs).
 
     ``jobs``: cases analysed (and plotted) at once in worker processes; default
     :func:`default_jobs`. The outputs do not depend on it.
@@ -601,13 +602,14 @@ def build_report(
     cmd_file = root / COMMAND
     command = cmd_file.read_text(encoding="utf-8").strip() if cmd_file.is_file() else None
     elapsed = None if started is None else time.time() - started
-    text = render_report(results, root, manifest, command, elapsed, band, cutoff_hz)
+    timings = run_timings(root, manifest)
+    text = render_report(results, root, manifest, timings, command, elapsed, band, cutoff_hz)
     (root / "report.md").write_text(text, encoding="utf-8")
     doc = report_json(results, manifest, band, cutoff_hz)
     (root / "report.json").write_text(
         json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8"
     )
-    return root / "report.md", doc["failed"]
+    return root / "report.md", doc["failed"], timings
 
 
 def run_plan(
@@ -689,7 +691,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError(f"--band: {args.band!r} is not allowed; allowed > 0 (m)")
         if args.jobs is not None and not 1 <= args.jobs <= 64:
             raise ConfigError(f"--jobs: {args.jobs} is not allowed; allowed 1..64")
-        path, failed = build_report(
+        path, failed, timings = build_report(
             args.dir,
             variant=args.variant,
             band=args.band,
@@ -703,7 +705,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"comparison: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     print(f"comparison: wrote {path}", file=sys.stderr)
-    timings = run_timings(args.dir, read_manifest(args.dir))
     if timings:
         print(f"comparison: time: {timing_line(timings)}", file=sys.stderr)
     if failed:
