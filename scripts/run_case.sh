@@ -7,6 +7,7 @@
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
 #                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
 #                       [--match-timeout S] [--step-timeout S] [--rt-priority N]
+#                       [--status-every K]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -45,12 +46,15 @@
 # at N (so ordinary load cannot deschedule the loop; the kernel's RT throttling still caps
 # their CPU). Refused (exit 2) where this process may not set it (needs root or
 # CAP_SYS_NICE). docs/performance.md, Real-time mode.
+# --status-every K (1..1000000, default 1): the controller's output.status_every, a
+# controller_status for every K-th step only (the bag check and the reader take the stride
+# from its sequence numbers). docs/interfaces.md, Cost per step.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=lib/common.sh
 . "$root/scripts/lib/common.sh"
-usage() { usage_lines 3 9; }
+usage() { usage_lines 3 10; }
 (($# >= 2)) || usage
 case_name="$1"
 law="$2"
@@ -71,6 +75,7 @@ clock=publish
 match_timeout=""
 step_timeout=""
 rt_priority=""
+status_every=1
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -89,6 +94,7 @@ while (($#)); do
         --match-timeout) match_timeout="${2:?--match-timeout needs seconds}"; shift 2 ;;
         --step-timeout) step_timeout="${2:?--step-timeout needs seconds}"; shift 2 ;;
         --rt-priority) rt_priority="${2:?--rt-priority needs a priority 1..98}"; shift 2 ;;
+        --status-every) status_every="${2:?--status-every needs a number of steps}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -108,6 +114,11 @@ esac
     echo "run_case.sh: --recorder-lag: '$recorder_lag' is not allowed; allowed 0 or >= 200" >&2
     exit 2
 }
+[[ "$status_every" =~ ^[0-9]+$ ]] && ((10#$status_every >= 1 && 10#$status_every <= 1000000)) || {
+    echo "run_case.sh: --status-every: '$status_every' is not allowed; allowed 1..1000000" >&2
+    exit 2
+}
+status_every=$((10#$status_every))
 for opt in match_timeout step_timeout; do
     value="${!opt}"
     [[ -z "$value" ]] || { [[ "$value" =~ ^[0-9]*\.?[0-9]+$ ]] &&
@@ -159,7 +170,7 @@ subscribers=$((3 + record))
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
     "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" "$match_timeout" "$step_timeout" \
-    ${overlays[@]+"${overlays[@]}"} <<'PY'
+    "$status_every" ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
 
@@ -171,7 +182,8 @@ from quad_control.core.scenario import node_param_files
 from quad_common.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
- record, recorder_lag, clock, match_timeout, step_timeout, *overlays) = sys.argv[1:]
+ record, recorder_lag, clock, match_timeout, step_timeout, status_every,
+ *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
 try:
@@ -215,6 +227,8 @@ if mode == "realtime":
     # Real time: the controller's wall-clock watchdog (docs/reliability.md); lockstep waits
     # for its inputs by design and stays bit-identical to the in-process runner.
     run[ctrl] = {"safety": {"watchdog": True}}
+if int(status_every) != 1:
+    run.setdefault(ctrl, {})["output"] = {"status_every": int(status_every)}
 
 
 def section(name):

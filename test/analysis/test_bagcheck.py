@@ -10,10 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from bag_synth import write_stream
 
-from quad_common.conversions import pack_plant_status
+from quad_common.conversions import pack_plant_status, pack_status
+from quad_common.layout import STATUS_FIELDS
 from quad_control import bagio
 from quad_control.bagcheck import EXIT_INCOMPLETE, check_bag
 
@@ -112,3 +114,56 @@ def test_realtime_bag_with_loss_is_not_a_failure(tmp_path: Path) -> None:
         "-m", "quad_control.analysis", str(bag), "--out", str(tmp_path / "a"), "--no-plots"
     )
     assert proc.returncode == 0, proc.stderr
+
+
+def _status_extra(every: int, drop: set[int] = frozenset()) -> list[tuple]:
+    """controller_status of every ``every``-th step (``output.status_every``), less ``drop``;
+    its compute time is its step number (to see which status a step holds)."""
+    status = {f: np.zeros(4) for f in STATUS_FIELDS}
+    return [
+        (
+            "/controller_status",
+            bagio.STATUS_T,
+            k * 1_000_000,
+            pack_status("pid", status, k * 1_000_000, k, float(k), False),
+        )
+        for k in range(0, N, every)
+        if k not in drop
+    ]
+
+
+def test_decimated_status_is_complete_and_reads_without_loss(tmp_path: Path) -> None:
+    bag = _bag(tmp_path / "dec", extra=_status_extra(10))
+    checked = check_bag(bag)
+    assert not checked.problems, checked.summary()
+    (status,) = [t for t in checked.topics if t.topic == "/controller_status"]
+    assert (status.count, status.expected) == (N // 10, N // 10)
+    run = bagio.read_run(bag)
+    loss = run.loss["/controller_status"]
+    assert (loss.stride, loss.lost) == (10, 0)
+    assert not [w for w in run.warnings if "loss" in w], run.warnings
+    held = np.repeat(np.arange(0, N, 10), 10)  # each step holds the status of its decade
+    assert np.array_equal(run.status["compute_time_us"], held)
+
+
+@pytest.mark.parametrize(
+    ("drop", "want"), [({120}, "lost 1 (49 of 50)"), ({490}, "lost 1 (49 of 50)")]
+)
+def test_decimated_status_loss_counts_multiples_only(
+    tmp_path: Path, drop: set[int], want: str
+) -> None:
+    bag = _bag(tmp_path / "dec", extra=_status_extra(10, drop))
+    summary = check_bag(bag).summary()
+    assert f"/controller_status {want}" in summary, summary
+    loss = bagio.read_run(bag).loss["/controller_status"]
+    assert (loss.lost, loss.missing) == ((1, [120]) if 120 in drop else (0, [])), loss
+
+
+def test_decimation_and_strided_loss() -> None:
+    assert bagio.decimation(np.array([0, 10, 20, 40])) == 10
+    assert bagio.decimation(np.array([0, 1, 2, 3])) == 1
+    assert bagio.decimation(np.array([0, 10])) == 1  # too few numbers to tell
+    lo = bagio.loss_from_sequences("/s", [0, 10, 40, 50], [0, 1, 4, 5], stride=10)
+    assert (lo.gaps(), lo.lost, lo.missing) == ([(20, 30)], 2, [20, 30])
+    with pytest.raises(ValueError, match="not multiples of the stride 10"):
+        bagio.loss_from_sequences("/s", [0, 10, 15], [0, 1, 2], stride=10)

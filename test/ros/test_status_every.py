@@ -6,7 +6,8 @@ unchanged (state, reference, control input equal to the in-process runner to <= 
 step recorded), controller_status comes for steps 0, 10, 20, ... only (its sequence is the
 step's), each equal to the runner's status of its step, and the bag reader holds it over the
 steps between. A value out of range is refused in one line naming the field and the allowed
-range (exit 2).
+range (exit 2). ``scripts/run_case.sh --status-every`` sets it; the run's bag check and the
+reader take the stride from the sequence numbers.
 """
 
 from __future__ import annotations
@@ -16,7 +17,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ros_testing import ProcessGroup, bag_messages, start_node
+from ros_testing import (
+    ProcessGroup,
+    bag_messages,
+    finish_run,
+    popen_merged,
+    run_case_command,
+    run_refused,
+    start_node,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -107,3 +116,27 @@ def test_status_every_out_of_range_is_refused(
     assert node.wait(WAIT_S) == 2, node.describe()
     lines = [line for line in node.stderr_text.splitlines() if "output.status_every" in line]
     assert len(lines) == 1 and "0 is out of range; allowed [1, 1e+06]" in lines[0], lines
+
+
+@pytest.mark.slow
+def test_run_case_status_every_passes_its_bag_check(ros_env: dict, tmp_path: Path) -> None:
+    """``run_case.sh --status-every 10``: the run's own bag check (one status per 10 steps
+    expected) passes, the bag holds the statuses of steps 0, 10, ..., and the reader finds
+    no loss; a value out of range is refused before any node starts."""
+    from quad_control.bagio import read_run
+
+    bag = tmp_path / "bag"
+    args = run_case_command(CASE, LAW, bag, "--duration", str(DURATION))
+    out = finish_run(
+        popen_merged([*args, "--status-every", str(EVERY)], ros_env), "run_case.sh", WAIT_S
+    )
+    assert f"bag: {bag}" in out, out
+    status = bag_messages(bag)["controller_status"]
+    assert [m.sequence for _, m, _ in status] == list(range(0, STEPS, EVERY))
+    run = read_run(bag)
+    assert (
+        run.loss["/controller_status"].stride == EVERY and not run.loss["/controller_status"].lost
+    )
+    assert not [w for w in run.warnings if "loss" in w], run.warnings
+    line = run_refused([*args, "--status-every", "0"], ros_env, WAIT_S)
+    assert line == "run_case.sh: --status-every: '0' is not allowed; allowed 1..1000000", line

@@ -6,6 +6,9 @@ when, on every recorded topic with a ``sequence`` field (the quad_interfaces typ
 - no **lost** messages: no gap in the sequence numbers 0..max, and on ``state``,
   ``control_input`` and ``controller_status`` exactly N messages, N the plant's steps (the
   final ``plant_status`` counter ``steps`` or ``--states N``): a loss at the end leaves no gap;
+  a ``controller_status`` published for every K-th step only (``output.status_every`` K, read
+  from its sequence numbers: :func:`quad_control.bagio.decimation`) has ceil(N / K), the
+  multiples of K;
 - no **duplicated** messages: a sequence number twice with the same bytes;
 - no **foreign** messages: a sequence number twice with different bytes (another publisher
   on the topic; with graph.run_id the nodes refuse those, so only a run without one shows
@@ -38,6 +41,7 @@ from quad_control.bagio import (
     STATUS_T,
     BagError,
     codec,
+    decimation,
     loss_from_sequences,
     open_reader,
 )
@@ -138,7 +142,8 @@ def check_bag(
         stamp = (
             v[_SEC].astype(np.int64) * 1_000_000_000 + v[_NANOSEC] if v else np.zeros(0, np.int64)
         )
-        loss = loss_from_sequences(topic, seq, stamp)
+        stride = decimation(seq) if types[topic] == STATUS_T else 1
+        loss = loss_from_sequences(topic, seq, stamp, stride)
         numbers, counts = np.unique(seq, return_counts=True)
         extra = int(seq.size - numbers.size)  # messages beyond one per sequence number
         foreign = 0  # distinct contents per number, beyond the first
@@ -150,8 +155,8 @@ def check_bag(
             foreign += len(digests) - 1
         check = TopicCheck(topic, int(seq.size), loss.lost, max(extra - foreign, 0), foreign)
         if steps is not None and types[topic] in ONE_PER_STEP:
-            check.expected = steps
-            check.lost = max(steps - int(numbers.size), check.lost)
+            check.expected = -(-steps // stride)  # the multiples of the stride below steps
+            check.lost = max(check.expected - int(numbers.size), check.lost)
         result.topics.append(check)
     return result
 

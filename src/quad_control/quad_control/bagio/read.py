@@ -71,7 +71,9 @@ class TopicLoss:
     ``gap_ranges`` holds every missing run as an inclusive range; ``missing`` lists the
     missing numbers themselves, at most :data:`MAX_LISTED_MISSING` of them (a corrupted
     sequence field can claim ~1e19 lost messages: the ranges stay small, a full list would
-    not).
+    not). ``stride`` N: a topic published for every N-th step only (controller_status with
+    ``output.status_every`` N, :func:`decimation`): the expected numbers are the multiples of
+    N, a range (a, b) misses a, a + N, ..., b.
     """
 
     topic: str
@@ -81,17 +83,18 @@ class TopicLoss:
     gap_ranges: list[tuple[int, int]]
     duplicates: int
     non_increasing_stamps: int
+    stride: int = 1
 
     @property
     def lost(self) -> int:
-        return sum(b - a + 1 for a, b in self.gap_ranges)
+        return sum((b - a) // self.stride + 1 for a, b in self.gap_ranges)
 
     @property
     def missing(self) -> list[int]:
         out: list[int] = []
         for a, b in self.gap_ranges:
             room = MAX_LISTED_MISSING - len(out)
-            out.extend(range(a, min(b, a + room - 1) + 1))
+            out.extend(range(a, min(b, a + (room - 1) * self.stride) + 1, self.stride))
             if len(out) >= MAX_LISTED_MISSING:
                 break
         return out
@@ -112,16 +115,33 @@ class TopicLoss:
             "gaps": [list(g) for g in self.gap_ranges],
             "duplicates": self.duplicates,
             "non_increasing_stamps": self.non_increasing_stamps,
+            "stride": self.stride,
         }
 
 
 MAX_LISTED_MISSING = 10_000
 
 
+#: Fewest distinct sequence numbers from which :func:`decimation` infers a stride.
+MIN_DECIMATED = 3
+
+
+def decimation(sequences: np.ndarray) -> int:
+    """The stride N of a topic published for every N-th step only: the greatest common
+    divisor of its sequence numbers when it has at least :data:`MIN_DECIMATED` distinct ones
+    (0, N, 2N, ...: ``output.status_every`` N), else 1. Only for topics that may be
+    decimated (controller_status): elsewhere a loss of every odd message would read as N=2."""
+    uniq = np.unique(np.asarray(sequences, np.int64))
+    if uniq.size < MIN_DECIMATED or int(uniq[0]) < 0:
+        return 1
+    return max(int(np.gcd.reduce(uniq)), 1)
+
+
 def loss_from_sequences(
-    topic: str, sequences: Iterable[int], stamps_ns: Iterable[int]
+    topic: str, sequences: Iterable[int], stamps_ns: Iterable[int], stride: int = 1
 ) -> TopicLoss:
-    """Missing numbers in 0..max(sequence) as ranges, duplicates, non-increasing stamps.
+    """Missing numbers in 0..max(sequence) as ranges, duplicates, non-increasing stamps;
+    ``stride`` N: only the multiples of N are expected (every number must be one).
 
     O(n log n) in the number of messages, whatever the sequence values are.
     """
@@ -130,11 +150,13 @@ def loss_from_sequences(
         for v in (sequences, stamps_ns)
     )
     if seq.size == 0:
-        return TopicLoss(topic, 0, -1, -1, [], 0, 0)
+        return TopicLoss(topic, 0, -1, -1, [], 0, 0, stride)
     uniq = np.unique(seq)
-    starts = np.concatenate(([-1], uniq[:-1]))
-    holes = np.flatnonzero(uniq - starts > 1)
-    ranges = [(int(starts[i]) + 1, int(uniq[i]) - 1) for i in holes]
+    if stride > 1 and np.any(uniq % stride):
+        raise ValueError(f"{topic}: sequence numbers not multiples of the stride {stride}")
+    starts = np.concatenate(([-stride], uniq[:-1]))
+    holes = np.flatnonzero(uniq - starts > stride)
+    ranges = [(int(starts[i]) + stride, int(uniq[i]) - stride) for i in holes]
     order = np.argsort(seq, kind="stable")
     return TopicLoss(
         topic=topic,
@@ -144,6 +166,7 @@ def loss_from_sequences(
         gap_ranges=ranges,
         duplicates=int(seq.size - uniq.size),
         non_increasing_stamps=int(np.sum(np.diff(st[order]) <= 0)),
+        stride=stride,
     )
 
 
@@ -427,7 +450,12 @@ def _assemble(
     meta: dict[str, Any],
 ) -> RunData:
     loss = {
-        topics[role]: loss_from_sequences(topics[role], r.sequence, r.stamp)
+        topics[role]: loss_from_sequences(
+            topics[role],
+            r.sequence,
+            r.stamp,
+            decimation(r.sequence) if role == "controller_status" else 1,
+        )
         for role, r in rows.items()
     }
     for role in REQUIRED_ROLES:
