@@ -110,7 +110,8 @@ def one_main_job(out: Path, graph: str) -> tuple[str, tuple[str, str, str, str],
     )
     wall, setup, runs, report, sim, ratio = (float(v) for v in m.groups())
     md = (out / "report.md").read_text(encoding="utf-8")
-    table = need(r"^## Time\n\n.*?\n\n((?:\|.*\n)+)", md, "main (report.md)", re.M | re.S)
+    # the table's lines only: [^\n], not '.', which re.S lets run on to the end of the report
+    table = need(r"^## Time\n\n.*?\n\n((?:\|[^\n]*\n)+)", md, "main (report.md)", re.M | re.S)
     command = shlex.join(argv).replace(str(out), "DIR")
     body = (
         f"`{command}`: total {wall:.1f} s (setup {setup:.1f} s, runs {runs:.1f} s, report "
