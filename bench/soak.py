@@ -1,7 +1,8 @@
 """Soak: a long real-time closed loop (issues 6 and 16). A benchmark, not a test.
 
     python bench/soak.py [--duration 600] [--controller bstc] [--case case2_gust]
-                         [--config default|rt|rt500|500]... [--rt-priority N]
+                         [--config default|rt|rt500|500|lat|rtlat|rt500lat]...
+                         [--rt-priority N]
                          [--monitor raw|objects] [--warmup S] [--out DIR] [--domain-id N]
 
 Runs, one configuration after the other in the same invocation (so that they share the
@@ -60,6 +61,10 @@ CONFIGS: dict[str, tuple[str, ...]] = {
     "rt": ("--rt-priority", "{rt}"),
     "500": ("--overlay", "realtime_500hz"),
     "rt500": ("--rt-priority", "{rt}", "--overlay", "realtime_500hz"),
+    # the same with a CPU latency request of 0 us held for the run (idle CPUs poll, no halt)
+    "lat": ("--cpu-latency", "0"),
+    "rtlat": ("--rt-priority", "{rt}", "--cpu-latency", "0"),
+    "rt500lat": ("--rt-priority", "{rt}", "--overlay", "realtime_500hz", "--cpu-latency", "0"),
 }
 NODE_RE = re.compile(r"(plant_node|reference_node|disturbance_node|recorder_node|[a-z0-9]+_node)")
 SAMPLE_EVERY = 2.0  # s between two VmRSS samples

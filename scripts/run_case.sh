@@ -7,7 +7,7 @@
 #                       [--overlay NAME]... [--no-record] [--topics LIST]
 #                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
 #                       [--match-timeout S] [--step-timeout S] [--rt-priority N]
-#                       [--status-every K]
+#                       [--status-every K] [--cpu-latency US]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -49,6 +49,11 @@
 # --status-every K (1..1000000, default 1): the controller's output.status_every, a
 # controller_status for every K-th step only (the bag check and the reader take the stride
 # from its sequence numbers). docs/interfaces.md, Cost per step.
+# --cpu-latency US (0..2000000000): hold a CPU latency request of US microseconds
+# (/dev/cpu_dma_latency, the kernel's PM QoS) for as long as the run lasts: with 0 an idle
+# CPU polls instead of halting, so a timer tick or a message wakes it without the halt's exit
+# latency (large in a VM), at the cost of idle CPU time. Refused (exit 2) where the device
+# cannot be written (needs root). docs/performance.md, Real-time mode.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -76,6 +81,7 @@ match_timeout=""
 step_timeout=""
 rt_priority=""
 status_every=1
+cpu_latency=""
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -95,6 +101,7 @@ while (($#)); do
         --step-timeout) step_timeout="${2:?--step-timeout needs seconds}"; shift 2 ;;
         --rt-priority) rt_priority="${2:?--rt-priority needs a priority 1..98}"; shift 2 ;;
         --status-every) status_every="${2:?--status-every needs a number of steps}"; shift 2 ;;
+        --cpu-latency) cpu_latency="${2:?--cpu-latency needs microseconds}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
@@ -138,6 +145,17 @@ if [[ -n "$rt_priority" ]]; then
     }
     chrt -r "$((rt_priority + 1))" true 2>/dev/null || {
         echo "run_case.sh: --rt-priority: SCHED_RR not permitted for this process (needs root or CAP_SYS_NICE); allowed: omit --rt-priority" >&2
+        exit 2
+    }
+fi
+if [[ -n "$cpu_latency" ]]; then
+    [[ "$cpu_latency" =~ ^[0-9]{1,10}$ ]] && ((10#$cpu_latency <= 2000000000)) || {
+        echo "run_case.sh: --cpu-latency: '$cpu_latency' is not allowed; allowed 0..2000000000 us" >&2
+        exit 2
+    }
+    cpu_latency=$((10#$cpu_latency))
+    [[ -w /dev/cpu_dma_latency ]] || {
+        echo "run_case.sh: --cpu-latency: /dev/cpu_dma_latency cannot be written (needs root); allowed: omit --cpu-latency" >&2
         exit 2
     }
 fi
@@ -394,6 +412,13 @@ mapfile -t ref_files < <(ros_args reference)
 mapfile -t dist_files < <(ros_args disturbance)
 mapfile -t rec_files < <(ros_args recorder)
 
+if [[ -n "$cpu_latency" ]]; then
+    # The request lasts while a descriptor of this open file lives: this shell's (the whole
+    # run) and its children's copies; the kernel drops it when the last one closes.
+    exec {latency_fd}>/dev/cpu_dma_latency
+    printf '0x%08x' "$cpu_latency" >&"$latency_fd"
+    note "cpu latency request: $cpu_latency us held for the run (/dev/cpu_dma_latency)"
+fi
 if ((record)); then
     start recorder 10 quad_control recorder_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \
         "${rec_files[@]}"

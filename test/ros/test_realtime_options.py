@@ -58,13 +58,16 @@ NODES = {
         ),
         (["--rt-priority", "10"], "--rt-priority: not allowed with --mode lockstep"),
         (["--mode", "realtime", "--overlay", "realtime_5khz"], "realtime_500hz"),
+        (["--cpu-latency", "-1"], "--cpu-latency: '-1' is not allowed; allowed 0..2000000000 us"),
+        (["--cpu-latency", "3e9"], "--cpu-latency: '3e9' is not allowed; allowed 0..2000000000"),
     ],
 )
 def test_run_case_refuses_bad_realtime_options(
     ros_env: dict, tmp_path: Path, args: list[str], words: str
 ) -> None:
-    """A bad --rt-priority (range 1..98, realtime only) or an unknown overlay: exit 2 and one
-    line naming the option and what is allowed, before any node starts (no bag)."""
+    """A bad --rt-priority (range 1..98, realtime only), --cpu-latency (0..2e9 us) or an
+    unknown overlay: exit 2 and one line naming the option and what is allowed, before any
+    node starts (no bag)."""
     out = tmp_path / "bag"
     line = run_refused(run_case_command(CASE, "bstc", out, *args), ros_env, 120.0)
     assert words in line, line
@@ -162,3 +165,46 @@ def test_rt_priority_and_500hz_overlay(ros_env: dict, tmp_path: Path) -> None:
     for topic in ("control_input", "reference", "disturbance"):
         t = np.array([stamp_ns(msg.header.stamp) for _, msg, _ in messages[topic]])
         assert t.size and np.all((t - data.t_ns[0]) % 2_000_000 == 0), topic
+
+
+def _cpu_latency_request() -> int:
+    """The kernel's current CPU latency target, us (/dev/cpu_dma_latency, s32)."""
+    return int.from_bytes(Path("/dev/cpu_dma_latency").read_bytes()[:4], "little", signed=True)
+
+
+@pytest.mark.slow
+def test_cpu_latency_request_held_for_the_run(ros_env: dict, tmp_path: Path) -> None:
+    """``--cpu-latency 0``: while the run lasts the kernel's CPU latency target reads 0 us
+    and the script says it holds the request; the run completes as usual. Where the device
+    cannot be written the option is refused instead (exit 2, one line)."""
+    out = tmp_path / "lat"
+    args = run_case_command(
+        CASE,
+        "bstc",
+        out,
+        "--duration",
+        "0.5",
+        "--cpu-latency",
+        "0",
+        domain_id=ros_env["ROS_DOMAIN_ID"],
+    )
+    if not os.access("/dev/cpu_dma_latency", os.W_OK):
+        line = run_refused(args, ros_env, 120.0)
+        assert "/dev/cpu_dma_latency cannot be written" in line, line
+        return
+    proc = popen_merged(args, ros_env)
+    seen: set[int] = set()
+
+    def plant_started() -> bool:
+        try:
+            node_pid(proc.pid, "plant_node")
+        except (AssertionError, OSError):
+            return proc.poll() is not None
+        seen.add(_cpu_latency_request())
+        return True
+
+    wait_until(plant_started, RUN_TIMEOUT_S, "the plant process", poll_s=0.05)
+    text = finish_run(proc, "run_case.sh --cpu-latency", RUN_TIMEOUT_S)
+    assert seen == {0}, seen  # read while the plant process lived
+    assert "cpu latency request: 0 us held for the run" in text, text
+    assert (out / "metadata.yaml").is_file()
