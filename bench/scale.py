@@ -146,6 +146,34 @@ def _check(proc: subprocess.Popen, what: str, timeout: float) -> None:
         raise RuntimeError(f"{what}: exit {proc.returncode}: {out[-2000:]}")
 
 
+def _timed_script(
+    script: str,
+    what: str,
+    controller: str,
+    duration: float,
+    tmp: Path,
+    tag: str,
+    domain_id: int,
+    extra: tuple[str, ...] = (),
+    pythonpath: str = "",
+) -> np.ndarray:
+    """Run ``scripts/SCRIPT CASE CONTROLLER --timing`` (a lockstep run that writes the
+    plant's state publication times) to exit 0; returns those times (ns)."""
+    timing = tmp / f"{tag}.npy"
+    argv = [str(ROOT / "scripts" / script), CASE, controller, "--duration", repr(duration)]
+    argv += ["--out", str(tmp / f"{tag}_bag"), "--timing", str(timing)]
+    argv += ["--domain-id", str(domain_id), *extra]
+    proc = subprocess.Popen(
+        argv,
+        env=_env(domain_id, tmp / f"log_{tag}", pythonpath),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    _check(proc, what, 300 + 20 * duration)
+    return np.load(timing)
+
+
 def composed(
     controller: str,
     duration: float,
@@ -156,29 +184,9 @@ def composed(
 ) -> np.ndarray:
     """All nodes in one process; returns the plant's state publication times (ns)."""
     tag = "composed" + "".join(extra).replace("-", "_")
-    timing = tmp / f"{tag}.npy"
-    proc = subprocess.Popen(
-        [
-            str(ROOT / "scripts" / "run_composed.sh"),
-            CASE,
-            controller,
-            "--duration",
-            repr(duration),
-            "--out",
-            str(tmp / f"{tag}_bag"),
-            "--timing",
-            str(timing),
-            "--domain-id",
-            str(domain_id),
-            *extra,
-        ],
-        env=_env(domain_id, tmp / "log_c", pythonpath),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+    return _timed_script(
+        "run_composed.sh", "composed", controller, duration, tmp, tag, domain_id, extra, pythonpath
     )
-    _check(proc, "composed", 300 + 20 * duration)
-    return np.load(timing)
 
 
 def _wait_cpu(proc: subprocess.Popen, what: str, timeout: float) -> float:
@@ -290,28 +298,9 @@ def cpu_rows(controller: str, duration: float, domain_id: int, rev: str | None) 
 
 def multi_host(controller: str, duration: float, tmp: Path, domain_id: int) -> np.ndarray:
     """Plant + recorder | reference + disturbance + controller in two namespaces (veth)."""
-    timing = tmp / "netns.npy"
-    proc = subprocess.Popen(
-        [
-            str(ROOT / "scripts" / "netns_lockstep.sh"),
-            CASE,
-            controller,
-            "--duration",
-            repr(duration),
-            "--out",
-            str(tmp / "netns_bag"),
-            "--timing",
-            str(timing),
-            "--domain-id",
-            str(domain_id),
-        ],
-        env=_env(domain_id, tmp / "log_n"),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+    return _timed_script(
+        "netns_lockstep.sh", "multi-host", controller, duration, tmp, "netns", domain_id
     )
-    _check(proc, "multi-host", 300 + 20 * duration)
-    return np.load(timing)
 
 
 def cpu_pressure() -> str:

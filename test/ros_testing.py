@@ -456,6 +456,15 @@ def bag_state_count(bag: Path) -> int:
     )
 
 
+def write_params_file(path: Path, nodes: dict[str, dict]) -> Path:
+    """``path`` as a ROS params file: one ``ros__parameters`` section per node of ``nodes``
+    ({node name: its parameters, nested}); returns ``path``."""
+    import yaml
+
+    path.write_text(yaml.safe_dump({n: {"ros__parameters": v} for n, v in nodes.items()}))
+    return path
+
+
 def run_case_command(
     case: str, law: str, out: Path, *extra: str, domain_id: int | str | None = None
 ) -> list[str]:

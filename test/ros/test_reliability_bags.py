@@ -31,9 +31,15 @@ import threading
 import time
 
 import pytest
-import yaml
 from mcap.reader import make_reader
-from ros_testing import ALLOCATOR, REPO_ROOT, bag_state_count, make_ros_env, wait_until
+from ros_testing import (
+    ALLOCATOR,
+    REPO_ROOT,
+    bag_state_count,
+    make_ros_env,
+    wait_until,
+    write_params_file,
+)
 
 RECORDER_LAG = 200  # states (0.2 s) the plant may publish ahead of what the recorder stored
 CHUNK_SECONDS = 0.5  # recorder_node chunk_seconds (its default, set here explicitly)
@@ -116,29 +122,23 @@ def test_sigkill_of_the_recorder_loses_at_most_one_chunk_and_recover_closes_the_
     from quad_interfaces.msg import QuadState
 
     bag = tmp_path / "bag"
-    run = tmp_path / "run.yaml"
-    run.write_text(
-        yaml.safe_dump(
-            {
-                "plant_node": {
-                    "ros__parameters": {
-                        "duration": 60.0,
-                        "lockstep": {
-                            "state_subscribers": 5,
-                            "step_timeout": 5.0,
-                            "recorder_lag": RECORDER_LAG,
-                        },
-                    }
+    run = write_params_file(
+        tmp_path / "run.yaml",
+        {
+            "plant_node": {
+                "duration": 60.0,
+                "lockstep": {
+                    "state_subscribers": 5,
+                    "step_timeout": 5.0,
+                    "recorder_lag": RECORDER_LAG,
                 },
-                "recorder_node": {
-                    "ros__parameters": {
-                        "output": str(bag),
-                        "chunk_seconds": CHUNK_SECONDS,
-                        "progress": True,
-                    }
-                },
-            }
-        )
+            },
+            "recorder_node": {
+                "output": str(bag),
+                "chunk_seconds": CHUNK_SECONDS,
+                "progress": True,
+            },
+        },
     )
 
     newest = {"t_ns": -1, "n": 0}

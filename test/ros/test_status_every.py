@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from ros_testing import (
     ProcessGroup,
     bag_messages,
@@ -25,6 +24,7 @@ from ros_testing import (
     run_case_command,
     run_refused,
     start_node,
+    write_params_file,
 )
 
 pytestmark = pytest.mark.ros
@@ -52,19 +52,15 @@ def test_decimated_status_keeps_the_loop_and_holds_between(
     from quad_control.core.scenario import load_run
 
     bag = tmp_path / "bag"
-    run = tmp_path / "run.yaml"
-    run.write_text(
-        yaml.safe_dump(
-            {
-                "plant_node": {
-                    "ros__parameters": {
-                        "duration": DURATION,
-                        "lockstep": {"state_subscribers": 4, "step_timeout": WAIT_S},
-                    }
-                },
-                "recorder_node": {"ros__parameters": {"output": str(bag)}},
-            }
-        )
+    run = write_params_file(
+        tmp_path / "run.yaml",
+        {
+            "plant_node": {
+                "duration": DURATION,
+                "lockstep": {"state_subscribers": 4, "step_timeout": WAIT_S},
+            },
+            "recorder_node": {"output": str(bag)},
+        },
     )
     recorder = start_node(
         processes, ros_env, "quad_control", "recorder_node", _node_files("recorder_node", run)
