@@ -23,6 +23,7 @@ reference/disturbance/control in, integrate), for the runner the interval betwee
     python bench/scale.py [--duration 5.0] [--controller bstc] [--domain-id 140]
     python bench/scale.py --floor [--repeat 2] [--duration 5.0] [--rev REV]
     python bench/scale.py --cpu [--duration 5.0] [--rev REV]
+    (any of them) [--cpu-latency US]
 
 ``--floor`` (issue 16) measures, in one run, the raw two-process round-trip floor
 (``bench/dds_pingpong.py``'s raw CDR exchanges/s, one plant <-> controller exchange per step,
@@ -418,9 +419,28 @@ def main() -> int:
     parser.add_argument(
         "--rev", help="--floor/--cpu: also run the graph rows with this git revision's code"
     )
+    parser.add_argument(
+        "--cpu-latency",
+        type=int,
+        metavar="US",
+        help="hold a CPU latency request of US us for the whole bench (/dev/cpu_dma_latency, "
+        "as run_case.sh --cpu-latency; every row and the floor alike)",
+    )
     args = parser.parse_args()
     if args.repeat < 1:
         parser.error(f"--repeat: {args.repeat} is not allowed; allowed >= 1")
+    latency = None
+    if args.cpu_latency is not None:
+        if not 0 <= args.cpu_latency <= 2_000_000_000:
+            parser.error(
+                f"--cpu-latency: {args.cpu_latency} is not allowed; allowed 0..2000000000"
+            )
+        try:
+            latency = open("/dev/cpu_dma_latency", "wb", buffering=0)  # noqa: SIM115 - held
+        except OSError as exc:
+            parser.error(f"--cpu-latency: /dev/cpu_dma_latency cannot be written: {exc.strerror}")
+        latency.write(args.cpu_latency.to_bytes(4, "little", signed=True))
+        print(f"cpu latency request: {args.cpu_latency} us held for the bench")
     from quad_common.domain_lock import try_lock_domain
 
     # Held for the whole run: the row scripts (children) accept a domain an ancestor locked,

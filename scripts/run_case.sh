@@ -148,17 +148,7 @@ if [[ -n "$rt_priority" ]]; then
         exit 2
     }
 fi
-if [[ -n "$cpu_latency" ]]; then
-    [[ "$cpu_latency" =~ ^[0-9]{1,10}$ ]] && ((10#$cpu_latency <= 2000000000)) || {
-        echo "run_case.sh: --cpu-latency: '$cpu_latency' is not allowed; allowed 0..2000000000 us" >&2
-        exit 2
-    }
-    cpu_latency=$((10#$cpu_latency))
-    [[ -w /dev/cpu_dma_latency ]] || {
-        echo "run_case.sh: --cpu-latency: /dev/cpu_dma_latency cannot be written (needs root); allowed: omit --cpu-latency" >&2
-        exit 2
-    }
-fi
+[[ -z "$cpu_latency" ]] || check_cpu_latency run_case.sh "$cpu_latency"
 if [[ -n "$duration" ]]; then
     [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || {
         echo "run_case.sh: --duration: '$duration' is not a number of seconds" >&2; exit 2
@@ -413,11 +403,8 @@ mapfile -t dist_files < <(ros_args disturbance)
 mapfile -t rec_files < <(ros_args recorder)
 
 if [[ -n "$cpu_latency" ]]; then
-    # The request lasts while a descriptor of this open file lives: this shell's (the whole
-    # run) and its children's copies; the kernel drops it when the last one closes.
-    exec {latency_fd}>/dev/cpu_dma_latency
-    printf '0x%08x' "$cpu_latency" >&"$latency_fd"
-    note "cpu latency request: $cpu_latency us held for the run (/dev/cpu_dma_latency)"
+    hold_cpu_latency "$cpu_latency"
+    note "cpu latency request: $((10#$cpu_latency)) us held for the run (/dev/cpu_dma_latency)"
 fi
 if ((record)); then
     start recorder 10 quad_control recorder_node --ros-args ${ns_args[@]+"${ns_args[@]}"} \

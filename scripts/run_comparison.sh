@@ -8,7 +8,7 @@
 #                             [--profile paper|physical|all]
 #                             [--actuators profile|ideal|rotor_limited|both]
 #                             [--domain-ids A,B,C] [--jobs 1|2|3]
-#                             [--graph processes|composed]
+#                             [--graph processes|composed] [--cpu-latency US]
 #
 # Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
 # (20 s), --profile paper (the paper's own model: no drag, ideal U1..U4), --actuators profile
@@ -27,7 +27,8 @@
 # logs in <controller>.logs/ beside it. --graph composed runs each graph's five nodes in one
 # process (scripts/run_composed.sh: the same node classes, parameters and lockstep protocol;
 # equal messages, test/ros/test_composed.py) instead of five (the default, processes); its
-# output, node logs included, is all in <controller>.log. Shows the simulated time recorded so far of every
+# output, node logs included, is all in <controller>.log. --cpu-latency US holds a CPU
+# latency request for the whole job (scripts/run_case.sh --cpu-latency; needs root). Shows the simulated time recorded so far of every
 # run. Then writes DIR/report.md (and report.json, per-case metrics and plots in
 # <case>/analysis/) from the bags only: python -m quad_control.analysis.comparison report DIR.
 # Exit code: 0 all runs ok, 1 a run failed (named on stderr; the report is still written
@@ -62,6 +63,7 @@ profile=paper
 domain_ids=""
 jobs=""
 graph=processes
+cpu_latency=""
 while (($#)); do
     case "$1" in
         --case) case_arg="${2:?--case needs case1_climb|case2_gust|all}"; shift 2 ;;
@@ -74,6 +76,7 @@ while (($#)); do
         --domain-ids) domain_ids="${2:?--domain-ids needs three ids A,B,C}"; shift 2 ;;
         --jobs) jobs="${2:?--jobs needs 1|2|3}"; shift 2 ;;
         --graph) graph="${2:?--graph needs processes|composed}"; shift 2 ;;
+        --cpu-latency) cpu_latency="${2:?--cpu-latency needs microseconds}"; shift 2 ;;
         -h | --help) usage ;;
         *) die "unknown option '$1' (see --help)" ;;
     esac
@@ -105,6 +108,7 @@ if [[ -z "$jobs" ]]; then
     ((jobs > 3)) && jobs=3
 fi
 [[ "$jobs" =~ ^[123]$ ]] || die "--jobs: '$jobs' is not allowed; allowed 1|2|3"
+[[ -z "$cpu_latency" ]] || check_cpu_latency run_comparison.sh "$cpu_latency"
 # Profiles are the files config/profiles/*.yaml; checked here so that a typo fails before the
 # set-up (quad_control.core.scenario checks both again when it resolves the variants).
 profiles="$(cd "$root/config/profiles" && ls -- *.yaml | sed 's/\.yaml$//' | paste -sd'|')"
@@ -144,6 +148,10 @@ err="$( (: >"$out/.write-test.$$") 2>&1)" || die "--out $out: cannot write in it
 rm -f -- "$out/.write-test.$$"
 
 t_script=$EPOCHREALTIME
+if [[ -n "$cpu_latency" ]]; then
+    hold_cpu_latency "$cpu_latency"
+    echo "run_comparison.sh: cpu latency request: $((10#$cpu_latency)) us held for the job" >&2
+fi
 "$root/scripts/setup.sh" >&2
 # shellcheck source=env.sh
 . "$root/scripts/env.sh"

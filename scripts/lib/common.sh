@@ -17,6 +17,27 @@ check_domain_id() {
     }
 }
 
+# check_cpu_latency SCRIPT US: exit 2 with one line unless US is 0..2000000000 (us) and
+# /dev/cpu_dma_latency (the kernel's PM QoS CPU latency request) can be written.
+check_cpu_latency() {
+    [[ "$2" =~ ^[0-9]{1,10}$ ]] && ((10#$2 <= 2000000000)) || {
+        echo "$1: --cpu-latency: '$2' is not allowed; allowed 0..2000000000 us" >&2
+        exit 2
+    }
+    [[ -w /dev/cpu_dma_latency ]] || {
+        echo "$1: --cpu-latency: /dev/cpu_dma_latency cannot be written (needs root); allowed: omit --cpu-latency" >&2
+        exit 2
+    }
+}
+
+# hold_cpu_latency US: request a CPU latency of US microseconds until this shell exits (with
+# 0 idle CPUs poll instead of halting). The request lives while a descriptor of the open
+# device does: this shell's (CPU_LATENCY_FD) and its children's copies.
+hold_cpu_latency() {
+    exec {CPU_LATENCY_FD}>/dev/cpu_dma_latency
+    printf '0x%08x' "$((10#$1))" >&"$CPU_LATENCY_FD"
+}
+
 # ensure_ros_env: source scripts/env.sh unless a ROS 2 environment is active already.
 ensure_ros_env() {
     if [[ -z "${AMENT_PREFIX_PATH:-}" || -z "${VIRTUAL_ENV:-}${ROS_DISTRO:-}" ]]; then
