@@ -101,6 +101,7 @@ def _table(text: str, after: str) -> list[str]:
         (["--domain-ids", "1,2"], "--domain-ids: '1,2' is not allowed; allowed A,B,C"),
         (["--jobs", "0"], "--jobs: '0' is not allowed; allowed 1|2|3"),
         (["--graph", "one"], "--graph: 'one' is not allowed; allowed processes|composed"),
+        (["--cpu-latency", "-5"], "--cpu-latency: '-5' is not allowed; allowed 0..2000000000 us"),
         (["--bogus"], "unknown option '--bogus'"),
     ],
 )
