@@ -97,11 +97,24 @@ def block(command: str, body: str) -> str:
     return f"Measured {machine()}:\n\n```\n{command}\n```\n\n{body.strip()}\n"
 
 
-def one_main_job(out: Path, graph: str) -> tuple[str, tuple[str, str, str, str], str]:
-    """(the command, its summary row, its markdown) of one main job with ``--graph``."""
+#: run_comparison.sh/scale.py/soak options of a CPU latency request of 0 us (idle CPUs poll).
+LATENCY = ("--cpu-latency", "0")
+
+
+def latency_allowed() -> bool:
+    """Whether this process may hold a CPU latency request (/dev/cpu_dma_latency)."""
+    return os.access("/dev/cpu_dma_latency", os.W_OK)
+
+
+def one_main_job(
+    out: Path, graph: str, extra: tuple[str, ...] = ()
+) -> tuple[str, tuple[str, str, str, str], str]:
+    """(the command, its summary row, its markdown) of one main job with ``--graph`` and the
+    options ``extra``."""
     argv = ["scripts/run_comparison.sh", "--out", str(out)]
     argv += [] if graph == "processes" else ["--graph", graph]
-    text = run(argv, f"main ({graph})", 4 * 3600)
+    argv += list(extra)
+    text = run(argv, f"main ({graph} {' '.join(extra)})", 4 * 3600)
     m = need(
         r"total wall time ([0-9.]+) s \(setup ([0-9.]+) s, runs ([0-9.]+) s, report ([0-9.]+) "
         r"s\) for ([0-9.]+) s simulated: ([0-9.]+) x the simulated time",
@@ -119,6 +132,8 @@ def one_main_job(out: Path, graph: str) -> tuple[str, tuple[str, str, str, str],
         f"<= {MAIN_TARGET}). Per run, from its report.md:\n\n{table.group(1)}"
     )
     label = "default: five processes per graph" if graph == "processes" else "`--graph composed`"
+    if extra:
+        label += f", `{' '.join(extra)}`"
     row = (
         f"main job (`scripts/run_comparison.sh`, {label})",
         f"{wall:.0f} s wall for {sim:g} s simulated",
@@ -130,18 +145,31 @@ def one_main_job(out: Path, graph: str) -> tuple[str, tuple[str, str, str, str],
 
 def main_job(tmp: Path) -> Section:
     """The main job with its defaults (its bags feed the analysis section), then composed."""
-    runs = [
-        one_main_job(tmp / name, graph)
-        for name, graph in (("main", "processes"), ("composed", "composed"))
-    ]
+    jobs = [("main", "processes", ()), ("composed", "composed", ())]
+    if latency_allowed():
+        jobs.append(("composed_latency", "composed", LATENCY))
+    runs = [one_main_job(tmp / name, graph, extra) for name, graph, extra in jobs]
     command = " ; ".join(c for c, _, _ in runs)
     body = "\n\n".join(b for _, _, b in runs)
     return Section("main", command, f"Measured {machine()}.\n\n{body}\n", [r for _, r, _ in runs])
 
 
 def graph(_tmp: Path) -> Section:
-    """The graphs against the raw DDS round trip (scale.py --floor)."""
+    """The graphs against the raw DDS round trip (scale.py --floor), then the same with a CPU
+    latency request where allowed."""
     argv = [sys.executable, "bench/scale.py", "--floor", "--repeat", "2", "--duration", "5"]
+    rows, blocks = graph_rows(argv, "")
+    if latency_allowed():
+        more = graph_rows([*argv, *LATENCY], f", `{' '.join(LATENCY)}`")
+        rows, blocks = rows + more[0], blocks + more[1]
+    command = " ; ".join(c for c, _ in blocks)
+    return Section("graph", command, "\n".join(block(c, t) for c, t in blocks), rows)
+
+
+def graph_rows(
+    argv: list[str], label: str
+) -> tuple[list[tuple[str, str, str, str]], list[tuple[str, str]]]:
+    """Summary rows and [(command, output)] of one scale.py --floor run."""
     text = run(argv, "graph", 3600)
     if "failed:" in text:
         raise BenchError("graph: a row failed: " + need(r"^.*failed:.*$", text, "graph")[0])
@@ -160,19 +188,19 @@ def graph(_tmp: Path) -> Section:
     floor = f"raw round trip {min(floors):.0f}-{max(floors):.0f} exchanges/s"
     rows = [
         (
-            "multi-process graph + recorder",
+            f"multi-process graph + recorder{label}",
             f"{max(multi):.0%} of the floor",
             floor,
             f"goal {GRAPH_TARGET:.0%}",
         ),
         (
-            "composed graph + recorder",
+            f"composed graph + recorder{label}",
             f"{max(comp):.0%} of the floor",
             floor,
             f"goal {COMPOSED_TARGET:.0%}",
         ),
     ]
-    return Section("graph", shlex.join(argv), block(shlex.join(argv), text), rows)
+    return rows, [(shlex.join(argv), text)]
 
 
 def analysis(tmp: Path) -> Section:
@@ -214,10 +242,12 @@ def analysis(tmp: Path) -> Section:
 def realtime(_tmp: Path, soak_s: float) -> Section:
     """bench/soak.py: the default real-time configuration and the real-time one."""
     argv = [sys.executable, "bench/soak.py", "--duration", f"{soak_s:g}"]
-    argv += ["--config", "default", "--config", "rt500"]
+    names = ["default", "rt500"] + (["rt500lat"] if latency_allowed() else [])
+    for name in names:
+        argv += ["--config", name]
     text = run(argv, "realtime", 3600)
     rows = []
-    for name in ("default", "rt500"):
+    for name in names:
         m = need(rf"^\| {name} \| ([0-9.]+) \|.*?\| ([0-9.]+) % \|", text, "realtime")
         rows.append(
             (
