@@ -41,11 +41,11 @@ from quad_control.bagio import (
     STATUS_T,
     BagError,
     codec,
-    decimation,
     loss_from_sequences,
     open_reader,
 )
 from quad_control.bagio.batch import Payloads, columns, topic_payloads
+from quad_control.bagio.read import expected_stride
 
 EXIT_INCOMPLETE = 3
 _SEC, _NANOSEC = "header.stamp.sec", "header.stamp.nanosec"
@@ -142,7 +142,7 @@ def check_bag(
         stamp = (
             v[_SEC].astype(np.int64) * 1_000_000_000 + v[_NANOSEC] if v else np.zeros(0, np.int64)
         )
-        stride = decimation(seq) if types[topic] == STATUS_T else 1
+        stride = expected_stride(types[topic], seq)
         loss = loss_from_sequences(topic, seq, stamp, stride)
         numbers, counts = np.unique(seq, return_counts=True)
         extra = int(seq.size - numbers.size)  # messages beyond one per sequence number

@@ -137,6 +137,12 @@ def decimation(sequences: np.ndarray) -> int:
     return max(int(np.gcd.reduce(uniq)), 1)
 
 
+def expected_stride(msgtype: str, sequences: np.ndarray) -> int:
+    """The sequence stride a topic of ``msgtype`` is expected at: :func:`decimation` for
+    ControllerStatus (the one type a node may publish every N-th step), else 1."""
+    return decimation(sequences) if msgtype == STATUS_T else 1
+
+
 def loss_from_sequences(
     topic: str, sequences: Iterable[int], stamps_ns: Iterable[int], stride: int = 1
 ) -> TopicLoss:
@@ -454,7 +460,7 @@ def _assemble(
             topics[role],
             r.sequence,
             r.stamp,
-            decimation(r.sequence) if role == "controller_status" else 1,
+            expected_stride(ROLES[role][0], r.sequence),
         )
         for role, r in rows.items()
     }
