@@ -8,6 +8,7 @@
 #                       [--run-id ID] [--recorder-lag N] [--clock publish|system|follow]
 #                       [--match-timeout S] [--step-timeout S] [--rt-priority N]
 #                       [--status-every K] [--cpu-latency US]
+#                       [--schedule-output block|sample]
 #
 # CASE: a config/scenarios/<CASE>.yaml (case1_climb, case2_gust); CONTROLLER: a registered
 # law (python -m quad_control.experiments.laws list: pid, bsmc, bstc, ...).
@@ -49,6 +50,11 @@
 # --status-every K (1..1000000, default 1): the controller's output.status_every, a
 # controller_status for every K-th step only (the bag check and the reader take the stride
 # from its sequence numbers). docs/interfaces.md, Cost per step.
+# --schedule-output block|sample (default block): reference_node's and disturbance_node's
+# output: one reference_block / disturbance_block message per lookahead steps, or
+# (sample, interface version 1) one reference / disturbance message per step; with sample
+# the recorder's default topics name reference,disturbance. docs/interfaces.md, Interface
+# versions.
 # --cpu-latency US (0..2000000000): hold a CPU latency request of US microseconds
 # (/dev/cpu_dma_latency, the kernel's PM QoS) for as long as the run lasts: with 0 an idle
 # CPU polls instead of halting, so a timer tick or a message wakes it without the halt's exit
@@ -82,6 +88,7 @@ step_timeout=""
 rt_priority=""
 status_every=1
 cpu_latency=""
+schedule_output=block
 while (($#)); do
     case "$1" in
         --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -102,12 +109,17 @@ while (($#)); do
         --rt-priority) rt_priority="${2:?--rt-priority needs a priority 1..98}"; shift 2 ;;
         --status-every) status_every="${2:?--status-every needs a number of steps}"; shift 2 ;;
         --cpu-latency) cpu_latency="${2:?--cpu-latency needs microseconds}"; shift 2 ;;
+        --schedule-output) schedule_output="${2:?--schedule-output needs block|sample}"; shift 2 ;;
         -h | --help) usage ;;
         *) echo "run_case.sh: unknown option '$1'" >&2; exit 2 ;;
     esac
 done
 case "$mode" in lockstep | realtime) ;; *)
     echo "run_case.sh: --mode: '$mode' is not allowed; allowed lockstep|realtime" >&2; exit 2 ;;
+esac
+case "$schedule_output" in block | sample) ;; *)
+    echo "run_case.sh: --schedule-output: '$schedule_output' is not allowed; allowed block|sample" >&2
+    exit 2 ;;
 esac
 case "$clock" in publish | system | follow) ;; *)
     echo "run_case.sh: --clock: '$clock' is not allowed; allowed publish|system|follow" >&2; exit 2 ;;
@@ -178,7 +190,7 @@ subscribers=$((3 + record))
 # 'node:' section matches only the un-namespaced node) into copies under the log directory.
 node_files="$(python - "$case_name" "$law" "$log_dir" "$namespace" "$mode" "$out" "$storage" \
     "$subscribers" "$duration" "$topics" "$profile" "$run_id" "$record" "$recorder_lag" "$clock" "$match_timeout" "$step_timeout" \
-    "$status_every" ${overlays[@]+"${overlays[@]}"} <<'PY'
+    "$status_every" "$schedule_output" ${overlays[@]+"${overlays[@]}"} <<'PY'
 import sys
 from pathlib import Path
 
@@ -190,7 +202,7 @@ from quad_control.core.scenario import node_param_files
 from quad_common.schema import ConfigError
 
 (case, law, log_dir, ns, mode, out, storage, subscribers, duration, topics, profile, run_id,
- record, recorder_lag, clock, match_timeout, step_timeout, status_every,
+ record, recorder_lag, clock, match_timeout, step_timeout, status_every, schedule_output,
  *overlays) = sys.argv[1:]
 log_dir, ns = Path(log_dir), ns.strip("/")
 ctrl = f"{law}_node"
@@ -218,8 +230,8 @@ run = {
     "plant_node": {
         "mode": mode, "control_period": period, "lockstep": lockstep, "clock": {"mode": clock}
     },
-    "reference_node": {"control_period": period},
-    "disturbance_node": {"control_period": period},
+    "reference_node": {"control_period": period, "output": schedule_output},
+    "disturbance_node": {"control_period": period, "output": schedule_output},
     "recorder_node": {"output": out, "storage": storage, "progress": recorded},
     "/**": {"graph": {"run_id": run_id}},  # this run's messages only
 }
@@ -229,6 +241,9 @@ if match_timeout:
     run["/**"]["graph"]["match_timeout"] = float(match_timeout)
 if step_timeout:
     lockstep["step_timeout"] = float(step_timeout)
+if schedule_output == "sample" and not topics:
+    # recorder_node's default topics with the per-step reference and disturbance (version 1)
+    topics = "state,reference,disturbance,control_input,controller_status,plant_status,/diagnostics"
 if topics:
     run["recorder_node"]["topics"] = topics
 if mode == "realtime":

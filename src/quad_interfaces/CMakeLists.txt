@@ -10,6 +10,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControlInput.msg"
   "msg/AttitudeAltitudeReference.msg"
   "msg/Disturbance.msg"
+  "msg/AttitudeAltitudeReferenceBlock.msg"
+  "msg/DisturbanceBlock.msg"
   "msg/ControllerStatus.msg"
   "msg/PlantStatus.msg"
   DEPENDENCIES std_msgs

@@ -35,8 +35,8 @@ OVERLAY = "seeded_noise"
 RUN_TIMEOUT_S = 120.0
 TOPICS = (
     "state",
-    "reference",
-    "disturbance",
+    "reference_block",
+    "disturbance_block",
     "control_input",
     "controller_status",
     "plant_status",
@@ -139,14 +139,14 @@ def test_composed_bag_equals_multi_process_bag(runs: dict[str, Path]) -> None:
     """Same messages on every topic, compared as exact CDR bytes (every float bit, every
     stamp and sequence) after removing transport padding; controller_status after zeroing
     the measured compute_time_us; 500 states, inputs and statuses, 6 plant statuses, the same
-    number (> 500) of references and disturbances (published ahead) in both."""
+    number of reference and disturbance blocks (> 500 samples: published ahead) in both."""
     composed, multi = _messages(runs["composed"]), _messages(runs["multi"])
     assert sorted(composed) == sorted(multi) == sorted(TOPICS)
     for topic in TOPICS:
         a, b = composed[topic], multi[topic]
         assert len(a) == len(b), topic
-        if topic in ("reference", "disturbance"):  # published `lookahead` steps ahead
-            assert len(a) > 500, topic
+        if topic in ("reference_block", "disturbance_block"):  # 20 steps each, ahead
+            assert sum(m.count for _, m, _, _ in a) > 500, topic
         elif topic == "plant_status":  # every 0.1 s and one at the end
             assert len(a) == 6, topic
         else:

@@ -32,8 +32,8 @@ LAWS = ("bstc", "bsmc", "pid")
 RUN_TIMEOUT_S = 120.0
 TOPICS = (
     "state",
-    "reference",
-    "disturbance",
+    "reference_block",
+    "disturbance_block",
     "control_input",
     "controller_status",
     "plant_status",
@@ -160,9 +160,10 @@ def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> No
     """Every topic present; sequence = 0, 1, 2, ... with no gap (nothing lost, also with three
     runs at once); header stamps strictly increasing and equal to the bag times; the plant's
     500 steps give 500 states, inputs and statuses, and 6 plant_status (every 0.1 s and at
-    the end, 0.5 s); reference and disturbance go out in
-    blocks of B = ``lookahead`` steps, 1 to 2 blocks ahead: after state t_499 they stop at
-    j < (499 // B + 2) * B (520 for B = 20)."""
+    the end, 0.5 s); reference and disturbance go out as block messages of B = ``lookahead``
+    samples (interface version 2), 1 to 2 blocks ahead: after state t_499 they stop at
+    j < (499 // B + 2) * B (520 for B = 20), so 26 blocks of sequence 0, 20, ..., 500, each
+    stamped with its sample 0."""
     from quad_common.schedule import SCHEDULE_SCHEMA
 
     block = next(f.default for f in SCHEDULE_SCHEMA if f.name == "lookahead")
@@ -170,13 +171,16 @@ def test_bag_has_every_topic_without_gaps(bags: dict[str, Path], law: str) -> No
     msgs = _messages(bags[law])
     assert sorted(msgs) == sorted(TOPICS)
     for topic, items in msgs.items():
-        expected = ahead if topic in ("reference", "disturbance") else STEPS
+        expected, every = STEPS, 1  # messages, steps between two of them
         period_ns = 1_000_000  # one control period
+        if topic in ("reference_block", "disturbance_block"):
+            expected, every, period_ns = ahead // block, block, block * 1_000_000
+            assert all(m.count == block and m.period_ns == 1_000_000 for _, m, _ in items)
         if topic == "plant_status":  # 0, 0.1, ..., 0.4 s and the final one at 0.5 s
             expected, period_ns = STEPS // STATUS_EVERY + 1, STATUS_EVERY * 1_000_000
         assert len(items) == expected, topic
         seqs = [m.sequence for _, m, _ in items]
-        assert seqs == list(range(expected)), topic
+        assert seqs == list(range(0, expected * every, every)), topic
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m, _ in items]
         assert all(b > a for a, b in zip(stamps, stamps[1:])), topic
         assert stamps == [t for t, _, _ in items], topic

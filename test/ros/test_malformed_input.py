@@ -3,23 +3,27 @@
 Two lockstep runs of ``scripts/run_case.sh case1_climb bstc`` (plant, reference,
 disturbance, controller, recorder), one clean and one attacked: once the attacked graph is
 running (the attacker has seen its first ``state``), a separate process (this file run as a
-script) publishes, on each of ``control_input``, ``disturbance``, ``state``, ``reference``,
-``controller_status`` and ``plant_status``, more than 1000 malformed buffers built from a
+script) publishes, on each of ``control_input``, ``disturbance``, ``disturbance_block``,
+``state``, ``reference``, ``reference_block``, ``controller_status`` and ``plant_status``
+(both forms of the reference and the disturbance: the nodes take either; interface version
+2), more than 1000 malformed buffers built from a
 valid message of that topic: empty; truncated at every byte (so at every field boundary;
 except the last 1-3 bytes, which Fast DDS's zero padding restores to a full length);
 oversized by 1..300 non-zero bytes; every wrong encapsulation id / options of a list; bad
 string lengths (zero, beyond the buffer, over the limit, not NUL-terminated, for frame_id
-and controller); random bytes. Each buffer is malformed by construction, not by asking the
-codec. It waits until every subscriber acknowledged them, then prints how many it sent.
+and controller); a block's count 0 or beyond its capacity, its period_ns <= 0; random
+bytes. Each buffer is malformed by construction, not by asking the codec. It waits until
+every subscriber acknowledged them, then prints how many it sent.
 
 Expected: the attacked run exits 0; its bag equals the clean run's byte for byte on every
 topic, except the measured ``controller_status.compute_time_us`` and
 ``plant_status.rejected_messages`` (which must count the attack); and the counters equal
 what was sent: the plant's final ``rejected_messages`` and its summary line (malformed
-``control_input`` + ``disturbance``), the controller's exit line (``state``, ``reference``),
-the recorder's closing line (all six topics). Without validation the first truncated
-``control_input`` kills plant_node with ``struct.error`` (the bug of the issue), and an
-oversized one would be recorded.
+``control_input`` + ``disturbance`` + ``disturbance_block``), the controller's exit line
+(``state``, ``reference``, ``reference_block``), the recorder's closing line (every topic but
+the per-step ``reference`` and ``disturbance``, which it does not record by default).
+Without validation the first truncated ``control_input`` kills plant_node with
+``struct.error`` (the bug of the issue), and an oversized one would be recorded.
 """
 
 from __future__ import annotations
@@ -43,18 +47,24 @@ RUN_TIMEOUT_S = 300.0
 TOPICS = (
     "control_input",
     "disturbance",
+    "disturbance_block",
     "state",
     "reference",
+    "reference_block",
     "controller_status",
     "plant_status",
 )
+#: The per-step forms (interface version 1): taken by plant and controller, not recorded.
+UNRECORDED = ("disturbance", "reference")
 #: Subscribers each attacked topic must have matched before the attack: plant / controller
 #: / recorder / the two schedule nodes' state probes.
 SUBSCRIBERS = {
     "control_input": 2,
-    "disturbance": 2,
+    "disturbance": 1,
+    "disturbance_block": 2,
     "state": 4,
-    "reference": 2,
+    "reference": 1,
+    "reference_block": 2,
     "controller_status": 1,
     "plant_status": 1,
 }
@@ -78,6 +88,10 @@ def _valid(topic: str) -> bytes:
         return c.pack_state(np.full(16, 3.0), np.zeros(3), t_ns, 7)
     if topic == "reference":
         return c.pack_reference(np.full(12, 0.3), t_ns, 7)
+    if topic == "disturbance_block":
+        return c.pack_disturbance_block(np.full((3, 7), 9.0), t_ns, 7, 1_000_000)
+    if topic == "reference_block":
+        return c.pack_reference_block(np.full((3, 12), 0.3), t_ns, 7, 1_000_000)
     if topic == "controller_status":
         return c.pack_status(
             "evil", {k: np.ones(4) for k in c.STATUS_FIELDS}, t_ns, 7, 1.0, False, 0
@@ -135,6 +149,14 @@ def malformed_buffers(topic: str, rng: random.Random) -> list[bytes]:
             out.append(with_u32(raw, name_at, value))
         end = name_at + 4 + name_len
         out.append(raw[: end - 1] + b"x" + raw[end:])  # controller without NUL
+    if topic.endswith("_block"):  # count 0 or beyond the capacity; period_ns <= 0
+        count_at = size - 8 * 50 * (12 if topic == "reference_block" else 7) - 8
+        for value in (0, 51, 2**31, 2**32 - 1):
+            out.append(with_u32(raw, count_at, value))
+        for value in (0, -1, -(2**63)):
+            out.append(
+                raw[: count_at - 8] + value.to_bytes(8, "little", signed=True) + raw[count_at:]
+            )
     while len(out) < PER_TOPIC:  # random: random length and bytes, frame_id length > 256
         buf = bytearray(rng.randbytes(rng.randrange(1, 400)))
         if len(buf) >= 16 and rng.random() < 0.5:
@@ -282,13 +304,14 @@ def test_malformed_buffers_are_refused_counted_and_change_nothing(tmp_path):
         f"\nsent {sent}\nplant {plant}, final plant_status.rejected_messages "
         f"{final.rejected_messages}\ncontroller {controller}\nrecorder {recorder}"
     )
-    assert plant == {t: sent[t] for t in ("control_input", "disturbance")}
-    assert final.rejected_messages == sent["control_input"] + sent["disturbance"]
+    into_plant = ("control_input", "disturbance", "disturbance_block")
+    assert plant == {t: sent[t] for t in into_plant}
+    assert final.rejected_messages == sum(sent[t] for t in into_plant)
     assert re.search(
         rf"rejected messages {final.rejected_messages} .*foreign 0, implausible 0", plant_log
     )
-    assert controller == {t: sent[t] for t in ("state", "reference")}
-    assert recorder == sent
+    assert controller == {t: sent[t] for t in ("state", "reference", "reference_block")}
+    assert recorder == {t: n for t, n in sent.items() if t not in UNRECORDED}
     assert "foreign 0" in out_attacked
 
 

@@ -33,7 +33,9 @@ pytestmark = pytest.mark.ros
 CASE = "case1_climb"
 VEHICLES = {"uav1": "bstc", "uav2": "pid"}
 DURATION = "0.3"
-TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status,odom"
+TOPICS = (
+    "state,reference_block,disturbance_block,control_input,controller_status,plant_status,odom"
+)
 RUN_TIMEOUT_S = 900.0
 #: graph.match_timeout of every node, s: ten niced processes start at once on a loaded
 #: 2-core machine (with other graphs at real-time priority on it, 30 s and 150 s were seen to

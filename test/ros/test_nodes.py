@@ -261,7 +261,9 @@ def test_disturbance_node_answers_each_state_with_the_wind_shear_there(
         got.setdefault(stamp, []).append(msg_to_disturbance(m))
 
     node.create_subscription(DisturbanceMsg, "disturbance", on_disturbance, LOOP_QOS)
-    proc = start_node(processes, ros_env, "quad_sim", "disturbance_node", [example])
+    proc = start_node(
+        processes, ros_env, "quad_sim", "disturbance_node", [example], ["-p", "output:=sample"]
+    )
     for k, z in enumerate((0.0, 5.0, 20.0)):
         x = np.zeros(16)
         x[2] = z
@@ -387,7 +389,14 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     assert data.x.shape == (kept, 16)
     np.testing.assert_array_equal(data.t_ns, np.arange(kept) * 1_000_000)
     assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
-        ("state", "reference", "disturbance", "control_input", "controller_status", "plant_status")
+        (
+            "state",
+            "reference_block",
+            "disturbance_block",
+            "control_input",
+            "controller_status",
+            "plant_status",
+        )
     )
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
 

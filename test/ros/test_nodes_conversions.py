@@ -8,6 +8,7 @@ every float64 survives CDR unchanged, so each round trip is exact (assert_array_
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -211,6 +212,82 @@ def test_plant_status_bytes_match_rclpy_and_the_bag_codec() -> None:
     }
 
 
+def _block(name: str, width: int) -> object:
+    """A block message (interface version 2) ``quad_interfaces/msg/NAME`` of 3 samples,
+    built through rclpy's class."""
+    import quad_interfaces.msg
+    from quad_common.conversions import to_stamp
+
+    cls = getattr(quad_interfaces.msg, name)
+    msg = cls()
+    msg.header.stamp = to_stamp(T_NS)
+    msg.header.frame_id = "world"
+    msg.sequence, msg.period_ns, msg.count = 40, 1_000_000, 3
+    samples = np.zeros(cls.CAPACITY * width)
+    samples[: 3 * width] = _values(3 * width)
+    msg.samples = samples
+    return msg
+
+
+def test_block_messages_are_rclpys_bytes_and_their_rows() -> None:
+    """pack_*_block gives what rclpy reads back as the same block (and rclpy's bytes have its
+    length), unpack_*_block the rows of either; a block with count outside 1..CAPACITY or
+    period_ns <= 0 is refused by check_raw in one line naming the field and the allowed
+    range."""
+    import struct
+
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from quad_common import conversions as cv
+
+    for kind, name, width, pack, unpack in (
+        (
+            "reference_block",
+            "AttitudeAltitudeReferenceBlock",
+            12,
+            cv.pack_reference_block,
+            cv.unpack_reference_block,
+        ),
+        (
+            "disturbance_block",
+            "DisturbanceBlock",
+            7,
+            cv.pack_disturbance_block,
+            cv.unpack_disturbance_block,
+        ),
+    ):
+        msg = _block(name, width)
+        cls = type(msg)
+        rows = np.asarray(msg.samples[: 3 * width]).reshape(3, width)
+        ours = pack(rows, T_NS, 40, 1_000_000)
+        theirs = serialize_message(msg)  # its padding bytes are not zeroed: fields compared
+        assert len(ours) == len(theirs), kind
+        back = deserialize_message(ours, cls)
+        assert (back.header, back.sequence, back.period_ns, back.count) == (
+            msg.header,
+            msg.sequence,
+            msg.period_ns,
+            msg.count,
+        ), kind
+        np.testing.assert_array_equal(back.samples, msg.samples)
+        for raw in (ours, theirs):
+            t_ns, seq, period, got = unpack(raw)
+            assert (t_ns, seq, period) == (T_NS, 40, 1_000_000), kind
+            np.testing.assert_array_equal(got, rows)
+        assert cv.check_raw(kind, ours) == len(ours)
+        # count and period_ns sit right before the samples: 4 + 4 bytes of padding
+        at = len(ours) - 8 * cls.CAPACITY * width - 8
+        for count, want in ((0, "count 0 is outside [1, 50]"), (51, "count 51 is outside")):
+            bad = ours[:at] + struct.pack("<I", count) + ours[at + 4 :]
+            with pytest.raises(cv.BadBuffer, match=re.escape(want)):
+                cv.check_raw(kind, bad)
+        bad = ours[: at - 8] + struct.pack("<q", 0) + ours[at:]
+        with pytest.raises(cv.BadBuffer, match="period_ns 0 is outside"):
+            cv.check_raw(kind, bad)
+        with pytest.raises(ValueError, match="51 samples; allowed 1..50"):
+            pack(np.zeros((51, width)), T_NS, 0, 1)
+
+
 def test_check_raw_takes_rclpys_bytes_of_every_raw_topic() -> None:
     """check_raw's layouts are generated from the message definitions, std types included:
     rclpy's serialization of each raw topic's message (odom and /clock too) is accepted at
@@ -230,6 +307,8 @@ def test_check_raw_takes_rclpys_bytes_of_every_raw_topic() -> None:
         "plant_status": cv.plant_status_to_msg(T_NS, 6, 0, (1, 2, 3, 4, 5), False, 0.0),
         "odom": cv.state_to_odometry(x, T_NS),
         "clock": cv.clock_msg(T_NS),
+        "reference_block": _block("AttitudeAltitudeReferenceBlock", 12),
+        "disturbance_block": _block("DisturbanceBlock", 7),
     }
     assert set(messages) == set(cv.TOPIC_KINDS.values())
     tag = cv.run_tag("run")

@@ -43,7 +43,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 RUN_ID = "observers-test-run"
 RUN_TIMEOUT_S = 900.0  # one run: ~60 s at load 2, 300+ s at load 40
 JOIN_AFTER_STATES = 300  # of the run's 2000
-LOOP_TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
+LOOP_TOPICS = (
+    "state,reference_block,disturbance_block,control_input,controller_status,plant_status"
+)
 MATCH_TIMEOUT_S = "240"  # every node's graph.match_timeout (run_case.sh --match-timeout)
 
 

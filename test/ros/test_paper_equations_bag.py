@@ -87,7 +87,10 @@ def test_every_recorded_step_is_one_oracle_step(bag: Path) -> None:
     state_stamps = [k * PERIOD_NS for k in range(STEPS)]
     assert times["state"] == state_stamps
     assert times["control_input"] == state_stamps
-    assert set(state_stamps) <= set(times["disturbance"])  # sent ahead in blocks
+    # sent ahead in blocks of 20 samples, each stamped with its sample 0
+    blocks = times["disturbance_block"]
+    assert blocks == [j * PERIOD_NS for j in range(0, 20 * len(blocks), 20)]
+    assert blocks[-1] + 19 * PERIOD_NS >= state_stamps[-1]
 
     run = read_run(bag)
     assert run.controller == LAW

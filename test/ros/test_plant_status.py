@@ -28,7 +28,7 @@ from ros_testing import REPO_ROOT, finish_run, make_ros_env, node_command, run_r
 pytestmark = pytest.mark.ros
 
 RUN_CASE = str(REPO_ROOT / "scripts" / "run_case.sh")
-TOPICS = "state,reference,disturbance,control_input,controller_status,plant_status"
+TOPICS = "state,reference_block,disturbance_block,control_input,controller_status,plant_status"
 PERIOD_NS = 1_000_000  # control_period of the configs, 1 ms
 STATUS_NS = 100_000_000  # status_period default, 0.1 s
 RUN_TIMEOUT_S = 60.0

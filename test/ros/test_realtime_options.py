@@ -162,7 +162,7 @@ def test_rt_priority_and_500hz_overlay(ros_env: dict, tmp_path: Path) -> None:
     assert np.all((data.t_ns - data.t_ns[0]) % 2_000_000 == 0)
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
     messages = bag_messages(out)
-    for topic in ("control_input", "reference", "disturbance"):
+    for topic in ("control_input", "reference_block", "disturbance_block"):
         t = np.array([stamp_ns(msg.header.stamp) for _, msg, _ in messages[topic]])
         assert t.size and np.all((t - data.t_ns[0]) % 2_000_000 == 0), topic
 

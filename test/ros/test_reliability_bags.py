@@ -50,7 +50,9 @@ pytestmark = pytest.mark.ros
 ROS2RUN = str(REPO_ROOT / "scripts" / "ros2run")
 WAIT_S = 120.0
 RUN_WAIT_S = 600.0  # two 1.5 s runs at once took > 120 s wall at load 30
-TOPICS = ("state", "reference", "disturbance", "control_input", "controller_status")
+TOPICS = ("state", "reference_block", "disturbance_block", "control_input", "controller_status")
+#: Samples per block message of the reference and the disturbance (the default lookahead).
+BLOCK = 20
 
 
 def test_clean_stop_loses_no_message(tmp_path):
@@ -105,7 +107,8 @@ def test_clean_stop_loses_no_message(tmp_path):
         print(f"\n{storage}: recorder counted {counted}; bag holds {in_bag}; sequence gaps {lost}")
         assert counted["state"] == 1500
         for topic in TOPICS:  # reference and disturbance are published a few steps ahead
-            assert counted[topic] == in_bag[topic] >= 1500, (storage, topic)
+            per_message = BLOCK if topic.endswith("_block") else 1  # read_run counts samples
+            assert counted[topic] * per_message == in_bag[topic] >= 1500, (storage, topic)
             assert lost[topic] == 0
 
 

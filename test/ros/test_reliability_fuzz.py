@@ -430,7 +430,8 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
         pkg,
         exe,
         node_param_files("case2_gust", "bstc", exe),
-        ["-p", f"lookahead:={LOOKAHEAD}", "-p", "control_period:=0.001"],
+        # per-step output: the messages counted are the grid's steps
+        ["-p", f"lookahead:={LOOKAHEAD}", "-p", "control_period:=0.001", "-p", "output:=sample"],
     )
     peer = TopicPeer(rclpy_context, {"state": QuadState}, {topic: msg_type}, name="fuzz_peer")
     peer.spin_until(

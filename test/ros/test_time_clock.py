@@ -214,14 +214,14 @@ def test_realtime_graph_stamps_ros_time_on_the_grid(ros_env, tmp_path: Path) -> 
     epoch = states[0]
     print(f"\nrealtime epoch {epoch} ns: {(epoch - before) / 1e9:.2f} s after the start; {proc}")
     assert before <= epoch <= after
-    for topic in ("state", "reference", "disturbance"):
+    for topic in ("state", "reference_block", "disturbance_block"):
         stamps = [_stamp(m) for _, m, _ in msgs[topic]]
         assert all((t - epoch) % PERIOD_NS == 0 for t in stamps), topic
         assert all(b > a for a, b in zip(stamps, stamps[1:])), topic
-    for topic in ("reference", "disturbance"):  # gapless from the epoch, ahead of the plant
-        stamps = [_stamp(m) for _, m, _ in msgs[topic]]
-        assert stamps == [epoch + j * PERIOD_NS for j in range(len(stamps))], topic
-        assert stamps[-1] >= states[-1], topic
+    for topic in ("reference_block", "disturbance_block"):  # gapless, ahead of the plant
+        samples = [_stamp(m) + i * m.period_ns for _, m, _ in msgs[topic] for i in range(m.count)]
+        assert samples == [epoch + j * PERIOD_NS for j in range(len(samples))], topic
+        assert samples[-1] >= states[-1], topic
     answered = {_stamp(m) for _, m, _ in msgs["control_input"]}
     assert answered and answered <= set(states)
 

@@ -50,6 +50,10 @@ REFERENCE_T = PKG_MSG + "AttitudeAltitudeReference"
 CONTROL_T = PKG_MSG + "ControlInput"
 STATUS_T = PKG_MSG + "ControllerStatus"
 DISTURBANCE_T = PKG_MSG + "Disturbance"
+REFERENCE_BLOCK_T = PKG_MSG + "AttitudeAltitudeReferenceBlock"
+DISTURBANCE_BLOCK_T = PKG_MSG + "DisturbanceBlock"
+#: Block type -> the per-step type whose samples it carries (interface version 2).
+BLOCK_OF = {REFERENCE_BLOCK_T: REFERENCE_T, DISTURBANCE_BLOCK_T: DISTURBANCE_T}
 PLANT_STATUS_T = PKG_MSG + "PlantStatus"
 ODOM_T = "nav_msgs/msg/Odometry"
 CLOCK_T = "rosgraph_msgs/msg/Clock"

@@ -37,6 +37,7 @@ from quad_common.layout import (
     X,
 )
 from quad_common.raw import (
+    BLOCK_CAPACITY,
     BODY_FRAME,
     MAX_STRING,
     MODE_FALLBACK,
@@ -48,16 +49,20 @@ from quad_common.raw import (
     check_raw,
     header_ns,
     pack_disturbance,
+    pack_disturbance_block,
     pack_input,
     pack_plant_status,
     pack_reference,
+    pack_reference_block,
     pack_state,
     pack_status,
     run_tag,
     unpack_disturbance,
+    unpack_disturbance_block,
     unpack_input,
     unpack_plant_status,
     unpack_reference,
+    unpack_reference_block,
     unpack_state,
     with_run_tag,
 )
@@ -71,6 +76,7 @@ from quad_interfaces.msg import (
 )
 
 __all__ = [  # the raw (serialized) side lives in quad_common.raw; node call sites use both
+    "BLOCK_CAPACITY",
     "BODY_FRAME",
     "MAX_STRING",
     "MODE_FALLBACK",
@@ -84,16 +90,20 @@ __all__ = [  # the raw (serialized) side lives in quad_common.raw; node call sit
     "check_raw",
     "header_ns",
     "pack_disturbance",
+    "pack_disturbance_block",
     "pack_input",
     "pack_plant_status",
     "pack_reference",
+    "pack_reference_block",
     "pack_state",
     "pack_status",
     "run_tag",
     "unpack_disturbance",
+    "unpack_disturbance_block",
     "unpack_input",
     "unpack_plant_status",
     "unpack_reference",
+    "unpack_reference_block",
     "unpack_state",
     "with_run_tag",
 ]

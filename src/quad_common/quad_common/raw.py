@@ -19,12 +19,14 @@ import numpy as np
 
 from quad_common.codec import (
     CONTROL_T,
+    DISTURBANCE_BLOCK_T,
     DISTURBANCE_COLUMNS,
     DISTURBANCE_T,
     ENCAPSULATION,
     INPUT_COLUMNS,
     PLANT_COUNTERS,
     PLANT_STATUS_T,
+    REFERENCE_BLOCK_T,
     REFERENCE_COLUMNS,
     REFERENCE_T,
     STATE_COLUMNS,
@@ -33,6 +35,7 @@ from quad_common.codec import (
     CodecError,
     FloatBlock,
     codec,
+    constants,
 )
 from quad_common.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
 
@@ -131,6 +134,60 @@ class _ArrayMessage:
         return block.tolist()
 
 
+class _BlockMessage:
+    """A block of consecutive samples of a per-step message (AttitudeAltitudeReferenceBlock,
+    DisturbanceBlock; interface version 2): header, ``sequence`` (grid step of sample 0),
+    ``period_ns``, ``count`` and ``samples``, rows of the per-step message's float block in
+    its core-array order (the identity for both types: layout.py's order)."""
+
+    def __init__(self, msgtype: str, sample: _ArrayMessage) -> None:
+        if not sample.identity:
+            raise CodecError(f"{msgtype}: the sample columns must be the core-array order")
+        self.msgtype = msgtype
+        self.codec = c = codec(msgtype)
+        self.width = sample.width
+        self.capacity = int(constants(msgtype)["CAPACITY"])
+        if c.by_path["samples"].count != self.capacity * self.width:
+            raise CodecError(f"{msgtype}: samples is not CAPACITY x {self.width} float64")
+        self.out = _Packer(msgtype, _WORLD, (*_HEAD, "period_ns", "count", "samples"))
+        self._zeros = [0.0] * (self.capacity * self.width)
+        self._read = self.out.layout.reader("sequence", "period_ns", "count")
+        self._samples_at = self.out.layout.offsets["samples"]
+        self._frame_len = c.string_offset(())
+
+    def pack(self, rows: np.ndarray, t_ns: int, sequence: int, period_ns: int) -> bytes:
+        """Serialized block of ``rows`` [n, width] (1 <= n <= CAPACITY): sample 0 stamped
+        ``t_ns`` and at grid step ``sequence``, samples ``period_ns`` apart."""
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, self.width)
+        n = rows.shape[0]
+        if not 1 <= n <= self.capacity:
+            raise ValueError(f"{self.msgtype}: {n} samples; allowed 1..{self.capacity}")
+        flat = rows.ravel().tolist() + self._zeros[n * self.width :]
+        sec, nanosec = divmod(int(t_ns), _NS)
+        return self.out.pack(sec, nanosec, sequence, int(period_ns), n, flat)
+
+    def head(self, raw: bytes | memoryview) -> tuple[int, int, int, int]:
+        """(stamp ns of sample 0, sequence, period_ns, count) of a buffer check_raw accepted
+        (strings of our own length only: a longer frame_id moves the fields)."""
+        off = self._offset(raw)
+        sequence, period_ns, count = self._read.unpack_from(raw, off - self._samples_at)
+        return header_ns(raw), sequence, period_ns, count
+
+    def _offset(self, raw: bytes | memoryview) -> int:
+        """Offset of ``samples`` in ``raw`` (after its frame_id)."""
+        n = int.from_bytes(raw[self._frame_len : self._frame_len + 4], "little")
+        return self.codec.offset("samples", (n,))
+
+    def values(self, raw: bytes | memoryview) -> tuple[int, int, int, np.ndarray]:
+        """(stamp ns of sample 0, sequence, period_ns, rows [count, width]) of a buffer
+        check_raw accepted (count in 1..CAPACITY, period_ns > 0: checked there)."""
+        off = self._offset(raw)
+        base = off - self._samples_at
+        sequence, period_ns, count = self._read.unpack_from(raw, base)
+        rows = np.frombuffer(raw, np.float64, count * self.width, off).reshape(count, self.width)
+        return header_ns(raw), sequence, period_ns, rows.copy()
+
+
 _STATE = _ArrayMessage(STATE_T, "position", "rotor_speeds", STATE_COLUMNS, STATE_SIZE)
 _STATE_RATES = _STATE.block.positions({"euler_rates": 0}, 3)
 _REFERENCE = _ArrayMessage(REFERENCE_T, "z", "psi_ddot", REFERENCE_COLUMNS, REF_SIZE)
@@ -146,6 +203,10 @@ _HEAD = (_SEC, _NANOSEC, "sequence")
 _STATE_OUT = _Packer(STATE_T, _WORLD, (*_HEAD, _STATE.block.span))
 _REFERENCE_OUT = _Packer(REFERENCE_T, _WORLD, (*_HEAD, _REFERENCE.block.span))
 _DISTURBANCE_OUT = _Packer(DISTURBANCE_T, _WORLD, (*_HEAD, _DISTURBANCE.block.span))
+_REFERENCE_BLOCK = _BlockMessage(REFERENCE_BLOCK_T, _REFERENCE)
+_DISTURBANCE_BLOCK = _BlockMessage(DISTURBANCE_BLOCK_T, _DISTURBANCE)
+#: Samples one block message carries at most (both block types: their CAPACITY).
+BLOCK_CAPACITY = min(_REFERENCE_BLOCK.capacity, _DISTURBANCE_BLOCK.capacity)
 _PLANT_STATUS = codec(PLANT_STATUS_T)
 _PLANT_STATUS_OUT = _Packer(
     PLANT_STATUS_T,
@@ -203,6 +264,29 @@ def pack_disturbance(d: np.ndarray, t_ns: int, sequence: int) -> bytes:
 def unpack_disturbance(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
     """(stamp ns, d[7]) of a serialized Disturbance."""
     return _DISTURBANCE.values(raw)
+
+
+def pack_reference_block(rows: np.ndarray, t_ns: int, sequence: int, period_ns: int) -> bytes:
+    """Serialized AttitudeAltitudeReferenceBlock of ``rows`` [n, 12] (ref rows): sample 0
+    stamped ``t_ns`` (ns) at grid step ``sequence``, samples ``period_ns`` apart."""
+    return _REFERENCE_BLOCK.pack(rows, t_ns, sequence, period_ns)
+
+
+def unpack_reference_block(raw: bytes | memoryview) -> tuple[int, int, int, np.ndarray]:
+    """(stamp ns of sample 0, sequence, period_ns, ref rows [count, 12]) of a serialized
+    AttitudeAltitudeReferenceBlock."""
+    return _REFERENCE_BLOCK.values(raw)
+
+
+def pack_disturbance_block(rows: np.ndarray, t_ns: int, sequence: int, period_ns: int) -> bytes:
+    """Serialized DisturbanceBlock of ``rows`` [n, 7] (d rows), as pack_reference_block."""
+    return _DISTURBANCE_BLOCK.pack(rows, t_ns, sequence, period_ns)
+
+
+def unpack_disturbance_block(raw: bytes | memoryview) -> tuple[int, int, int, np.ndarray]:
+    """(stamp ns of sample 0, sequence, period_ns, d rows [count, 7]) of a serialized
+    DisturbanceBlock."""
+    return _DISTURBANCE_BLOCK.values(raw)
 
 
 def pack_input(u: np.ndarray, t_ns: int, sequence: int, controller: str, saturated: bool) -> bytes:
@@ -271,6 +355,8 @@ KIND_TYPES = {
     "state": STATE_T,
     "reference": REFERENCE_T,
     "disturbance": DISTURBANCE_T,
+    "reference_block": REFERENCE_BLOCK_T,
+    "disturbance_block": DISTURBANCE_BLOCK_T,
     "input": CONTROL_T,
     "status": STATUS_T,
     "plant_status": PLANT_STATUS_T,
@@ -282,6 +368,8 @@ TOPIC_KINDS = {
     "state": "state",
     "reference": "reference",
     "disturbance": "disturbance",
+    "reference_block": "reference_block",
+    "disturbance_block": "disturbance_block",
     "control_input": "input",
     "controller_status": "status",
     "plant_status": "plant_status",
@@ -363,10 +451,12 @@ def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
     size = layout(lens).size
     padded = size + (-size % 4)
     if n == size or (n == padded and not any(raw[size:])):
+        _check_block(kind, raw)
         if tag:
             raise BadBuffer("no run tag: not from this run's publishers", foreign=True)
         return n
     if n == padded + RUN_TAG_SIZE and not any(raw[size:padded]):
+        _check_block(kind, raw)
         if tag and raw[padded:] != tag:
             raise BadBuffer("run tag of another run", foreign=True)
         return padded
@@ -374,6 +464,21 @@ def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
         f"{n} bytes; this {kind} layout has {size} ({padded} padded, +{RUN_TAG_SIZE} with a "
         "run tag)"
     )
+
+
+_BLOCKS = {"reference_block": _REFERENCE_BLOCK, "disturbance_block": _DISTURBANCE_BLOCK}
+
+
+def _check_block(kind: str, raw: bytes | memoryview) -> None:
+    """A block kind's own fields: ``count`` in 1..CAPACITY, ``period_ns`` > 0 (BadBuffer)."""
+    block = _BLOCKS.get(kind)
+    if block is None:
+        return
+    _, _, period_ns, count = block.head(raw)
+    if not 1 <= count <= block.capacity:
+        raise BadBuffer(f"count {count} is outside [1, {block.capacity}]")
+    if period_ns <= 0:
+        raise BadBuffer(f"period_ns {period_ns} is outside [1, 2^63)")
 
 
 def with_run_tag(raw: bytes, tag: bytes) -> bytes:

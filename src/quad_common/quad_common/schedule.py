@@ -6,10 +6,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from quad_common.conversions import header_ns, with_run_tag
+from quad_common.conversions import BLOCK_CAPACITY, header_ns, with_run_tag
 from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group, take_raw
 from quad_common.ros_params import NodeParameters, ParamGroup
-from quad_common.schema import Field
+from quad_common.schema import ConfigError, Field
+
+#: ``output`` values: one message per step, or one block message per lookahead.
+OUTPUTS = ("block", "sample")
 
 SCHEDULE_SCHEMA: tuple[Field, ...] = (
     Field(
@@ -33,6 +36,16 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
         read_only=True,
     ),
     Field(
+        "output",
+        str,
+        "block",
+        "what is published: block = one <topic>_block message (AttitudeAltitudeReferenceBlock, "
+        f"DisturbanceBlock) per lookahead steps (lookahead <= {BLOCK_CAPACITY}); sample = one "
+        "per-step message (AttitudeAltitudeReference, Disturbance) per step on <topic>",
+        choices=OUTPUTS,
+        read_only=True,
+    ),
+    Field(
         "poll_period",
         float,
         0.002,
@@ -44,6 +57,17 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
         read_only=True,
     ),
 )
+
+
+def check_schedule(values: dict[str, Any]) -> dict[str, Any]:
+    """Cross-field rule of the schedule parameters: a block carries at most BLOCK_CAPACITY samples
+    (ConfigError naming the field and the allowed range)."""
+    if values["output"] == "block" and values["lookahead"] > BLOCK_CAPACITY:
+        raise ConfigError(
+            f"lookahead: {values['lookahead']} is not allowed with output "
+            f"block; allowed 1..{BLOCK_CAPACITY} (or output sample: 1..100000)"
+        )
+    return dict(values)
 
 
 #: A state stamp further ahead of a schedule publisher than this (scenario time, stamp -
@@ -73,7 +97,11 @@ class SchedulePublisher(GraphNode):
     probe was tried: ~15 % less CPU in these nodes, and a dead-locked start under load). The
     tail is deterministic: after the plant's last state t_(K-1) the node stops at j < ((K-1) //
     B + 2) * B (it polls once more at exit).
-    Subclasses set ``self.publisher`` and implement :meth:`message` -> serialized bytes.
+    With ``output: block`` (the default) every B steps go out as one block message
+    on ``<topic>_block`` (interface version 2: one DDS message, one wake-up of each reader per
+    B steps instead of per step); ``sample`` publishes one per-step message on ``<topic>``.
+    Subclasses call :meth:`create_output` and implement :meth:`sample`, :meth:`pack_sample`
+    and :meth:`pack_block`.
     """
 
     @staticmethod
@@ -99,7 +127,7 @@ class SchedulePublisher(GraphNode):
             self,
             [
                 ParamGroup(group, schema, make),
-                ParamGroup("schedule", SCHEDULE_SCHEMA, dict),
+                ParamGroup("schedule", SCHEDULE_SCHEMA, check_schedule),
                 graph_group(),
             ],
         )
@@ -185,12 +213,34 @@ class SchedulePublisher(GraphNode):
             return
         self.newest_k = max(self.newest_k, k)
         limit = (self.newest_k // self.lookahead + 2) * self.lookahead
-        tag = self.run_tag
         while self.next_j < limit:
             j = self.next_j
-            t_j = j * self.period_ns
-            self.publisher.publish(with_run_tag(self.message(j, t_j, self.epoch_ns + t_j), tag))
-            self.next_j += 1
+            n = min(self.lookahead, limit - j) if self.block_output else 1
+            self.publish_samples(j, [self.sample((j + i) * self.period_ns) for i in range(n)])
+
+    def create_output(self, topic: str, sample_type: Any, block_type: Any) -> None:
+        """``self.publisher`` as ``output`` says: ``sample_type`` on ``topic`` (one
+        message per step) or ``block_type`` on ``<topic>_block``."""
+        from quad_common.qos import LOOP_QOS
+
+        self.block_output = self.par.params["schedule"]["output"] == "block"
+        if self.block_output:
+            self.publisher = self.create_publisher(block_type, f"{topic}_block", LOOP_QOS)
+        else:
+            self.publisher = self.create_publisher(sample_type, topic, LOOP_QOS)
+
+    def publish_samples(self, j: int, rows: Sequence[Any]) -> None:
+        """Publish the samples of grid steps j, j + 1, ... (one block, or one message each;
+        stamped epoch + step * control_period) and advance ``next_j`` past them."""
+        tag, period = self.run_tag, self.period_ns
+        if self.block_output:
+            raw = self.pack_block(rows, self.epoch_ns + j * period, j, period)
+            self.publisher.publish(with_run_tag(raw, tag))
+        else:
+            for i, row in enumerate(rows):
+                raw = self.pack_sample(row, self.epoch_ns + (j + i) * period, j + i)
+                self.publisher.publish(with_run_tag(raw, tag))
+        self.next_j = j + len(rows)
 
     def step_of(self, t_ns: int, first: int | None = None) -> int | None:
         """Grid step of a state stamped ``t_ns`` (ns): (t_ns - epoch) / control_period; the
@@ -219,7 +269,17 @@ class SchedulePublisher(GraphNode):
         published = getattr(self, "next_j", 0)
         self.get_logger().info(f"{published} published; state refused {self.refused_text()}")
 
-    def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
-        """The serialized message for grid step ``j``: scenario time ``t_ns`` (ns from the
-        epoch), stamped ``stamp_ns`` (epoch + t_ns)."""
+    def sample(self, t_ns: int) -> Any:
+        """The model's sample (a core row) at scenario time ``t_ns`` (ns from the epoch);
+        called once per grid step, in step order."""
+        raise NotImplementedError
+
+    def pack_sample(self, row: Any, stamp_ns: int, j: int) -> bytes:
+        """The serialized per-step message of ``row`` for grid step ``j``, stamped
+        ``stamp_ns``."""
+        raise NotImplementedError
+
+    def pack_block(self, rows: Any, stamp_ns: int, j: int, period_ns: int) -> bytes:
+        """The serialized block of ``rows`` (grid steps j, j + 1, ...), sample 0 stamped
+        ``stamp_ns``, samples ``period_ns`` apart."""
         raise NotImplementedError

@@ -3,13 +3,15 @@
 A lockstep run records every message (docs/reliability.md), so a bag of one is complete
 when, on every recorded topic with a ``sequence`` field (the quad_interfaces types), it has
 
-- no **lost** messages: no gap in the sequence numbers 0..max, and on ``state``,
+- no **lost** messages: no gap in the sequence numbers 0..max (of a block topic,
+  ``reference_block`` / ``disturbance_block``: in the sequence numbers of its samples, the
+  block's sequence + 0 .. count - 1; lost samples are counted), and on ``state``,
   ``control_input`` and ``controller_status`` exactly N messages, N the plant's steps (the
   final ``plant_status`` counter ``steps`` or ``--states N``): a loss at the end leaves no gap;
   a ``controller_status`` published for every K-th step only (``output.status_every`` K, read
   from its sequence numbers: :func:`quad_control.bagio.decimation`) has ceil(N / K), the
   multiples of K;
-- no **duplicated** messages: a sequence number twice with the same bytes;
+- no **duplicated** messages: a (block) sequence number twice with the same bytes;
 - no **foreign** messages: a sequence number twice with different bytes (another publisher
   on the topic; with graph.run_id the nodes refuse those, so only a run without one shows
   them).
@@ -45,7 +47,8 @@ from quad_control.bagio import (
     open_reader,
 )
 from quad_control.bagio.batch import Payloads, columns, topic_payloads
-from quad_control.bagio.read import expected_stride
+from quad_control.bagio.common import BLOCK_OF
+from quad_control.bagio.read import block_samples, expected_stride
 
 EXIT_INCOMPLETE = 3
 _SEC, _NANOSEC = "header.stamp.sec", "header.stamp.nanosec"
@@ -127,6 +130,7 @@ def check_bag(
             for topic, p in topic_payloads(reader, conns).items():
                 cd = codec(types[topic])
                 extra = ("mode", "steps") if types[topic] == PLANT_STATUS_T else ()
+                extra = ("period_ns", "count") if types[topic] in BLOCK_OF else extra
                 read[topic] = (p, columns(cd, p, ("sequence", _SEC, _NANOSEC, *extra)))
         except Exception as exc:  # noqa: BLE001 - corrupt data: one line, no traceback
             raise BagError(f"{path}: corrupt bag data: {type(exc).__name__}: {exc}") from None
@@ -142,8 +146,17 @@ def check_bag(
         stamp = (
             v[_SEC].astype(np.int64) * 1_000_000_000 + v[_NANOSEC] if v else np.zeros(0, np.int64)
         )
-        stride = expected_stride(types[topic], seq)
-        loss = loss_from_sequences(topic, seq, stamp, stride)
+        if types[topic] in BLOCK_OF and v:  # lost samples, counted from the blocks' samples
+            try:
+                samples, sample_stamps, _, _ = block_samples(
+                    seq, stamp, v["period_ns"], v["count"]
+                )
+            except ValueError as exc:
+                raise BagError(f"{path}: corrupt bag data: {topic}: {exc}") from None
+            loss = loss_from_sequences(topic, samples, sample_stamps)
+        else:
+            stride = expected_stride(types[topic], seq)
+            loss = loss_from_sequences(topic, seq, stamp, stride)
         numbers, counts = np.unique(seq, return_counts=True)
         extra = int(seq.size - numbers.size)  # messages beyond one per sequence number
         foreign = 0  # distinct contents per number, beyond the first
@@ -155,6 +168,7 @@ def check_bag(
             foreign += len(digests) - 1
         check = TopicCheck(topic, int(seq.size), loss.lost, max(extra - foreign, 0), foreign)
         if steps is not None and types[topic] in ONE_PER_STEP:
+            stride = expected_stride(types[topic], seq)
             check.expected = -(-steps // stride)  # the multiples of the stride below steps
             check.lost = max(check.expected - int(numbers.size), check.lost)
         result.topics.append(check)

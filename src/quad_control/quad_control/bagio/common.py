@@ -5,20 +5,26 @@ from __future__ import annotations
 from rosbags.rosbag2 import StoragePlugin
 
 from quad_common.codec import (
+    BLOCK_OF,
     CLOCK_T,
     CONTROL_T,
+    DISTURBANCE_BLOCK_T,
     DISTURBANCE_T,
     ODOM_T,
     PKG_MSG,
     PLANT_STATUS_T,
+    REFERENCE_BLOCK_T,
     REFERENCE_T,
     STATE_T,
     STATUS_T,
 )
 
 __all__ = [
+    "BLOCK_OF",
+    "BLOCK_ROLES",
     "CLOCK_T",
     "CONTROL_T",
+    "DISTURBANCE_BLOCK_T",
     "DISTURBANCE_T",
     "META_KEY",
     "ODOM_T",
@@ -26,6 +32,7 @@ __all__ = [
     "PKG_MSG",
     "PLANT_STATUS_T",
     "PLANT_STATUS_TOPIC",
+    "REFERENCE_BLOCK_T",
     "REFERENCE_T",
     "REQUIRED_ROLES",
     "ROLES",
@@ -44,6 +51,12 @@ ROLES: dict[str, tuple[str, str]] = {
     "control_input": (CONTROL_T, "control_input"),
     "controller_status": (STATUS_T, "controller_status"),
     "disturbance": (DISTURBANCE_T, "disturbance"),
+}
+#: role -> (block message type, relative topic name): the same samples in blocks (interface
+#: version 2), read when the per-step topic is not in the bag.
+BLOCK_ROLES: dict[str, tuple[str, str]] = {
+    "reference": (REFERENCE_BLOCK_T, "reference_block"),
+    "disturbance": (DISTURBANCE_BLOCK_T, "disturbance_block"),
 }
 REQUIRED_ROLES = ("state", "reference")
 #: Relative topic name of the plant's health counters (not a role: optional, no warning).

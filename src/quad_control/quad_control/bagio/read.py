@@ -21,6 +21,7 @@ import numpy as np
 from rosbags.rosbag2 import Reader, ReaderError
 
 from quad_common.codec import (
+    BLOCK_OF,
     DISTURBANCE_COLUMNS,
     INPUT_COLUMNS,
     PLANT_COUNTERS,
@@ -36,6 +37,7 @@ from quad_common.codec import (
 from quad_common.layout import DIST_SIZE, INPUT_SIZE, REF_SIZE, STATE_SIZE, STATUS_FIELDS
 from quad_control.bagio.batch import Payloads, columns, topic_payloads
 from quad_control.bagio.common import (
+    BLOCK_ROLES,
     META_KEY,
     PARTIAL,
     PLANT_STATUS_T,
@@ -273,23 +275,30 @@ def _pick_topics(
     chosen: dict[str, str] = {}
     problems: dict[str, str] = {}
     for role, (msgtype, name) in ROLES.items():
-        cands = by_type.get(msgtype, [])
-        if namespace is not None:
-            cands = [t for t in cands if t == topic_name(namespace, name)]
-        elif len(cands) > 1:
-            named = [t for t in cands if t.rsplit("/", 1)[-1] == name]
-            cands = named or cands
-        if len(cands) > 1:
-            raise BagError(
-                f"{path}: several {msgtype} topics ({', '.join(sorted(cands))}); "
-                "pass a namespace to choose one"
-            )
+        cands: list[str] = []
+        # the per-step type first, then (interface version 2) the same samples in blocks
+        for kind, kind_name in (ROLES[role], BLOCK_ROLES.get(role)):
+            cands = by_type.get(kind, [])
+            if namespace is not None:
+                cands = [t for t in cands if t == topic_name(namespace, kind_name)]
+            elif len(cands) > 1:
+                named = [t for t in cands if t.rsplit("/", 1)[-1] == kind_name]
+                cands = named or cands
+            if len(cands) > 1:
+                raise BagError(
+                    f"{path}: several {kind} topics ({', '.join(sorted(cands))}); "
+                    "pass a namespace to choose one"
+                )
+            if cands or role not in BLOCK_ROLES:
+                break
         if cands:
             chosen[role] = cands[0]
             continue
         wrong = [t for t, ty in all_types.items() if t.rsplit("/", 1)[-1] == name]
         found = f"; found {wrong[0]} of type {all_types[wrong[0]]}" if wrong else ""
         problems[role] = f"{name} ({msgtype}{found})"
+        if role in BLOCK_ROLES:
+            problems[role] += " or {1} ({0})".format(*BLOCK_ROLES[role])
     needed = [problems[r] for r in REQUIRED_ROLES if r in problems]
     if needed:
         raise BagError(f"{path}: missing needed topic(s): {'; '.join(needed)}")
@@ -319,7 +328,11 @@ def read_run(path: str | os.PathLike[str], namespace: str | None = None) -> RunD
         ]
         try:
             payloads = topic_payloads(reader, conns)
-            rows = {role: _decode(role, payloads[topic]) for role, topic in topics.items()}
+            types = {c.topic: c.msgtype for c in conns}
+            rows = {
+                role: _decode(role, payloads[topic], types[topic])
+                for role, topic in topics.items()
+            }
             empty = Payloads.join([])
             plant = _decode_plant_status(payloads.get(status_topic, empty))
             diagnostics = None
@@ -418,10 +431,32 @@ class _Rows:
         return order[keep], self.stamp[order[keep]]
 
 
-def _decode(role: str, payloads: Payloads) -> _Rows:
+def block_samples(
+    sequence: np.ndarray, stamp_ns: np.ndarray, period_ns: np.ndarray, count: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The samples of block messages (interface version 2: AttitudeAltitudeReferenceBlock,
+    DisturbanceBlock): for each sample its sequence (block sequence + i), its stamp (block
+    stamp + i * period_ns, ns), its block and its row i in that block, in bag order.
+    ValueError for a count < 1 or a period_ns < 1 (a corrupt block)."""
+    count = np.asarray(count, np.int64)
+    period_ns = np.asarray(period_ns, np.int64)
+    if np.any(count < 1) or np.any(period_ns < 1):
+        raise ValueError("a block with count < 1 or period_ns < 1")
+    block = np.repeat(np.arange(count.size), count)
+    first = np.cumsum(count) - count
+    row = np.arange(block.size) - first[block]
+    seq = np.asarray(sequence, np.int64)[block] + row
+    stamps = np.asarray(stamp_ns, np.int64)[block] + row * period_ns[block]
+    return seq, stamps, block, row
+
+
+def _decode(role: str, payloads: Payloads, msgtype: str) -> _Rows:
     """The messages of one role: stamps, sequences, the role's value columns (:data:`_VALUES`)
-    and, where the message has them, ``controller`` and ``saturated``."""
-    c = codec(ROLES[role][0])
+    and, where the message has them, ``controller`` and ``saturated``. A block type
+    (:data:`BLOCK_OF`) gives one row per sample, as the per-step messages it stands for."""
+    if msgtype in BLOCK_OF:
+        return _decode_blocks(role, payloads, msgtype)
+    c = codec(msgtype)
     fields, width = _VALUES[role]
     extra = [p for p in ("controller", "saturated") if p in c.by_path]
     cols = columns(c, payloads, (_SEC, _NANOSEC, "sequence", *fields, *extra))
@@ -433,6 +468,23 @@ def _decode(role: str, payloads: Payloads) -> _Rows:
         cols.get("controller", []),
         cols["saturated"].astype(bool) if "saturated" in cols else np.zeros(n, bool),
     )
+
+
+def _decode_blocks(role: str, payloads: Payloads, msgtype: str) -> _Rows:
+    """The samples of a block topic as the rows of its per-step type (the block's samples
+    are in the core-array order, as that type's value columns)."""
+    c = codec(msgtype)
+    width = _VALUES[role][1]
+    cols = columns(c, payloads, (_SEC, _NANOSEC, "sequence", "period_ns", "count", "samples"))
+    stamp = cols[_SEC].astype(np.int64) * 1_000_000_000 + cols[_NANOSEC].astype(np.int64)
+    capacity = c.by_path["samples"].count // width
+    if np.any(cols["count"].astype(np.int64) > capacity):
+        raise ValueError(f"a block with count > its capacity {capacity}")
+    seq, stamps, block, row = block_samples(
+        cols["sequence"], stamp, cols["period_ns"], cols["count"]
+    )
+    values = cols["samples"].reshape(len(payloads), capacity, width)[block, row]
+    return _Rows(stamps, seq, values, [], np.zeros(seq.size, bool))
 
 
 def _hold_rows(rows: _Rows, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,10 @@
 law registry) and the generic ``controller_node LAW`` run the same node, named
 ``<law>_node``; its parameters are declared from the law's schema.
 
-Subscribes ``state`` (QuadState) and ``reference`` (AttitudeAltitudeReference), publishes
+Subscribes ``state`` (QuadState) and the reference in either form (interface version 2):
+``reference`` (AttitudeAltitudeReference, one per step) or ``reference_block``
+(AttitudeAltitudeReferenceBlock, several steps per message; each sample counts as the
+reference it stands for); publishes
 ``control_input`` (ControlInput) and ``controller_status`` (ControllerStatus), both stamped
 with the state they answer. Messages are buffered by stamp: the law runs once it holds the
 state *and* the reference stamped t_k (``update(t_k, x_meas, ref)``, t_k = stamp / 1e9);
@@ -70,6 +73,7 @@ from quad_common.conversions import (
     seconds,
     to_stamp,
     unpack_reference,
+    unpack_reference_block,
     unpack_state,
     with_run_tag,
 )
@@ -99,6 +103,7 @@ from quad_control.core.safety import (
 from quad_control.nodes.controller_diagnostics import ControllerHealth
 from quad_interfaces.msg import (
     AttitudeAltitudeReference,
+    AttitudeAltitudeReferenceBlock,
     ControlInput,
     ControllerStatus,
     QuadState,
@@ -255,11 +260,20 @@ class ControllerNode(GraphNode):
             self.wrench_pub = self.create_publisher(WrenchStamped, "wrench", LOOP_QOS)
             self.flush_on_exit(self.wrench_pub)
         # raw: the hot path takes and sends CDR bytes (quad_common.conversions.pack_*/unpack_*)
-        self.ref_sub = None
+        self.ref_subs = []  # the reference in either form (interface version 2)
         if self.model is None:
-            self.ref_sub = self.create_subscription(
-                AttitudeAltitudeReference, "reference", self._on_reference, LOOP_QOS, raw=True
-            )
+            self.ref_subs = [
+                self.create_subscription(
+                    AttitudeAltitudeReference, "reference", self._on_reference, LOOP_QOS, raw=True
+                ),
+                self.create_subscription(
+                    AttitudeAltitudeReferenceBlock,
+                    "reference_block",
+                    self._on_reference_block,
+                    LOOP_QOS,
+                    raw=True,
+                ),
+            ]
         self.state_sub = None
         self._refs: dict[int, np.ndarray] = {}
         self._states: dict[int, np.ndarray] = {}
@@ -291,11 +305,12 @@ class ControllerNode(GraphNode):
         """What must be matched before the state subscription: a reference publisher (topic
         source) and a subscriber of an output (control_input, or wrench when published)."""
         conditions = []
-        if self.ref_sub is not None:
+        if self.ref_subs:
             conditions.append(
                 (
-                    "topic 'reference': no publisher matched (reference_node not running?)",
-                    lambda: self.run_publishers(self.ref_sub, 1),
+                    "topic 'reference' or 'reference_block': no publisher matched "
+                    "(reference_node not running?)",
+                    lambda: any(self.run_publishers(sub, 1) for sub in self.ref_subs),
                 )
             )
         outputs = [self.input_pub] + ([self.wrench_pub] if self.wrench_pub else [])
@@ -349,6 +364,24 @@ class ControllerNode(GraphNode):
             self._release(now)
         else:
             self._take_reference(t_ns, ref)
+
+    def _on_reference_block(self, raw: bytes) -> None:
+        """An AttitudeAltitudeReferenceBlock: each sample as the AttitudeAltitudeReference
+        it stands for (stamped t_0 + i * period_ns), then one answer."""
+        if not self.admit("reference_block", "reference_block", raw):
+            return
+        t0_ns, _, period_ns, rows = unpack_reference_block(raw)
+        if self.faults.active:
+            now = time.monotonic()
+            for i, ref in enumerate(rows):
+                self.faults.offer(now, ("reference", t0_ns + i * period_ns, ref, 0.0))
+            self._release(now)
+            return
+        for i, ref in enumerate(rows):
+            t_ns = t0_ns + i * period_ns
+            if self._stamp_ok(t_ns, "reference_block") and t_ns > self._last_ns:
+                self._refs[t_ns] = ref
+        self._answer()
 
     def _on_state(self, raw: bytes) -> None:
         if not self.admit("state", "state", raw):

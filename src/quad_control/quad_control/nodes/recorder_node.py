@@ -91,8 +91,11 @@ TOPIC_TYPES: dict[str, tuple[Any, str]] = {
 #: Recorded topics without a codec layout: checked by decoding, no run tag, optional.
 DIAGNOSTICS_T = "diagnostic_msgs/msg/DiagnosticArray"
 TOPIC_TYPES[diagnostics.TOPIC] = (DiagnosticArray, DIAGNOSTICS_T)
+#: The loop topics as the graph publishes them by default (output block: the reference
+#: and the disturbance in blocks), plant_status and /diagnostics.
 DEFAULT_TOPICS = (
-    f"state,reference,disturbance,control_input,controller_status,plant_status,{diagnostics.TOPIC}"
+    "state,reference_block,disturbance_block,control_input,controller_status,plant_status,"
+    f"{diagnostics.TOPIC}"
 )
 #: QoS profile our publishers offer per recorded topic (LOOP_QOS for the others).
 PUBLISHER_QOS: dict[str, QoSProfile] = {"/clock": CLOCK_QOS, diagnostics.TOPIC: diagnostics.QOS}

@@ -1,16 +1,19 @@
-"""reference_node: publishes ``reference`` (quad_interfaces/AttitudeAltitudeReference) for the
-configured scenario (:class:`quad_control.core.reference.Reference`) on the control grid,
-driven by the plant's ``state`` and published ``lookahead`` steps ahead (``SchedulePublisher``)
-so the controller holds reference(t_k) before state(t_k) arrives.
+"""reference_node: publishes the configured scenario's reference
+(:class:`quad_control.core.reference.Reference`) on the control grid, driven by the plant's
+``state`` and published ``lookahead`` steps ahead (``SchedulePublisher``) so the controller
+holds reference(t_k) before state(t_k) arrives: ``reference_block``
+(quad_interfaces/AttitudeAltitudeReferenceBlock, one per ``lookahead`` steps; the default) or,
+with ``output: sample``, ``reference`` (AttitudeAltitudeReference, one per step).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from quad_common.conversions import pack_reference, seconds
+import numpy as np
+
+from quad_common.conversions import pack_reference, pack_reference_block, seconds
 from quad_common.node_common import main_for
-from quad_common.qos import LOOP_QOS
 from quad_common.schedule import SchedulePublisher
 from quad_common.schema import Field
 from quad_control.core.reference import (
@@ -19,7 +22,7 @@ from quad_control.core.reference import (
     Reference,
     make_reference_params,
 )
-from quad_interfaces.msg import AttitudeAltitudeReference
+from quad_interfaces.msg import AttitudeAltitudeReference, AttitudeAltitudeReferenceBlock
 
 
 def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
@@ -30,7 +33,7 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
 
 
 class ReferenceNode(SchedulePublisher):
-    """Scenario reference, one message per control step."""
+    """Scenario reference, one sample per control step (in blocks by default)."""
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
@@ -38,11 +41,17 @@ class ReferenceNode(SchedulePublisher):
             self.declare_model("reference", REFERENCE_SCHEMA, make_reference_params)
         )
         self.model.sample(0.0)  # compile the numba kernel before the run starts
-        self.publisher = self.create_publisher(AttitudeAltitudeReference, "reference", LOOP_QOS)
+        self.create_output("reference", AttitudeAltitudeReference, AttitudeAltitudeReferenceBlock)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
 
-    def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
-        return pack_reference(self.model.sample(seconds(t_ns)), stamp_ns, j)
+    def sample(self, t_ns: int) -> np.ndarray:
+        return self.model.sample(seconds(t_ns))
+
+    def pack_sample(self, row: np.ndarray, stamp_ns: int, j: int) -> bytes:
+        return pack_reference(row, stamp_ns, j)
+
+    def pack_block(self, rows: np.ndarray, stamp_ns: int, j: int, period_ns: int) -> bytes:
+        return pack_reference_block(rows, stamp_ns, j, period_ns)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,25 +1,35 @@
-"""disturbance_node: publishes ``disturbance`` (quad_interfaces/Disturbance) on the control
-grid, from :class:`quad_sim.core.disturbance.Disturbance` built from the component groups its
-parameters list (``gust.*``, ``lumped.*``, ``turbulence.*``, ``wind_shear.*``, ...; none: zero).
+"""disturbance_node: publishes ``disturbance_block`` (quad_interfaces/DisturbanceBlock, one per
+``lookahead`` steps; the default) or, with ``output: sample``,
+``disturbance`` (quad_interfaces/Disturbance, one per step) on the control grid, from
+:class:`quad_sim.core.disturbance.Disturbance` built from the component groups its parameters
+list (``gust.*``, ``lumped.*``, ``turbulence.*``, ``wind_shear.*``, ...; none: zero).
 
 A function of time only is published ahead of the plant (``SchedulePublisher``): each step's
 disturbance is sampled once, in step order, like the in-process runner's ``sample_many``.
 With a component that reads the vehicle's state (``uses_state``, e.g. ``wind_shear``) the
 node instead answers every ``state(t_k)`` of its run with d(t_k, x_k), as the runner samples
-step by step (in lockstep the plant waits for that answer; in real time it holds the last one).
+step by step (in lockstep the plant waits for that answer; in real time it holds the last one);
+in block output each answer is a block of one sample.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from quad_common.conversions import pack_disturbance, seconds, unpack_state, with_run_tag
+import numpy as np
+
+from quad_common.conversions import (
+    pack_disturbance,
+    pack_disturbance_block,
+    seconds,
+    unpack_state,
+)
 from quad_common.layout import STATE_SIZE
 from quad_common.node_common import main_for
-from quad_common.qos import LOOP_QOS
 from quad_common.schedule import SchedulePublisher
 from quad_common.schema import Field
 from quad_interfaces.msg import Disturbance as DisturbanceMsg
+from quad_interfaces.msg import DisturbanceBlock
 from quad_sim.core.disturbance import (
     COMPONENTS,
     DISTURBANCE_NODE,
@@ -42,7 +52,7 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
 
 
 class DisturbanceNode(SchedulePublisher):
-    """Seeded disturbance samples, one per control step."""
+    """Seeded disturbance samples, one per control step (in blocks by default)."""
 
     def __init__(self) -> None:
         super().__init__(DISTURBANCE_NODE)
@@ -58,7 +68,7 @@ class DisturbanceNode(SchedulePublisher):
         state = None if not self.model.uses_state else [0.0] * STATE_SIZE
         self.model.sample(0.0, state)  # compile/warm up now; reset() restarts the sequences
         self.model.reset()
-        self.publisher = self.create_publisher(DisturbanceMsg, "disturbance", LOOP_QOS)
+        self.create_output("disturbance", DisturbanceMsg, DisturbanceBlock)
         self._last_k = -1  # newest step answered (state-reading components)
         self.start_schedule(
             self.par.params["schedule"],
@@ -66,8 +76,14 @@ class DisturbanceNode(SchedulePublisher):
             on_state=self._on_state if self.model.uses_state else None,
         )
 
-    def message(self, j: int, t_ns: int, stamp_ns: int) -> bytes:
-        return pack_disturbance(self.model.sample(seconds(t_ns)), stamp_ns, j)
+    def sample(self, t_ns: int) -> np.ndarray:
+        return self.model.sample(seconds(t_ns))
+
+    def pack_sample(self, row: np.ndarray, stamp_ns: int, j: int) -> bytes:
+        return pack_disturbance(row, stamp_ns, j)
+
+    def pack_block(self, rows: np.ndarray, stamp_ns: int, j: int, period_ns: int) -> bytes:
+        return pack_disturbance_block(rows, stamp_ns, j, period_ns)
 
     def _on_state(self, raw: bytes) -> None:
         """State-reading components: d(t_k, x_k) for this run's state(t_k), once per step,
@@ -79,9 +95,7 @@ class DisturbanceNode(SchedulePublisher):
         if k is None or k <= self._last_k:  # off the grid, or a repeat (or older): answered
             return
         self._last_k = k
-        d = self.model.sample(seconds(k * self.period_ns), x)
-        self.publisher.publish(with_run_tag(pack_disturbance(d, t_ns, k), self.run_tag))
-        self.next_j += 1
+        self.publish_samples(k, [self.model.sample(seconds(k * self.period_ns), x)])
 
 
 def main(args: list[str] | None = None) -> int:

@@ -2,9 +2,12 @@
 
 Publishes ``state`` (QuadState), ``odom`` (nav_msgs/Odometry, world -> base_link),
 ``plant_status`` (PlantStatus: health counters) and (``clock.mode: publish``) ``/clock``;
-subscribes ``control_input`` and ``disturbance``. :class:`PlantNode` holds what both time
-modes share (parameters, topics, input validation, one integrated control period, state and status
-publication, the summary); the mode is a strategy, :class:`Lockstep` or :class:`RealTime`.
+subscribes ``control_input`` and the disturbance in either form (interface version 2):
+``disturbance`` (Disturbance, one per step) or ``disturbance_block`` (DisturbanceBlock,
+several steps per message; each sample counts as the Disturbance it stands for).
+:class:`PlantNode` holds what both time modes share (parameters, topics, input validation,
+one integrated control period, state and status publication, the summary); the mode is a
+strategy, :class:`Lockstep` or :class:`RealTime`.
 
 Lockstep (``mode: lockstep``, default), step k = 0 .. K-1, t_k = k * control_period:
 publish state(t_k); wait until control_input and disturbance stamped t_k are both held;
@@ -72,6 +75,7 @@ from quad_common.conversions import (
     pack_state,
     state_to_odometry,
     unpack_disturbance,
+    unpack_disturbance_block,
     unpack_input,
     with_run_tag,
 )
@@ -88,7 +92,13 @@ from quad_common.qos import CLOCK_QOS, LOOP_QOS
 from quad_common.ros_params import NodeParameters, ParamGroup
 from quad_common.schema import ConfigError, Field
 from quad_common.vehicle import VEHICLE_SCHEMA, make_vehicle
-from quad_interfaces.msg import ControlInput, Disturbance, PlantStatus, QuadState
+from quad_interfaces.msg import (
+    ControlInput,
+    Disturbance,
+    DisturbanceBlock,
+    PlantStatus,
+    QuadState,
+)
 from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
 from quad_sim.nodes.plant_diagnostics import PlantDiagnostics
 
@@ -309,8 +319,12 @@ class PlantNode(GraphNode):
         self.input_sub = self.create_subscription(
             ControlInput, "control_input", self._on_input, LOOP_QOS, raw=True
         )
+        # Either form of the disturbance (interface version 2): per step, or in blocks.
         self.dist_sub = self.create_subscription(
             Disturbance, "disturbance", self._on_dist, LOOP_QOS, raw=True
+        )
+        self.dist_block_sub = self.create_subscription(
+            DisturbanceBlock, "disturbance_block", self._on_dist_block, LOOP_QOS, raw=True
         )
         self._u = np.zeros((1, 4))  # control input held over the next period
         self._d = np.zeros((1, DIST_SIZE))  # disturbance held over the next period
@@ -364,8 +378,11 @@ class PlantNode(GraphNode):
                     lambda: self.run_publishers(self.input_sub, 1),
                 ),
                 (
-                    "topic 'disturbance': no publisher matched (disturbance_node not running?)",
-                    lambda: self.run_publishers(self.dist_sub, 1),
+                    "topic 'disturbance' or 'disturbance_block': no publisher matched "
+                    "(disturbance_node not running?)",
+                    lambda: any(
+                        self.run_publishers(sub, 1) for sub in (self.dist_sub, self.dist_block_sub)
+                    ),
                 ),
             ],
             timeout=graph["graph.match_timeout"],
@@ -525,6 +542,16 @@ class PlantNode(GraphNode):
         t_ns, d = unpack_disturbance(raw)
         if self._valid("disturbance", d):
             self.time_mode.on_dist(t_ns, d)
+
+    def _on_dist_block(self, raw: bytes) -> None:
+        """A DisturbanceBlock: each sample as a Disturbance stamped t_0 + i * period_ns (a
+        block with a non-finite or implausible sample is refused whole)."""
+        if not self._admitted("disturbance_block", "disturbance_block", raw):
+            return
+        t_ns, _, period_ns, rows = unpack_disturbance_block(raw)
+        if self._valid("disturbance", rows):
+            for i, d in enumerate(rows):
+                self.time_mode.on_dist(t_ns + i * period_ns, d)
 
     def _integrate(self, u: np.ndarray) -> bool:
         """One control period with ``u`` [1,4] and the disturbance held; False when the
