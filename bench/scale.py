@@ -34,7 +34,9 @@ order, and prints steps/s and each graph row's share of the floor measured in th
 graph row twice per round, first with the Python packages of git revision REV (extracted
 from git, searched first on PYTHONPATH: messages and config stay the installed ones), then
 with this tree's: before and after in one run, under the same load, and says whether the
-two bags of each row hold the same messages bit for bit. ``--cpu`` prints the
+two bags of each row hold the same messages bit for bit (and, where they do not, as across
+the reference and disturbance blocks of interface version 2, whether they decode to the same
+run: ``read_run``'s arrays bit for bit). ``--cpu`` prints the
 CPU per lockstep step of each process of the multi-process row (a run of ``--duration`` s
 minus one of a fifth of it, divided by the steps between: start-up cancels out).
 """
@@ -387,6 +389,27 @@ def floor_rows(
     return 0
 
 
+def same_runs(old: Path, new: Path) -> str:
+    """Whether two bags decode to the same run (``read_run``: stamps, x, ref, u, dist and the
+    status arrays but the measured compute time), bit for bit: the comparison across a
+    message change such as the reference in blocks (interface version 2)."""
+    from quad_control.bagio import read_run
+
+    a, b = read_run(old), read_run(new)
+    fields = ("t_ns", "x", "ref", "u", "dist")
+    differ = [f for f in fields if not np.array_equal(getattr(a, f), getattr(b, f))]
+    keys = sorted(set(a.status or {}) | set(b.status or {}))
+    differ += [
+        f"status.{k}"
+        for k in keys
+        if k != "compute_time_us"
+        and not np.array_equal((a.status or {}).get(k), (b.status or {}).get(k))
+    ]
+    if differ:
+        return f"decoded runs differ on {', '.join(differ)}"
+    return f"decoded runs identical, bit for bit ({', '.join(fields)}, status)"
+
+
 def same_bags(old: Path, new: Path) -> str:
     """Whether two bags hold the same messages: per topic the count and SHA-256 of (bag
     time, payload) as scripts/behaviour_fingerprint.py digests them (wall-clock topics and
@@ -399,7 +422,7 @@ def same_bags(old: Path, new: Path) -> str:
     a, b = bag_digests(old, typestore()), bag_digests(new, typestore())
     differ = [t for t in sorted(set(a) | set(b)) if a.get(t) != b.get(t)]
     if differ:
-        return f"bags differ on {', '.join(differ)}"
+        return f"bags differ on {', '.join(differ)}; {same_runs(old, new)}"
     counts = ", ".join(f"{t} {d['count']}" for t, d in a.items())
     return f"bags identical, bit for bit, on every topic ({counts})"
 

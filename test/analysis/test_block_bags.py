@@ -96,3 +96,28 @@ def test_an_impossible_block_count_is_corrupt_data(tmp_path: Path, count: int) -
     if count == 0:  # bagcheck reads count and period only: it sees count 0, not 51
         with pytest.raises(bagio.BagError, match="corrupt bag data: /reference_block"):
             check_bag(bag, states=N)
+
+
+def test_the_sparse_state_progress_is_no_loss_but_a_foreign_copy_is(tmp_path: Path) -> None:
+    """``state_progress`` (the plant's state every 10 steps and the last, recorded on
+    request) has gaps by design: bagcheck counts none; another publisher's message on it
+    (same sequence, other bytes) is still foreign."""
+    res = first_order_run(k=N)
+    ok = bagio.BagRecorder(tmp_path / "progress")
+    foreign = bagio.BagRecorder(tmp_path / "foreign")
+    for rec in (ok, foreign):
+        for i in [*range(0, N, 10), N - 1]:
+            t = int(res.t_ns[i])
+            raw = pack_state(res.x[i], res.euler_rates[i], t, i)
+            rec.write_raw("/state", bagio.STATE_T, t, raw)
+            rec.write_raw("/state_progress", bagio.STATE_T, t, raw)
+    foreign.write_raw(
+        "/state_progress", bagio.STATE_T, 0, pack_state(res.x[1], res.euler_rates[1], 0, 0)
+    )
+    ok.close()
+    foreign.close()
+    problems = check_bag(tmp_path / "progress", states=N).problems
+    # /state itself is sparse here (this bag has only the progress steps): its loss counts
+    assert problems == [f"/state lost {N - len(range(0, N, 10)) - 1} (31 of {N})"], problems
+    problems = check_bag(tmp_path / "foreign", states=N).problems
+    assert "/state_progress foreign 1" in problems, problems

@@ -404,9 +404,14 @@ def test_fuzz_plant_node_realtime(processes, ros_env, rclpy_context, tmp_path):
     peer.node.destroy_node()
 
 
+#: The topic the schedule publishers follow by default (plant_node progress_every).
+PROGRESS = "state_progress"
+
+
 @pytest.mark.parametrize("exe", ["reference_node", "disturbance_node"])
 def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, request):
-    """reference_node / disturbance_node follow the plant's state stamps: after a state
+    """reference_node / disturbance_node follow the plant's state stamps (on
+    ``state_progress``, their default ``follow``): after a state
     stamped 0 (the plant's step 0: the epoch), 1200 fuzzed states (huge stamps included)
     must neither hang them (a huge stamp must not make them publish
     billions of catch-up messages) nor produce a non-finite output. What they publish is
@@ -431,17 +436,21 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
         exe,
         node_param_files("case2_gust", "bstc", exe),
         # per-step output: the messages counted are the grid's steps
-        ["-p", f"lookahead:={LOOKAHEAD}", "-p", "control_period:=0.001", "-p", "output:=sample"],
+        [
+            *("-p", f"lookahead:={LOOKAHEAD}", "-p", "control_period:=0.001"),
+            *("-p", "output:=sample"),
+        ],
     )
-    peer = TopicPeer(rclpy_context, {"state": QuadState}, {topic: msg_type}, name="fuzz_peer")
+    # The default follow: the plant's progress topic (every N-th state), fuzzed here.
+    peer = TopicPeer(rclpy_context, {PROGRESS: QuadState}, {topic: msg_type}, name="fuzz_peer")
     peer.spin_until(
-        lambda: peer.pub["state"].get_subscription_count() >= 1,
+        lambda: peer.pub[PROGRESS].get_subscription_count() >= 1,
         WAIT_S,
         f"{exe}'s state subscription; {proc.describe()}",
     )
     # The plant's step 0 first: the time model takes a schedule publisher's epoch from the
     # first state it sees (docs/interfaces.md), here 0, so the grid below is j * 1 ms.
-    peer.pub["state"].publish(state_to_msg(np.zeros(16), np.zeros(3), 0, 0))
+    peer.pub[PROGRESS].publish(state_to_msg(np.zeros(16), np.zeros(3), 0, 0))
     peer.spin_until(
         lambda: len(peer.got[topic]) >= block_end(0),
         WAIT_S,
@@ -456,7 +465,7 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
     def send(batch):
         for step, xs in batch:
             stamp = clock(step)
-            peer.pub["state"].publish(make_state(xs, stamp))
+            peer.pub[PROGRESS].publish(make_state(xs, stamp))
             sent["state"] += 1
             k, off = divmod(stamp_ns(stamp), 1_000_000)
             if not off:
@@ -477,7 +486,7 @@ def test_fuzz_schedule_publishers(exe, processes, ros_env, rclpy_context, reques
     while k < k_probe:
         k = min(k + 5000, k_probe)
         want = block_end(k)
-        peer.pub["state"].publish(state_to_msg(np.zeros(16), np.zeros(3), k * 1_000_000, 0))
+        peer.pub[PROGRESS].publish(state_to_msg(np.zeros(16), np.zeros(3), k * 1_000_000, 0))
         peer.spin_until(
             lambda want=want: len(peer.got[topic]) >= want,
             WAIT_S,

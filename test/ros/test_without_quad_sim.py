@@ -113,7 +113,7 @@ def test_controller_reference_and_recorder_nodes_run_without_quad_sim(
     expected = load_run(CASE, law).controller
     bag = tmp_path / "bag"
     # The vehicle side's topics (no plant_status, no disturbance: no simulator publishes).
-    topics = "state,reference,control_input,controller_status"
+    topics = "state,reference_block,control_input,controller_status"
     recorder = start_node(
         processes,
         env,
@@ -127,6 +127,7 @@ def test_controller_reference_and_recorder_nodes_run_without_quad_sim(
         "quad_control",
         "reference_node",
         node_param_files(CASE, law, "reference_node"),
+        ["-p", "follow:=state"],  # the test's plant publishes no state_progress
     )
     controller = start_node(
         processes, env, "quad_control", f"{law}_node", node_param_files(CASE, law, "controller")

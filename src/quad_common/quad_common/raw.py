@@ -366,6 +366,7 @@ KIND_TYPES = {
 #: Topic (relative name) -> layout kind.
 TOPIC_KINDS = {
     "state": "state",
+    "state_progress": "state",
     "reference": "reference",
     "disturbance": "disturbance",
     "reference_block": "reference_block",

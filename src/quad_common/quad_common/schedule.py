@@ -13,6 +13,8 @@ from quad_common.schema import ConfigError, Field
 
 #: ``output`` values: one message per step, or one block message per lookahead.
 OUTPUTS = ("block", "sample")
+#: ``follow`` values: the plant's every N-th state (progress_every), or every state.
+FOLLOW = ("state_progress", "state")
 
 SCHEDULE_SCHEMA: tuple[Field, ...] = (
     Field(
@@ -43,6 +45,16 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
         f"DisturbanceBlock) per lookahead steps (lookahead <= {BLOCK_CAPACITY}); sample = one "
         "per-step message (AttitudeAltitudeReference, Disturbance) per step on <topic>",
         choices=OUTPUTS,
+        read_only=True,
+    ),
+    Field(
+        "follow",
+        str,
+        "state_progress",
+        "the plant's topic whose states pace this node: state_progress = every N-th state "
+        "(plant_node progress_every, N <= lookahead), state = every state (any other plant; "
+        "one more reader of every state). A state-reading disturbance always follows state",
+        choices=FOLLOW,
         read_only=True,
     ),
     Field(
@@ -152,6 +164,10 @@ class SchedulePublisher(GraphNode):
         self.next_j = 0
         self.newest_k = -1
         self.epoch_ns: int | None = None  # stamp of step 0 (the first state seen), ns
+        # The topic followed (a state-reading disturbance answers every state).
+        self.follow = "state" if on_state is not None else schedule["follow"]
+        self._last_seen: int | None = None  # newest stamp followed so far, ns
+        self._widest_gap = 0  # most steps between two consecutive states followed
         self.flush_on_exit(self.publisher)
         topic = self.publisher.topic_name
         self._probe = None
@@ -162,7 +178,7 @@ class SchedulePublisher(GraphNode):
             probe = self.polled_subscription(
                 "state_probe",
                 QuadState,
-                "state",
+                self.follow,
                 LOOP_QOS,
                 None if on_state is None else self._timed(on_state),
             )
@@ -171,7 +187,7 @@ class SchedulePublisher(GraphNode):
                 self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
             else:
                 self.helper_node("state_probe").executor = self.executor
-            self.get_logger().info(f"{topic} matched; following state")
+            self.get_logger().info(f"{topic} matched; following {self.follow}")
 
         self.when_connected(
             [
@@ -189,16 +205,14 @@ class SchedulePublisher(GraphNode):
         """Take the newest state (if any) and publish the blocks it calls for."""
         if self._probe is None:
             return
-        t_ns = None  # newest stamp of this run's well-formed states queued since the last poll
-        first = None  # oldest of them
-        admit = self.admit
+        stamps = []  # this run's well-formed states queued since the last poll
+        admit, topic = self.admit, self.follow
         for raw in take_raw(self._probe):
-            if admit("state", "state", raw):
-                stamp = header_ns(raw)
-                t_ns = stamp if t_ns is None else max(t_ns, stamp)
-                first = stamp if first is None else min(first, stamp)
-        if t_ns is None:
+            if admit(topic, "state", raw):
+                stamps.append(header_ns(raw))
+        if not stamps:
             return
+        t_ns, first = max(stamps), min(stamps)
         k = self.step_of(t_ns, first)
         if k is None:
             return
@@ -211,6 +225,7 @@ class SchedulePublisher(GraphNode):
                 throttle_duration_sec=5.0,
             )
             return
+        self._note_gaps(stamps, t_ns)
         self.newest_k = max(self.newest_k, k)
         limit = (self.newest_k // self.lookahead + 2) * self.lookahead
         while self.next_j < limit:
@@ -242,6 +257,32 @@ class SchedulePublisher(GraphNode):
                 self.publisher.publish(with_run_tag(raw, tag))
         self.next_j = j + len(rows)
 
+    def _note_gaps(self, stamps: list[int], newest: int) -> None:
+        """The widest step gap between consecutive followed states (every state seen, in
+        stamp order, whatever the polls coalesce; only stamps on the grid between the epoch
+        and ``newest``, a stamp already checked); one error when it exceeds the lookahead:
+        the plant's progress_every is larger, and a lockstep plant may then wait for a
+        sample this node publishes only after the next progress (a step timeout)."""
+        if self.follow == "state" or self.epoch_ns is None:
+            return
+        epoch, period = self.epoch_ns, self.period_ns
+        ordered = sorted({t for t in stamps if epoch <= t <= newest and (t - epoch) % period == 0})
+        if not ordered:
+            return
+        if self._last_seen is not None:
+            ordered = [self._last_seen, *(t for t in ordered if t > self._last_seen)]
+        self._last_seen = ordered[-1]
+        widest = max((b - a for a, b in zip(ordered, ordered[1:])), default=0)
+        gap = widest // self.period_ns
+        if gap > self._widest_gap:
+            self._widest_gap = gap
+            if gap > self.lookahead:
+                self.get_logger().error(
+                    f"state_progress comes every {gap} steps, more than lookahead "
+                    f"{self.lookahead}: a lockstep plant may wait for samples published "
+                    "only after the next one (set the plant's progress_every <= lookahead)"
+                )
+
     def step_of(self, t_ns: int, first: int | None = None) -> int | None:
         """Grid step of a state stamped ``t_ns`` (ns): (t_ns - epoch) / control_period; the
         epoch is taken from the first call (``first``: the oldest stamp seen with it, else
@@ -267,7 +308,9 @@ class SchedulePublisher(GraphNode):
         """Flush (GraphNode), then one line: the states the probe refused."""
         super().before_exit(ack_timeout)
         published = getattr(self, "next_j", 0)
-        self.get_logger().info(f"{published} published; state refused {self.refused_text()}")
+        self.get_logger().info(
+            f"{published} samples published; state refused {self.refused_text()}"
+        )
 
     def sample(self, t_ns: int) -> Any:
         """The model's sample (a core row) at scenario time ``t_ns`` (ns from the epoch);

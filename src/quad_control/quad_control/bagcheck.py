@@ -11,6 +11,7 @@ when, on every recorded topic with a ``sequence`` field (the quad_interfaces typ
   a ``controller_status`` published for every K-th step only (``output.status_every`` K, read
   from its sequence numbers: :func:`quad_control.bagio.decimation`) has ceil(N / K), the
   multiples of K;
+  (``state_progress``, a sparse copy of ``state``, has gaps by design: not counted);
 - no **duplicated** messages: a (block) sequence number twice with the same bytes;
 - no **foreign** messages: a sequence number twice with different bytes (another publisher
   on the topic; with graph.run_id the nodes refuse those, so only a run without one shows
@@ -54,6 +55,11 @@ EXIT_INCOMPLETE = 3
 _SEC, _NANOSEC = "header.stamp.sec", "header.stamp.nanosec"
 #: Topics with exactly one message per plant step in lockstep (by type).
 ONE_PER_STEP = (STATE_T, CONTROL_T, STATUS_T)
+#: Topics (last name) that copy some of another topic's messages: the plant's
+#: ``state_progress`` (its state every progress_every steps and the last). Only their
+#: duplicated and foreign messages count; the gaps between their sequence numbers are
+#: by design.
+SPARSE_COPIES = ("state_progress",)
 
 
 @dataclass
@@ -166,8 +172,10 @@ def check_bag(
                 for i in np.flatnonzero(seq == number)
             }
             foreign += len(digests) - 1
-        check = TopicCheck(topic, int(seq.size), loss.lost, max(extra - foreign, 0), foreign)
-        if steps is not None and types[topic] in ONE_PER_STEP:
+        sparse = topic.rsplit("/", 1)[-1] in SPARSE_COPIES
+        lost = 0 if sparse else loss.lost
+        check = TopicCheck(topic, int(seq.size), lost, max(extra - foreign, 0), foreign)
+        if steps is not None and types[topic] in ONE_PER_STEP and not sparse:
             stride = expected_stride(types[topic], seq)
             check.expected = -(-steps // stride)  # the multiples of the stride below steps
             check.lost = max(check.expected - int(numbers.size), check.lost)

@@ -137,8 +137,8 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         "lockstep.state_subscribers",
         int,
         3,
-        "matched subscriptions to state required before step 0 (controller, reference, "
-        "disturbance, + 1 per recorder)",
+        "matched subscriptions to state and state_progress (together) required before step 0 "
+        "(controller, reference, disturbance, + 1 per recorder)",
         low=0,
         high=1000,
         read_only=True,
@@ -210,6 +210,17 @@ PLANT_NODE_SCHEMA: tuple[Field, ...] = (
         low=0.0,
         low_open=True,
         high=60.0,
+        read_only=True,
+    ),
+    Field(
+        "progress_every",
+        int,
+        10,
+        "also publish the state on 'state_progress' for every N-th step published (steps "
+        "0, N, 2N, ... and the last): the reference and disturbance nodes follow that instead "
+        "of every state (follow: state_progress; N must not exceed their lookahead); 0: none",
+        low=0,
+        high=1000,
         read_only=True,
     ),
     Field(
@@ -305,6 +316,14 @@ class PlantNode(GraphNode):
         self.steps = round(pparams.duration * 1e9) // self.period_ns
 
         self.state_pub = self.create_publisher(QuadState, "state", LOOP_QOS)
+        # The plant's progress for the schedule nodes: the same state, every N-th step only.
+        self.progress_every = node["progress_every"]
+        self.progress_pub = (
+            self.create_publisher(QuadState, "state_progress", LOOP_QOS)
+            if self.progress_every
+            else None
+        )
+        self._next_progress_k = 0  # first step whose published state also goes to progress
         self.odom_pub = self.create_publisher(Odometry, "odom", LOOP_QOS)
         self.clock_pub = (
             self.create_publisher(Clock, "/clock", CLOCK_QOS)
@@ -313,7 +332,17 @@ class PlantNode(GraphNode):
         )
         self.status_pub = self.create_publisher(PlantStatus, "plant_status", LOOP_QOS)
         self.flush_on_exit(
-            *(p for p in (self.state_pub, self.odom_pub, self.clock_pub, self.status_pub) if p)
+            *(
+                p
+                for p in (
+                    self.state_pub,
+                    self.progress_pub,
+                    self.odom_pub,
+                    self.clock_pub,
+                    self.status_pub,
+                )
+                if p
+            )
         )
         # raw: the hot path takes and sends CDR bytes (quad_common.conversions.pack_*/unpack_*)
         self.input_sub = self.create_subscription(
@@ -354,8 +383,8 @@ class PlantNode(GraphNode):
         if peers:
             state_conditions = [
                 (
-                    f"topic 'state': no matched subscription of node {peer}",
-                    lambda peer=peer: peer in self.subscribed_peers(self.state_pub, len(peers)),
+                    f"topic 'state' or 'state_progress': no matched subscription of node {peer}",
+                    lambda peer=peer: peer in self._state_peers(len(peers)),
                 )
                 for peer in peers
             ]
@@ -363,9 +392,9 @@ class PlantNode(GraphNode):
         else:
             state_conditions = [
                 (
-                    f"topic 'state': fewer than {need} matched subscribers "
-                    "(controller, reference, disturbance, recorder)",
-                    lambda: self.run_subscriptions(self.state_pub, need),
+                    f"topics 'state' and 'state_progress': fewer than {need} matched "
+                    "subscribers (controller, reference, disturbance, recorder)",
+                    lambda: self._state_subscriptions(need),
                 )
             ]
             waiting_for = f"{need} state subscribers"
@@ -411,6 +440,24 @@ class PlantNode(GraphNode):
                 "follow|system"
             )
 
+    def _state_peers(self, need: int) -> set[str]:
+        """Nodes of this run holding a matched subscription of ``state`` or of
+        ``state_progress`` (the schedule nodes' probes follow the latter)."""
+        peers = self.subscribed_peers(self.state_pub, 1)
+        if self.progress_pub is not None:
+            peers = peers | self.subscribed_peers(self.progress_pub, 1)
+        return peers if len(peers) >= need else set()
+
+    def _state_subscriptions(self, need: int) -> bool:
+        """``need`` matched subscriptions of this run over ``state`` and ``state_progress``."""
+        if self.progress_pub is None:
+            return self.run_subscriptions(self.state_pub, need)
+        return any(
+            self.run_subscriptions(self.state_pub, on_state)
+            and self.run_subscriptions(self.progress_pub, need - on_state)
+            for on_state in range(need + 1)
+        )
+
     def _t_ns(self, k: int) -> int:
         """Stamp of step ``k``, ns: epoch + k * period (the time model, docs/interfaces.md)."""
         return self.epoch_ns + k * self.period_ns
@@ -420,7 +467,13 @@ class PlantNode(GraphNode):
         msg = pack_state(self.plant.x[0], self.plant.euler_rates()[0], t_ns, self.published)
         self.published += 1
         self._published_at = time.perf_counter()
-        self.state_pub.publish(with_run_tag(msg, self.run_tag))
+        tagged = with_run_tag(msg, self.run_tag)
+        self.state_pub.publish(tagged)
+        if self.progress_pub is not None and (
+            self.k >= self._next_progress_k or self.k == self.steps - 1
+        ):
+            self.progress_pub.publish(tagged)
+            self._next_progress_k = (self.k // self.progress_every + 1) * self.progress_every
         if self.clock_pub is not None and self.clock_pub.get_subscription_count():
             # Not tagged: Clock is a fixed-size type, Fast DDS refuses a longer payload.
             self.clock_pub.publish(clock_msg(t_ns))
