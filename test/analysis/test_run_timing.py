@@ -29,8 +29,8 @@ def test_plant_log_gives_waiting_and_loop(tmp_path):
     run = RunTiming("paper/case1_climb/bstc", 29.8, t)
     assert run.start_stop_s == pytest.approx(29.8 - 5.072 - 14.890, abs=1e-3)
     rows = timing_table([run, run])
-    assert rows[2] == "| paper/case1_climb/bstc | 29.8 | 9.8 | 5.1 | 14.9 | 1.34 |"
-    assert rows[-1] == "| total | 59.6 | 19.7 | 10.1 | 29.8 | 1.34 |"
+    assert rows[2] == "| paper/case1_climb/bstc | 29.8 | 9.8 | 5.1 | 14.89 | 1.34 |"
+    assert rows[-1] == "| total | 59.6 | 19.7 | 10.1 | 29.78 | 1.34 |"
     assert timing_line([run]).startswith("1 runs, 20 s simulated in 29.8 s of run wall time")
 
 

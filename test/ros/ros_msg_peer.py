@@ -28,6 +28,8 @@ TYPE_NAMES = (
     "ControlInput",
     "AttitudeAltitudeReference",
     "Disturbance",
+    "AttitudeAltitudeReferenceBlock",
+    "DisturbanceBlock",
     "ControllerStatus",
     "PlantStatus",
 )

@@ -153,7 +153,9 @@ def test_split_graph_over_veth_equals_runner_and_stays_on_the_link(
     )
     assert m, done.stdout
     a_tx, a_rx, b_tx, b_rx, multicast = map(int, m.groups())
-    assert a_rx >= 4 * STEPS and b_rx >= STEPS, done.stdout
+    # every step: control_input to the plant and to the recorder (A), state to the controller
+    # (B); the reference and disturbance go in blocks (interface version 2)
+    assert a_rx >= 2 * STEPS and b_rx >= STEPS, done.stdout
     assert (a_tx, a_rx) == (b_rx, b_tx), "a veth pair delivers what the other end sends"
     assert multicast == 0
     link = a_rx + b_rx

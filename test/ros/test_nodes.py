@@ -283,7 +283,7 @@ def test_disturbance_node_answers_each_state_with_the_wind_shear_there(
     assert sorted(got) == [0, 1_000_000, 2_000_000], sorted(got)
     assert all(len(v) == 1 for v in got.values()), {k: len(v) for k, v in got.items()}
     assert proc.stop(WAIT_S) == 0, proc.describe()
-    assert "3 published" in proc.stderr_text, proc.describe()
+    assert "3 samples published" in proc.stderr_text, proc.describe()
     node.destroy_node()
 
 

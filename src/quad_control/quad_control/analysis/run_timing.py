@@ -79,11 +79,11 @@ def timing_table(runs: Sequence[RunTiming]) -> list[str]:
     for r in runs:
         lines.append(
             f"| {r.name} | {r.wall_s:.1f} | {r.start_stop_s:.1f} | {r.plant.waiting_s:.1f} | "
-            f"{r.plant.loop_s:.1f} | {r.plant.simulated_s / max(r.plant.loop_s, 1e-9):.2f} |"
+            f"{r.plant.loop_s:.2f} | {r.plant.simulated_s / max(r.plant.loop_s, 1e-9):.2f} |"
         )
     wall, start_stop, waiting, loop, sim = _totals(runs)
     lines.append(
-        f"| total | {wall:.1f} | {start_stop:.1f} | {waiting:.1f} | {loop:.1f} | "
+        f"| total | {wall:.1f} | {start_stop:.1f} | {waiting:.1f} | {loop:.2f} | "
         f"{sim / max(loop, 1e-9):.2f} |"
     )
     return lines
