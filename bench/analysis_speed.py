@@ -4,8 +4,11 @@ Loads ``bagio/read.py`` and ``bagcheck.py`` of git revision ``--rev`` (default: 
 commit before :mod:`quad_control.bagio.batch`; rosbags' per-message iteration and the
 codec's per-message layouts) as temporary modules and times, side by side in one run:
 
-- ``read_run`` and ``check_bag`` of the recorded bag ``BAG``, old and new, with the check
-  that both give bit-identical arrays (every field of RunData / BagCheck);
+- ``read_run`` of the recorded bag ``BAG``; ``read_run`` and ``check_bag`` old and new, with
+  the check that both give bit-identical arrays (every field of RunData / BagCheck), on its
+  per-step copy (the old reader predates the block topics of interface version 2: the copy
+  writes each block's samples as the per-step messages they stand for, and reads to the
+  same arrays as the bag);
 - the decoding alone: every topic's messages -> column arrays of every field, the bag
   opened once beforehand (the per-file open cost left out);
 - the growth with bag length: the new ``read_run`` on synthetic bags of 20 s and
@@ -75,8 +78,55 @@ def identical(a: object, b: object) -> bool:
     return a == b
 
 
+def per_step_copy(bag: Path, dest: Path) -> Path:
+    """``bag`` with its block topics (interface version 2: ``reference_block``,
+    ``disturbance_block``) written as the per-step messages they stand for (version 1:
+    ``reference``, ``disturbance``; sample i stamped and sequenced as its step), every other
+    message copied as is: the same run in the form the old reader reads."""
+    from quad_common import raw as cdr
+    from quad_control import bagio
+
+    blocks = {
+        bagio.REFERENCE_BLOCK_T: (
+            cdr.unpack_reference_block,
+            cdr.pack_reference,
+            bagio.REFERENCE_T,
+        ),
+        bagio.DISTURBANCE_BLOCK_T: (
+            cdr.unpack_disturbance_block,
+            cdr.pack_disturbance,
+            bagio.DISTURBANCE_T,
+        ),
+    }
+    reader = bagio.open_reader(bag)
+    rec = bagio.BagRecorder(dest)
+    try:
+        for conn, t_ns, data in reader.messages():
+            if conn.msgtype not in blocks:
+                rec.write_raw(conn.topic, conn.msgtype, t_ns, data)
+                continue
+            unpack, pack, msgtype = blocks[conn.msgtype]
+            t0, seq, period, rows = unpack(data)
+            topic = conn.topic.removesuffix("_block")
+            for i, values in enumerate(rows):
+                t = t0 + i * period
+                rec.write_raw(topic, msgtype, t, pack(values, t, seq + i))
+    finally:
+        reader.close()
+    rec.close()
+    return dest
+
+
+def same_arrays(a: object, b: object) -> bool:
+    """Two RunData with bit-identical arrays (t_ns, x, euler_rates, ref, u, saturated, dist,
+    status): the same run read from two forms of one bag."""
+    fields = ("t_ns", "x", "euler_rates", "ref", "u", "saturated", "dist", "status")
+    return all(identical(getattr(a, f), getattr(b, f)) for f in fields)
+
+
 def message_count(bag: Path) -> int:
-    """Messages read_run decodes: those of its topics (the roles and plant_status)."""
+    """Messages read_run decodes: those of its topics (the roles and plant_status; a block
+    topic's samples counted as the per-step messages they stand for)."""
     from quad_control.bagio import read_run
 
     run = read_run(bag)
@@ -173,12 +223,23 @@ def main() -> int:
         root = Path(tmp)
         codec_speed.OLD_FILES = OLD_FILES  # its loader, these files
         old = codec_speed.load_old(args.rev, root)
-        bag = args.bag
+        recorded = args.bag
+        # The old reader reads per-step topics only: old and new are timed on the run's
+        # per-step copy (the same messages), the new reader also on the bag as recorded.
+        bag = per_step_copy(recorded, root / "per_step")
         n = message_count(bag)
-        print(f"bag {bag}: {n} analysed messages; old = {args.rev}, CPU s best of {args.repeats}")
+        stored = sum(c.msgcount for c in bagio.open_reader(recorded).connections)
+        print(
+            f"bag {recorded}: {n} analysed messages (block samples counted as the per-step "
+            f"messages they stand for; {stored} messages stored); old = {args.rev}, "
+            f"CPU s best of {args.repeats}; old and new on its per-step copy (version 1)"
+        )
+        assert same_arrays(read_run(bag), read_run(recorded)), "per-step copy reads otherwise"
+        t_new = cpu_s(lambda: read_run(recorded), args.repeats)
+        row("read_run (the bag as recorded)", n, None, t_new)
         same = identical(old["old_read"].read_run(bag), read_run(bag))
         t_old = cpu_s(lambda: old["old_read"].read_run(bag), args.repeats)
-        row("read_run", n, t_old, cpu_s(lambda: read_run(bag), args.repeats), same)
+        row("read_run per-step copy", n, t_old, cpu_s(lambda: read_run(bag), args.repeats), same)
         try:
             same = identical(old["old_bagcheck"].check_bag(bag), check_bag(bag))
             t_old = cpu_s(lambda: old["old_bagcheck"].check_bag(bag), args.repeats)
@@ -219,7 +280,7 @@ def main() -> int:
 
         out = root / "qa"
         for plots in (False, True):
-            argv = [str(bag), "--out", str(out)] + ([] if plots else ["--no-plots"])
+            argv = [str(recorded), "--out", str(out)] + ([] if plots else ["--no-plots"])
             t = cpu_s(quiet(lambda argv=argv: cli.main(argv)), args.repeats)
             print(f"quad-analyze BAG {'with plots' if plots else '--no-plots':12s} {t:8.3f} s CPU")
         six = root / "six"

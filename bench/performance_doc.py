@@ -210,7 +210,11 @@ def analysis(tmp: Path) -> Section:
         raise BenchError("analysis: needs the main section's bag (run with main)")
     argv = [sys.executable, "bench/analysis_speed.py", str(bag), "--repeats", "3"]
     text = run(argv, "analysis", 3600)
-    read = need(r"^read_run\s+(\d+) msgs .* new\s+([0-9.]+) s\s+(\d+) msg/s", text, "analysis")
+    read = need(
+        r"^read_run \(the bag as recorded\)\s+(\d+) msgs .* new\s+([0-9.]+) s\s+(\d+) msg/s",
+        text,
+        "analysis",
+    )
     rep = need(
         r"comparison report, 6 runs of 20 s, with plots: one process\s+([0-9.]+) s CPU, "
         r"([0-9.]+) s wall; one worker per case \(default\)\s+([0-9.]+) s wall",
@@ -221,7 +225,7 @@ def analysis(tmp: Path) -> Section:
     rate = float(read[3])
     rows = [
         (
-            "read a 20 s bag into arrays (`read_run`)",
+            "read a 20 s bag into arrays (`read_run`; block samples counted as messages)",
             f"{rate / 1e6:.2f} M msg/s",
             f"goal {READ_TARGET / 1e6:g} M msg/s",
             f"{rate / READ_TARGET:.2f} x goal",
