@@ -309,6 +309,27 @@ def summary(sections: list[Section]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def update_summary(text: str, sections: list[Section]) -> str:
+    """``text`` with the summary rows of ``sections`` (a subset re-measured) replaced, row by
+    row (matched by their first cell), and a line saying which were re-measured when."""
+    begin, end = "<!-- generated: summary -->", "<!-- end generated: summary -->"
+    head, rest = text.split(begin, 1)
+    table, tail = rest.split(end, 1)
+    lines = table.split("\n")
+    for s in sections:
+        for a, b, c, d in s.rows:
+            at = [i for i, line in enumerate(lines) if line.startswith(f"| {a} |")]
+            if not at:
+                raise BenchError(f"--out: no summary row {a!r} (run every section once)")
+            lines[at[0]] = f"| {a} | {b} | {c} | {d} |"
+    names = ", ".join(s.name for s in sections)
+    note = f"Rows of section(s) {names} re-measured {machine()}."
+    lines = [line for line in lines if not line.startswith("Rows of section(s) ")]
+    while lines and not lines[-1].strip():
+        lines.pop()
+    return head + begin + "\n".join(lines) + f"\n\n{note}\n" + end + tail
+
+
 def replace_block(text: str, name: str, body: str) -> str:
     """``text`` with the block NAME's content replaced by ``body``."""
     begin, end = f"<!-- generated: {name} -->", f"<!-- end generated: {name} -->"
@@ -348,6 +369,8 @@ def main() -> int:
             text = replace_block(text, s.name, block)
         if set(chosen) == set(SECTIONS):
             text = replace_block(text, "summary", summary(done))
+        else:
+            text = update_summary(text, done)
     except BenchError as exc:
         print(f"performance_doc: error: {exc}", file=sys.stderr)
         return 1
