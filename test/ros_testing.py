@@ -456,6 +456,18 @@ def bag_state_count(bag: Path) -> int:
     )
 
 
+#: The loop topics the recorder records by default (recorder_node DEFAULT_TOPICS without
+#: /diagnostics; interface version 2: the reference and the disturbance in blocks).
+LOOP_TOPICS = (
+    "state",
+    "reference_block",
+    "disturbance_block",
+    "control_input",
+    "controller_status",
+    "plant_status",
+)
+
+
 def write_params_file(path: Path, nodes: dict[str, dict]) -> Path:
     """``path`` as a ROS params file: one ``ros__parameters`` section per node of ``nodes``
     ({node name: its parameters, nested}); returns ``path``."""

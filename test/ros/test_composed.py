@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import ALLOCATOR, REPO_ROOT, finish_run, make_ros_env
+from ros_testing import ALLOCATOR, LOOP_TOPICS, REPO_ROOT, finish_run, make_ros_env
 
 pytestmark = pytest.mark.ros
 
@@ -33,14 +33,7 @@ LAW = "bstc"
 DURATION = 0.5  # s simulated: 500 lockstep steps at 1 kHz
 OVERLAY = "seeded_noise"
 RUN_TIMEOUT_S = 120.0
-TOPICS = (
-    "state",
-    "reference_block",
-    "disturbance_block",
-    "control_input",
-    "controller_status",
-    "plant_status",
-)
+TOPICS = LOOP_TOPICS
 
 
 def _config_with_noise(root: Path) -> Path:

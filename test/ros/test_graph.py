@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import ALLOCATOR, finish_run, make_ros_env, run_case_command
+from ros_testing import ALLOCATOR, LOOP_TOPICS, finish_run, make_ros_env, run_case_command
 
 pytestmark = pytest.mark.ros
 
@@ -30,14 +30,7 @@ DURATION = 0.5  # s of simulated time per run (500 lockstep steps at 1 kHz)
 STEPS = 500
 LAWS = ("bstc", "bsmc", "pid")
 RUN_TIMEOUT_S = 120.0
-TOPICS = (
-    "state",
-    "reference_block",
-    "disturbance_block",
-    "control_input",
-    "controller_status",
-    "plant_status",
-)
+TOPICS = LOOP_TOPICS
 STATUS_EVERY = 100  # steps: plant_status every status_period = 0.1 s, plus one at the end
 
 

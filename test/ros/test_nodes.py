@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from ros_testing import (
+    LOOP_TOPICS,
     REPO_ROOT,
     bag_state_count,
     node_command,
@@ -388,16 +389,7 @@ def test_killed_controller_stops_plant_with_timeout_and_bag_stays_readable(
     data = read_run(bag)
     assert data.x.shape == (kept, 16)
     np.testing.assert_array_equal(data.t_ns, np.arange(kept) * 1_000_000)
-    assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(
-        (
-            "state",
-            "reference_block",
-            "disturbance_block",
-            "control_input",
-            "controller_status",
-            "plant_status",
-        )
-    )
+    assert sorted(t.rsplit("/", 1)[-1] for t in data.loss) == sorted(LOOP_TOPICS)
     assert all(loss.lost == 0 for loss in data.loss.values()), data.loss
 
 

@@ -132,7 +132,7 @@ class GraphNode(Node):
         self.foreign: dict[str, int] = {}  # topic -> well-formed messages of another run
         self._peers_checked: dict[str, tuple[float, set[str]]] = {}  # subscribed_peers()
         self._logged: dict[str, float] = {}  # error_every(): key -> monotonic s of last line
-        self._run_checked: dict[tuple[str, bool], tuple[float, bool]] = {}  # _run_count cache
+        self._run_checked: dict[tuple[str, bool], tuple[float, int]] = {}  # _run_own cache
         self._helpers: dict[str, Node] = {}  # helper_node(): suffix -> node
 
     # -- input validation and run membership (issue 14) ----------------------------------
@@ -232,6 +232,11 @@ class GraphNode(Node):
             return False
         if not self.run_tag:
             return True
+        return self._run_own(topic, matched, subscriptions) >= need
+
+    def _run_own(self, topic: str, matched: int, subscriptions: bool) -> int:
+        """This run's endpoints on ``topic`` (-1 while a discovered one that can match ours
+        is not matched yet); the graph query cached for 0.1 s per topic and side."""
         now = time.monotonic()
         key = (topic, subscriptions)
         cached = self._run_checked.get(key)
@@ -251,9 +256,17 @@ class GraphNode(Node):
             infos = [i for i in infos if i.qos_profile.reliability != never]
         members = self._run_members()
         own = sum(bytes(i.endpoint_gid[:12]) in members for i in infos)
-        ok = matched >= len(infos) and own >= need
-        self._run_checked[key] = (now, ok)
-        return ok
+        count = own if matched >= len(infos) else -1
+        self._run_checked[key] = (now, count)
+        return count
+
+    def run_subscription_count(self, publisher: Any) -> int:
+        """Matched subscriptions of ``publisher`` held by this run's nodes (all matched ones
+        without a run id); -1 while a discovered subscription is not matched yet."""
+        matched = publisher.get_subscription_count()
+        if not self.run_tag:
+            return matched
+        return self._run_own(publisher.topic_name, matched, True)
 
     def run_subscriptions(self, publisher: Any, need: int) -> bool:
         """``publisher`` has ``need`` matched subscriptions held by this run's nodes (any

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from quad_common.conversions import BLOCK_CAPACITY, header_ns, with_run_tag
+from quad_common.conversions import BLOCK_CAPACITY, header_ns, seconds, with_run_tag
 from quad_common.node_common import GRAPH_SCHEMA, GraphNode, graph_group, take_raw
 from quad_common.ros_params import NodeParameters, ParamGroup
 from quad_common.schema import ConfigError, Field
@@ -112,8 +112,8 @@ class SchedulePublisher(GraphNode):
     With ``output: block`` (the default) every B steps go out as one block message
     on ``<topic>_block`` (interface version 2: one DDS message, one wake-up of each reader per
     B steps instead of per step); ``sample`` publishes one per-step message on ``<topic>``.
-    Subclasses call :meth:`create_output` and implement :meth:`sample`, :meth:`pack_sample`
-    and :meth:`pack_block`.
+    Subclasses set ``self.model`` (``sample(t_s)`` -> core row), the serializers
+    :attr:`pack_sample` and :attr:`pack_block`, and call :meth:`create_output`.
     """
 
     @staticmethod
@@ -312,17 +312,12 @@ class SchedulePublisher(GraphNode):
             f"{published} samples published; state refused {self.refused_text()}"
         )
 
+    #: Serializers of the subclass's message types: ``pack_sample(row, stamp_ns, j)`` and
+    #: ``pack_block(rows, stamp_ns, j, period_ns)`` (quad_common.conversions pack_* functions).
+    pack_sample: Callable[..., bytes]
+    pack_block: Callable[..., bytes]
+
     def sample(self, t_ns: int) -> Any:
         """The model's sample (a core row) at scenario time ``t_ns`` (ns from the epoch);
-        called once per grid step, in step order."""
-        raise NotImplementedError
-
-    def pack_sample(self, row: Any, stamp_ns: int, j: int) -> bytes:
-        """The serialized per-step message of ``row`` for grid step ``j``, stamped
-        ``stamp_ns``."""
-        raise NotImplementedError
-
-    def pack_block(self, rows: Any, stamp_ns: int, j: int, period_ns: int) -> bytes:
-        """The serialized block of ``rows`` (grid steps j, j + 1, ...), sample 0 stamped
-        ``stamp_ns``, samples ``period_ns`` apart."""
-        raise NotImplementedError
+        called once per grid step, in step order (``self.model.sample(t_s)``)."""
+        return self.model.sample(seconds(t_ns))

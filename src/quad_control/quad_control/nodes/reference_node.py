@@ -10,9 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
-from quad_common.conversions import pack_reference, pack_reference_block, seconds
+from quad_common.conversions import pack_reference, pack_reference_block
 from quad_common.node_common import main_for
 from quad_common.schedule import SchedulePublisher
 from quad_common.schema import Field
@@ -35,6 +33,9 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
 class ReferenceNode(SchedulePublisher):
     """Scenario reference, one sample per control step (in blocks by default)."""
 
+    pack_sample = staticmethod(pack_reference)
+    pack_block = staticmethod(pack_reference_block)
+
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self.model = Reference(
@@ -43,15 +44,6 @@ class ReferenceNode(SchedulePublisher):
         self.model.sample(0.0)  # compile the numba kernel before the run starts
         self.create_output("reference", AttitudeAltitudeReference, AttitudeAltitudeReferenceBlock)
         self.start_schedule(self.par.params["schedule"], self.par.params["graph"])
-
-    def sample(self, t_ns: int) -> np.ndarray:
-        return self.model.sample(seconds(t_ns))
-
-    def pack_sample(self, row: np.ndarray, stamp_ns: int, j: int) -> bytes:
-        return pack_reference(row, stamp_ns, j)
-
-    def pack_block(self, rows: np.ndarray, stamp_ns: int, j: int, period_ns: int) -> bytes:
-        return pack_reference_block(rows, stamp_ns, j, period_ns)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 from quad_common.conversions import (
     pack_disturbance,
     pack_disturbance_block,
@@ -54,6 +52,9 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
 class DisturbanceNode(SchedulePublisher):
     """Seeded disturbance samples, one per control step (in blocks by default)."""
 
+    pack_sample = staticmethod(pack_disturbance)
+    pack_block = staticmethod(pack_disturbance_block)
+
     def __init__(self) -> None:
         super().__init__(DISTURBANCE_NODE)
         # The groups given (params files, -p) are the components used; only those are
@@ -75,15 +76,6 @@ class DisturbanceNode(SchedulePublisher):
             self.par.params["graph"],
             on_state=self._on_state if self.model.uses_state else None,
         )
-
-    def sample(self, t_ns: int) -> np.ndarray:
-        return self.model.sample(seconds(t_ns))
-
-    def pack_sample(self, row: np.ndarray, stamp_ns: int, j: int) -> bytes:
-        return pack_disturbance(row, stamp_ns, j)
-
-    def pack_block(self, rows: np.ndarray, stamp_ns: int, j: int, period_ns: int) -> bytes:
-        return pack_disturbance_block(rows, stamp_ns, j, period_ns)
 
     def _on_state(self, raw: bytes) -> None:
         """State-reading components: d(t_k, x_k) for this run's state(t_k), once per step,

@@ -449,14 +449,10 @@ class PlantNode(GraphNode):
         return peers if len(peers) >= need else set()
 
     def _state_subscriptions(self, need: int) -> bool:
-        """``need`` matched subscriptions of this run over ``state`` and ``state_progress``."""
-        if self.progress_pub is None:
-            return self.run_subscriptions(self.state_pub, need)
-        return any(
-            self.run_subscriptions(self.state_pub, on_state)
-            and self.run_subscriptions(self.progress_pub, need - on_state)
-            for on_state in range(need + 1)
-        )
+        """``need`` matched subscriptions of this run over ``state`` and ``state_progress``
+        (every discovered one matched on both)."""
+        counts = [self.run_subscription_count(p) for p in (self.state_pub, self.progress_pub) if p]
+        return min(counts) >= 0 and sum(counts) >= need
 
     def _t_ns(self, k: int) -> int:
         """Stamp of step ``k``, ns: epoch + k * period (the time model, docs/interfaces.md)."""
