@@ -4,10 +4,10 @@ Two lockstep runs of ``scripts/run_case.sh case1_climb bstc`` (plant, reference,
 disturbance, controller, recorder), one clean and one attacked: once the attacked graph is
 running (the attacker has seen its first ``state``), a separate process (this file run as a
 script) publishes, on each of ``control_input``, ``disturbance``, ``disturbance_block``,
-``state``, ``reference``, ``reference_block``, ``controller_status`` and ``plant_status``
-(both forms of the reference and the disturbance: the nodes take either; interface version
-2), more than 1000 malformed buffers built from a
-valid message of that topic: empty; truncated at every byte (so at every field boundary;
+``state``, ``state_progress``, ``reference``, ``reference_block``, ``controller_status``
+and ``plant_status`` (both forms of the reference and the disturbance: the nodes take
+either; interface version 2), more than 1000 malformed buffers built from a valid message
+of that topic: empty; truncated at every byte (so at every field boundary;
 except the last 1-3 bytes, which Fast DDS's zero padding restores to a full length);
 oversized by 1..300 non-zero bytes; every wrong encapsulation id / options of a list; bad
 string lengths (zero, beyond the buffer, over the limit, not NUL-terminated, for frame_id
@@ -21,7 +21,8 @@ topic, except the measured ``controller_status.compute_time_us`` and
 what was sent: the plant's final ``rejected_messages`` and its summary line (malformed
 ``control_input`` + ``disturbance`` + ``disturbance_block``), the controller's exit line
 (``state``, ``reference``, ``reference_block``), the recorder's closing line (every topic but
-the per-step ``reference`` and ``disturbance``, which it does not record by default).
+the per-step ``reference`` and ``disturbance`` and ``state_progress``, which it does not
+record by default), the reference and disturbance nodes' exit lines (``state_progress``).
 Without validation the first truncated ``control_input`` kills plant_node with
 ``struct.error`` (the bug of the issue), and an oversized one would be recorded.
 """
@@ -49,20 +50,23 @@ TOPICS = (
     "disturbance",
     "disturbance_block",
     "state",
+    "state_progress",
     "reference",
     "reference_block",
     "controller_status",
     "plant_status",
 )
-#: The per-step forms (interface version 1): taken by plant and controller, not recorded.
-UNRECORDED = ("disturbance", "reference")
+#: Not recorded by default: the per-step forms (interface version 1, taken by plant and
+#: controller) and the plant's progress (taken by the reference and disturbance nodes).
+UNRECORDED = ("disturbance", "reference", "state_progress")
 #: Subscribers each attacked topic must have matched before the attack: plant / controller
 #: / recorder / the two schedule nodes' state probes.
 SUBSCRIBERS = {
     "control_input": 2,
     "disturbance": 1,
     "disturbance_block": 2,
-    "state": 4,
+    "state": 2,
+    "state_progress": 2,
     "reference": 1,
     "reference_block": 2,
     "controller_status": 1,
@@ -84,7 +88,7 @@ def _valid(topic: str) -> bytes:
         return c.pack_input(np.array([50.0, 1.0, -1.0, 0.5]), t_ns, 7, "evil", True)
     if topic == "disturbance":
         return c.pack_disturbance(np.full(7, 9.0), t_ns, 7)
-    if topic == "state":
+    if topic in ("state", "state_progress"):
         return c.pack_state(np.full(16, 3.0), np.zeros(3), t_ns, 7)
     if topic == "reference":
         return c.pack_reference(np.full(12, 0.3), t_ns, 7)
@@ -312,6 +316,11 @@ def test_malformed_buffers_are_refused_counted_and_change_nothing(tmp_path):
     )
     assert controller == {t: sent[t] for t in ("state", "reference", "reference_block")}
     assert recorder == {t: n for t, n in sent.items() if t not in UNRECORDED}
+    for node in ("reference", "disturbance"):  # their state probes follow state_progress
+        text = (logs / f"{node}.log").read_text()
+        assert refused(text, r"samples published; state refused") == {
+            "state_progress": sent["state_progress"]
+        }, node
     assert "foreign 0" in out_attacked
 
 
