@@ -104,7 +104,13 @@ def test_a_stopped_recorder_holds_the_plant(processes, ros_env, rclpy_context, t
             )
 
     try:
-        wait_until(lambda: past(2000), RUN_TIMEOUT_S, "the plant past 2 s")
+        # Past 2 s, and the probe has seen a progress report (the graph can pass 2 s before
+        # the probe's subscription is matched: the stop would then leave it without one).
+        wait_until(
+            lambda: past(2000) and newest["stored"] > 0,
+            RUN_TIMEOUT_S,
+            "the plant past 2 s and a recorder progress report",
+        )
         recorder = node_pid(run.popen.pid, "recorder_node")
         os.kill(recorder, signal.SIGSTOP)
         try:
