@@ -48,6 +48,7 @@ sys.path.insert(0, str(REPO / "test" / "analysis"))
 import codec_speed  # noqa: E402
 from bag_synth import first_order_run  # noqa: E402
 from core_speed import best_time as cpu_s  # noqa: E402
+from scale import run_differences  # noqa: E402
 
 OLD_REV = "1100a75"
 OLD_FILES = {
@@ -115,13 +116,6 @@ def per_step_copy(bag: Path, dest: Path) -> Path:
         reader.close()
     rec.close()
     return dest
-
-
-def same_arrays(a: object, b: object) -> bool:
-    """Two RunData with bit-identical arrays (t_ns, x, euler_rates, ref, u, saturated, dist,
-    status): the same run read from two forms of one bag."""
-    fields = ("t_ns", "x", "euler_rates", "ref", "u", "saturated", "dist", "status")
-    return all(identical(getattr(a, f), getattr(b, f)) for f in fields)
 
 
 def message_count(bag: Path) -> int:
@@ -234,7 +228,8 @@ def main() -> int:
             f"messages they stand for; {stored} messages stored); old = {args.rev}, "
             f"CPU s best of {args.repeats}; old and new on its per-step copy (version 1)"
         )
-        assert same_arrays(read_run(bag), read_run(recorded)), "per-step copy reads otherwise"
+        differ = run_differences(read_run(bag), read_run(recorded))
+        assert not differ, f"the per-step copy reads otherwise: {differ}"
         t_new = cpu_s(lambda: read_run(recorded), args.repeats)
         row("read_run (the bag as recorded)", n, None, t_new)
         same = identical(old["old_read"].read_run(bag), read_run(bag))

@@ -389,25 +389,33 @@ def floor_rows(
     return 0
 
 
+#: RunData arrays two decodings of one run must share, bit for bit.
+RUN_ARRAYS = ("t_ns", "x", "euler_rates", "ref", "u", "saturated", "dist")
+
+
+def run_differences(a: object, b: object, ignore: tuple[str, ...] = ()) -> list[str]:
+    """The arrays of two RunData (RUN_ARRAYS, then ``status.<key>``) that are not the same
+    bits (dtype, shape and bytes; None only equals None), less those named in ``ignore``."""
+
+    def bits(v: object) -> object:
+        return None if v is None else (v.dtype.str, v.shape, v.tobytes())
+
+    pairs = [(f, getattr(a, f), getattr(b, f)) for f in RUN_ARRAYS]
+    sa, sb = a.status or {}, b.status or {}
+    pairs += [(f"status.{k}", sa.get(k), sb.get(k)) for k in sorted(set(sa) | set(sb))]
+    return [name for name, x, y in pairs if name not in ignore and bits(x) != bits(y)]
+
+
 def same_runs(old: Path, new: Path) -> str:
-    """Whether two bags decode to the same run (``read_run``: stamps, x, ref, u, dist and the
-    status arrays but the measured compute time), bit for bit: the comparison across a
-    message change such as the reference in blocks (interface version 2)."""
+    """Whether two bags decode to the same run (``read_run``'s arrays but the measured
+    compute time), bit for bit: the comparison across a message change such as the
+    reference in blocks (interface version 2)."""
     from quad_control.bagio import read_run
 
-    a, b = read_run(old), read_run(new)
-    fields = ("t_ns", "x", "ref", "u", "dist")
-    differ = [f for f in fields if not np.array_equal(getattr(a, f), getattr(b, f))]
-    keys = sorted(set(a.status or {}) | set(b.status or {}))
-    differ += [
-        f"status.{k}"
-        for k in keys
-        if k != "compute_time_us"
-        and not np.array_equal((a.status or {}).get(k), (b.status or {}).get(k))
-    ]
+    differ = run_differences(read_run(old), read_run(new), ignore=("status.compute_time_us",))
     if differ:
         return f"decoded runs differ on {', '.join(differ)}"
-    return f"decoded runs identical, bit for bit ({', '.join(fields)}, status)"
+    return f"decoded runs identical, bit for bit ({', '.join(RUN_ARRAYS)}, status)"
 
 
 def same_bags(old: Path, new: Path) -> str:

@@ -167,23 +167,16 @@ class _BlockMessage:
         return self.out.pack(sec, nanosec, sequence, int(period_ns), n, flat)
 
     def head(self, raw: bytes | memoryview) -> tuple[int, int, int, int]:
-        """(stamp ns of sample 0, sequence, period_ns, count) of a buffer check_raw accepted
-        (strings of our own length only: a longer frame_id moves the fields)."""
-        off = self._offset(raw)
-        sequence, period_ns, count = self._read.unpack_from(raw, off - self._samples_at)
-        return header_ns(raw), sequence, period_ns, count
-
-    def _offset(self, raw: bytes | memoryview) -> int:
-        """Offset of ``samples`` in ``raw`` (after its frame_id)."""
+        """(offset of ``samples``, sequence, period_ns, count) of a buffer of any frame_id
+        length: the fields after the string keep their relative offsets (all 8-aligned)."""
         n = int.from_bytes(raw[self._frame_len : self._frame_len + 4], "little")
-        return self.codec.offset("samples", (n,))
+        off = self.codec.offset("samples", (n,))
+        return (off, *self._read.unpack_from(raw, off - self._samples_at))
 
     def values(self, raw: bytes | memoryview) -> tuple[int, int, int, np.ndarray]:
         """(stamp ns of sample 0, sequence, period_ns, rows [count, width]) of a buffer
         check_raw accepted (count in 1..CAPACITY, period_ns > 0: checked there)."""
-        off = self._offset(raw)
-        base = off - self._samples_at
-        sequence, period_ns, count = self._read.unpack_from(raw, base)
+        off, sequence, period_ns, count = self.head(raw)
         rows = np.frombuffer(raw, np.float64, count * self.width, off).reshape(count, self.width)
         return header_ns(raw), sequence, period_ns, rows.copy()
 

@@ -277,7 +277,8 @@ def _pick_topics(
     for role, (msgtype, name) in ROLES.items():
         cands: list[str] = []
         # the per-step type first, then (interface version 2) the same samples in blocks
-        for kind, kind_name in (ROLES[role], BLOCK_ROLES.get(role)):
+        forms = [ROLES[role], *([BLOCK_ROLES[role]] if role in BLOCK_ROLES else [])]
+        for kind, kind_name in forms:
             cands = by_type.get(kind, [])
             if namespace is not None:
                 cands = [t for t in cands if t == topic_name(namespace, kind_name)]
@@ -289,7 +290,7 @@ def _pick_topics(
                     f"{path}: several {kind} topics ({', '.join(sorted(cands))}); "
                     "pass a namespace to choose one"
                 )
-            if cands or role not in BLOCK_ROLES:
+            if cands:
                 break
         if cands:
             chosen[role] = cands[0]

@@ -378,9 +378,7 @@ class ControllerNode(GraphNode):
             self._release(now)
             return
         for i, ref in enumerate(rows):
-            t_ns = t0_ns + i * period_ns
-            if self._stamp_ok(t_ns, "reference_block") and t_ns > self._last_ns:
-                self._refs[t_ns] = ref
+            self._store_reference(t0_ns + i * period_ns, ref, "reference_block")
         self._answer()
 
     def _on_state(self, raw: bytes) -> None:
@@ -437,9 +435,15 @@ class ControllerNode(GraphNode):
                 self._epoch_set = False  # the model's scenario time restarts too
         return True
 
-    def _take_reference(self, t_ns: int, ref: np.ndarray) -> None:
-        if self._stamp_ok(t_ns, "reference") and t_ns > self._last_ns:
+    def _store_reference(self, t_ns: int, ref: np.ndarray, topic: str) -> bool:
+        """Buffer the reference stamped ``t_ns`` unless its stamp is refused or answered."""
+        if self._stamp_ok(t_ns, topic) and t_ns > self._last_ns:
             self._refs[t_ns] = ref
+            return True
+        return False
+
+    def _take_reference(self, t_ns: int, ref: np.ndarray) -> None:
+        if self._store_reference(t_ns, ref, "reference"):
             self._answer()
 
     def _take_state(self, t_ns: int, x: np.ndarray, arrival: float) -> None:
