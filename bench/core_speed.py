@@ -66,9 +66,9 @@ def batch_loop(controller: str, n: int) -> Callable[[int], None]:
     ctrl.update(0.0, plant.x, ref)
     plant.step(ctrl.u, d, 1)
 
-    def loop(steps: int) -> None:
+    def loop(steps: int) -> None:  # as the runner steps them (core/runner.py)
         for k in range(steps):
-            u = ctrl.update(k * 1e-3, plant.x, ref)
+            u = ctrl.update(k * 1e-3, plant.x, ref, plant.attitude_trig)
             plant.step(u, d, 1)
 
     return loop

@@ -5,13 +5,18 @@ plants, per-vehicle gains and models; the kernels' sincos equals the library sin
 from __future__ import annotations
 
 import math
+import multiprocessing
+import sys
+import threading
 
+import numba
 import numpy as np
 import pytest
 from numba import njit
 
+from quad_common import threads as thread_split
 from quad_common.layout import PHI, THETA, VX, P
-from quad_common.threads import PARALLEL_MIN, split_rows, thread_count, use_threads
+from quad_common.threads import PARALLEL_MIN, row_bounds, thread_count, use_threads
 from quad_common.trig import sincos
 from quad_common.vehicle import V_MASS
 from quad_control.core.controllers import law_names
@@ -89,27 +94,81 @@ def test_per_vehicle_models_and_gains_split_the_same_way():
     np.testing.assert_array_equal(out[1].u, out[0].u)
 
 
-def test_split_rows_ranges_cover_the_batch_once_aligned():
+def test_row_bounds_cover_the_batch_once_aligned():
     """Ranges are contiguous, cover [0, n) once, inner bounds on the alignment; small
-    batches and one thread run in one call."""
+    batches, one thread and a missing TBB layer run in one call."""
     for n, threads, align in ((N, 2, 64), (PARALLEL_MIN, 3, 64), (PARALLEL_MIN + 1, 4, 1)):
-        seen = []
         with use_threads(threads):
-            split_rows(n, lambda t, lo, hi: seen.append((t, lo, hi)), align)
-        seen.sort()
-        assert [t for t, _, _ in seen] == list(range(threads))
-        assert seen[0][1] == 0 and seen[-1][2] == n
-        assert all(a[2] == b[1] for a, b in zip(seen, seen[1:]))
-        assert all(lo % align == 0 for _, lo, _ in seen)
+            bounds = row_bounds(n, align)
+        assert bounds.dtype == np.int64 and bounds.size == threads + 1
+        assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) > 0)
+        assert all(b % align == 0 for b in bounds[:-1])
     for n, threads in ((PARALLEL_MIN - 1, 2), (N, 1)):
-        seen = []
         with use_threads(threads):
-            split_rows(n, lambda t, lo, hi: seen.append((t, lo, hi)))
-        assert seen == [(0, 0, n)]
+            assert row_bounds(n) is None
     with pytest.raises(ValueError, match="n: 0 is out of range"):
         with use_threads(0):
             pass
     assert thread_count() >= 1
+
+
+def test_without_tbb_large_batches_run_serially_with_one_warning(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba.np.ufunc.tbbpool", None)  # import fails
+    thread_split.parallel_available.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="one thread: numba's TBB threading layer"):
+            assert not thread_split.parallel_available()
+        with use_threads(2):
+            assert row_bounds(N) is None
+    finally:
+        monkeypatch.undo()
+        thread_split.parallel_available.cache_clear()
+    assert thread_split.parallel_available()  # installed here (requirements/python.txt)
+
+
+def test_the_threading_layer_is_tbb():
+    """The fork- and thread-safe layer (module docstring), not workqueue or OpenMP."""
+    batch("pid", 2, duration=0.002)
+    assert numba.threading_layer() == "tbb"
+
+
+@pytest.mark.slow
+def test_batches_from_two_python_threads_at_once_equal_serial():
+    """Two caller threads stepping their own threaded batches concurrently: each equals the
+    serial batch (a thread-safe layer)."""
+    serial, _ = batch("bstc", 1)
+    out = {}
+
+    def work(key):
+        out[key] = batch("bstc", 2)[0]
+
+    callers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for c in callers:
+        c.start()
+    for c in callers:
+        c.join()
+    for result in out.values():
+        np.testing.assert_array_equal(result.x, serial.x)
+
+
+def _child_batch(queue) -> None:
+    queue.put(batch("pid", 2, duration=0.01)[0].x[-1].tobytes())
+
+
+@pytest.mark.slow
+def test_a_forked_process_runs_threaded_batches_after_its_parent():
+    """quad_control.parallel forks workers: a child of a process that ran threaded batches
+    runs them too (GNU OpenMP would abort here), with the parent's bits."""
+    parent = batch("pid", 2, duration=0.01)[0].x[-1].tobytes()
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_child_batch, args=(queue,))
+    child.start()
+    try:
+        assert queue.get(timeout=120) == parent
+    finally:
+        child.join(timeout=30)
+    assert child.exitcode == 0
 
 
 @njit(cache=True)

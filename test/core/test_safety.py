@@ -330,8 +330,8 @@ def test_a_law_breaking_the_contract_is_reported():
     (the layer would otherwise silently poison that vehicle)."""
 
     class LeakyPID(PID):
-        def _kernel(self, x_meas, ref):
-            super()._kernel(x_meas, ref)
+        def _kernel(self, x_meas, ref, trig):
+            super()._kernel(x_meas, ref, trig)
             self._buf[:, 3, :] += 1.0
 
     setup = load_run("case2_gust", "pid", n=2)
@@ -348,8 +348,8 @@ def test_a_non_finite_output_from_finite_inputs_is_replaced():
     caught (NONFINITE_OUTPUT) and the last safe U is held instead."""
 
     class BrokenPID(PID):
-        def _kernel(self, x_meas, ref):
-            super()._kernel(x_meas, ref)
+        def _kernel(self, x_meas, ref, trig):
+            super()._kernel(x_meas, ref, trig)
             if self.broken:
                 self.u[:, 2] = np.inf
 

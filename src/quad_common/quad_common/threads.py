@@ -2,11 +2,20 @@
 
 The batch kernels have no reduction across vehicles: each vehicle's arithmetic is the same
 whichever thread runs it and whichever rows share its call, so a split batch equals the serial
-one bit for bit. The kernels are numba functions compiled with ``nogil=True``; this module
-cuts the rows [0, N) into one contiguous range per thread (boundaries on multiples of
-``align``), runs the first range in the calling thread and the others on a small thread pool,
-and waits for all of them. No numba threading layer is involved, so a forked worker
-(quad_control.parallel) and several Python threads calling kernels at once stay safe.
+one bit for bit. :func:`row_bounds` cuts the rows [0, N) into one contiguous range per thread
+(inner boundaries on multiples of ``align``); each kernel's parallel wrapper (the plant's
+``step_ranges``, the controllers' ``in_ranges``) runs the ranges as the iterations of a
+``prange`` on numba's TBB threading layer (package ``tbb``).
+
+Why TBB: its workers spin for a while between parallel calls, so a closed-loop step, which
+calls the kernels every few hundred microseconds, hands its ranges over in microseconds. A
+pool of sleeping threads (``concurrent.futures``, used before) paid the idle CPU's wake-up,
+~46 us a call on this VM, twice a step (docs/performance.md, batch core). TBB is also the
+layer numba calls thread- and fork-safe: ``workqueue`` aborts when two Python threads launch
+parallel kernels at once, GNU OpenMP when a process forks after using it, and both happen
+here (threads of a caller, ``quad_control.parallel``'s forked workers). The layer is set to
+``tbb`` when this module is imported; without the tbb package large batches run serially
+(one warning), with the same results.
 
 Threads are used from :data:`PARALLEL_MIN` vehicles on (below, handing rows to another
 thread costs more than it saves); the count is the number of CPUs this process may run on
@@ -16,17 +25,19 @@ thread costs more than it saves); the count is the number of CPUs this process m
 from __future__ import annotations
 
 import contextlib
+import functools
+import importlib
 import os
-import threading
-from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+import warnings
+from collections.abc import Iterator
+
+import numba
+import numpy as np
 
 #: Smallest batch (vehicles) that is split over threads.
 PARALLEL_MIN = 2048
 
-_lock = threading.Lock()
-_pool: ThreadPoolExecutor | None = None
-_pool_pid = -1
+numba.config.THREADING_LAYER = "tbb"
 _threads: int | None = None  # None: the CPUs of this process
 
 
@@ -52,34 +63,31 @@ def use_threads(n: int | None) -> Iterator[None]:
         _threads = before
 
 
-def _executor(workers: int) -> ThreadPoolExecutor:
-    """The process's pool of at least ``workers`` threads (a new one after fork())."""
-    global _pool, _pool_pid
-    with _lock:
-        if _pool is None or _pool_pid != os.getpid() or _pool._max_workers < workers:
-            _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="quad-rows")
-            _pool_pid = os.getpid()
-        return _pool
+@functools.cache
+def parallel_available() -> bool:
+    """numba's TBB threading layer can be loaded (the tbb package is installed)."""
+    try:
+        importlib.import_module("numba.np.ufunc.tbbpool")
+    except ImportError as exc:
+        warnings.warn(
+            f"large batches run on one thread: numba's TBB threading layer is not "
+            f"available ({exc}); install the tbb package (requirements/python.txt)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return False
+    return True
 
 
-def split_rows(n: int, call: Callable[[int, int, int], None], align: int = 1) -> None:
-    """Run ``call(t, lo, hi)`` over rows [0, n): once (t = 0, the whole range) below
-    :data:`PARALLEL_MIN` or with one thread, else once per thread t on contiguous ranges whose
-    inner boundaries are multiples of ``align``. ``call`` must release the GIL (a nogil numba
-    kernel) and touch only rows lo .. hi-1 of its outputs plus state owned by thread t."""
+def row_bounds(n: int, align: int = 1) -> np.ndarray | None:
+    """Range boundaries int64 [T + 1] (0, ..., n) of a batch of ``n`` rows split over T >= 2
+    threads, inner ones multiples of ``align``; None when the batch runs in one call: below
+    :data:`PARALLEL_MIN`, with one thread, or without the TBB layer."""
     threads = thread_count() if n >= PARALLEL_MIN else 1
     units = -(-n // align)
     threads = min(threads, units)
-    if threads <= 1:
-        call(0, 0, n)
-        return
-    bounds = [min(n, (units * t // threads) * align) for t in range(threads + 1)]
-    pool = _executor(threads - 1)
-    futures: list[Future] = [
-        pool.submit(call, t, bounds[t], bounds[t + 1]) for t in range(1, threads)
-    ]
-    try:
-        call(0, bounds[0], bounds[1])
-    finally:
-        for f in futures:
-            f.result()
+    if threads <= 1 or not parallel_available():
+        return None
+    return np.array(
+        [min(n, (units * t // threads) * align) for t in range(threads + 1)], dtype=np.int64
+    )

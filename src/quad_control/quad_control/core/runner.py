@@ -11,6 +11,10 @@ for k = 0 .. K-1, with t_ns = k * period_ns and t = t_ns / 1e9 (s)::
     u_k   = controller.update(t, y_k, ref_k)         control held over [t_k, t_k+1)
     plant.step(u_k, d_k, n_substeps = period / dt)
 
+(``update`` also gets ``plant.attitude_trig``, the sines and cosines the plant already has of
+x_k's angles: without noise y_k = x_k and the controller takes them instead of calling the
+library again, the same U to the bit; quad_common.trig.)
+
 Arrays are batch-first: ``run`` steps N vehicles together (``RunSetup`` built with ``n``);
 :class:`SimResult` is one vehicle's time series.
 """
@@ -157,7 +161,7 @@ def run(
             dists[k] = setup.disturbance.sample(t, plant.x)
         d_k[:] = dists[k]
         y_k = setup.noise.apply(plant.x, rng)
-        u_k = ctrl.update(t, y_k, ref_k)
+        u_k = ctrl.update(t, y_k, ref_k, plant.attitude_trig)  # pairs of y_k = x_k: reused
         if input_disturbance is not None:
             u_k = u_k + input_disturbance[k]
         if k % record_every == 0:

@@ -36,7 +36,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from quad_common.actuators import allocate_into, inverse_mix_kernel, mix_kernel, mix_row
 from quad_common.kinematics import euler_rates_kernel, euler_rates_sc
@@ -64,8 +64,8 @@ from quad_common.layout import (
     X,
 )
 from quad_common.schema import ConfigError, Field, build_params, group_values
-from quad_common.threads import split_rows
-from quad_common.trig import sincos
+from quad_common.threads import row_bounds
+from quad_common.trig import NO_TRIG, TRIG_PHI, TRIG_SIZE, sincos, sincos_memo
 from quad_common.vehicle import (
     V_CD,
     V_CT,
@@ -551,8 +551,10 @@ def stage_rotors(w: np.ndarray, n: int, src: int) -> None:
 
 
 @njit(cache=True, inline="always")
-def start_sincos(w: np.ndarray, n: int) -> None:
-    """sin, cos of phi, theta, psi at the substep's start (library sincos) into rows ROW_SC0.
+def start_sincos(w: np.ndarray, n: int, trig: np.ndarray, i0: int) -> None:
+    """sin, cos of phi, theta, psi at the substep's start into rows ROW_SC0: the library's
+    sincos, or its pair from row i0 + j of the attitude table ``trig`` [N or 0, TRIG_SIZE]
+    where that row holds lane j's very angle (quad_common.trig.sincos_memo).
 
     The library on purpose: a polynomial within 1 ulp of it (vectorised, ~4x faster) was
     tried; its last-bit differences flipped saturation and chattering decisions of limited
@@ -560,7 +562,21 @@ def start_sincos(w: np.ndarray, n: int) -> None:
     check_block(w)
     for j in range(n):
         for a in range(3):
-            w[ROW_SC0 + 2 * a, j], w[ROW_SC0 + 2 * a + 1, j] = sincos(w[ROW_X0 + PHI + a, j])
+            w[ROW_SC0 + 2 * a, j], w[ROW_SC0 + 2 * a + 1, j] = sincos_memo(
+                w[ROW_X0 + PHI + a, j], trig, i0 + j, TRIG_PHI + 3 * a
+            )
+
+
+@njit(cache=True, inline="always")
+def keep_trig(w: np.ndarray, n: int, trig: np.ndarray, i0: int) -> None:
+    """Rows i0 .. i0+n-1 of the attitude table ``trig`` = the angles of lanes 0..n-1 (rows
+    ROW_X0) with their sines and cosines (rows ROW_SC0)."""
+    check_block(w)
+    for j in range(n):
+        for a in range(3):
+            trig[i0 + j, TRIG_PHI + 3 * a] = w[ROW_X0 + PHI + a, j]
+            trig[i0 + j, TRIG_PHI + 3 * a + 1] = w[ROW_SC0 + 2 * a, j]
+            trig[i0 + j, TRIG_PHI + 3 * a + 2] = w[ROW_SC0 + 2 * a + 1, j]
 
 
 @njit(cache=True)
@@ -608,15 +624,16 @@ def stage_state(w: np.ndarray, n: int, hs: float, lag: bool) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def rk4_substep(w: np.ndarray, n: int, h: float, lag: bool) -> None:
-    """One classical RK4 step of h (s) for lanes 0..n-1, in place on rows ROW_X0.
+def rk4_substep(w: np.ndarray, n: int, h: float, lag: bool, trig: np.ndarray, i0: int) -> None:
+    """One classical RK4 step of h (s) for lanes 0..n-1, in place on rows ROW_X0 (the start's
+    sines and cosines as :func:`start_sincos` takes them, lane j = table row i0 + j).
 
     Stage k's derivative is the module-docstring model at the stage state; positions
     integrate the stage velocities. Without lag U and Omega (rows ROW_U) are held and the rotor
     speeds stay constant.
     """
     h2 = 0.5 * h
-    start_sincos(w, n)
+    start_sincos(w, n, trig, i0)
     if lag:
         stage_rotors(w, n, ROW_X0)
     stage_motion(w, n, ROW_X0, ROW_SC0)
@@ -719,6 +736,7 @@ def step_rows(
     w_sq: np.ndarray,
     saturated: np.ndarray,
     work: np.ndarray,
+    trig: np.ndarray,
     lo: int,
     hi: int,
 ) -> None:
@@ -726,11 +744,13 @@ def step_rows(
 
     x [N,16], u_des [N,4], d [N,7], vp [1 or N, NV], pp [PP_SIZE]; outputs u_applied [N,4],
     w_sq [N,4], saturated [N] (rows lo .. hi-1 written); work [WORK_ROWS, BLOCK] from
-    :func:`work_block` (nothing is allocated inside). Vehicles are integrated BLOCK at a time
+    :func:`work_block` (nothing is allocated inside); trig [N, TRIG_SIZE], the attitude table
+    of x (quad_common.trig): read where it still holds x's angles, rows lo .. hi-1 rewritten
+    for the new state. Vehicles are integrated BLOCK at a time
     from row lo; every lane's arithmetic is the same whatever the number of lanes in use, so
     a batch row equals a single-vehicle run bit for bit, whichever range it is stepped in.
-    Releases the GIL: disjoint ranges with their own work blocks may run on several threads
-    (quad_common.threads).
+    Disjoint ranges with their own work blocks may run on several threads at once
+    (:func:`step_ranges`; it releases the GIL for callers' threads too).
     """
     lag = pp[PP_TAU] > 0.0
     if vp.shape[0] == 1:  # one model: the same coefficients in every lane
@@ -743,8 +763,46 @@ def step_rows(
         n = min(BLOCK, hi - i0)
         load_block(work, i0, n, x, u_des, d, vp, pp, u_applied, w_sq, saturated)
         for _ in range(n_substeps):
-            rk4_substep(work, n, pp[PP_DT], lag)
+            rk4_substep(work, n, pp[PP_DT], lag, trig, i0)
+        start_sincos(work, n, NO_TRIG, 0)  # the new state's pairs: the next start's, and a
+        keep_trig(work, n, trig, i0)  # controller's that measures this state
         from_lanes(work, ROW_X0, n, x, i0, STATE_SIZE)
+
+
+@njit(cache=True, parallel=True)
+def step_ranges(
+    x: np.ndarray,
+    u_des: np.ndarray,
+    d: np.ndarray,
+    vp: np.ndarray,
+    pp: np.ndarray,
+    n_substeps: int,
+    u_applied: np.ndarray,
+    w_sq: np.ndarray,
+    saturated: np.ndarray,
+    works: np.ndarray,
+    trig: np.ndarray,
+    bounds: np.ndarray,
+) -> None:
+    """:func:`step_rows` over the rows bounds[t] .. bounds[t+1] - 1 of every range t
+    (quad_common.threads.row_bounds) with work block works[t], the ranges on numba's
+    threads."""
+    for t in prange(bounds.size - 1):
+        step_rows(
+            x,
+            u_des,
+            d,
+            vp,
+            pp,
+            n_substeps,
+            u_applied,
+            w_sq,
+            saturated,
+            works[t],
+            trig,
+            bounds[t],
+            bounds[t + 1],
+        )
 
 
 def _vehicle_packed(vparams: VehicleParams | np.ndarray) -> np.ndarray:
@@ -791,7 +849,7 @@ def derivative(
     to_lanes(d[None, :], 0, 1, w, ROW_D, DIST_SIZE)
     load_inputs(w, 1, True)  # rotor commands and Omega, rotor speeds as given
     coefficients(vp[None, :], 0, pp, w[ROW_COEF : ROW_COEF + COEF_SIZE], 0)
-    start_sincos(w, 1)
+    start_sincos(w, 1, NO_TRIG, 0)
     if pp[PP_TAU] > 0.0:
         stage_rotors(w, 1, ROW_X0)
     stage_motion(w, 1, ROW_X0, ROW_SC0)
@@ -814,7 +872,9 @@ class Plant:
 
     Attributes after :meth:`step`: ``x`` [N,16] (state at the new time), ``u_applied`` [N,4]
     (U after the actuator model, held over the step), ``w_sq`` [N,4] (commanded rotor w^2),
-    ``saturated`` [N] (the actuator model changed the request), ``t_ns`` (int, ns).
+    ``saturated`` [N] (the actuator model changed the request), ``t_ns`` (int, ns),
+    ``attitude_trig`` [N, 9] (phi, theta, psi of ``x`` each with its sine and cosine,
+    quad_common.trig; for a controller measuring x, ``Controller.update(..., attitude_trig)``).
     With ``input_delay`` > 0 the U given to :meth:`step` is queued and the one requested
     input_delay earlier is allocated (the queue starts full of the initial rotors' U).
     With ``input_drop_probability`` > 0 a request may be lost before that queue (counted in
@@ -841,7 +901,8 @@ class Plant:
         self.u_applied = np.zeros((n, INPUT_SIZE))
         self.w_sq = np.zeros((n, 4))
         self.saturated = np.zeros(n, dtype=np.bool_)
-        self._works = [work_block()]  # one per thread of split_rows
+        self.attitude_trig = np.full((n, TRIG_SIZE), np.nan)
+        self._works = np.zeros((1, WORK_ROWS, BLOCK))  # one work block per range of a split
         self.t_ns = 0
         self._delay_ns = round(plant_params.input_delay * 1e9)
         self._advection = plant_params.wind_coupling == "advection"
@@ -887,6 +948,7 @@ class Plant:
         if not np.all(np.isfinite(x0)):
             raise ValueError("x0: non-finite entry; allowed finite values")
         self.x[...] = x0
+        self.attitude_trig.fill(np.nan)  # no angle matches NaN: the first step computes
         w = self.x[:, W1 : W1 + 4]
         self.w_sq[...] = w * np.abs(w)
         mix_kernel(self.w_sq, self.vparams, self.u_applied)
@@ -916,19 +978,20 @@ class Plant:
             self._advect(d)
         args = (self.x, u_des, d, self.vparams, self.pparams, n_substeps)
         outs = (self.u_applied, self.w_sq, self.saturated)
-        split_rows(
-            self.n,
-            lambda t, lo, hi: step_rows(*args, *outs, self._thread_work(t), lo, hi),
-            BLOCK,
-        )
+        trig = self.attitude_trig
+        bounds = row_bounds(self.n, BLOCK)
+        if bounds is None:
+            step_rows(*args, *outs, self._thread_works(1)[0], trig, 0, self.n)
+        else:
+            step_ranges(*args, *outs, self._thread_works(bounds.size - 1), trig, bounds)
         self.t_ns += n_substeps * self.dt_ns
         return self.x
 
-    def _thread_work(self, t: int) -> np.ndarray:
-        """Work block of thread t of :func:`~quad_common.threads.split_rows` (made once)."""
-        while len(self._works) <= t:
-            self._works.append(work_block())
-        return self._works[t]
+    def _thread_works(self, count: int) -> np.ndarray:
+        """Work blocks [count, WORK_ROWS, BLOCK], one per range of a split (grown once)."""
+        if self._works.shape[0] < count:
+            self._works = np.zeros((count, WORK_ROWS, BLOCK))
+        return self._works
 
     def _advect(self, d: np.ndarray) -> None:
         """wind_coupling advection: add the air-velocity change since the last step (d [N,7],

@@ -45,7 +45,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from quad_common.actuators import allocate_values
 from quad_common.kinematics import euler_rates_sc
@@ -67,8 +67,8 @@ from quad_common.layout import (
     Z,
 )
 from quad_common.schema import ConfigError, Field, build_params, params_for_node
-from quad_common.threads import split_rows
-from quad_common.trig import sincos
+from quad_common.threads import row_bounds
+from quad_common.trig import NO_TRIG, TRIG_PHI, TRIG_SIZE, TRIG_THETA, sincos_memo
 from quad_common.vehicle import (
     V_G,
     V_IXX,
@@ -188,8 +188,10 @@ def sat(y: float) -> float:
 
 
 @njit(cache=True)
-def measure_row(x: np.ndarray, i: int, cos_min: float):
-    """Channel values, Euler rates and Omega of the measured state row ``x[i]`` (x [N,16]).
+def measure_row(x: np.ndarray, trig: np.ndarray, i: int, cos_min: float):
+    """Channel values, Euler rates and Omega of the measured state row ``x[i]`` (x [N,16];
+    the pairs of phi and theta from row i of the attitude table ``trig`` where it holds them,
+    quad_common.trig.sincos_memo).
 
     Returns (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, Omega, cc): Euler rates
     from the body rates by the exact kinematics (the plant's ``euler_rates_sc``), Omega =
@@ -200,8 +202,8 @@ def measure_row(x: np.ndarray, i: int, cos_min: float):
     """
     phi = x[i, PHI]
     theta = x[i, THETA]
-    sphi, cphi = sincos(phi)
-    sth, cth = sincos(theta)
+    sphi, cphi = sincos_memo(phi, trig, i, TRIG_PHI)
+    sth, cth = sincos_memo(theta, trig, i, TRIG_THETA)
     phi_dot, theta_dot, psi_dot = euler_rates_sc(sphi, cphi, sth, cth, x[i, P], x[i, Q], x[i, R])
     cc = cphi * cth
     if cc < cos_min:
@@ -261,13 +263,16 @@ def model_row(
 
 
 @njit(cache=True)
-def channel_signals(x: np.ndarray, i: int, mc: tuple, cos_min: float, full: bool):
-    """Per channel (z, phi, theta, psi) of the measured state row ``x[i]`` and model constants
+def channel_signals(
+    x: np.ndarray, trig: np.ndarray, i: int, mc: tuple, cos_min: float, full: bool
+):
+    """Per channel (z, phi, theta, psi) of the measured state row ``x[i]`` (attitude table
+    ``trig`` as :func:`measure_row` takes it) and model constants
     ``mc``: (values, rates, drifts f, input scales) as four 4-tuples, from
     :func:`measure_row` and :func:`model_row` (``full`` as there). Indices rather than row
     views keep reference counting out of the per-vehicle loops."""
     (z, phi, theta, psi, z_dot, phi_dot, theta_dot, psi_dot, omega, cc) = measure_row(
-        x, i, cos_min
+        x, trig, i, cos_min
     )
     f0, f1, f2, f3, s0, s1, s2, s3 = model_row(mc, phi_dot, theta_dot, psi_dot, omega, cc, full)
     rates = (z_dot, phi_dot, theta_dot, psi_dot)
@@ -414,6 +419,20 @@ def coerce_inputs(x_meas: np.ndarray, ref: np.ndarray, n: int) -> tuple[np.ndarr
     return x_meas, ref
 
 
+def in_ranges(kernel: Any) -> Any:
+    """The parallel form of a law ``kernel``: ``ranges(x, trig, ref, gains, vp, cfg, buf,
+    saturated, bounds)`` runs kernel(..., bounds[t], bounds[t+1]) for every range t
+    (quad_common.threads.row_bounds) on numba's threads (cached per kernel: numba keys a
+    closure's cache entry on its captured kernel too)."""
+
+    @njit(cache=True, parallel=True)
+    def ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds):  # noqa: ANN001
+        for t in prange(bounds.size - 1):
+            kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
+
+    return ranges
+
+
 class Controller:
     """Batch-first controller: ``update(t, x_meas[N,16], ref[N,12]) -> u[N,4]``.
 
@@ -433,12 +452,19 @@ class Controller:
     params_type: ClassVar[type] = object
     gain_names: ClassVar[tuple[str, ...]] = ()  # per channel, kernel order
     extra_rows: ClassVar[int] = 0  # law-owned state rows buf[:, NB + j, :]
-    #: The law's numba step ``kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi)`` (as
-    #: a staticmethod, ``nogil=True``) of vehicles lo .. hi-1: x [N,16], ref [N or 1,12],
-    #: gains [N or 1,4,G], vp [N or 1,NV], cfg [NCFG], buf [N,NB+extra_rows,4], saturated [N]
-    #: bool, all float64 but the last; large batches are split over threads
-    #: (quad_common.threads), bit-identical to one call.
+    #: The law's numba step ``kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi)``
+    #: (as a staticmethod) of vehicles lo .. hi-1: x [N,16], trig the attitude table [N or
+    #: 0, 9] (quad_common.trig), ref [N or 1,12], gains [N or 1,4,G], vp [N or 1,NV], cfg
+    #: [NCFG], buf [N,NB+extra_rows,4], saturated [N] bool, all float64 but the last.
     kernel: ClassVar[Any] = None
+    #: ``in_ranges(kernel)``, made for every subclass that sets a kernel: large batches are
+    #: split over threads (quad_common.threads), bit-identical to one call.
+    kernel_ranges: ClassVar[Any] = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "kernel" in cls.__dict__:
+            cls.kernel_ranges = staticmethod(in_ranges(cls.__dict__["kernel"].__func__))
 
     def __init__(
         self,
@@ -524,18 +550,41 @@ class Controller:
         self._buf.fill(0.0)
         self.saturated.fill(False)
 
-    def update(self, t: float, x_meas: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    def update(
+        self,
+        t: float,
+        x_meas: np.ndarray,
+        ref: np.ndarray,
+        attitude_trig: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Control step at time ``t`` (s): measured state [N,16] (or [16]) and reference
-        [N,12] (or [12] / [1,12] shared by all vehicles) -> applied U [N,4] (N, N*m)."""
+        [N,12] (or [12] / [1,12] shared by all vehicles) -> applied U [N,4] (N, N*m).
+
+        ``attitude_trig`` [N, 9]: an attitude table (quad_common.trig) whose pairs are taken
+        where a row holds the measured angle bit for bit, e.g. ``Plant.attitude_trig`` when
+        x_meas is the plant's state: the same U, without the library calls."""
         x_meas, ref = coerce_inputs(x_meas, ref, self.n)
-        self._kernel(x_meas, ref)
+        trig = NO_TRIG
+        if attitude_trig is not None:
+            trig = attitude_trig
+            if trig.shape != (self.n, TRIG_SIZE) or trig.dtype != np.float64:
+                raise ValueError(
+                    f"attitude_trig: shape {trig.shape}, dtype {trig.dtype} not allowed; "
+                    f"allowed ({self.n}, {TRIG_SIZE}) float64"
+                )
+            trig = np.ascontiguousarray(trig)
+        self._kernel(x_meas, ref, trig)
         out = np.empty((self.n, 4))
         copy_slot(self._buf, B_U, out)
         return out
 
-    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray) -> None:
-        args = (x_meas, ref, self._kernel_gains, self._vp, self._cfg, self._buf, self.saturated)
-        split_rows(self.n, lambda _t, lo, hi: self.kernel(*args, lo, hi))
+    def _kernel(self, x_meas: np.ndarray, ref: np.ndarray, trig: np.ndarray) -> None:
+        args = (x_meas, trig, ref, self._kernel_gains, self._vp, self._cfg, self._buf)
+        bounds = row_bounds(self.n)
+        if bounds is None:
+            self.kernel(*args, self.saturated, 0, self.n)
+        else:
+            self.kernel_ranges(*args, self.saturated, bounds)
 
     @property
     def integrator_state(self) -> np.ndarray:

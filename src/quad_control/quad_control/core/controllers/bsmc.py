@@ -90,13 +90,13 @@ BsmcParams = params_class(
 
 
 @njit(cache=True, nogil=True)
-def bsmc_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+def bsmc_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
     """BSMC step for vehicles lo .. hi-1 (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
     base.py): reach = -k_s s - eta sat(s/Phi), no second state."""
     mc = model_constants(vp, 0)
     for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
-        sig = channel_signals(x, i, mc, cfg[C_COS_MIN], True)
+        sig = channel_signals(x, trig, i, mc, cfg[C_COS_MIN], True)
         for ch in range(4):
             srf = surface(ref, ir, ch, sig, gains, ig, buf, i)
             r_term = -gains[ig, ch, G_KS] * srf[4] - gains[ig, ch, G_ETA] * srf[5]

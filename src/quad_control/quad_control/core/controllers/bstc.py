@@ -78,13 +78,13 @@ BstcParams = params_class(
 
 
 @njit(cache=True, nogil=True)
-def bstc_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+def bstc_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
     """BSTC step for vehicles lo .. hi-1 (gains [1 or N, 4, 5] in ``GAINS`` order, buffers as in
     base.py): reach = -k1 |s|^(1/2) sat(s/Phi) + v, v_dot = -k2 sat(s/Phi)."""
     mc = model_constants(vp, 0)
     for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
-        sig = channel_signals(x, i, mc, cfg[C_COS_MIN], True)
+        sig = channel_signals(x, trig, i, mc, cfg[C_COS_MIN], True)
         for ch in range(4):
             srf = surface(ref, ir, ch, sig, gains, ig, buf, i)
             s, sg = srf[4], srf[5]

@@ -101,13 +101,13 @@ G_KP, G_KI, G_KD = range(3)
 
 
 @njit(cache=True, nogil=True)
-def pid_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+def pid_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
     """PID step for vehicles lo .. hi-1; gains[i, ch] = (Kp, Ki, Kd) (gains [1 or N, 4, 3]);
     buffers as in base.py."""
     mc = model_constants(vp, 0)
     for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
-        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cfg[C_COS_MIN], False)
+        pos4, vel4, f4, scale4 = channel_signals(x, trig, i, mc, cfg[C_COS_MIN], False)
         for ch in range(4):
             pos, vel, f, scale = pos4[ch], vel4[ch], f4[ch], scale4[ch]
             e = ref[ir, 3 * ch] - pos

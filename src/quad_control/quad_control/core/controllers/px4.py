@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from quad_common.layout import VZ, P, Q, R
-from quad_common.trig import sincos
+from quad_common.trig import TRIG_PHI, TRIG_THETA, sincos_memo
 from quad_common.vehicle import VehicleParams, make_vehicle
 from quad_control.core.controllers.base import (
     B_I,
@@ -191,9 +191,10 @@ def _clip(v: float, lim: float) -> float:
 
 @njit(cache=True)
 def _setpoints(
-    x: np.ndarray, i: int, ref: np.ndarray, ir: int, gains: np.ndarray, ig: int, pos4: tuple
+    trig: np.ndarray, i: int, ref: np.ndarray, ir: int, gains: np.ndarray, ig: int, pos4: tuple
 ):
-    """Outer loops of vehicle i: (errors e [4], inner setpoints (vz, p, q, r)_sp [4])."""
+    """Outer loops of vehicle i: (errors e [4], inner setpoints (vz, p, q, r)_sp [4]); the
+    pairs of phi and theta from the attitude table ``trig`` where it holds them."""
     e0 = ref[ir, 0] - pos4[0]
     e1 = ref[ir, 3] - pos4[1]
     e2 = ref[ir, 6] - pos4[2]
@@ -201,8 +202,8 @@ def _setpoints(
     phi_sp = gains[ig, 1, G_P] * e1 + ref[ir, 4]
     theta_sp = gains[ig, 2, G_P] * e2 + ref[ir, 7]
     psi_sp = gains[ig, 3, G_P] * e3 + ref[ir, 10]
-    sphi, cphi = sincos(pos4[1])
-    sth, cth = sincos(pos4[2])
+    sphi, cphi = sincos_memo(pos4[1], trig, i, TRIG_PHI)
+    sth, cth = sincos_memo(pos4[2], trig, i, TRIG_THETA)
     sp = (
         _clip(gains[ig, 0, G_P] * e0 + ref[ir, 1], gains[ig, 0, G_RATE_MAX]),
         _clip(phi_sp - sth * psi_sp, gains[ig, 1, G_RATE_MAX]),
@@ -226,14 +227,14 @@ def _remember(x: np.ndarray, i: int, gains: np.ndarray, ig: int, buf: np.ndarray
 
 
 @njit(cache=True, nogil=True)
-def px4_kernel(x, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
+def px4_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
     """PX4-style step for vehicles lo .. hi-1 (gains [1 or N, 4, 6] in ``GAINS`` order,
     buffers as in base.py plus rows R_PREV, R_PRIMED); module docstring."""
     mc = model_constants(vp, 0)
     for i in range(lo, hi):
         ir, ig, k, mc = vehicle_rows(ref, gains, vp, i, mc)
-        pos4, vel4, f4, scale4 = channel_signals(x, i, mc, cfg[C_COS_MIN], False)
-        e4, sp4 = _setpoints(x, i, ref, ir, gains, ig, pos4)
+        pos4, vel4, f4, scale4 = channel_signals(x, trig, i, mc, cfg[C_COS_MIN], False)
+        e4, sp4 = _setpoints(trig, i, ref, ir, gains, ig, pos4)
         meas4 = (x[i, VZ], x[i, P], x[i, Q], x[i, R])
         for ch in range(4):
             y = meas4[ch]
