@@ -15,8 +15,13 @@ crazyflow runs in its own interpreter (``--crazyflow-python``; default this one 
 installed from requirements/bench-crazyflow.txt, docs/performance.md); without one, one line
 says so and only our rates are printed.
 
+``--rev REV``: per N, also our closed loop with the Python packages of git revision REV
+(bench/scale.py ``rev_pythonpath``), before and after measured alternately in fresh child
+processes of this run, and the ratio after/before by wall time (threads) in a last column.
+
     python bench/batch_vs_crazyflow.py [--n 1,10,100,1000,10000,100000] [--repeats 3]
         [--quad-steps 2e6] [--controller bstc] [--out DIR] [--crazyflow-python PATH]
+        [--rev REV]
 """
 
 from __future__ import annotations
@@ -139,28 +144,54 @@ def our_rates(controller: str, n: int, steps: int, repeats: int) -> dict:
     return out
 
 
+def run_ours(pythonpath: str, controller: str, n: int, steps: int, repeats: int) -> dict:
+    """:func:`our_rates` in a child of this interpreter with ``pythonpath`` first (the
+    packages of a ``--rev`` revision, or "" for this tree's); its JSON line."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--ours-worker", "--n", str(n)]
+    cmd += ["--steps", str(steps), "--repeats", str(repeats), "--controller", controller]
+    env = dict(os.environ)
+    if pythonpath:
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (pythonpath, env.get("PYTHONPATH")) if p)
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    if out.returncode != 0:
+        tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"our loop at N={n} failed (exit {out.returncode}): {tail}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 # ------------------------------------------------------------------ report
 
 
-def table(rows: list[dict], controller: str) -> str:
-    """Markdown table of the measured rates (quad-steps/s) and the ratios ours/crazyflow."""
+def table(rows: list[dict], controller: str, rev: str | None = None) -> str:
+    """Markdown table of the measured rates (quad-steps/s) and the ratios ours/crazyflow
+    (with ``rev``: also that revision's threaded rate and this tree's over it)."""
     head = (
         f"| N | steps | ours ({controller}) 1 thread, wall (CPU) | ours, threads: wall (CPU) "
-        "| crazyflow: wall (CPU) | ours/crazyflow wall | ours/crazyflow CPU |\n"
-        "|---|---|---|---|---|---|---|"
+        "| crazyflow: wall (CPU) | ours/crazyflow wall | ours/crazyflow CPU |"
     )
-    lines = [head]
+    rule = "|---|---|---|---|---|---|---|"
+    if rev:
+        head += f" {rev}, threads: wall (CPU) | this tree / {rev}, wall |"
+        rule += "---|---|"
+    lines = [head + "\n" + rule]
     for r in rows:
         one, all_ = r["ours"]["one"], r["ours"]["all"]
         cf = r.get("crazyflow")
         cf_text = f"{cf['wall']:.3g} ({cf['cpu']:.3g})" if cf else "-"
         ratio_w = f"{all_['wall'] / cf['wall']:.1f}x" if cf else "-"
         ratio_c = f"{all_['cpu'] / cf['cpu']:.1f}x" if cf else "-"
-        lines.append(
+        line = (
             f"| {r['n']} | {r['steps']} | {one['wall']:.3g} ({one['cpu']:.3g}) | "
             f"{r['ours']['threads']}: {all_['wall']:.3g} ({all_['cpu']:.3g}) | {cf_text} | "
             f"{ratio_w} | {ratio_c} |"
         )
+        if rev:
+            old = r["rev"]["all"]
+            line += (
+                f" {r['rev']['threads']}: {old['wall']:.3g} ({old['cpu']:.3g}) | "
+                f"{all_['wall'] / old['wall']:.2f}x |"
+            )
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -225,11 +256,16 @@ def main() -> int:
     parser.add_argument("--controller", default="bstc", help="our law (core_speed's laws)")
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "batch_vs_crazyflow")
     parser.add_argument("--crazyflow-python", help="interpreter with crazyflow installed")
+    parser.add_argument("--rev", help="also our loop at this git revision (before/after)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--ours-worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=positive_int, default=200, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:  # inside the crazyflow interpreter
         print(json.dumps(crazyflow_rates(args.n[0], args.steps, args.repeats)))
+        return 0
+    if args.ours_worker:  # a child of run_ours
+        print(json.dumps(our_rates(args.controller, args.n[0], args.steps, args.repeats)))
         return 0
     if not args.quad_steps >= 1.0:
         parser.error(f"--quad-steps: {args.quad_steps!r} is out of range; allowed [1, inf)")
@@ -246,15 +282,28 @@ def main() -> int:
             "only our rates below (install: docs/performance.md, Batch core against crazyflow)"
         )
     args.out.mkdir(parents=True, exist_ok=True)
+    rev_path = ""
+    tmp = tempfile.TemporaryDirectory(prefix="quad-batch-rev-")
+    if args.rev:
+        sys.path.insert(0, str(REPO / "bench"))
+        from scale import rev_pythonpath
+
+        rev_path = rev_pythonpath(args.rev, Path(tmp.name))
     rows = []
     for n in args.n:
         steps = steps_for(n, args.quad_steps)
-        row = {"n": n, "steps": steps, "ours": our_rates(args.controller, n, steps, args.repeats)}
+        row = {"n": n, "steps": steps}
+        if args.rev:
+            row["rev"] = run_ours(rev_path, args.controller, n, steps, args.repeats)
+            row["ours"] = run_ours("", args.controller, n, steps, args.repeats)
+        else:
+            row["ours"] = our_rates(args.controller, n, steps, args.repeats)
         if cf_python is not None:
             row["crazyflow"] = run_crazyflow(cf_python, n, steps, args.repeats)
         rows.append(row)
         print(f"N={n}: done", file=sys.stderr, flush=True)
-    print(table(rows, args.controller))
+    tmp.cleanup()
+    print(table(rows, args.controller, args.rev))
     cf = [r["crazyflow"] for r in rows if r.get("crazyflow")]
     if cf:
         versions = ", ".join(f"{k} {v}" for k, v in cf[0]["versions"].items())

@@ -66,9 +66,16 @@ def batch_loop(controller: str, n: int) -> Callable[[int], None]:
     ctrl.update(0.0, plant.x, ref)
     plant.step(ctrl.u, d, 1)
 
+    trig = getattr(plant, "attitude_trig", None)  # None: code before the table (--rev)
+
     def loop(steps: int) -> None:  # as the runner steps them (core/runner.py)
         for k in range(steps):
-            u = ctrl.update(k * 1e-3, plant.x, ref, plant.attitude_trig)
+            t = k * 1e-3
+            u = (
+                ctrl.update(t, plant.x, ref)
+                if trig is None
+                else ctrl.update(t, plant.x, ref, trig)
+            )
             plant.step(u, d, 1)
 
     return loop
