@@ -28,6 +28,7 @@ written.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -297,10 +298,21 @@ def batch(tmp: Path, figures: Path) -> Section:
     return Section("batch", command, block(command, body), rows)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo) and this process's CPU count."""
+    name = "unknown CPU"
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    return f"{name}, {len(os.sched_getaffinity(0))} CPUs"
+
+
 def summary(sections: list[Section]) -> str:
     lines = [
-        f"Measured {machine()} by `python bench/performance_doc.py` (each row's command: its "
-        "section below).",
+        f"Measured {machine()} on {cpu_model()} by `python bench/performance_doc.py` (each "
+        "row's command: its section below).",
         "",
         "| what | measured | reference or goal (same run) | ratio |",
         "|---|---|---|---|",
