@@ -750,7 +750,7 @@ def step_rows(
     from row lo; every lane's arithmetic is the same whatever the number of lanes in use, so
     a batch row equals a single-vehicle run bit for bit, whichever range it is stepped in.
     Disjoint ranges with their own work blocks may run on several threads at once
-    (:func:`step_ranges`; it releases the GIL for callers' threads too).
+    (:func:`step_ranges`); both release the GIL, so other Python threads run meanwhile.
     """
     lag = pp[PP_TAU] > 0.0
     if vp.shape[0] == 1:  # one model: the same coefficients in every lane
@@ -769,7 +769,7 @@ def step_rows(
         from_lanes(work, ROW_X0, n, x, i0, STATE_SIZE)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def step_ranges(
     x: np.ndarray,
     u_des: np.ndarray,

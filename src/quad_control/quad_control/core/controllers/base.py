@@ -425,7 +425,7 @@ def in_ranges(kernel: Any) -> Any:
     (quad_common.threads.row_bounds) on numba's threads (cached per kernel: numba keys a
     closure's cache entry on its captured kernel too)."""
 
-    @njit(cache=True, parallel=True)
+    @njit(cache=True, parallel=True, nogil=True)
     def ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds):  # noqa: ANN001
         for t in prange(bounds.size - 1):
             kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
