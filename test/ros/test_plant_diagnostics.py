@@ -130,18 +130,21 @@ def test_realtime_silent_controller_is_error_failsafe(
 
 @pytest.mark.slow
 def test_lockstep_run_reports_ok(ros_env, rclpy_context, tmp_path: Path) -> None:
+    # 5 s simulated (~1-2 s of loop): a 0.5 s run once ended, on a fresh clone in CI, before
+    # this late-joining (volatile) probe had matched the plant's /diagnostics writer.
     proc = popen_merged(
         run_case_command(
             "case1_climb",
             "pid",
             tmp_path / "run",
             "--duration",
-            "0.5",
+            "5.0",
             domain_id=ros_env["ROS_DOMAIN_ID"],
         ),
         ros_env,
     )
     probe = DiagnosticsProbe(rclpy_context)
+    writers: set[str] = set()
     try:
         probe.spin_until(
             lambda: any("run ended" in s.message for s in probe.got) or proc.poll() is not None,
@@ -149,10 +152,12 @@ def test_lockstep_run_reports_ok(ros_env, rclpy_context, tmp_path: Path) -> None
             "the plant's last report",
         )
         probe.ex.spin_once(timeout_sec=0.5)
+        writers = {i.node_name for i in probe.node.get_publishers_info_by_topic("/diagnostics")}
     finally:
         probe.close()
     finish_run(proc, "run_case.sh", WAIT_S)
     started = [s for s in probe.got if "waiting" not in s.message]
+    assert probe.got, f"no plant report received; /diagnostics writers seen: {writers}"
     last = probe.got[-1]
     print(
         f"\nlockstep: {len(probe.got)} reports, {len(started)} after the start: "
@@ -161,7 +166,7 @@ def test_lockstep_run_reports_ok(ros_env, rclpy_context, tmp_path: Path) -> None
     assert started and all(s.level[0] == 0 for s in started), [s.message for s in started]
     assert last.message == "ok (run ended)"
     values = _values(last)
-    assert values["steps"] == "500" and values["rejected_total"] == "0"
+    assert values["steps"] == "5000" and values["rejected_total"] == "0"
     assert values["mode"] == "lockstep" and values["clock_mode"] == "publish"
 
 
