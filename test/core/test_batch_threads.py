@@ -4,8 +4,11 @@ plants, per-vehicle gains and models; the kernels' sincos equals the library sin
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing
+import os
+import subprocess
 import sys
 import threading
 
@@ -198,3 +201,40 @@ def test_sincos_equals_the_library_sin_and_cos_to_the_bit():
     out_odd = np.empty((3, 2))
     _sincos_all(odd, out_odd)
     assert np.isnan(out_odd).all()
+
+
+_CACHE_PROBE = """
+import json
+import numpy as np
+from quad_common.threads import use_threads
+from quad_control.core.controllers import controller_class, law_names
+from quad_control.core.runner import run
+from quad_control.core.scenario import load_run
+from quad_sim.core.plant import step_ranges
+
+with use_threads(2):
+    for law in law_names():
+        run(load_run("case1_climb", law, n=%d), duration=0.002)
+kernels = [step_ranges] + [controller_class(law).kernel_ranges for law in law_names()]
+print(json.dumps([sum(k.stats.cache_misses.values()) for k in kernels]))
+"""
+
+
+@pytest.mark.slow
+def test_the_parallel_kernels_load_from_the_cache_in_a_new_process(tmp_path):
+    """A second process compiles none of the parallel wrappers (numba could not cache a
+    closure over a kernel: every process compiled it again, ~0.6 s a law)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    misses = []
+    for _ in range(2):
+        out = subprocess.run(
+            [sys.executable, "-c", _CACHE_PROBE % N],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=True,
+        )
+        misses.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert all(m > 0 for m in misses[0]), misses  # the first process compiled each
+    assert misses[1] == [0] * len(misses[1]), misses

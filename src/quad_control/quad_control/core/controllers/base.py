@@ -45,7 +45,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from quad_common.actuators import allocate_values
 from quad_common.kinematics import euler_rates_sc
@@ -419,20 +419,6 @@ def coerce_inputs(x_meas: np.ndarray, ref: np.ndarray, n: int) -> tuple[np.ndarr
     return x_meas, ref
 
 
-def in_ranges(kernel: Any) -> Any:
-    """The parallel form of a law ``kernel``: ``ranges(x, trig, ref, gains, vp, cfg, buf,
-    saturated, bounds)`` runs kernel(..., bounds[t], bounds[t+1]) for every range t
-    (quad_common.threads.row_bounds) on numba's threads (cached per kernel: numba keys a
-    closure's cache entry on its captured kernel too)."""
-
-    @njit(cache=True, parallel=True, nogil=True)
-    def ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds):  # noqa: ANN001
-        for t in prange(bounds.size - 1):
-            kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
-
-    return ranges
-
-
 class Controller:
     """Batch-first controller: ``update(t, x_meas[N,16], ref[N,12]) -> u[N,4]``.
 
@@ -457,14 +443,13 @@ class Controller:
     #: 0, 9] (quad_common.trig), ref [N or 1,12], gains [N or 1,4,G], vp [N or 1,NV], cfg
     #: [NCFG], buf [N,NB+extra_rows,4], saturated [N] bool, all float64 but the last.
     kernel: ClassVar[Any] = None
-    #: ``in_ranges(kernel)``, made for every subclass that sets a kernel: large batches are
-    #: split over threads (quad_common.threads), bit-identical to one call.
+    #: Its parallel form ``kernel_ranges(x, trig, ref, gains, vp, cfg, buf, saturated,
+    #: bounds)``: kernel(..., bounds[t], bounds[t+1]) for every range t of
+    #: quad_common.threads.row_bounds, as a ``prange`` on numba's threads (each law module
+    #: writes its own 4-line wrapper: numba caches neither a closure over the kernel nor a
+    #: function taking it as an argument; both were compiled again in every process, ~0.6 s
+    #: a law, their cache files piling up). None: large batches of the law run serially.
     kernel_ranges: ClassVar[Any] = None
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if "kernel" in cls.__dict__:
-            cls.kernel_ranges = staticmethod(in_ranges(cls.__dict__["kernel"].__func__))
 
     def __init__(
         self,
@@ -580,7 +565,7 @@ class Controller:
 
     def _kernel(self, x_meas: np.ndarray, ref: np.ndarray, trig: np.ndarray) -> None:
         args = (x_meas, trig, ref, self._kernel_gains, self._vp, self._cfg, self._buf)
-        bounds = row_bounds(self.n)
+        bounds = row_bounds(self.n) if self.kernel_ranges is not None else None
         if bounds is None:
             self.kernel(*args, self.saturated, 0, self.n)
         else:

@@ -20,7 +20,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from quad_control.core.controllers import backstepping
 from quad_control.core.controllers.backstepping import command, surface
@@ -104,6 +104,13 @@ def bsmc_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
         saturated[i] = finish_row(vp, k, cfg, buf, i, -1.0)
 
 
+@njit(cache=True, parallel=True, nogil=True)
+def bsmc_ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds) -> None:
+    """bsmc_kernel over the ranges of quad_common.threads.row_bounds, on numba's threads."""
+    for t in prange(bounds.size - 1):
+        bsmc_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
+
+
 class BSMC(Controller):
     """Backstepping sliding-mode controller with a boundary-layer switching term."""
 
@@ -112,6 +119,7 @@ class BSMC(Controller):
     params_type = BsmcParams
     gain_names = GAINS
     kernel = staticmethod(bsmc_kernel)
+    kernel_ranges = staticmethod(bsmc_ranges)
 
 
 def switching_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarray:

@@ -17,7 +17,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from quad_control.core.controllers import backstepping
 from quad_control.core.controllers.backstepping import command, surface
@@ -94,6 +94,13 @@ def bstc_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
         saturated[i] = finish_row(vp, k, cfg, buf, i, -1.0)
 
 
+@njit(cache=True, parallel=True, nogil=True)
+def bstc_ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds) -> None:
+    """bstc_kernel over the ranges of quad_common.threads.row_bounds, on numba's threads."""
+    for t in prange(bounds.size - 1):
+        bstc_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
+
+
 class BSTC(Controller):
     """Backstepping super-twisting controller; see the module docstring."""
 
@@ -102,6 +109,7 @@ class BSTC(Controller):
     params_type = BstcParams
     gain_names = GAINS
     kernel = staticmethod(bstc_kernel)
+    kernel_ranges = staticmethod(bstc_ranges)
 
 
 def sta_margins(gains: Mapping[str, np.ndarray], bound: float) -> np.ndarray:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from numba import njit
+from numba import njit, prange
 
 from quad_control.core.controllers.base import (
     B_I,
@@ -121,6 +121,13 @@ def pid_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
         saturated[i] = finish_row(vp, k, cfg, buf, i, 1.0)
 
 
+@njit(cache=True, parallel=True, nogil=True)
+def pid_ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds) -> None:
+    """pid_kernel over the ranges of quad_common.threads.row_bounds, on numba's threads."""
+    for t in prange(bounds.size - 1):
+        pid_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
+
+
 class PID(Controller):
     """PID with gravity feed-forward and conditional-integration anti-windup."""
 
@@ -129,6 +136,7 @@ class PID(Controller):
     params_type = PidParams
     gain_names = GAINS
     kernel = staticmethod(pid_kernel)
+    kernel_ranges = staticmethod(pid_ranges)
 
 
 LAW = Law(

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from quad_common.layout import VZ, P, Q, R
 from quad_common.trig import TRIG_PHI, TRIG_THETA, sincos_memo
@@ -258,6 +258,13 @@ def px4_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, lo, hi) -> None:
         _remember(x, i, gains, ig, buf)
 
 
+@njit(cache=True, parallel=True, nogil=True)
+def px4_ranges(x, trig, ref, gains, vp, cfg, buf, saturated, bounds) -> None:
+    """px4_kernel over the ranges of quad_common.threads.row_bounds, on numba's threads."""
+    for t in prange(bounds.size - 1):
+        px4_kernel(x, trig, ref, gains, vp, cfg, buf, saturated, bounds[t], bounds[t + 1])
+
+
 class PX4(Controller):
     """PX4-style cascaded attitude and altitude controller; see the module docstring."""
 
@@ -266,6 +273,7 @@ class PX4(Controller):
     params_type = Px4Params
     gain_names = GAINS
     kernel = staticmethod(px4_kernel)
+    kernel_ranges = staticmethod(px4_ranges)
     extra_rows = 2
 
 
