@@ -162,6 +162,23 @@ def run_ours(pythonpath: str, controller: str, n: int, steps: int, repeats: int)
 # ------------------------------------------------------------------ report
 
 
+def serial_threads(rows: list[dict]) -> list[str]:
+    """One line per N whose threads ran no faster than one thread while using all their CPU
+    time (wall speed-up < 1.3 at CPU/wall > 1.7): the CPUs did not run in parallel then (on
+    this VM it comes and goes for minutes; the same code gives ~1.9x at other times)."""
+    out = []
+    for r in rows:
+        one, all_, threads = r["ours"]["one"], r["ours"]["all"], r["ours"]["threads"]
+        speedup, busy = all_["wall"] / one["wall"], all_["wall"] / all_["cpu"]
+        if threads > 1 and speedup < 1.3 and busy > 1.7:
+            out.append(
+                f"N={r['n']}: {threads} threads gave {speedup:.2f}x the one-thread rate with "
+                f"{busy:.1f}x its CPU time per wall second: the CPUs did not run in parallel "
+                "during this row (the machine, not the split: see docs/performance.md)"
+            )
+    return out
+
+
 def table(rows: list[dict], controller: str, rev: str | None = None) -> str:
     """Markdown table of the measured rates (quad-steps/s) and the ratios ours/crazyflow
     (with ``rev``: also that revision's threaded rate and this tree's over it)."""
@@ -304,6 +321,8 @@ def main() -> int:
         print(f"N={n}: done", file=sys.stderr, flush=True)
     tmp.cleanup()
     print(table(rows, args.controller, args.rev))
+    for line in serial_threads(rows):
+        print(line)
     cf = [r["crazyflow"] for r in rows if r.get("crazyflow")]
     if cf:
         versions = ", ".join(f"{k} {v}" for k, v in cf[0]["versions"].items())
