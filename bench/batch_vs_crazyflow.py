@@ -164,8 +164,9 @@ def run_ours(pythonpath: str, controller: str, n: int, steps: int, repeats: int)
 
 def serial_threads(rows: list[dict]) -> list[str]:
     """One line per N whose threads ran no faster than one thread while using all their CPU
-    time (wall speed-up < 1.3 at CPU/wall > 1.7): the CPUs did not run in parallel then (on
-    this VM it comes and goes for minutes; the same code gives ~1.9x at other times)."""
+    time (wall speed-up < 1.3 at CPU/wall > 1.7): the threads' work did not run in parallel
+    then (on this VM it comes and goes for minutes; the same code gives ~1.9x at other
+    times; docs/performance.md)."""
     out = []
     for r in rows:
         one, all_, threads = r["ours"]["one"], r["ours"]["all"], r["ours"]["threads"]
@@ -173,8 +174,8 @@ def serial_threads(rows: list[dict]) -> list[str]:
         if threads > 1 and speedup < 1.3 and busy > 1.7:
             out.append(
                 f"N={r['n']}: {threads} threads gave {speedup:.2f}x the one-thread rate with "
-                f"{busy:.1f}x its CPU time per wall second: the CPUs did not run in parallel "
-                "during this row (the machine, not the split: see docs/performance.md)"
+                f"{busy:.1f}x its CPU time per wall second: their work did not run in "
+                "parallel during this row (docs/performance.md, batch core)"
             )
     return out
 
