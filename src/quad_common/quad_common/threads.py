@@ -8,9 +8,9 @@ one bit for bit. :func:`row_bounds` cuts the rows [0, N) into one contiguous ran
 ``prange`` on numba's TBB threading layer (package ``tbb``).
 
 Why TBB: its workers spin for a while between parallel calls, so a closed-loop step, which
-calls the kernels every few hundred microseconds, hands its ranges over in microseconds. A
-pool of sleeping threads (``concurrent.futures``, used before) paid the idle CPU's wake-up,
-~46 us a call on this VM, twice a step (docs/performance.md, batch core). TBB is also the
+calls the kernels every few hundred microseconds, hands its ranges over without waking a
+sleeping thread; a pool of sleeping threads (``concurrent.futures``, used before) paid an
+idle CPU's wake-up twice a step (docs/performance.md, batch core). TBB is also the
 layer numba calls thread- and fork-safe: ``workqueue`` aborts when two Python threads launch
 parallel kernels at once, GNU OpenMP when a process forks after using it, and both happen
 here (threads of a caller, ``quad_control.parallel``'s forked workers). The layer is set to

@@ -447,8 +447,8 @@ class Controller:
     #: bounds)``: kernel(..., bounds[t], bounds[t+1]) for every range t of
     #: quad_common.threads.row_bounds, as a ``prange`` on numba's threads (each law module
     #: writes its own 4-line wrapper: numba caches neither a closure over the kernel nor a
-    #: function taking it as an argument; both were compiled again in every process, ~0.6 s
-    #: a law, their cache files piling up). None: large batches of the law run serially.
+    #: function taking it as an argument; both were compiled again in every process, their
+    #: cache files piling up). None: large batches of the law run serially.
     kernel_ranges: ClassVar[Any] = None
 
     def __init__(
