@@ -160,7 +160,19 @@ if ((rc_b != 0)); then
     ((rc == 0)) && rc=1
 fi
 stat() { ip netns exec "$1" cat "/sys/class/net/$2/statistics/$3"; }
-echo "veth: a_tx=$(stat "$ns_a" "$veth_a" tx_packets) a_rx=$(stat "$ns_a" "$veth_a" rx_packets)" \
-    "b_tx=$(stat "$ns_b" "$veth_b" tx_packets) b_rx=$(stat "$ns_b" "$veth_b" rx_packets)" \
-    "a_rx_multicast=$(stat "$ns_a" "$veth_a" multicast)"
+counters() {
+    echo "a_tx=$(stat "$ns_a" "$veth_a" tx_packets) a_rx=$(stat "$ns_a" "$veth_a" rx_packets)" \
+        "b_tx=$(stat "$ns_b" "$veth_b" tx_packets) b_rx=$(stat "$ns_b" "$veth_b" rx_packets)" \
+        "a_rx_multicast=$(stat "$ns_a" "$veth_a" multicast)"
+}
+# The four counters are read one after the other: a packet the kernel sends meanwhile (the
+# link outlives the nodes) would show on one end only. Two equal readings in a row are a
+# snapshot in which nothing moved (once, in CI, a_tx/b_rx differed by one packet).
+reading="$(counters)"
+for _ in $(seq 20); do
+    again="$(counters)"
+    [[ "$again" == "$reading" ]] && break
+    reading="$again"
+done
+echo "veth: $reading"
 exit "$rc"
