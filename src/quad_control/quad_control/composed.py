@@ -17,8 +17,10 @@ only to the node of that name, so no node sees another's parameters.
 ``--nodes`` runs a subset (e.g. ``plant,recorder`` on one host and
 ``reference,disturbance,controller`` on another, see docs/deployment.md). A process with the
 plant ends when the plant finishes; one without it runs until SIGINT/SIGTERM. Shutdown
-mirrors run_case.sh: publishers first wait until their last messages are acknowledged, the
-recorder then drains and closes its bag. Exit code: 0 done, 1 runtime failure, 2 bad
+mirrors run_case.sh: publishers first take their last look (``drain``: a schedule node polls
+the plant's progress once more, so the blocks published ahead of the end do not depend on
+timing) and wait until their last messages are acknowledged, the recorder then drains and
+closes its bag. Exit code: 0 done, 1 runtime failure, 2 bad
 configuration (``quad_common.node_common.EXIT_*``).
 
 Recording: when this process holds every node (the default), the recorder does not subscribe:
@@ -281,9 +283,13 @@ def run(
             code = main_node.finished.result()
         elif main_node is not None:
             code = EXIT_FAILURE  # stopped by a signal before the plant finished
-        # Publishers first (bounded wait for acknowledgements), the recorder last.
+        # Publishers first (their last look, e.g. a schedule node's final poll of the plant's
+        # progress, as a node process does at its stop signal; then a bounded wait for
+        # acknowledgements), the recorder last. Without the drain the reference's last block
+        # ahead was in the bag or not, by timing (test_composed).
         for key, node in nodes.items():
             if key != "recorder":
+                node.drain(executor)
                 node.before_exit(node.get_parameter("graph.ack_timeout").value)
         if side is not None:
             executor = side.stop()
