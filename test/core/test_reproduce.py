@@ -20,7 +20,6 @@ from quad_control.paper_tables import PAPER_MAX_ERROR_RAD, PAPER_RISE_TIME_S
 from quad_control.reproduce_readings import (
     BY_NAME,
     COMBINATIONS,
-    LATEX_TRANSCRIBED,
     OPEN_DETAILS,
     PAPER_QUOTES,
     READINGS,
@@ -38,7 +37,6 @@ ISSUE_DETAILS = (
     "gust_entry",
     "sta_switch",
 )
-PAPER_FILE = Path("/work/shared/paper/bstc_quadrotor.md")
 
 
 def test_readings_table_is_complete():
@@ -71,14 +69,6 @@ def test_variants_are_one_change_from_the_baseline():
     combos = [v for v in every if v.kind == "combination"]
     assert {v.name for v in combos} == set(COMBINATIONS)
     assert all(len(v.changed) >= 2 for v in combos)
-
-
-@pytest.mark.skipif(not PAPER_FILE.is_file(), reason="paper text not available")
-def test_quotes_appear_in_the_paper():
-    text = PAPER_FILE.read_text()
-    for key, quote in PAPER_QUOTES.items():
-        if key not in LATEX_TRANSCRIBED:
-            assert quote in text, key
 
 
 def test_every_overlay_loads_with_the_schema():

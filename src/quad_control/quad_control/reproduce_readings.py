@@ -26,8 +26,8 @@ from quad_sim.core.plant import load_plant
 LAWS = law_names(paper=True)  # pid, bsmc, bstc: the paper's laws, in its order
 CHANNELS = ("z", "phi", "theta", "psi")
 
-#: The paper's sentences the readings rest on, exactly as printed. The two marked in
-#: LATEX_TRANSCRIBED are plain-text transcriptions of sentences with inline LaTeX
+#: The paper's sentences the readings rest on, exactly as printed. Two ("sat" and
+#: "delta_channels") are plain-text transcriptions of sentences with inline LaTeX
 #: (\( \Delta \) -> Delta, \( \text{sign}(\cdot) \) -> sign(.), ...); all others are verbatim.
 PAPER_QUOTES: dict[str, str] = {
     "matlab": "extensive simulations were conducted in the MATLAB/Simulink environment",
@@ -55,7 +55,6 @@ PAPER_QUOTES: dict[str, str] = {
     "combined": "The attitude tracking under combined disturbances further confirms the "
     "superiority of the BSTC.",
 }
-LATEX_TRANSCRIBED = frozenset({"sat", "delta_channels"})
 
 #: Open details: the issue's six plus the two measures the paper's tables leave open.
 OPEN_DETAILS: dict[str, str] = {
