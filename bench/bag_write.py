@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tarfile
 import tempfile
 from io import BytesIO
 from pathlib import Path
+
+from scale import env_with_pythonpath  # bench/: this script's folder is on sys.path
 
 REPO = Path(__file__).resolve().parents[1]
 OLD_REV = "16570a4"
@@ -72,9 +73,7 @@ print(json.dumps({"us_per_msg": best[0] / len(stream) * 1e6, "files": best[1],
 
 def run(pythonpath_first: str | None, steps: int, repeats: int) -> dict:
     """Run CHILD with ``pythonpath_first`` (an old quad_control) ahead of the workspace."""
-    env = dict(os.environ)
-    if pythonpath_first:
-        env["PYTHONPATH"] = os.pathsep.join([pythonpath_first, env.get("PYTHONPATH", "")])
+    env = env_with_pythonpath(pythonpath_first or "")
     out = subprocess.run(
         [sys.executable, "-c", CHILD, str(steps), str(repeats)],
         capture_output=True,

@@ -149,9 +149,10 @@ def run_ours(pythonpath: str, controller: str, n: int, steps: int, repeats: int)
     packages of a ``--rev`` revision, or "" for this tree's); its JSON line."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--ours-worker", "--n", str(n)]
     cmd += ["--steps", str(steps), "--repeats", str(repeats), "--controller", controller]
-    env = dict(os.environ)
-    if pythonpath:
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (pythonpath, env.get("PYTHONPATH")) if p)
+    sys.path.insert(0, str(REPO / "bench"))
+    from scale import env_with_pythonpath
+
+    env = env_with_pythonpath(pythonpath)
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     if out.returncode != 0:
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
@@ -301,8 +302,8 @@ def main() -> int:
         )
     args.out.mkdir(parents=True, exist_ok=True)
     rev_path = ""
-    tmp = tempfile.TemporaryDirectory(prefix="quad-batch-rev-")
-    if args.rev:
+    tmp = tempfile.TemporaryDirectory(prefix="quad-batch-rev-") if args.rev else None
+    if tmp is not None:
         sys.path.insert(0, str(REPO / "bench"))
         from scale import rev_pythonpath
 
@@ -320,7 +321,8 @@ def main() -> int:
             row["crazyflow"] = run_crazyflow(cf_python, n, steps, args.repeats)
         rows.append(row)
         print(f"N={n}: done", file=sys.stderr, flush=True)
-    tmp.cleanup()
+    if tmp is not None:
+        tmp.cleanup()
     print(table(rows, args.controller, args.rev))
     for line in serial_threads(rows):
         print(line)

@@ -101,14 +101,21 @@ def in_process(controller: str, duration: float) -> dict[str, float]:
     return stats(times[: count[0]], setup.control_period)
 
 
-def _env(domain_id: int, log: Path, pythonpath: str = "") -> dict[str, str]:
-    """The row's environment; ``pythonpath``: package sources searched first (``--rev``)."""
-    env = dict(
-        os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1", ROS_LOG_DIR=str(log)
-    )
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+def env_with_pythonpath(pythonpath: str = "", **extra: str) -> dict[str, str]:
+    """This process's environment plus ``extra``, with ``pythonpath`` (package sources, e.g.
+    a ``--rev`` revision's from :func:`rev_pythonpath`) searched first when given."""
+    env = dict(os.environ, **extra)
     if pythonpath:
         env["PYTHONPATH"] = os.pathsep.join(p for p in (pythonpath, env.get("PYTHONPATH")) if p)
+    return env
+
+
+def _env(domain_id: int, log: Path, pythonpath: str = "") -> dict[str, str]:
+    """The row's environment; ``pythonpath``: package sources searched first (``--rev``)."""
+    env = env_with_pythonpath(
+        pythonpath, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1", ROS_LOG_DIR=str(log)
+    )
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return env
 
 
@@ -132,8 +139,7 @@ def rev_pythonpath(rev: str, tmp: Path) -> str:
     warm = "from quad_control.core.runner import run_closed_loop as r; "
     warm += "from quad_control.core.scenario import load_run as l; "
     warm += f"[r(l({CASE!r}, c), duration=0.01) for c in ('bstc', 'bsmc', 'pid')]"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (path, env.get("PYTHONPATH")) if p)
+    env = env_with_pythonpath(path)
     subprocess.run([sys.executable, "-c", warm], env=env, check=True, capture_output=True)
     return path
 

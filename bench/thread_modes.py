@@ -15,7 +15,6 @@ first (bench/scale.py ``rev_pythonpath``), after this tree's.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -64,12 +63,10 @@ def main() -> int:
     phases(args.n, args.blocks, args.rounds)
     if args.rev and not args.worker:
         sys.path.insert(0, str(REPO / "bench"))
-        from scale import rev_pythonpath
+        from scale import env_with_pythonpath, rev_pythonpath
 
         with tempfile.TemporaryDirectory(prefix="quad-modes-rev-") as tmp:
-            path = rev_pythonpath(args.rev, Path(tmp))
-            env = dict(os.environ)
-            env["PYTHONPATH"] = os.pathsep.join(p for p in (path, env.get("PYTHONPATH")) if p)
+            env = env_with_pythonpath(rev_pythonpath(args.rev, Path(tmp)))
             argv = [sys.executable, __file__, "--worker", "--rev", args.rev]
             argv += ["--n", str(args.n), "--blocks", str(args.blocks)]
             argv += ["--rounds", str(args.rounds)]
