@@ -4,7 +4,7 @@ The batch kernels have no reduction across vehicles: each vehicle's arithmetic i
 whichever thread runs it and whichever rows share its call, so a split batch equals the serial
 one bit for bit. :func:`row_bounds` cuts the rows [0, N) into one contiguous range per thread
 (inner boundaries on multiples of ``align``); each kernel's parallel wrapper (the plant's
-``step_ranges``, the controllers' ``in_ranges``) runs the ranges as the iterations of a
+``step_ranges``, each law's ``<law>_ranges``) runs the ranges as the iterations of a
 ``prange`` on numba's TBB threading layer (package ``tbb``).
 
 Why TBB: its workers spin for a while between parallel calls, so a closed-loop step, which

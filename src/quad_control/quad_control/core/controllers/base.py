@@ -550,14 +550,13 @@ class Controller:
         x_meas is the plant's state: the same U, without the library calls."""
         x_meas, ref = coerce_inputs(x_meas, ref, self.n)
         trig = NO_TRIG
-        if attitude_trig is not None:
-            trig = attitude_trig
-            if trig.shape != (self.n, TRIG_SIZE) or trig.dtype != np.float64:
+        if attitude_trig is not None:  # the plant's own table passes through as it is
+            trig = np.ascontiguousarray(attitude_trig, dtype=np.float64)
+            if trig.shape != (self.n, TRIG_SIZE):
                 raise ValueError(
-                    f"attitude_trig: shape {trig.shape}, dtype {trig.dtype} not allowed; "
-                    f"allowed ({self.n}, {TRIG_SIZE}) float64"
+                    f"attitude_trig: shape {trig.shape} not allowed; allowed "
+                    f"({self.n}, {TRIG_SIZE})"
                 )
-            trig = np.ascontiguousarray(trig)
         self._kernel(x_meas, ref, trig)
         out = np.empty((self.n, 4))
         copy_slot(self._buf, B_U, out)
