@@ -3,7 +3,10 @@
 #
 # Safe under `set -u`. Never builds: run scripts/setup.sh first. Exports
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless it is already set, so nodes do not multicast
-# onto the network. With a system ROS 2 Jazzy, source its setup.bash before this file.
+# onto the network, and FASTRTPS_DEFAULT_PROFILES_FILE=config/dds/fastdds_timing.xml unless it
+# is already set (Fast DDS discovery and heartbeat timing: start-up and stop in well under a
+# second instead of up to 3 s each; docs/performance.md). With a system ROS 2 Jazzy, source
+# its setup.bash before this file.
 # Puts quad-analyze and quad-tune (install/quad_control/lib/quad_control) on PATH.
 
 _quad_env() {
@@ -53,6 +56,7 @@ _quad_env() {
         echo "env.sh: no install/ overlay yet; run scripts/setup.sh to build src/" >&2
     fi
     export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$root/config/dds/fastdds_timing.xml}"
     return 0
 }
 _quad_env

@@ -205,21 +205,64 @@ trap cleanup EXIT
 trap 'echo "run_comparison.sh: interrupted; stopping the runs" >&2; exit 130' INT
 trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TERM
 
-# run_cmd I: the run_case.sh command of controller I of the current case on its domain
-# id_of[I], in cmd=(...).
+# The runs, one queue over every variant, case and law (in that order), --jobs at once: a run
+# starts as soon as a slot is free, also across cases. Run R: r_act, r_case, r_law, r_base
+# (its case folder), r_period (control period, s), r_total (simulated s), r_group (its
+# variant and case: group G, labelled g_label, runs g_first .. g_first + g_count - 1).
+r_act=() r_case=() r_law=() r_base=() r_period=() r_total=() r_group=()
+r_overlay=()  # the run_case.sh profile/overlay words of its variant, one string
+g_label=() g_first=() g_count=()
+sim_total=0  # simulated s of every run (for the wall time's ratio)
+for act in "${modes[@]}"; do
+    overlay=(--profile "${variant_profile[$act]}")
+    [[ -n "${variant_overlays[$act]}" ]] && overlay+=(--overlay "${variant_overlays[$act]}")
+    for c in "${cases[@]}"; do
+        base="$out/$c"
+        ((${#modes[@]} > 1)) && base="$out/$act/$c"
+        mkdir -p "$base"
+        plan="$(python -m quad_control.analysis.comparison plan "$c" "${controllers[@]}" \
+            "${overlay[@]}")" || { echo "run_comparison.sh: $c: bad" \
+            "configuration (see above)" >&2; exit 2; }
+        read -r total periods <<<"$plan"
+        read -r -a periods <<<"$periods"
+        [[ -n "$duration" ]] && total="$duration"
+        g=${#g_label[@]}
+        g_label[g]="[$act $c]"
+        g_first[g]=${#r_law[@]}
+        g_count[g]=${#controllers[@]}
+        for i in "${!controllers[@]}"; do
+            r=${#r_law[@]}
+            r_act[r]="$act"
+            r_case[r]="$c"
+            r_law[r]="${controllers[$i]}"
+            r_base[r]="$base"
+            r_period[r]="${periods[$i]}"
+            r_total[r]="$total"
+            r_group[r]=$g
+            r_overlay[r]="${overlay[*]}"
+        done
+        sim_total="$(awk -v a="$sim_total" -v t="$total" -v n="${#controllers[@]}" \
+            'BEGIN {printf "%g", a + t * n}')"
+    done
+done
+
+# run_cmd R: the run_case.sh command of run R on its domain id_of[R], in cmd=(...).
 # The main job waits rather than fails when the machine is starved: a node that is slow to
 # start (imports at load 40 took > 30 s) or a niced recorder that stores nothing for 30 s
 # only delays the run, while a node that dies is still noticed by run_case.sh within ~2 s.
 MATCH_TIMEOUT_S=600  # every node's start-up wait for its peers (default 120 s)
 STEP_TIMEOUT_S=30    # lockstep wait per step; the recorder's back-pressure waits 6x this
 run_cmd() {
+    local -a variant
+    read -r -a variant <<<"${r_overlay[$1]}"
+    local dir="${r_base[$1]}/${r_law[$1]}"
     if [[ "$graph" == composed ]]; then  # one process: no peer processes to wait for
-        cmd=(scripts/run_composed.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
-            --mode "$mode" --domain-id "${id_of[$1]}" ${overlay[@]+"${overlay[@]}"})
+        cmd=(scripts/run_composed.sh "${r_case[$1]}" "${r_law[$1]}" --out "$dir"
+            --mode "$mode" --domain-id "${id_of[$1]}" "${variant[@]}")
     else
-        cmd=(scripts/run_case.sh "$c" "${controllers[$1]}" --out "$base/${controllers[$1]}"
+        cmd=(scripts/run_case.sh "${r_case[$1]}" "${r_law[$1]}" --out "$dir"
             --mode "$mode" --domain-id "${id_of[$1]}" --match-timeout "$MATCH_TIMEOUT_S"
-            --step-timeout "$STEP_TIMEOUT_S" ${overlay[@]+"${overlay[@]}"})
+            --step-timeout "$STEP_TIMEOUT_S" "${variant[@]}")
     fi
     [[ -n "$duration" ]] && cmd+=(--duration "$duration")
     return 0
@@ -227,10 +270,10 @@ run_cmd() {
 
 # free_id: a locked domain id that no running run holds (there is one: jobs <= 3 ids).
 free_id() {
-    local id j
+    local id r
     for id in "${ids[@]}"; do
-        for j in "${!controllers[@]}"; do
-            [[ -n "${run_pids[$j]}" && -z "${rcs[$j]}" && "${id_of[$j]}" == "$id" ]] &&
+        for r in "${!run_pids[@]}"; do
+            [[ -n "${run_pids[$r]}" && -z "${rcs[$r]}" && "${id_of[$r]}" == "$id" ]] &&
                 continue 2
         done
         echo "$id"
@@ -249,118 +292,117 @@ sim_seconds() {
         END {printf "%.1f\n", s * p}' "$meta" 2>/dev/null || echo 0.0
 }
 
+# group_ended G: status 0 once every run of group G has ended (no subprocess: checked every
+# 0.1 s).
+group_ended() {
+    local r end=$((g_first[$1] + g_count[$1]))
+    for ((r = g_first[$1]; r < end; r++)); do
+        [[ -n "${rcs[$r]}" ]] || return 1
+    done
+    return 0
+}
+
+# group_line G: "[variant case] law STATE | ... | wall N s" of group G.
+group_line() {
+    local r law line="" end=$((g_first[$1] + g_count[$1]))
+    for ((r = g_first[$1]; r < end; r++)); do
+        law="${r_law[$r]}"
+        if [[ -z "${run_pids[$r]}" ]]; then
+            line+=" $law waiting |"
+        elif [[ -z "${rcs[$r]}" ]]; then
+            line+=" $law $(sim_seconds "${r_base[$r]}/$law" "${r_period[$r]}")/${r_total[$r]} s |"
+        elif ((rcs[r] == 0)); then
+            line+=" $law done $(sim_seconds "${r_base[$r]}/$law" "${r_period[$r]}")/${r_total[$r]} s"
+            line+=" in ${walls[$r]} s |"
+        else
+            line+=" $law FAILED (exit ${rcs[$r]}) |"
+        fi
+    done
+    echo "${g_label[$1]}${line%|}| wall $((${EPOCHREALTIME%[.,]*} - ${t_start%[.,]*})) s"
+}
+
 manifest="$out/runs.tsv"
 printf '%s\n' "$command_line" >"$out/command.txt"
 printf '# variant\tcase\tcontroller\tdomain_id\texit_code\twall_s\texpected_states\tcommand\n' \
     >"$manifest"
 failed=()
-sim_total=0  # simulated s of every run (for the wall time's ratio)
+n_runs=${#r_law[@]}
+run_pids=() starts=() cmds=() rcs=() walls=() id_of=() g_shown=()
+for ((r = 0; r < n_runs; r++)); do
+    run_pids[r]="" starts[r]="" cmds[r]="" rcs[r]="" walls[r]="" id_of[r]=""
+done
+for g in "${!g_label[@]}"; do g_shown[g]=0; done
 t_start=$EPOCHREALTIME
 tty=0
 [[ -t 2 ]] && tty=1
-echo "run_comparison.sh: output in $out (domains ${ids[*]}, mode $mode)" >&2
-
-for act in "${modes[@]}"; do
-    overlay=(--profile "${variant_profile[$act]}")
-    [[ -n "${variant_overlays[$act]}" ]] && overlay+=(--overlay "${variant_overlays[$act]}")
-    for c in "${cases[@]}"; do
-        base="$out/$c"
-        ((${#modes[@]} > 1)) && base="$out/$act/$c"
-        mkdir -p "$base"
-        plan="$(python -m quad_control.analysis.comparison plan "$c" "${controllers[@]}" \
-            ${overlay[@]+"${overlay[@]}"})" || { echo "run_comparison.sh: $c: bad" \
-            "configuration (see above)" >&2; exit 2; }
-        read -r total periods <<<"$plan"
-        read -r -a periods <<<"$periods"
-        [[ -n "$duration" ]] && total="$duration"
-        sim_total="$(awk -v a="$sim_total" -v t="$total" -v n="${#controllers[@]}" \
-            'BEGIN {printf "%g", a + t * n}')"
-        run_pids=()
-        starts=()
-        cmds=()
-        rcs=()
-        walls=()
-        id_of=()
-        for i in "${!controllers[@]}"; do
-            run_pids[i]=""
-            starts[i]=""
-            cmds[i]=""
-            rcs[i]=""
-            walls[i]=""
-            id_of[i]=""
-        done
-        echo "run_comparison.sh: [$act $c] ${controllers[*]}, ${total} s simulated each," \
-            "$jobs at a time" >&2
-        last_print=0
-        next=0
-        while :; do
-            active=0
-            for i in "${!controllers[@]}"; do
-                [[ -n "${run_pids[$i]}" && -z "${rcs[$i]}" ]] && active=$((active + 1))
-            done
-            while ((next < ${#controllers[@]} && active < jobs)); do
-                id_of[next]="$(free_id)"
-                run_cmd "$next"
-                cmds[next]="$(printf '%q ' "${cmd[@]}")"
-                (cd "$root" && exec "${cmd[@]}") >"$base/${controllers[$next]}.log" 2>&1 \
-                    </dev/null &
-                run_pids[next]=$!
-                starts[next]="$EPOCHREALTIME"
-                next=$((next + 1))
-                active=$((active + 1))
-            done
-            running=0
-            line=""
-            for i in "${!controllers[@]}"; do
-                law="${controllers[$i]}"
-                if [[ -z "${run_pids[$i]}" ]]; then
-                    running=$((running + 1))
-                    line+=" $law waiting |"
-                    continue
-                fi
-                if [[ -z "${rcs[$i]}" ]] && ! kill -0 "${run_pids[$i]}" 2>/dev/null; then
-                    rc=0
-                    wait "${run_pids[$i]}" 2>/dev/null || rc=$?
-                    rcs[i]=$rc
-                    walls[i]="$(awk -v a="${starts[$i]}" -v b="$EPOCHREALTIME" \
-                        'BEGIN {printf "%.1f", b - a}')"
-                    states="$(awk -v t="$total" -v p="${periods[$i]}" \
-                        'BEGIN {printf "%d", int(t / p + 0.5)}')"
-                    printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "$act" "$c" "$law" "${id_of[$i]}" \
-                        "$rc" "${walls[$i]}" "$states" "${cmds[$i]% }" >>"$manifest"
-                    if ((rc != 0)); then
-                        failed+=("$act/$c/$law (exit $rc, log: $base/$law.log)")
-                    fi
-                fi
-                if [[ -z "${rcs[$i]}" ]]; then
-                    running=$((running + 1))
-                    line+=" $law $(sim_seconds "$base/$law" "${periods[$i]}")/$total s |"
-                elif ((rcs[i] == 0)); then
-                    line+=" $law done $(sim_seconds "$base/$law" "${periods[$i]}")/$total s"
-                    line+=" in ${walls[$i]} s |"
-                else
-                    line+=" $law FAILED (exit ${rcs[$i]}) |"
-                fi
-            done
-            now=${EPOCHREALTIME%[.,]*}
-            elapsed=$((now - ${t_start%[.,]*}))
-            line="[$act $c]${line%|}| wall ${elapsed} s"
-            if ((running == 0)); then
-                ((tty)) && printf '\r\033[K' >&2
-                echo "$line" >&2
-                break
-            fi
-            if ((tty)); then
-                printf '\r\033[K%s' "$line" >&2
-            elif ((now - last_print >= 5)); then
-                echo "$line" >&2
-                last_print=$now
-            fi
-            sleep 1
-        done
-        run_pids=()
-    done
+echo "run_comparison.sh: output in $out (domains ${ids[*]}, mode $mode," \
+    "$n_runs runs, $jobs at a time)" >&2
+for g in "${!g_label[@]}"; do
+    echo "run_comparison.sh: ${g_label[$g]} ${controllers[*]}, ${r_total[${g_first[$g]}]} s" \
+        "simulated each" >&2
 done
+
+next=0
+active=0
+last_print=-1
+while :; do
+    # Reap the runs that ended (checked every 0.1 s, so a slot is refilled at once).
+    for ((r = 0; r < next; r++)); do
+        [[ -n "${run_pids[$r]}" && -z "${rcs[$r]}" ]] || continue
+        kill -0 "${run_pids[$r]}" 2>/dev/null && continue
+        rc=0
+        wait "${run_pids[$r]}" 2>/dev/null || rc=$?
+        rcs[r]=$rc
+        active=$((active - 1))
+        walls[r]="$(awk -v a="${starts[$r]}" -v b="$EPOCHREALTIME" 'BEGIN {printf "%.1f", b - a}')"
+        states="$(awk -v t="${r_total[$r]}" -v p="${r_period[$r]}" \
+            'BEGIN {printf "%d", int(t / p + 0.5)}')"
+        printf '%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n' "${r_act[$r]}" "${r_case[$r]}" "${r_law[$r]}" \
+            "${id_of[$r]}" "$rc" "${walls[$r]}" "$states" "${cmds[$r]% }" >>"$manifest"
+        if ((rc != 0)); then
+            failed+=("${r_act[$r]}/${r_case[$r]}/${r_law[$r]} (exit $rc, log: ${r_base[$r]}/${r_law[$r]}.log)")
+        fi
+    done
+    while ((next < n_runs && active < jobs)); do
+        id_of[next]="$(free_id)"
+        run_cmd "$next"
+        cmds[next]="$(printf '%q ' "${cmd[@]}")"
+        (cd "$root" && exec "${cmd[@]}") >"${r_base[$next]}/${r_law[$next]}.log" 2>&1 \
+            </dev/null &
+        run_pids[next]=$!
+        starts[next]="$EPOCHREALTIME"
+        next=$((next + 1))
+        active=$((active + 1))
+    done
+    # Progress: a group's last line once all its runs ended; the started groups' lines every
+    # second on a terminal (one line, rewritten), every 5 s otherwise.
+    now=${EPOCHREALTIME%[.,]*}
+    shown=1
+    started=()
+    for g in "${!g_label[@]}"; do
+        ((g_shown[g])) && continue
+        shown=0
+        [[ -n "${run_pids[${g_first[$g]}]}" ]] || continue
+        if group_ended "$g"; then
+            ((tty)) && printf '\r\033[K' >&2
+            group_line "$g" >&2
+            g_shown[g]=1
+            last_print=-1
+        else
+            started+=("$g")
+        fi
+    done
+    ((shown)) && break
+    if ((${#started[@]})) && ((now != last_print)) &&
+        ((tty || last_print < 0 || now - last_print >= 5)); then
+        progress=""
+        for g in "${started[@]}"; do progress+="${progress:+ || }$(group_line "$g")"; done
+        if ((tty)); then printf '\r\033[K%s' "$progress" >&2; else echo "$progress" >&2; fi
+        last_print=$now
+    fi
+    sleep 0.1
+done
+run_pids=()
 
 echo "run_comparison.sh: analysing the bags" >&2
 t_report=$EPOCHREALTIME

@@ -47,10 +47,12 @@ ensure_ros_env() {
 }
 
 # export_ros_run_env ID: the environment every node of a run inherits (domain ID,
-# localhost-only discovery unless set, unbuffered Python output).
+# localhost-only discovery and the suite's Fast DDS timing profile unless set, unbuffered
+# Python output).
 export_ros_run_env() {
     export ROS_DOMAIN_ID="$1"
     export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$root/config/dds/fastdds_timing.xml}"
     export PYTHONUNBUFFERED=1
 }
 
