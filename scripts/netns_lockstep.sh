@@ -90,7 +90,18 @@ trap 'exit 143' TERM
 
 netns_pair_up "$ns_a" "$ns_b" "$veth_a" "$veth_b" "$addr_a" "$addr_b"
 
-# profile FILE OWN_ADDRESS PEER_ADDRESS: Fast DDS XML confining a participant to the link.
+# The suite's Fast DDS timing (announcement and heartbeat periods), taken from its one file:
+# the discovery_config element and the default data_writer profile.
+timing_xml="$root/config/dds/fastdds_timing.xml"
+discovery_timing="$(sed -n '/<discovery_config>/,/<\/discovery_config>/p' "$timing_xml")"
+writer_timing="$(sed -n '/<data_writer /,/<\/data_writer>/p' "$timing_xml")"
+[[ -n "$discovery_timing" && -n "$writer_timing" ]] || {
+    echo "netns_lockstep.sh: $timing_xml: no discovery_config or data_writer element" >&2
+    exit 2
+}
+
+# profile FILE OWN_ADDRESS PEER_ADDRESS: Fast DDS XML confining a participant to the link,
+# with the suite's timing.
 profile() {
     cat >"$1" <<XML
 <?xml version="1.0" encoding="UTF-8"?>
@@ -117,9 +128,11 @@ profile() {
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>$2</address></udpv4></locator>
           </metatrafficUnicastLocatorList>
+$discovery_timing
         </builtin>
       </rtps>
     </participant>
+$writer_timing
   </profiles>
 </dds>
 XML

@@ -12,14 +12,14 @@
 #
 # Defaults: --case all, --out runs/<timestamp>/, --mode lockstep, the scenario's duration
 # (20 s), --profile paper (the paper's own model: no drag, ideal U1..U4), --actuators profile
-# (the profile's own: paper ideal, physical rotor_limited), --jobs from the machine: one
-# less than the cores (nproc), at least 1, at most 3 (2 cores: 1; --graph composed: the
-# cores, at most 3). A profile with an
+# (the profile's own: paper ideal, physical rotor_limited), --jobs from the machine: the
+# cores (nproc), at most 3 (2 cores: 2; --mode realtime with five-process graphs: one less
+# than the cores, at least 1). A profile with an
 # actuator mode is a variant (paper, physical, physical_ideal, paper_rotor_limited).
 # Bootstraps the workspace (scripts/setup.sh, a no-op
 # when up to date), then per variant and case runs every law of the registry
-# (python -m quad_control.experiments.laws list), --jobs at once (use fewer where cores are
-# short: an overloaded recorder loses messages and the report then fails the run), with
+# (python -m quad_control.experiments.laws list), --jobs at once (one queue over every
+# variant and case), with
 # scripts/run_case.sh, each on its own ROS_DOMAIN_ID (one of three ids locked like the test
 # fixtures do, or the --domain-ids given, that no running run holds), one
 # bag each in DIR/<case>/<controller>/ (with more than one variant:
@@ -97,13 +97,15 @@ if [[ -n "$duration" ]]; then
         die "--duration: '$duration' is not allowed; allowed a number of seconds > 0"
 fi
 if [[ -z "$jobs" ]]; then
-    # A graph is five processes and its plant <-> controller round trip is the critical
-    # path: with a core left over for the recorders and the rest of the machine, runs at
-    # once never starve each other (3 graphs on 2 cores did: a recorder 16 k messages behind).
-    # Composed, a graph is one process: one per core.
+    # One graph per core, at most 3. In lockstep on 2 cores two five-process graphs at once
+    # keep both cores busy while one graph starts or stops (docs/performance.md, The main
+    # job), and a starved recorder cannot fall behind: its plant waits for it
+    # (lockstep.recorder_lag), so an overloaded machine only slows the runs
+    # (docs/reliability.md). In real time a graph must keep the wall clock: five-process
+    # graphs leave a core to the rest of the machine (cores - 1).
     cores="$(nproc 2>/dev/null || echo 1)"
-    jobs=$((cores - 1))
-    [[ "$graph" == composed ]] && jobs=$cores
+    jobs=$cores
+    [[ "$mode" == realtime && "$graph" == processes ]] && jobs=$((cores - 1))
     ((jobs < 1)) && jobs=1
     ((jobs > 3)) && jobs=3
 fi

@@ -21,7 +21,6 @@ from rosgraph_msgs.msg import Clock
 
 from quad_common.codec import PLANT_COUNTERS, PLANT_MODES
 from quad_common.frames import euler_from_quat, nearest_angle
-from quad_common.kinematics import quaternion_zyx, rotation_zyx
 from quad_common.layout import (
     DIST_SIZE,
     INPUT_SIZE,
@@ -157,6 +156,8 @@ def state_to_odometry(
     """nav_msgs/Odometry (REP-105): pose of base_link in world (ENU); twist in base_link
     (FLU), as nav_msgs defines it: linear = R^T v, angular = body rates (p, q, r). The frame
     ids are ``parent_frame`` / ``child_frame`` (a vehicle's prefixed ones: uav1/base_link)."""
+    from quad_common.kinematics import quaternion_zyx, rotation_zyx  # numba: on first use
+
     x = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
     msg = Odometry()
     msg.header.stamp = to_stamp(t_ns)
@@ -184,6 +185,8 @@ def odometry_to_state(
     angular part (rad/s). Odometry carries no rotor speeds: w1..w4 = ``rotor_speeds`` (rad/s;
     0 by default: four equal values make the laws' residual rotor speed, so their gyroscopic
     term, zero). The frame ids are not checked here (the caller decides)."""
+    from quad_common.kinematics import rotation_zyx  # numba: on first use (not at import)
+
     q = msg.pose.pose.orientation
     phi, theta, psi = (float(a) for a in euler_from_quat((q.w, q.x, q.y, q.z)))
     if previous_psi is not None:

@@ -26,12 +26,21 @@ until their last messages are acknowledged. A SIGTERM that comes while the node 
 those acknowledgements, or after an earlier stop signal, ends the wait at once: a peer that
 died (SIGKILL) never acknowledges, and DDS notices its death only when its lease expires
 (~20 s); ``scripts/run_case.sh`` sends it 2 s after SIGINT when a run fails.
+
+Teardown: once ``before_exit`` is done (every message acknowledged, the bag closed) the
+node's work is over; destroying the node and shutting rclpy down can still hang (seen once:
+a disturbance_node that had printed its last line was alive 40 s later and was killed, which
+failed a complete run). :func:`guard_teardown` then prints every thread's stack and ends the
+process with the exit code the work earned, after ``TEARDOWN_TIMEOUT_S``.
 """
 
 from __future__ import annotations
 
+import faulthandler
+import os
 import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -473,6 +482,33 @@ def take_raw(subscription: Any) -> Iterator[bytes]:
         yield taken[0]
 
 
+#: Wall time (s) destroying the node and shutting rclpy down may take after ``before_exit``.
+TEARDOWN_TIMEOUT_S = 10.0
+
+
+def guard_teardown(name: str, code: int, timeout_s: float = TEARDOWN_TIMEOUT_S) -> threading.Timer:
+    """Arm a daemon timer that, unless cancelled within ``timeout_s`` (wall), prints one line
+    and every thread's stack to stderr and ends the process at once with ``code``
+    (``os._exit``: nothing is left to flush, the node's own work is done)."""
+
+    def expire() -> None:
+        print(
+            f"[{name}] teardown did not end within {timeout_s:g} s after the work was done; "
+            f"stacks follow; exiting with code {code}",
+            file=sys.stderr,
+            flush=True,
+        )
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+    timer = threading.Timer(timeout_s, expire)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
 def main_for(
     factory: Callable[[list[str]], GraphNode], name: str, args: Sequence[str] | None = None
 ) -> int:
@@ -502,7 +538,8 @@ def main_for(
             node = factory(argv)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr, flush=True)
-            return EXIT_CONFIG
+            code = EXIT_CONFIG
+            return code
         stop["node"] = node
         executor = EventsExecutor()
         executor.add_node(node)
@@ -533,8 +570,11 @@ def main_for(
             node.before_exit(node.get_parameter("graph.ack_timeout").value)
             if code == EXIT_OK and node.finished.done():  # e.g. the recorder's bag close failed
                 code = node.finished.result()
+        guard = guard_teardown(name, code)
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        guard.cancel()
         # The work is done: a repeated stop signal during interpreter teardown (which
         # restores the default handlers) must not turn a clean exit into a signal death.
         signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -61,8 +61,9 @@ SCHEDULE_SCHEMA: tuple[Field, ...] = (
         "poll_period",
         float,
         0.002,
-        "wall period of looking at the newest state, s (lookahead / poll_period bounds the "
-        "steps per wall second this node can keep ahead of)",
+        "with follow: state, the wall period of looking at the newest state, s (lookahead / "
+        "poll_period bounds the steps per wall second this node can keep ahead of); with "
+        "state_progress each progress message is answered as it arrives",
         low=0.0,
         low_open=True,
         high=1.0,
@@ -98,17 +99,20 @@ class SchedulePublisher(GraphNode):
     (so seeded sequences come out as in the in-process runner), 1 to 2 blocks ahead of the
     plant.
 
-    The state is *polled* (a subscription with the loop topics' QoS, RELIABLE with a deep
-    history, on a helper node outside the executor, emptied every ``poll_period``; only this
-    run's well-formed states count, the newest one wins: a shallow history let another run's
-    states on the same topic push this run's only state(t_k) out, and the run deadlocked)
-    instead of taken per message: the node needs only the plant's progress, and a Python wake-
-    up per state costs this 2-core machine ~0.2 ms of CPU per step and process
-    (docs/performance.md). The probe is RELIABLE: in lockstep the plant publishes state(t_k)
-    only once, and a probe that missed state(t_0) would never publish block 0 (a best-effort
-    probe was tried: ~15 % less CPU in these nodes, and a dead-locked start under load). The
-    tail is deterministic: after the plant's last state t_(K-1) the node stops at j < ((K-1) //
-    B + 2) * B (it polls once more at exit).
+    By default the node follows ``state_progress`` (every N-th state, the plant's
+    ``progress_every``) and answers each of those messages in an executor callback. Following
+    every ``state`` (``follow: state``) the state is *polled* instead (a helper node outside
+    the executor, emptied every ``poll_period``): the node needs only the plant's progress,
+    and a Python wake-up per state costs this 2-core machine ~0.2 ms of CPU per step and
+    process (docs/performance.md). Either way the probe is a subscription with the loop
+    topics' QoS, RELIABLE with a deep history; only this run's well-formed states count, the
+    newest one wins (a shallow history let another run's states on the same topic push this
+    run's only state(t_k) out, and the run deadlocked). The probe is RELIABLE: in lockstep
+    the plant publishes state(t_k) only once, and a probe that missed state(t_0) would never
+    publish block 0 (a best-effort probe was tried: ~15 % less CPU in these nodes, and a
+    dead-locked start under load). The tail is deterministic: after the plant's last state
+    t_(K-1) the node stops at j < ((K-1) // B + 2) * B (it looks at the probe once more at
+    exit).
     With ``output: block`` (the default) every B steps go out as one block message
     on ``<topic>_block`` (interface version 2: one DDS message, one wake-up of each reader per
     B steps instead of per step); ``sample`` publishes one per-step message on ``<topic>``.
@@ -173,17 +177,24 @@ class SchedulePublisher(GraphNode):
         self._probe = None
 
         def subscribe() -> None:
-            # On the helper node <name>_state_probe (GraphNode.helper_node): unless on_state,
-            # in no executor: nothing wakes up per state message.
+            # On the helper node <name>_state_probe (GraphNode.helper_node). Following every
+            # state without on_state: in no executor (nothing wakes up per state message),
+            # emptied every poll_period. Following state_progress (every N-th state): the
+            # helper joins the executor and each progress message is answered at once (no
+            # timer: no CPU while the plant is not running, no bound on its rate).
+            callback = on_state
+            if callback is None and self.follow == "state_progress":
+                callback = self._on_progress
             probe = self.polled_subscription(
                 "state_probe",
                 QuadState,
                 self.follow,
                 LOOP_QOS,
-                None if on_state is None else self._timed(on_state),
+                None if callback is None else self._timed(callback),
             )
             if on_state is None:
                 self._probe = probe
+            if callback is None:
                 self.poll_timer = self.wall_timer(schedule["poll_period"], self.poll)
             else:
                 self.helper_node("state_probe").executor = self.executor
@@ -202,14 +213,22 @@ class SchedulePublisher(GraphNode):
         )
 
     def poll(self) -> None:
-        """Take the newest state (if any) and publish the blocks it calls for."""
+        """Take every state queued on the probe and publish the blocks the newest calls for."""
         if self._probe is None:
             return
-        stamps = []  # this run's well-formed states queued since the last poll
         admit, topic = self.admit, self.follow
-        for raw in take_raw(self._probe):
-            if admit(topic, "state", raw):
-                stamps.append(header_ns(raw))
+        # this run's well-formed states queued since the last look
+        self._advance(
+            [header_ns(raw) for raw in take_raw(self._probe) if admit(topic, "state", raw)]
+        )
+
+    def _on_progress(self, raw: bytes) -> None:
+        """One ``state_progress`` message (executor callback): publish what it calls for."""
+        if self.admit(self.follow, "state", raw):
+            self._advance([header_ns(raw)])
+
+    def _advance(self, stamps: list[int]) -> None:
+        """Publish the blocks the newest of this run's state ``stamps`` (ns) calls for."""
         if not stamps:
             return
         t_ns, first = max(stamps), min(stamps)

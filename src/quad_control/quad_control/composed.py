@@ -220,7 +220,7 @@ def run(
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from quad_common.node_common import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
+    from quad_common.node_common import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, guard_teardown
 
     stop = {"signal": None}
 
@@ -248,7 +248,8 @@ def run(
                         nodes["recorder"].tap(node)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr, flush=True)
-            return EXIT_CONFIG
+            code = EXIT_CONFIG
+            return code
         if timing is not None and "plant" in nodes:
             timer = StepTimer(nodes["plant"])
         executor = EventsExecutor()
@@ -299,14 +300,19 @@ def run(
             nodes["recorder"].before_exit(0.0)
     except KeyboardInterrupt:
         code = EXIT_FAILURE
+    except BaseException:
+        code = EXIT_FAILURE  # the exit code of a teardown that hangs while this propagates
+        raise
     finally:
         if side is not None:
             side.stop()
         if timer is not None and timing is not None:
             timer.save(timing)
+        guard = guard_teardown("composed_run", code)
         for node in reversed(list(nodes.values())):
             node.destroy_node()
         rclpy.try_shutdown()
+        guard.cancel()
     return code
 
 
