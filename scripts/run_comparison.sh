@@ -218,14 +218,17 @@ sim_total=0  # simulated s of every run (for the wall time's ratio)
 for act in "${modes[@]}"; do
     overlay=(--profile "${variant_profile[$act]}")
     [[ -n "${variant_overlays[$act]}" ]] && overlay+=(--overlay "${variant_overlays[$act]}")
-    for c in "${cases[@]}"; do
+    # One line per case: its duration and each law's control period (one process for all).
+    plans="$(IFS=,; python -m quad_control.analysis.comparison plan "${cases[*]}" \
+        "${controllers[@]}" "${overlay[@]}")" || { echo "run_comparison.sh: ${cases[*]}:" \
+        "bad configuration (see above)" >&2; exit 2; }
+    mapfile -t plan_lines <<<"$plans"
+    for ci in "${!cases[@]}"; do
+        c="${cases[$ci]}"
         base="$out/$c"
         ((${#modes[@]} > 1)) && base="$out/$act/$c"
         mkdir -p "$base"
-        plan="$(python -m quad_control.analysis.comparison plan "$c" "${controllers[@]}" \
-            "${overlay[@]}")" || { echo "run_comparison.sh: $c: bad" \
-            "configuration (see above)" >&2; exit 2; }
-        read -r total periods <<<"$plan"
+        read -r total periods <<<"${plan_lines[$ci]}"
         read -r -a periods <<<"$periods"
         [[ -n "$duration" ]] && total="$duration"
         g=${#g_label[@]}

@@ -3,7 +3,7 @@
     python -m quad_control.analysis.comparison report DIR [--variant NAME] [--cutoff HZ]
                                                    [--band M] [--started EPOCH_S]
                                                    [--fail-on-loss] [--no-plots] [--jobs N]
-    python -m quad_control.analysis.comparison plan CASE CONTROLLER... [--overlay NAME]
+    python -m quad_control.analysis.comparison plan CASE[,CASE...] CONTROLLER... [--overlay NAME]
 
 ``report`` finds every bag under ``DIR`` laid out as ``DIR/<case>/<controller>/`` (one
 actuator mode, named by ``--variant``) or ``DIR/<variant>/<case>/<controller>/``, and
@@ -24,7 +24,8 @@ profile and for the physical minimum of Table 3 (a property of the model, not of
 gust start is the first state sample at which the recorded wind velocity (Disturbance topic)
 is non-zero.
 ``plan`` prints the scenario's simulated duration and each controller's control period, s,
-on one line (for the progress display: simulated time = state messages x control period).
+on one line per case, in the order given (for the progress display: simulated time = state
+messages x control period).
 Exit codes: 0 ok, 1 some expected run has no readable bag, 2 bad input.
 """
 
@@ -677,15 +678,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     plan = sub.add_parser(
         "plan", help="print a scenario's duration and each controller's control period, s"
     )
-    plan.add_argument("case")
+    plan.add_argument("case", help="a case, or several separated by commas (one line each)")
     plan.add_argument("controllers", nargs="+", metavar="CONTROLLER")
     plan.add_argument("--overlay", action="append", default=[])
     plan.add_argument("--profile", default="paper")
     args = p.parse_args(argv)
     try:
         if args.command == "plan":
-            duration, periods = run_plan(args.case, args.controllers, args.overlay, args.profile)
-            print(" ".join(repr(v) for v in (duration, *periods)))
+            for case in args.case.split(","):
+                duration, periods = run_plan(case, args.controllers, args.overlay, args.profile)
+                print(" ".join(repr(v) for v in (duration, *periods)))
             return 0
         if not (math.isfinite(args.band) and args.band > 0):
             raise ConfigError(f"--band: {args.band!r} is not allowed; allowed > 0 (m)")
