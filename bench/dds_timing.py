@@ -1,0 +1,123 @@
+"""Start-up and stop of one five-process graph with the suite's Fast DDS timing profile and
+with Fast DDS's own timing, side by side.
+
+    python bench/dds_timing.py [--repeats 3] [--duration 2] [--case case1_climb] [--law bstc]
+
+(with ``source scripts/env.sh`` first). Alternates ``scripts/run_case.sh CASE LAW --duration
+S`` (recorded, lockstep) under ``FASTRTPS_DEFAULT_PROFILES_FILE=config/dds/fastdds_timing.xml``
+(announcements every 0.5 s, reliable heartbeats every 0.1 s: docs/deployment.md) and under a
+profile file with no element (Fast DDS's defaults: announcements every 3 s, heartbeats every
+3 s), and prints per run, from the node logs: the wall time of run_case.sh; the plant's wait
+for its peers (its first log line to the start of its loop); the loop; the stop (the plant's
+last step to the recorder's last line, which comes after the bag is closed). Then the median
+of each column per profile and their ratio. Not a test: a run that fails is reported and
+ends the bench with exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE_PROFILE = ROOT / "config" / "dds" / "fastdds_timing.xml"
+EMPTY_PROFILE = (
+    '<?xml version="1.0" encoding="UTF-8" ?>\n'
+    '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
+)
+#: "[INFO] [1798091758.766779000] [plant_node]: ..." -> the stamp, s.
+_STAMP = re.compile(r"^\[[A-Z]+\] \[(\d+\.\d+)\] \[(\w+)\]: (.*)$")
+_DONE = re.compile(r"done: \d+ steps, [0-9.]+ s simulated in ([0-9.]+) s wall")
+COLUMNS = ("run_case.sh wall", "waiting for peers", "loop", "stop")
+
+
+def log_lines(path: Path) -> list[tuple[float, str]]:
+    """(stamp s, text) of every rcutils log line of a node log."""
+    out = []
+    for line in path.read_text(errors="replace").splitlines():
+        m = _STAMP.match(line)
+        if m:
+            out.append((float(m.group(1)), m.group(3)))
+    return out
+
+
+def one_run(out: Path, profile: Path, args: argparse.Namespace) -> dict[str, float]:
+    """One recorded lockstep run under ``profile``; its four times, s."""
+    env = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
+    argv = [str(ROOT / "scripts" / "run_case.sh"), args.case, args.law, "--out", str(out)]
+    argv += ["--duration", str(args.duration)]
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        argv, capture_output=True, text=True, env={**os.environ, **env}, timeout=600
+    )
+    wall = time.monotonic() - t0
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:]
+        raise SystemExit(f"dds_timing: {out.name}: run_case.sh exit {proc.returncode}: {tail}")
+    logs = Path(f"{out}.logs")
+    plant = log_lines(logs / "plant.log")
+    t_done, loop = next(
+        (t, float(m.group(1))) for t, text in plant if (m := _DONE.search(text)) is not None
+    )
+    recorder_end = log_lines(logs / "recorder.log")[-1][0]
+    return {
+        "run_case.sh wall": wall,
+        "waiting for peers": t_done - loop - plant[0][0],
+        "loop": loop,
+        "stop": recorder_end - t_done,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--duration", type=float, default=2.0)
+    p.add_argument("--case", default="case1_climb")
+    p.add_argument("--law", default="bstc")
+    args = p.parse_args(argv)
+    if not 1 <= args.repeats <= 50:
+        p.error(f"--repeats: {args.repeats} is not allowed; allowed 1..50")
+    if not 0.0 < args.duration <= 60.0:
+        p.error(f"--duration: {args.duration} is not allowed; allowed (0, 60] s")
+    with tempfile.TemporaryDirectory(prefix="dds_timing_") as tmp:
+        empty = Path(tmp) / "fastdds_defaults.xml"
+        empty.write_text(EMPTY_PROFILE)
+        profiles = {"suite timing": SUITE_PROFILE, "Fast DDS defaults": empty}
+        rows: dict[str, list[dict[str, float]]] = {name: [] for name in profiles}
+        print("| run | profile | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
+        print("|---|---|" + "---|" * len(COLUMNS))
+        for i in range(args.repeats):
+            for name, profile in profiles.items():  # alternating: the same machine state
+                r = one_run(Path(tmp) / f"{name.split()[0]}_{i}", profile, args)
+                rows[name].append(r)
+                cells = " | ".join(f"{r[c]:.2f}" for c in COLUMNS)
+                print(f"| {i + 1} | {name} | {cells} |", flush=True)
+    med = {n: {c: statistics.median(r[c] for r in rs) for c in COLUMNS} for n, rs in rows.items()}
+    print()
+    print("| median | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
+    print("|---|" + "---|" * len(COLUMNS))
+    for name in profiles:
+        print(f"| {name} | " + " | ".join(f"{med[name][c]:.2f}" for c in COLUMNS) + " |")
+    ratio = " | ".join(
+        f"{med['suite timing'][c] / med['Fast DDS defaults'][c]:.2f}"
+        if med["Fast DDS defaults"][c] > 0
+        else "-"
+        for c in COLUMNS
+    )
+    print(f"| suite / defaults | {ratio} |")
+    print(
+        f"\n{args.repeats} x 2 runs of scripts/run_case.sh {args.case} {args.law} "
+        f"--duration {args.duration:g}, alternating."
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
