@@ -266,13 +266,15 @@ def realtime(_tmp: Path, soak_s: float) -> Section:
 
 
 def batch(tmp: Path, figures: Path) -> Section:
-    """bench/batch_vs_crazyflow.py, its figure into ``figures`` (the doc's figures/)."""
+    """bench/batch_vs_crazyflow.py, its figure and its numbers into ``figures`` (the doc's
+    figures/: batch_cost.png and the batch_cost.json it was drawn from)."""
     out = tmp / "batch"
     argv = [sys.executable, "bench/batch_vs_crazyflow.py", "--out", str(out)]
     text = run(argv, "batch", 3 * 3600)
     doc = json.loads((out / "batch_cost.json").read_text(encoding="utf-8"))
     figures.mkdir(exist_ok=True)
-    shutil.copyfile(out / "batch_cost.png", figures / "batch_cost.png")
+    for name in ("batch_cost.png", "batch_cost.json"):
+        shutil.copyfile(out / name, figures / name)
     row = next((r for r in doc["rows"] if r["n"] == 10_000), None)
     if row is None:
         raise BenchError("batch: no N = 10000 row")
