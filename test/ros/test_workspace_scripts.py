@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -154,6 +155,34 @@ def test_env_sh_from_a_bare_shell_under_set_u(preset, expected) -> None:
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["ok", expected]
+
+
+@pytest.mark.parametrize("preset", [None, "/elsewhere/own_profiles.xml"])
+def test_env_sh_exports_the_fast_dds_timing_profile_unless_set(preset) -> None:
+    """``. scripts/env.sh`` points FASTRTPS_DEFAULT_PROFILES_FILE at
+    config/dds/fastdds_timing.xml (docs/deployment.md, Timing) unless the caller set one,
+    and that file is a Fast DDS profiles document whose participant and data_writer
+    profiles are the defaults (so every participant and writer of a node takes them)."""
+    env = {k: v for k, v in os.environ.items() if k != "FASTRTPS_DEFAULT_PROFILES_FILE"}
+    if preset is not None:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = preset
+    result = subprocess.run(
+        ["bash", "-c", '. scripts/env.sh && echo "$FASTRTPS_DEFAULT_PROFILES_FILE"'],
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    suite = REPO_ROOT / "config" / "dds" / "fastdds_timing.xml"
+    assert result.stdout.strip() == (preset or str(suite))
+    ns = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
+    root = ET.parse(suite).getroot()
+    assert root.tag == f"{ns}profiles"
+    defaults = {e.tag for e in root if e.get("is_default_profile") == "true"}
+    assert defaults == {f"{ns}participant", f"{ns}data_writer"}
 
 
 def _tree_mtimes(*dirs: Path) -> dict[str, int]:
