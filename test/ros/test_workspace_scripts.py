@@ -24,8 +24,9 @@ def _setup_mode() -> str:
 
 
 def _run(args: list[str], env: dict[str, str] | None = None, timeout: float = WAIT_S):
+    """``args`` run from the repository root; output captured as text, never raising."""
     return subprocess.run(
-        args, env=env, capture_output=True, text=True, timeout=timeout, check=False
+        args, cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=timeout, check=False
     )
 
 
@@ -144,15 +145,7 @@ def test_env_sh_from_a_bare_shell_under_set_u(preset, expected) -> None:
         "print('ok')\"; "
         'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE"'
     )
-    result = subprocess.run(
-        ["bash", "-c", script],
-        cwd=REPO_ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=WAIT_S,
-        check=False,
-    )
+    result = _run(["bash", "-c", script], env)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["ok", expected]
 
@@ -166,14 +159,8 @@ def test_env_sh_exports_the_fast_dds_timing_profile_unless_set(preset) -> None:
     env = {k: v for k, v in os.environ.items() if k != "FASTRTPS_DEFAULT_PROFILES_FILE"}
     if preset is not None:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = preset
-    result = subprocess.run(
-        ["bash", "-c", '. scripts/env.sh && echo "$FASTRTPS_DEFAULT_PROFILES_FILE"'],
-        cwd=REPO_ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=WAIT_S,
-        check=False,
+    result = _run(
+        ["bash", "-c", '. scripts/env.sh && echo "$FASTRTPS_DEFAULT_PROFILES_FILE"'], env
     )
     assert result.returncode == 0, result.stderr
     suite = REPO_ROOT / "config" / "dds" / "fastdds_timing.xml"
