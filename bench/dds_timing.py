@@ -32,8 +32,8 @@ EMPTY_PROFILE = (
     '<?xml version="1.0" encoding="UTF-8" ?>\n'
     '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
 )
-#: "[INFO] [1798091758.766779000] [plant_node]: ..." -> the stamp, s.
-_STAMP = re.compile(r"^\[[A-Z]+\] \[(\d+\.\d+)\] \[(\w+)\]: (.*)$")
+#: "[INFO] [1798091758.766779000] [plant_node]: TEXT" -> the stamp (s) and TEXT.
+_STAMP = re.compile(r"^\[[A-Z]+\] \[(\d+\.\d+)\] \[\w+\]: (.*)$")
 _DONE = re.compile(r"done: \d+ steps, [0-9.]+ s simulated in ([0-9.]+) s wall")
 COLUMNS = ("run_case.sh wall", "waiting for peers", "loop", "stop")
 
@@ -44,7 +44,7 @@ def log_lines(path: Path) -> list[tuple[float, str]]:
     for line in path.read_text(errors="replace").splitlines():
         m = _STAMP.match(line)
         if m:
-            out.append((float(m.group(1)), m.group(3)))
+            out.append((float(m.group(1)), m.group(2)))
     return out
 
 

@@ -209,9 +209,9 @@ trap 'echo "run_comparison.sh: terminated; stopping the runs" >&2; exit 143' TER
 
 # The runs, one queue over every variant, case and law (in that order), --jobs at once: a run
 # starts as soon as a slot is free, also across cases. Run R: r_act, r_case, r_law, r_base
-# (its case folder), r_period (control period, s), r_total (simulated s), r_group (its
-# variant and case: group G, labelled g_label, runs g_first .. g_first + g_count - 1).
-r_act=() r_case=() r_law=() r_base=() r_period=() r_total=() r_group=()
+# (its case folder), r_period (control period, s), r_total (simulated s). The runs of one
+# variant and case are group G (labelled g_label): runs g_first .. g_first + g_count - 1.
+r_act=() r_case=() r_law=() r_base=() r_period=() r_total=()
 r_overlay=()  # the run_case.sh profile/overlay words of its variant, one string
 g_label=() g_first=() g_count=()
 sim_total=0  # simulated s of every run (for the wall time's ratio)
@@ -243,7 +243,6 @@ for act in "${modes[@]}"; do
             r_base[r]="$base"
             r_period[r]="${periods[$i]}"
             r_total[r]="$total"
-            r_group[r]=$g
             r_overlay[r]="${overlay[*]}"
         done
         sim_total="$(awk -v a="$sim_total" -v t="$total" -v n="${#controllers[@]}" \

@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Fast DDS timing for the suite's graphs (loaded through FASTRTPS_DEFAULT_PROFILES_FILE,
-  which scripts/env.sh exports unless it is set already; docs/performance.md, Start-up and
-  stop). Only two timings change; QoS, transports and discovery range stay rmw's.
+  which scripts/env.sh exports unless it is set already; docs/deployment.md, Timing, and
+  docs/performance.md, The main job). Only two timings change; QoS, transports and
+  discovery range stay rmw's.
 
   participant: a process that starts after another one learns of it from that one's next
   announcement. Fast DDS announces 5 times at 0.1 s after its start, then every 3 s, so a
