@@ -1,16 +1,20 @@
-"""Start-up and stop of one five-process graph with the suite's Fast DDS timing profile and
-with Fast DDS's own timing, side by side.
+"""Start-up, stop and loop CPU of one five-process graph with the suite's Fast DDS timing
+profile, with that profile less its nack suppression, and with Fast DDS's own timing, side by
+side.
 
     python bench/dds_timing.py [--repeats 3] [--duration 2] [--case case1_climb] [--law bstc]
 
 (with ``source scripts/env.sh`` first). Alternates ``scripts/run_case.sh CASE LAW --duration
-S`` (recorded, lockstep) under ``FASTRTPS_DEFAULT_PROFILES_FILE=config/dds/fastdds_timing.xml``
-(announcements every 0.5 s, reliable heartbeats every 0.1 s: docs/deployment.md) and under a
-profile file with no element (Fast DDS's defaults: announcements every 3 s, heartbeats every
-3 s), and prints per run, from the node logs: the wall time of run_case.sh; the plant's wait
-for its peers (its first log line to the start of its loop); the loop; the stop (the plant's
-last step to the recorder's last line, which comes after the bag is closed). Then the median
-of each column per profile and their ratio. Not a test: a run that fails is reported and
+S`` (recorded, lockstep) under ``FASTRTPS_DEFAULT_PROFILES_FILE`` set to
+config/dds/fastdds_timing.xml (announcements every 0.5 s, reliable heartbeats every 0.1 s,
+nack suppression 10 ms: docs/deployment.md), to a copy of it without the
+``nackSupressionDuration`` element (Fast DDS's 0), and to a profile file with no element
+(Fast DDS's defaults: announcements every 3 s, heartbeats every 3 s, no nack suppression).
+Prints per run, from the node logs: the wall time of run_case.sh; the plant's wait for its
+peers (its first log line to the start of its loop); the loop; the stop (the plant's last step
+to the recorder's last line, which comes after the bag is closed); the CPU the plant and the
+controller used while running (their ``cpu`` exit lines). Then the median of each column per
+profile and its ratio to the suite profile's. Not a test: a run that fails is reported and
 ends the bench with exit 1.
 """
 
@@ -35,7 +39,10 @@ EMPTY_PROFILE = (
 #: "[INFO] [1798091758.766779000] [plant_node]: TEXT" -> the stamp (s) and TEXT.
 _STAMP = re.compile(r"^\[[A-Z]+\] \[(\d+\.\d+)\] \[\w+\]: (.*)$")
 _DONE = re.compile(r"done: \d+ steps, [0-9.]+ s simulated in ([0-9.]+) s wall")
-COLUMNS = ("run_case.sh wall", "waiting for peers", "loop", "stop")
+_CPU = re.compile(r"^cpu ([0-9.]+) s in ")
+_NACK = re.compile(r"\s*<nackSupressionDuration>.*?</nackSupressionDuration>", re.S)
+COLUMNS = ("run_case.sh wall", "waiting for peers", "loop", "stop", "plant cpu", "controller cpu")
+SUITE = "suite timing"
 
 
 def log_lines(path: Path) -> list[tuple[float, str]]:
@@ -72,7 +79,14 @@ def one_run(out: Path, profile: Path, args: argparse.Namespace) -> dict[str, flo
         "waiting for peers": t_done - loop - plant[0][0],
         "loop": loop,
         "stop": recorder_end - t_done,
+        "plant cpu": loop_cpu(plant),
+        "controller cpu": loop_cpu(log_lines(logs / "controller.log")),
     }
+
+
+def loop_cpu(lines: list[tuple[float, str]]) -> float:
+    """The CPU (s) of a node's ``cpu`` exit line."""
+    return next(float(m.group(1)) for _, text in lines if (m := _CPU.match(text)) is not None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,13 +103,22 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="dds_timing_") as tmp:
         empty = Path(tmp) / "fastdds_defaults.xml"
         empty.write_text(EMPTY_PROFILE)
-        profiles = {"suite timing": SUITE_PROFILE, "Fast DDS defaults": empty}
+        no_nack = Path(tmp) / "suite_no_nack_suppression.xml"
+        suite_text = SUITE_PROFILE.read_text()
+        if not _NACK.search(suite_text):
+            raise SystemExit(f"dds_timing: {SUITE_PROFILE}: no nackSupressionDuration element")
+        no_nack.write_text(_NACK.sub("", suite_text))
+        profiles = {
+            SUITE: SUITE_PROFILE,
+            "suite, no nack suppression": no_nack,
+            "Fast DDS defaults": empty,
+        }
         rows: dict[str, list[dict[str, float]]] = {name: [] for name in profiles}
         print("| run | profile | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
         print("|---|---|" + "---|" * len(COLUMNS))
         for i in range(args.repeats):
             for name, profile in profiles.items():  # alternating: the same machine state
-                r = one_run(Path(tmp) / f"{name.split()[0]}_{i}", profile, args)
+                r = one_run(Path(tmp) / f"{profile.stem}_{i}", profile, args)
                 rows[name].append(r)
                 cells = " | ".join(f"{r[c]:.2f}" for c in COLUMNS)
                 print(f"| {i + 1} | {name} | {cells} |", flush=True)
@@ -105,15 +128,15 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|" + "---|" * len(COLUMNS))
     for name in profiles:
         print(f"| {name} | " + " | ".join(f"{med[name][c]:.2f}" for c in COLUMNS) + " |")
-    ratio = " | ".join(
-        f"{med['suite timing'][c] / med['Fast DDS defaults'][c]:.2f}"
-        if med["Fast DDS defaults"][c] > 0
-        else "-"
-        for c in COLUMNS
-    )
-    print(f"| suite / defaults | {ratio} |")
+    for name in profiles:
+        if name == SUITE:
+            continue
+        ratio = " | ".join(
+            f"{med[name][c] / med[SUITE][c]:.2f}" if med[SUITE][c] > 0 else "-" for c in COLUMNS
+        )
+        print(f"| {name} / {SUITE} | {ratio} |")
     print(
-        f"\n{args.repeats} x 2 runs of scripts/run_case.sh {args.case} {args.law} "
+        f"\n{args.repeats} x {len(profiles)} runs of scripts/run_case.sh {args.case} {args.law} "
         f"--duration {args.duration:g}, alternating."
     )
     return 0

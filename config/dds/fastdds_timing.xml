@@ -2,7 +2,7 @@
 <!--
   Fast DDS timing for the suite's graphs (loaded through FASTRTPS_DEFAULT_PROFILES_FILE,
   which scripts/env.sh exports unless it is set already; docs/deployment.md, Timing, and
-  docs/performance.md, The main job). Only two timings change; QoS, transports and
+  docs/performance.md, The main job). Only three timings change; QoS, transports and
   discovery range stay rmw's.
 
   participant: a process that starts after another one learns of it from that one's next
@@ -14,6 +14,12 @@
   acknowledgements, which answer its heartbeats. Fast DDS sends one every 3 s by default, so
   a node waiting at exit for its last messages to be acknowledged waited up to 3 s. Here:
   every 0.1 s (a heartbeat is one small submessage per matched reader).
+
+  data_writer, nack suppression: after a reliable writer sends a sample it ignores negative
+  acknowledgements of it for this long. Fast DDS's default of 0 arms a timer that expires at
+  once for every sample sent to every reader, so its event thread woke for each one (10 % of
+  the plant's CPU in the lockstep loop). Here: 10 ms; a sample lost on the way is then
+  repaired at most 10 ms later (on one host the shared-memory transport loses none).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="quad_participant_timing" is_default_profile="true">
@@ -32,6 +38,7 @@
   <data_writer profile_name="quad_writer_timing" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      <nackSupressionDuration><sec>0</sec><nanosec>10000000</nanosec></nackSupressionDuration>
     </times>
   </data_writer>
 </profiles>

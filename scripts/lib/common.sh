@@ -48,11 +48,15 @@ ensure_ros_env() {
 
 # export_ros_run_env ID: the environment every node of a run inherits (domain ID,
 # localhost-only discovery and the suite's Fast DDS timing profile unless set, unbuffered
-# Python output).
+# Python output, one OpenBLAS thread unless set: the nodes' numpy works on arrays of a few
+# numbers and gains nothing from parallel BLAS, while numpy's import starts a pool of one
+# OpenBLAS thread per core in every process, which costs start-up CPU: docs/performance.md,
+# The main job).
 export_ros_run_env() {
     export ROS_DOMAIN_ID="$1"
     export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
     export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$root/config/dds/fastdds_timing.xml}"
+    export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
     export PYTHONUNBUFFERED=1
 }
 

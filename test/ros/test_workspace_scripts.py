@@ -170,6 +170,30 @@ def test_env_sh_exports_the_fast_dds_timing_profile_unless_set(preset) -> None:
     assert root.tag == f"{ns}profiles"
     defaults = {e.tag for e in root if e.get("is_default_profile") == "true"}
     assert defaults == {f"{ns}participant", f"{ns}data_writer"}
+    times = root.find(f"{ns}data_writer/{ns}times")
+    assert [e.tag.removeprefix(ns) for e in times] == [
+        "heartbeatPeriod",
+        "nackSupressionDuration",
+    ]
+    nack = times.find(f"{ns}nackSupressionDuration")
+    assert (nack.findtext(f"{ns}sec"), nack.findtext(f"{ns}nanosec")) == ("0", "10000000")
+
+
+@pytest.mark.parametrize(("preset", "expected"), [(None, "1"), ("4", "4")])
+def test_run_env_takes_one_openblas_thread_unless_set(preset, expected) -> None:
+    """``export_ros_run_env`` (scripts/lib/common.sh, the environment of every node of a run)
+    sets OPENBLAS_NUM_THREADS to 1 unless the caller chose a number, and keeps the timing
+    profile and domain settings beside it."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    script = (
+        'root="$PWD"; . scripts/lib/common.sh; export_ros_run_env 7; '
+        'echo "$OPENBLAS_NUM_THREADS $ROS_DOMAIN_ID $PYTHONUNBUFFERED"'
+    )
+    result = _run(["bash", "-c", script], env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == [expected, "7", "1"]
 
 
 def _tree_mtimes(*dirs: Path) -> dict[str, int]:

@@ -548,9 +548,11 @@ def main_for(
             executor.spin_until_future_complete(node.finished, timeout_sec=0.1)
         if stop["signal"] is not None and not node.finished.done():
             node.drain(executor)
-        # One line for bench/graph_speed.py: CPU the node used while running (not import).
+        # One line for bench/graph_speed.py: CPU the node used while running, then the CPU
+        # the process used before (imports, node set-up: bench/startup_cpu.py).
         node.get_logger().info(
-            f"cpu {time.process_time() - cpu0:.3f} s in {time.monotonic() - wall0:.3f} s wall"
+            f"cpu {time.process_time() - cpu0:.3f} s in {time.monotonic() - wall0:.3f} s wall;"
+            f" start-up {cpu0:.3f} s cpu"
         )
         node.get_logger().info(
             f"worst callback {node.worst_callback * 1e6:.0f} us over {node.callbacks} callbacks"
