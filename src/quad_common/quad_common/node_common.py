@@ -44,7 +44,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -509,7 +509,25 @@ def guard_teardown(name: str, code: int, timeout_s: float = TEARDOWN_TIMEOUT_S) 
     return timer
 
 
+def exit_process(code: int) -> NoReturn:
+    """End the process now with ``code``, after flushing stdout and stderr, without the
+    interpreter's finalization (module teardown, numba's and LLVM's included), which cost
+    each node about 0.1 s of CPU at every stop (docs/performance.md, The main job). Only for
+    when the work is done: files closed, rclpy shut down (which closes ROS's log files)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def main_for(
+    factory: Callable[[list[str]], GraphNode], name: str, args: Sequence[str] | None = None
+) -> NoReturn:
+    """Run one node to completion, then end the process with its exit code (see EXIT_*;
+    :func:`exit_process`)."""
+    exit_process(run_node(factory, name, args))
+
+
+def run_node(
     factory: Callable[[list[str]], GraphNode], name: str, args: Sequence[str] | None = None
 ) -> int:
     """Run one node to completion; returns the process exit code (see EXIT_*)."""

@@ -568,7 +568,8 @@ class ControllerNode(GraphNode):
 
 
 def main(args: list[str] | None = None, law: str | None = None) -> int:
-    """Run controller ``law``; returns the exit code. Without ``law`` (the generic executable
+    """Run controller ``law``, then end the process with its exit code (main_for; a bad law:
+    returns EXIT_CONFIG). Without ``law`` (the generic executable
     ``controller_node LAW [--ros-args ...]``) the law is the first argument."""
     argv = list(sys.argv if args is None else args)
     if law is None:

@@ -443,7 +443,8 @@ def offered_qos(topic: str) -> list[Qos]:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``quad_control recorder_node``; returns the exit code."""
+    """Entry point ``quad_control recorder_node``: runs the node, then ends
+    the process with its exit code (main_for)."""
     return main_for(lambda _argv: RecorderNode(), NODE_NAME, args)
 
 

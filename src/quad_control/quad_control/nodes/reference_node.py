@@ -47,7 +47,8 @@ class ReferenceNode(SchedulePublisher):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``quad_control reference_node``; returns the exit code."""
+    """Entry point ``quad_control reference_node``: runs the node, then ends
+    the process with its exit code (main_for)."""
     return main_for(lambda _argv: ReferenceNode(), NODE_NAME, args)
 
 

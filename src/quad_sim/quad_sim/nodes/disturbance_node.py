@@ -91,7 +91,8 @@ class DisturbanceNode(SchedulePublisher):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``quad_sim disturbance_node``; returns the exit code."""
+    """Entry point ``quad_sim disturbance_node``: runs the node, then ends
+    the process with its exit code (main_for)."""
     return main_for(lambda _argv: DisturbanceNode(), DISTURBANCE_NODE, args)
 
 

@@ -909,7 +909,8 @@ TIME_MODES: dict[str, type[TimeMode]] = {"lockstep": Lockstep, "realtime": RealT
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``quad_sim plant_node``; returns the exit code."""
+    """Entry point ``quad_sim plant_node``: runs the node, then ends
+    the process with its exit code (main_for)."""
     return main_for(lambda _argv: PlantNode(), PLANT_NODE, args)
 
 
