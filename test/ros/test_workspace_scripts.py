@@ -223,11 +223,18 @@ def test_setup_sh_rerun_is_a_noop() -> None:
     elapsed = time.monotonic() - start
     assert second.returncode == 0, second.stderr
     phases = [line.split()[1] for line in second.stdout.splitlines()]
-    assert phases == ["checks", "venv", "pip", "build"]
-    assert "up to date" in second.stdout.splitlines()[2], second.stdout
-    assert "up to date" in second.stdout.splitlines()[3], second.stdout
+    assert phases == ["checks", "venv", "pip", "build", "warm"]
+    for line in second.stdout.splitlines()[2:]:
+        assert "up to date" in line, second.stdout
     assert _tree_mtimes(REPO_ROOT / "build", REPO_ROOT / "install") == before
     assert elapsed < 15.0
+    # The warm phase filled numba's cache after the last build (README, Setup): the plant's
+    # and every law's kernels are on disk, and its stamp is the build's.
+    build = REPO_ROOT / "build"
+    stamp = (build / ".quad-warm-stamp").read_text()
+    assert stamp == (build / ".quad-build-stamp").read_text()
+    cached = {p.name.split("-")[0] for p in (REPO_ROOT / "src").rglob("*.nbi")}
+    assert {"plant.step_rows", "bstc.bstc_kernel", "px4.px4_kernel"} <= cached, sorted(cached)
 
 
 @pytest.mark.slow
