@@ -18,7 +18,8 @@
 # Every node gets the params files quad_control.core.scenario lists for it (the same files
 # the in-process runner reads). Start order: recorder, reference, disturbance, controller,
 # plant last; the script waits for the plant to finish, then SIGINTs the others (recorder
-# last, so it drains what is still in flight) and waits for each, bounded. A trap on
+# last: the publishers exit once their last messages are acknowledged, so the recorder then
+# has them all and drains for 0.05 s only) and waits for each, bounded. A trap on
 # EXIT/INT/TERM stops whatever is still running: no process is ever left behind.
 # Prints the bag path and the recorded counts. Exit code: the plant's (0 ok, 1 runtime
 # failure such as a lockstep timeout, 2 bad configuration), or 1 if a node failed.
@@ -232,7 +233,13 @@ run = {
     },
     "reference_node": {"control_period": period, "output": schedule_output},
     "disturbance_node": {"control_period": period, "output": schedule_output},
-    "recorder_node": {"output": out, "storage": storage, "progress": recorded},
+    # drain_time: this script stops the recorder only after every publisher has exited, and
+    # each waits for its last messages to be acknowledged first, so nothing is in flight then:
+    # the recorder takes what is queued and closes (its default, 0.5 s of silence, is for a
+    # recorder stopped beside running publishers).
+    "recorder_node": {
+        "output": out, "storage": storage, "progress": recorded, "drain_time": 0.05
+    },
     "/**": {"graph": {"run_id": run_id}},  # this run's messages only
 }
 if duration:
