@@ -23,12 +23,13 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from alternating import alternate
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_PROFILE = ROOT / "config" / "dds" / "fastdds_timing.xml"
@@ -113,28 +114,13 @@ def main(argv: list[str] | None = None) -> int:
             "suite, no nack suppression": no_nack,
             "Fast DDS defaults": empty,
         }
-        rows: dict[str, list[dict[str, float]]] = {name: [] for name in profiles}
-        print("| run | profile | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
-        print("|---|---|" + "---|" * len(COLUMNS))
-        for i in range(args.repeats):
-            for name, profile in profiles.items():  # alternating: the same machine state
-                r = one_run(Path(tmp) / f"{profile.stem}_{i}", profile, args)
-                rows[name].append(r)
-                cells = " | ".join(f"{r[c]:.2f}" for c in COLUMNS)
-                print(f"| {i + 1} | {name} | {cells} |", flush=True)
-    med = {n: {c: statistics.median(r[c] for r in rs) for c in COLUMNS} for n, rs in rows.items()}
-    print()
-    print("| median | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
-    print("|---|" + "---|" * len(COLUMNS))
-    for name in profiles:
-        print(f"| {name} | " + " | ".join(f"{med[name][c]:.2f}" for c in COLUMNS) + " |")
-    for name in profiles:
-        if name == SUITE:
-            continue
-        ratio = " | ".join(
-            f"{med[name][c] / med[SUITE][c]:.2f}" if med[SUITE][c] > 0 else "-" for c in COLUMNS
+        alternate(
+            profiles,
+            args.repeats,
+            lambda _name, profile, i: one_run(Path(tmp) / f"{profile.stem}_{i}", profile, args),
+            COLUMNS,
+            kind="profile",
         )
-        print(f"| {name} / {SUITE} | {ratio} |")
     print(
         f"\n{args.repeats} x {len(profiles)} runs of scripts/run_case.sh {args.case} {args.law} "
         f"--duration {args.duration:g}, alternating."

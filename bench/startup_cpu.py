@@ -19,11 +19,12 @@ import argparse
 import os
 import re
 import resource
-import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from alternating import alternate
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("plant", "controller", "reference", "disturbance", "recorder")
@@ -68,25 +69,14 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--repeats: {args.repeats} is not allowed; allowed 1..50")
     cores = os.cpu_count() or 1
     settings = {"1 OpenBLAS thread": 1, f"{cores} OpenBLAS threads": cores}
-    rows: dict[str, list[dict[str, float]]] = {name: [] for name in settings}
-    print("| run | setting | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
-    print("|---|---|" + "---|" * len(COLUMNS))
     with tempfile.TemporaryDirectory(prefix="startup_cpu_") as tmp:
-        for i in range(args.repeats):
-            for name, threads in settings.items():  # alternating: the same machine state
-                r = one_run(Path(tmp) / f"blas{threads}_{i}", threads, args)
-                rows[name].append(r)
-                cells = " | ".join(f"{r[c]:.3f}" for c in COLUMNS)
-                print(f"| {i + 1} | {name} | {cells} |", flush=True)
-    med = {n: {c: statistics.median(r[c] for r in rs) for c in COLUMNS} for n, rs in rows.items()}
-    print()
-    print("| median | " + " | ".join(f"{c} s" for c in COLUMNS) + " |")
-    print("|---|" + "---|" * len(COLUMNS))
-    for name in settings:
-        print(f"| {name} | " + " | ".join(f"{med[name][c]:.3f}" for c in COLUMNS) + " |")
-    base, other = settings
-    ratio = " | ".join(f"{med[other][c] / med[base][c]:.2f}" for c in COLUMNS)
-    print(f"| {other} / {base} | {ratio} |")
+        alternate(
+            settings,
+            args.repeats,
+            lambda _name, threads, i: one_run(Path(tmp) / f"blas{threads}_{i}", threads, args),
+            COLUMNS,
+            digits=3,
+        )
     print(
         f"\n{args.repeats} x {len(settings)} runs of scripts/run_case.sh {args.case} {args.law} "
         "--duration 0.1, alternating."
