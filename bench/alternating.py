@@ -3,6 +3,7 @@ state: the tables bench/dds_timing.py and bench/startup_cpu.py print (not a benc
 
 from __future__ import annotations
 
+import argparse
 import statistics
 from collections.abc import Callable, Mapping, Sequence
 from typing import TypeVar
@@ -43,3 +44,15 @@ def alternate(
         )
         print(f"| {name} / {first} | {ratio} |")
     return med
+
+
+def parse_run_options(p: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """Parse ``argv`` with ``p`` plus the options every alternating graph bench takes:
+    ``--repeats`` (rounds, 1..50, default 3), ``--case`` and ``--law`` of the graph."""
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--case", default="case1_climb")
+    p.add_argument("--law", default="bstc")
+    args = p.parse_args(argv)
+    if not 1 <= args.repeats <= 50:
+        p.error(f"--repeats: {args.repeats} is not allowed; allowed 1..50")
+    return args

@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from alternating import alternate
+from alternating import alternate, parse_run_options
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_PROFILE = ROOT / "config" / "dds" / "fastdds_timing.xml"
@@ -92,13 +92,8 @@ def loop_cpu(lines: list[tuple[float, str]]) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--duration", type=float, default=2.0)
-    p.add_argument("--case", default="case1_climb")
-    p.add_argument("--law", default="bstc")
-    args = p.parse_args(argv)
-    if not 1 <= args.repeats <= 50:
-        p.error(f"--repeats: {args.repeats} is not allowed; allowed 1..50")
+    args = parse_run_options(p, argv)
     if not 0.0 < args.duration <= 60.0:
         p.error(f"--duration: {args.duration} is not allowed; allowed (0, 60] s")
     with tempfile.TemporaryDirectory(prefix="dds_timing_") as tmp:

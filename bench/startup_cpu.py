@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from alternating import alternate
+from alternating import alternate, parse_run_options
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("plant", "controller", "reference", "disturbance", "recorder")
@@ -61,12 +61,7 @@ def one_run(out: Path, blas_threads: int, args: argparse.Namespace) -> dict[str,
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--case", default="case1_climb")
-    p.add_argument("--law", default="bstc")
-    args = p.parse_args(argv)
-    if not 1 <= args.repeats <= 50:
-        p.error(f"--repeats: {args.repeats} is not allowed; allowed 1..50")
+    args = parse_run_options(p, argv)
     cores = os.cpu_count() or 1
     settings = {"1 OpenBLAS thread": 1, f"{cores} OpenBLAS threads": cores}
     with tempfile.TemporaryDirectory(prefix="startup_cpu_") as tmp:
