@@ -17,9 +17,10 @@
 
   data_writer, nack suppression: after a reliable writer sends a sample it ignores negative
   acknowledgements of it for this long. Fast DDS's default of 0 arms a timer that expires at
-  once for every sample sent to every reader, so its event thread woke for each one (10 % of
-  the plant's CPU in the lockstep loop). Here: 10 ms; a sample lost on the way is then
-  repaired at most 10 ms later (on one host the shared-memory transport loses none).
+  once for every sample sent to every reader, so its event thread woke for each one: the
+  plant's and the controller's loop took 15-20 % more CPU (bench/dds_timing.py). Here:
+  10 ms; a sample lost on the way (a full shared-memory port, a lossy link) is then repaired
+  at most 10 ms later.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="quad_participant_timing" is_default_profile="true">

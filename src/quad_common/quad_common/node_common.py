@@ -31,7 +31,8 @@ Teardown: once ``before_exit`` is done (every message acknowledged, the bag clos
 node's work is over; destroying the node and shutting rclpy down can still hang (seen once:
 a disturbance_node that had printed its last line was alive 40 s later and was killed, which
 failed a complete run). :func:`guard_teardown` then prints every thread's stack and ends the
-process with the exit code the work earned, after ``TEARDOWN_TIMEOUT_S``.
+process with the exit code the work earned, after ``TEARDOWN_TIMEOUT_S``. After a teardown
+that ends, :func:`exit_process` ends the process without the interpreter's finalization.
 """
 
 from __future__ import annotations
