@@ -18,7 +18,7 @@
   data_writer, nack suppression: after a reliable writer sends a sample it ignores negative
   acknowledgements of it for this long. Fast DDS's default of 0 arms a timer that expires at
   once for every sample sent to every reader, so its event thread woke for each one: the
-  plant's and the controller's loop took 15-20 % more CPU (bench/dds_timing.py). Here:
+  plant's and the controller's loop took 18-20 % more CPU (bench/dds_timing.py). Here:
   10 ms; a sample lost on the way (a full shared-memory port, a lossy link) is then repaired
   at most 10 ms later.
 -->
