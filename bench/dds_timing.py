@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from alternating import alternate, parse_run_options
+from node_logs import CPU, DONE
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE_PROFILE = ROOT / "config" / "dds" / "fastdds_timing.xml"
@@ -39,8 +40,6 @@ EMPTY_PROFILE = (
 )
 #: "[INFO] [1798091758.766779000] [plant_node]: TEXT" -> the stamp (s) and TEXT.
 _STAMP = re.compile(r"^\[[A-Z]+\] \[(\d+\.\d+)\] \[\w+\]: (.*)$")
-_DONE = re.compile(r"done: \d+ steps, [0-9.]+ s simulated in ([0-9.]+) s wall")
-_CPU = re.compile(r"^cpu ([0-9.]+) s in ")
 _NACK = re.compile(r"\s*<nackSupressionDuration>.*?</nackSupressionDuration>", re.S)
 COLUMNS = ("run_case.sh wall", "waiting for peers", "loop", "stop", "plant cpu", "controller cpu")
 SUITE = "suite timing"
@@ -72,7 +71,7 @@ def one_run(out: Path, profile: Path, args: argparse.Namespace) -> dict[str, flo
     logs = Path(f"{out}.logs")
     plant = log_lines(logs / "plant.log")
     t_done, loop = next(
-        (t, float(m.group(1))) for t, text in plant if (m := _DONE.search(text)) is not None
+        (t, float(m.group(3))) for t, text in plant if (m := DONE.search(text)) is not None
     )
     recorder_end = log_lines(logs / "recorder.log")[-1][0]
     return {
@@ -87,7 +86,7 @@ def one_run(out: Path, profile: Path, args: argparse.Namespace) -> dict[str, flo
 
 def loop_cpu(lines: list[tuple[float, str]]) -> float:
     """The CPU (s) of a node's ``cpu`` exit line."""
-    return next(float(m.group(1)) for _, text in lines if (m := _CPU.match(text)) is not None)
+    return next(float(m.group(1)) for _, text in lines if (m := CPU.match(text)) is not None)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,15 +28,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from node_logs import CPU, DONE, NODES, ROUND_TRIP
+
 from quad_control.core.controllers import law_names
 
 ROOT = Path(__file__).resolve().parents[1]
-NODES = ("plant", "controller", "reference", "disturbance", "recorder")
-_DONE = re.compile(
-    r"done: (\d+) steps, ([0-9.]+) s simulated in ([0-9.]+) s wall .*"
-    r"round trip p50 (\d+) us, p99 (\d+) us, max (\d+) us"
-)
-_CPU = re.compile(r"cpu ([0-9.]+) s in ([0-9.]+) s wall")
+_DONE = re.compile(DONE.pattern + " .*" + ROUND_TRIP.pattern)
 
 
 def in_process(case: str, law: str, duration: float) -> float:
@@ -88,7 +85,7 @@ def graph(
     for name in NODES:
         path = logs / f"{name}.log"
         if path.exists():
-            cpu = _CPU.search(path.read_text())
+            cpu = CPU.search(path.read_text())
             if cpu:
                 result["cpu"][name] = float(cpu.group(1))
     if record:

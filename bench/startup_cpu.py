@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import resource
 import subprocess
 import sys
@@ -25,10 +24,9 @@ import tempfile
 from pathlib import Path
 
 from alternating import alternate, parse_run_options
+from node_logs import CPU, NODES
 
 ROOT = Path(__file__).resolve().parents[1]
-NODES = ("plant", "controller", "reference", "disturbance", "recorder")
-_STARTUP = re.compile(r": cpu [0-9.]+ s in [0-9.]+ s wall; start-up ([0-9.]+) s cpu")
 COLUMNS = ("run CPU", *(f"{n} start-up" for n in NODES))
 
 
@@ -52,7 +50,7 @@ def one_run(out: Path, blas_threads: int, args: argparse.Namespace) -> dict[str,
     row = {"run CPU": cpu}
     for node in NODES:
         text = (Path(f"{out}.logs") / f"{node}.log").read_text(errors="replace")
-        found = _STARTUP.findall(text)
+        found = [start for *_, start in CPU.findall(text) if start]
         if not found:
             raise SystemExit(f"startup_cpu: {out.name}: {node}.log has no start-up cpu line")
         row[f"{node} start-up"] = float(found[-1])
