@@ -1,5 +1,5 @@
 """A node whose work is done never loses its exit code to a teardown that hangs
-(quad_common.node_common.guard_teardown, used by main_for and composed_run).
+(quad_common.node_common.guard_teardown, armed by close_nodes for main_for and composed_run).
 
 - Armed and not cancelled (the teardown "hangs" in a sleep): the process ends within a few
   seconds of the timeout with the code the work earned (3 here), one stderr line saying so

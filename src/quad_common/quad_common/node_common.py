@@ -510,6 +510,17 @@ def guard_teardown(name: str, code: int, timeout_s: float = TEARDOWN_TIMEOUT_S) 
     return timer
 
 
+def close_nodes(name: str, code: int, nodes: Sequence[Node]) -> None:
+    """Destroy ``nodes`` in order and shut rclpy down, under :func:`guard_teardown` (the
+    process ends with ``code`` if that hangs): a process's last ROS step once its work is
+    done."""
+    guard = guard_teardown(name, code)
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    guard.cancel()
+
+
 def exit_process(code: int) -> NoReturn:
     """End the process now with ``code``, after flushing stdout and stderr, without the
     interpreter's finalization (module teardown, numba's and LLVM's included), which cost
@@ -591,13 +602,5 @@ def run_node(
             node.before_exit(node.get_parameter("graph.ack_timeout").value)
             if code == EXIT_OK and node.finished.done():  # e.g. the recorder's bag close failed
                 code = node.finished.result()
-        guard = guard_teardown(name, code)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        guard.cancel()
-        # The work is done: a repeated stop signal during interpreter teardown (which
-        # restores the default handlers) must not turn a clean exit into a signal death.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        close_nodes(name, code, [] if node is None else [node])
     return code

@@ -220,7 +220,7 @@ def run(
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from quad_common.node_common import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, guard_teardown
+    from quad_common.node_common import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, close_nodes
 
     stop = {"signal": None}
 
@@ -308,11 +308,7 @@ def run(
             side.stop()
         if timer is not None and timing is not None:
             timer.save(timing)
-        guard = guard_teardown("composed_run", code)
-        for node in reversed(list(nodes.values())):
-            node.destroy_node()
-        rclpy.try_shutdown()
-        guard.cancel()
+        close_nodes("composed_run", code, list(reversed(nodes.values())))
     return code
 
 
