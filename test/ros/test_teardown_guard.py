@@ -6,10 +6,13 @@
   and every thread's stack (the sleeping frame named).
 - Cancelled in time (a teardown that ends): the timer does nothing, the process exits 0 by
   itself.
+- exit_process (how main_for ends a node) keeps what is still buffered: Python's streams and
+  the C streams rcutils writes its console lines through, into a pipe (fully buffered).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -62,3 +65,22 @@ def test_a_cancelled_guard_does_nothing():
     assert proc.returncode == 0, proc.stderr
     assert "exited by itself" in proc.stdout
     assert "teardown did not end" not in proc.stderr
+
+
+EXIT_PROCESS = """
+import ctypes, sys
+from quad_common.node_common import exit_process
+sys.stdout.write("python line\\n")
+ctypes.CDLL(None).printf(b"c line\\n")
+exit_process(4)
+"""
+
+
+def test_exit_process_flushes_python_and_c_streams():
+    # Buffered, as under `ros2 run ... > file` (PYTHONUNBUFFERED would unbuffer C's too).
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    proc = subprocess.run(
+        [sys.executable, "-c", EXIT_PROCESS], capture_output=True, text=True, timeout=50, env=env
+    )
+    assert proc.returncode == 4, proc.stderr
+    assert proc.stdout.splitlines() == ["python line", "c line"], proc.stdout

@@ -37,6 +37,7 @@ that ends, :func:`exit_process` ends the process without the interpreter's final
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import os
 import signal
@@ -525,9 +526,12 @@ def exit_process(code: int) -> NoReturn:
     """End the process now with ``code``, after flushing stdout and stderr, without the
     interpreter's finalization (module teardown, numba's and LLVM's included), which cost
     each node about 0.1 s of CPU at every stop (docs/performance.md, The main job). Only for
-    when the work is done: files closed, rclpy shut down (which closes ROS's log files)."""
+    when the work is done: files closed, rclpy shut down (which closes ROS's log files). The C
+    streams are flushed too: rcutils writes its console lines through them, buffered where
+    RCUTILS_LOGGING_BUFFERED_STREAM=1."""
     sys.stdout.flush()
     sys.stderr.flush()
+    ctypes.CDLL(None).fflush(None)  # every C stdio stream (fflush(NULL))
     os._exit(code)
 
 
