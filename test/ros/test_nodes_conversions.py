@@ -320,3 +320,42 @@ def test_check_raw_takes_rclpys_bytes_of_every_raw_topic() -> None:
         assert cv.check_raw(kind, cv.with_run_tag(raw, tag), tag) == len(padded), kind
         with pytest.raises(cv.BadBuffer):
             cv.check_raw(kind, raw[:-4])
+
+
+def test_check_raw_checks_every_buffer_its_memo_does_not_cover() -> None:
+    """check_raw remembers the strings of the last buffer of a kind it measured; a buffer of
+    the same length whose string length fields or NULs differ is measured again: refused
+    with the reason a check without that memory gives, whatever came before it."""
+    from quad_common import conversions as cv
+    from quad_common import raw
+
+    tag = cv.run_tag("run")
+    good = cv.with_run_tag(cv.pack_input(_values(4), T_NS, 4, "bstc", False), tag)
+    frame_len = 12  # header.frame_id's length field follows the stamp
+    law_len = good.index(b"bstc\0") - 4
+    bad = []
+    for at, value in (
+        (frame_len + 4 + len("base_link"), b"x"),  # frame_id's NUL
+        (frame_len, (len("base_link") + 8).to_bytes(4, "little")),  # frame_id longer
+        (frame_len, (len("base_link") - 4).to_bytes(4, "little")),  # frame_id shorter
+        (law_len, bytes(4)),  # controller empty
+        (law_len + 4 + len("bstc"), b"x"),  # controller's NUL
+    ):
+        b = bytearray(good)
+        b[at : at + len(value)] = value
+        bad.append(bytes(b))
+
+    def verdict(buf: bytes) -> str:
+        try:
+            return f"accepted {cv.check_raw('input', buf, tag)}"
+        except cv.BadBuffer as exc:
+            return f"refused: {exc}"
+
+    for buf in bad:
+        raw._SHAPES.clear()
+        fresh = verdict(buf)
+        assert fresh.startswith("refused"), fresh
+        for before in (good, buf):  # after a good buffer, and after itself
+            verdict(before)
+            assert verdict(buf) == fresh
+    assert verdict(good) == verdict(memoryview(good)) == f"accepted {len(good) - 8}"

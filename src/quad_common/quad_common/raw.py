@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import operator
+import struct
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -110,9 +112,11 @@ class _ArrayMessage:
             raise CodecError(f"{msgtype}: {first} does not follow the header's one string")
         self._len_at = c.string_offset(())
         self._offsets: dict[bytes, int] = {}  # frame_id length field -> block offset
+        self._floats = struct.Struct(f"<{self.block.size}d")
+        self._core_order = operator.itemgetter(*self.positions.tolist())
 
-    def values(self, raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-        """(stamp ns, core array) of ``raw`` (a buffer check_raw accepted)."""
+    def _offset(self, raw: bytes | memoryview) -> int:
+        """Buffer offset of the float64 block (it follows the header's one string)."""
         key = bytes(raw[self._len_at : self._len_at + 4])
         offset = self._offsets.get(key)
         if offset is None:
@@ -120,9 +124,21 @@ class _ArrayMessage:
                 self._offsets.clear()
             lens = (int.from_bytes(key, "little"),)
             offset = self._offsets[key] = self.codec.offset(self.block.first, lens)
-        v = np.frombuffer(raw, np.float64, self.block.size, offset)
+        return offset
+
+    def values(self, raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+        """(stamp ns, core array) of ``raw`` (a buffer check_raw accepted)."""
+        v = np.frombuffer(raw, np.float64, self.block.size, self._offset(raw))
         sec, nanosec = _STAMP.unpack_from(raw)
         return sec * _NS + nanosec, (v.copy() if self.identity else v[self.positions])
+
+    def floats(self, raw: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
+        """(stamp ns, the core array's values as a tuple of floats) of ``raw`` (a buffer
+        check_raw accepted): the values of :meth:`values` without numpy (a hot path's few
+        numbers)."""
+        sec, nanosec = _STAMP.unpack_from(raw)
+        block = self._floats.unpack_from(raw, self._offset(raw))
+        return sec * _NS + nanosec, (block if self.identity else self._core_order(block))
 
     def block_of(self, values: np.ndarray) -> list[float]:
         """The block's values (message order) of one core array."""
@@ -183,6 +199,11 @@ class _BlockMessage:
 
 _STATE = _ArrayMessage(STATE_T, "position", "rotor_speeds", STATE_COLUMNS, STATE_SIZE)
 _STATE_RATES = _STATE.block.positions({"euler_rates": 0}, 3)
+#: QuadState's float block in message order, taken from x[16] + euler_rates[3] (as lists).
+_STATE_ORDER = np.empty(_STATE.block.size, dtype=np.intp)
+_STATE_ORDER[_STATE.positions] = np.arange(STATE_SIZE)
+_STATE_ORDER[_STATE_RATES] = STATE_SIZE + np.arange(3)
+_state_block = operator.itemgetter(*_STATE_ORDER.tolist())
 _REFERENCE = _ArrayMessage(REFERENCE_T, "z", "psi_ddot", REFERENCE_COLUMNS, REF_SIZE)
 _DISTURBANCE = _ArrayMessage(
     DISTURBANCE_T, "lumped", "wind_velocity", DISTURBANCE_COLUMNS, DIST_SIZE
@@ -226,10 +247,15 @@ def _named_packers(controller: str) -> tuple[_Packer, _Packer]:
 def pack_state(x: np.ndarray, euler_rates: np.ndarray, t_ns: int, sequence: int) -> bytes:
     """Serialized QuadState of one vehicle's x[16] and its Euler rates[3] (rad/s)."""
     sec, nanosec = divmod(int(t_ns), _NS)
-    block = np.empty(_STATE.block.size)
-    block[_STATE.positions] = np.asarray(x, dtype=np.float64).reshape(STATE_SIZE)
-    block[_STATE_RATES] = np.asarray(euler_rates, dtype=np.float64).reshape(3)
-    return _STATE_OUT.pack(sec, nanosec, sequence, block.tolist())
+    values = _listed(x, STATE_SIZE) + _listed(euler_rates, 3)
+    return _STATE_OUT.pack(sec, nanosec, sequence, _state_block(values))
+
+
+def _listed(a: Any, width: int) -> list[float]:
+    """The ``width`` numbers of ``a`` ([width] or [1, width], any real dtype) as a list."""
+    if getattr(a, "shape", None) == (width,):
+        return a.tolist()  # type: ignore[no-any-return]  # an array's own numbers
+    return np.asarray(a, dtype=np.float64).reshape(width).tolist()  # type: ignore[no-any-return]
 
 
 def unpack_state(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
@@ -292,6 +318,12 @@ def pack_input(u: np.ndarray, t_ns: int, sequence: int, controller: str, saturat
 def unpack_input(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
     """(stamp ns, U[4]) of a serialized ControlInput."""
     return _INPUT.values(raw)
+
+
+def unpack_input_floats(raw: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, (U1, U2, U3, U4)) of a serialized ControlInput, as floats (N, N*m): the
+    plant's per-step read, the values of :func:`unpack_input` without an array."""
+    return _INPUT.floats(raw)
 
 
 def pack_status(
@@ -438,11 +470,9 @@ def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
             f"encapsulation {bytes(raw[:4]).hex(' ')}: only 00 01 00 00 (CDR little endian) "
             "is read"
         )
-    string_offset, layout, names = _CHECKED[kind]
-    lens: tuple[int, ...] = ()
-    for name in names:
-        lens += (_string_len(raw, string_offset(lens), n, name),)
-    size = layout(lens).size
+    size = _known_size(kind, raw, n)
+    if size is None:
+        size = _measured_size(kind, raw, n)
     padded = size + (-size % 4)
     if n == size or (n == padded and not any(raw[size:])):
         _check_block(kind, raw)
@@ -458,6 +488,41 @@ def check_raw(kind: str, raw: bytes | memoryview, tag: bytes = b"") -> int:
         f"{n} bytes; this {kind} layout has {size} ({padded} padded, +{RUN_TAG_SIZE} with a "
         "run tag)"
     )
+
+
+#: kind -> the strings of the last buffer of that kind whose strings were measured:
+#: (buffer length, ((offset of a string's length field, its 4 bytes, offset of its NUL),
+#: ...), CDR length of the layout). The next buffer of the same length with the same
+#: length fields and NULs has the same strings: its size is known without measuring them.
+_SHAPES: dict[str, tuple[int, tuple[tuple[int, bytes, int], ...], int]] = {}
+
+
+def _known_size(kind: str, raw: bytes | memoryview, n: int) -> int | None:
+    """The CDR length of ``raw`` by its kind's last measured strings (:data:`_SHAPES`),
+    or None when they differ."""
+    shape = _SHAPES.get(kind)
+    if shape is None or shape[0] != n:
+        return None
+    for off, word, nul in shape[1]:
+        if raw[off : off + 4] != word or raw[nul]:
+            return None
+    return shape[2]
+
+
+def _measured_size(kind: str, raw: bytes | memoryview, n: int) -> int:
+    """The CDR length the layout of ``kind`` gives for the strings of ``raw`` (each one
+    checked: BadBuffer); remembered in :data:`_SHAPES`."""
+    string_offset, layout, names = _CHECKED[kind]
+    lens: tuple[int, ...] = ()
+    checks = []
+    for name in names:
+        off = string_offset(lens)
+        length = _string_len(raw, off, n, name)
+        checks.append((off, bytes(raw[off : off + 4]), off + 3 + length))
+        lens += (length,)
+    size: int = layout(lens).size
+    _SHAPES[kind] = (n, tuple(checks), size)
+    return size
 
 
 _BLOCKS = {"reference_block": _REFERENCE_BLOCK, "disturbance_block": _DISTURBANCE_BLOCK}

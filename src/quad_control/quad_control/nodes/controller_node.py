@@ -202,6 +202,9 @@ def parameter_schemas() -> dict[str, list[tuple[str, Sequence[Field], bool]]]:
 MAX_STAMP_NS = (2**31 - 1) * 1_000_000_000 + 999_999_999
 #: A stamp this much older than the newest one is a time reset (restarted plant), ns.
 RESET_NS = 1_000_000_000
+#: References held before the ones older than the last answered state are dropped: those
+#: can never be used (older stamps are refused), so they go in one sweep, not every step.
+REFS_KEPT = 256
 
 
 class ControllerNode(GraphNode):
@@ -493,7 +496,8 @@ class ControllerNode(GraphNode):
             )
 
     def _pop_state(self, t_ns: int) -> np.ndarray:
-        """Take state t_ns; drop older states (counted) and references."""
+        """Take state t_ns; drop older states (counted) and, once more than
+        :data:`REFS_KEPT` are held, the older references."""
         x = self._states.pop(t_ns)
         older = [t for t in self._states if t < t_ns]
         self.skipped += len(older)
@@ -501,8 +505,9 @@ class ControllerNode(GraphNode):
             del self._states[t]
         for t in [t for t in self._arrival if t <= t_ns]:
             del self._arrival[t]
-        for t in [t for t in self._refs if t < t_ns]:
-            del self._refs[t]
+        if len(self._refs) > REFS_KEPT:
+            for t in [t for t in self._refs if t < t_ns]:
+                del self._refs[t]
         self._last_ns = t_ns
         return x
 

@@ -76,7 +76,7 @@ from quad_common.conversions import (
     state_to_odometry,
     unpack_disturbance,
     unpack_disturbance_block,
-    unpack_input,
+    unpack_input_floats,
     with_run_tag,
 )
 from quad_common.layout import DIST_SIZE
@@ -541,12 +541,16 @@ class PlantNode(GraphNode):
             f"wall (real-time factor {sim / max(wall, 1e-9):.2f}){extra}",
         )
 
-    def _valid(self, topic: str, values: np.ndarray) -> bool:
+    def _valid(self, topic: str, values: tuple[float, ...] | np.ndarray) -> bool:
         """Non-finite or implausible inputs (beyond ``MAX_ABS[topic]``) are refused (counted,
         one throttled error): the plant never integrates them. In lockstep the step then
-        waits for a valid one (or times out)."""
+        waits for a valid one (or times out). ``values``: one sample's floats (a tuple:
+        checked without numpy, |nan| <= limit being false) or rows of them (an array)."""
         limit = MAX_ABS[topic]
-        if np.isfinite(values).all() and np.abs(values).max() <= limit:
+        if type(values) is tuple:
+            if all(abs(v) <= limit for v in values):
+                return True
+        elif np.isfinite(values).all() and np.abs(values).max() <= limit:
             return True
         self.rejected += 1
         self.implausible += 1
@@ -581,7 +585,7 @@ class PlantNode(GraphNode):
     def _on_input(self, raw: bytes) -> None:
         if not self._admitted("control_input", "input", raw):
             return
-        t_ns, u = unpack_input(raw)
+        t_ns, u = unpack_input_floats(raw)
         if self._valid("control_input", u):
             self.time_mode.on_input(t_ns, u)
 
@@ -636,8 +640,8 @@ class TimeMode(abc.ABC):
         """Step 0: publish state(t_0) and start stepping."""
 
     @abc.abstractmethod
-    def on_input(self, t_ns: int, u: np.ndarray) -> None:
-        """A valid control input stamped ``t_ns`` (U [4], N and N*m)."""
+    def on_input(self, t_ns: int, u: Sequence[float]) -> None:
+        """A valid control input stamped ``t_ns`` (U1..U4 floats, N and N*m)."""
 
     @abc.abstractmethod
     def on_dist(self, t_ns: int, d: np.ndarray) -> None:
@@ -659,7 +663,7 @@ class Lockstep(TimeMode):
     def __init__(self, node: PlantNode, params: dict[str, Any]) -> None:
         super().__init__(node)
         self.step_timeout = params["lockstep.step_timeout"]
-        self.inputs: dict[int, np.ndarray] = {}
+        self.inputs: dict[int, Sequence[float]] = {}
         self.dists: dict[int, np.ndarray] = {}
         self.round_trip = np.full(node.steps, np.nan)  # wall s, state(t_k) out -> input in
         self.waiting_since = 0.0
@@ -691,7 +695,7 @@ class Lockstep(TimeMode):
         self.watchdog = node.wall_timer(min(0.1, self.step_timeout / 4), self._watchdog)
         node._publish_state()
 
-    def on_input(self, t_ns: int, u: np.ndarray) -> None:
+    def on_input(self, t_ns: int, u: Sequence[float]) -> None:
         node = self.node
         t_k = node._t_ns(node.k)
         if node.running and t_ns >= t_k:
@@ -809,7 +813,7 @@ class RealTime(TimeMode):
         node._publish_state()
         self.tick_timer = node.wall_timer(node.period_ns / 1e9, self._tick)
 
-    def on_input(self, t_ns: int, u: np.ndarray) -> None:
+    def on_input(self, t_ns: int, u: Sequence[float]) -> None:
         if t_ns <= self.node._t_ns(self.node.k):
             self.node._u[0] = u
             self.u_stamp = t_ns
