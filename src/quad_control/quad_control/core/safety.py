@@ -355,10 +355,12 @@ def select_kernel(
     cfg: np.ndarray,
     cnt: np.ndarray,
     use_law: np.ndarray,
-) -> None:
+) -> int:
     """Output of N vehicles from this step's ``flags`` and the law's ``u_law`` (module docs):
     the law's U (mode nominal), the last safe U (hold, ``t - since < hold_time``) or
-    ``hover``. ``use_law[i]``: vehicle i's U comes from the law (its status is current)."""
+    ``hover``. ``use_law[i]``: vehicle i's U comes from the law (its status is current);
+    returns how many do."""
+    n_law = 0
     for i in range(flags.shape[0]):
         f = flags[i]
         if f == 0:
@@ -381,6 +383,7 @@ def select_kernel(
                 cnt[N_REASONS + 1] += 1
             mode[i] = MODE_NOMINAL
             use_law[i] = True
+            n_law += 1
             for k in range(4):
                 u[i, k] = u_law[i, k]
                 last_safe[i, k] = u_law[i, k]
@@ -398,6 +401,7 @@ def select_kernel(
             mode[i] = MODE_HOVER
             for k in range(4):
                 u[i, k] = hover[i, k]
+    return n_law
 
 
 class SafeController:
@@ -497,8 +501,11 @@ class SafeController:
         (or [12]), ages of both (s, scalar or [N]; ``now - stamp``). Runs the law on the
         good vehicles, the fallback on the others; returns a copy of ``u`` [N,4], finite."""
         x_meas, ref = coerce_inputs(x_meas, ref, self.n)
-        self._sage[:] = state_age
-        self._rage[:] = ref_age
+        for ages, age in ((self._sage, state_age), (self._rage, ref_age)):
+            if type(age) is float:
+                ages.fill(age)
+            else:
+                ages[:] = age
         n_good = check_kernel(
             x_meas, ref, self._sage, self._rage, self._cfg, self.reasons, self._x
         )
@@ -527,7 +534,7 @@ class SafeController:
         return self.u.copy()
 
     def _select(self, t: float, u_law: np.ndarray) -> None:
-        select_kernel(
+        n_law = select_kernel(
             float(t),
             self.reasons,
             u_law,
@@ -544,12 +551,12 @@ class SafeController:
         )
         use = self._use_law
         ctrl = self.controller
-        if use.all():
+        if n_law == self.n:
             self.saturated[:] = ctrl.saturated
             for k, v in ctrl.status.items():
                 self.status[k][:] = v
             return
-        if use.any():
+        if n_law:
             self.saturated[use] = ctrl.saturated[use]
             for k, v in ctrl.status.items():
                 self.status[k][use] = v[use]

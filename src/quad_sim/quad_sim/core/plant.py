@@ -856,6 +856,35 @@ def derivative(
     return w[ROW_K : ROW_K + STATE_SIZE, 0].copy()
 
 
+@njit(cache=True)
+def advect_kernel(x: np.ndarray, wind: np.ndarray, held: np.ndarray) -> None:
+    """wind_coupling advection of x [N,16]: when any air velocity of ``wind`` [N,3] (world
+    m/s) differs from ``held`` [N,3] (the last one applied), every vehicle's velocity gains
+    its change (wind - held) and ``held`` becomes ``wind`` (numpy's ``x += wind - held``,
+    element by element)."""
+    n = x.shape[0]
+    changed = False
+    for i in range(n):
+        for j in range(3):
+            if wind[i, j] != held[i, j]:
+                changed = True
+    if changed:
+        for i in range(n):
+            for j in range(3):
+                x[i, VX + j] += wind[i, j] - held[i, j]
+                held[i, j] = wind[i, j]
+
+
+@njit(cache=True)
+def all_finite(a: np.ndarray) -> bool:
+    """True when every number of the 2-D array ``a`` is finite."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not np.isfinite(a[i, j]):
+                return False
+    return True
+
+
 def initial_state(vp: np.ndarray, pparams: PlantParams) -> np.ndarray:
     """Default start [N,16] for packed vehicles vp [N, NV]: initial_position / initial_euler,
     at rest, every rotor at its hover speed sqrt(m g / (4 C_T))."""
@@ -996,10 +1025,7 @@ class Plant:
     def _advect(self, d: np.ndarray) -> None:
         """wind_coupling advection: add the air-velocity change since the last step (d [N,7],
         world m/s) to the vehicle's velocity."""
-        wind = d[:, WIND_X : WIND_Z + 1]
-        if np.any(wind != self._wind):
-            self.x[:, VX : VZ + 1] += wind - self._wind
-            self._wind[...] = wind
+        advect_kernel(self.x, d[:, WIND_X : WIND_Z + 1], self._wind)
 
     def _lossy(self, u_des: np.ndarray) -> np.ndarray:
         """input_drop_probability: each vehicle's request u_des [N,4] is lost with that

@@ -99,7 +99,13 @@ from quad_interfaces.msg import (
     PlantStatus,
     QuadState,
 )
-from quad_sim.core.plant import PLANT_NODE, PLANT_SCHEMA, Plant, make_plant_params
+from quad_sim.core.plant import (
+    PLANT_NODE,
+    PLANT_SCHEMA,
+    Plant,
+    all_finite,
+    make_plant_params,
+)
 from quad_sim.nodes.plant_diagnostics import PlantDiagnostics
 
 MODES = ("lockstep", "realtime")
@@ -564,7 +570,7 @@ class PlantNode(GraphNode):
     def _diverged(self) -> bool:
         """True (and the node finishes with exit 1) when the state left the floats: a NaN
         state is never published."""
-        if np.isfinite(self.plant.x).all():
+        if all_finite(self.plant.x):
             return False
         self.running = False
         self._end(
