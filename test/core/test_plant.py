@@ -446,3 +446,32 @@ def test_unknown_plant_key_and_broken_files(tmp_path):
 def test_schema_defaults_are_valid():
     for f in PLANT_SCHEMA:
         f.check(f.default)
+
+
+def test_advect_kernel_is_numpys_update_bit_for_bit():
+    """advect_kernel (the advection of Plant.step) gives what ``if np.any(wind != held):
+    x[:, VX:VZ+1] += wind - held; held[...] = wind`` gives, bit for bit: for a batch where
+    one vehicle's wind changed (every velocity gains its own difference, -0.0 included),
+    where none did, and with a NaN (never equal, so always applied)."""
+    from quad_sim.core.plant import advect_kernel
+
+    rng = np.random.default_rng(7)
+    n = 5
+    for case in ("one changed", "none changed", "nan"):
+        x = rng.normal(size=(n, L.STATE_SIZE))
+        x[0, L.VX] = -0.0
+        held = rng.normal(size=(n, 3))
+        wind = held.copy()
+        if case == "one changed":
+            wind[2, 1] += 0.5
+        elif case == "nan":
+            wind[4, 0] = held[4, 0] = np.nan
+        d = np.zeros((n, L.DIST_SIZE))
+        d[:, L.WIND_X : L.WIND_Z + 1] = wind
+        want_x, want_held = x.copy(), held.copy()
+        if np.any(wind != want_held):
+            want_x[:, L.VX : L.VZ + 1] += wind - want_held
+            want_held[...] = wind
+        advect_kernel(x, d[:, L.WIND_X : L.WIND_Z + 1], held)
+        assert x.tobytes() == want_x.tobytes(), case
+        assert held.tobytes() == want_held.tobytes(), case
