@@ -142,9 +142,9 @@ class _ArrayMessage:
 
     def block_of(self, values: np.ndarray) -> list[float]:
         """The block's values (message order) of one core array."""
-        values = np.asarray(values, dtype=np.float64).reshape(self.width)
         if self.identity:
-            return values.tolist()
+            return _listed(values, self.width)
+        values = np.asarray(values, dtype=np.float64).reshape(self.width)
         block = np.empty(self.block.size)
         block[self.positions] = values
         return block.tolist()
@@ -338,10 +338,11 @@ def pack_status(
     """Serialized ControllerStatus of one vehicle: ``status[name]`` is [4] or [1,4] for each
     of layout.STATUS_FIELDS; ``compute_time_us`` wall time of the step, us."""
     sec, nanosec = divmod(int(t_ns), _NS)
-    arrays = [np.asarray(status[k], dtype=np.float64).reshape(4) for k in _STATUS_ORDER]
-    block = np.concatenate(arrays)
+    block: list[float] = []
+    for k in _STATUS_ORDER:
+        block += _listed(status[k], 4)
     return _named_packers(controller)[1].pack(
-        sec, nanosec, sequence, block.tolist(), float(compute_time_us), int(mode), bool(saturated)
+        sec, nanosec, sequence, block, float(compute_time_us), int(mode), bool(saturated)
     )
 
 
