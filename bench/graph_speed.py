@@ -120,7 +120,7 @@ def micro(case: str, law: str, n: int = 20000) -> list[tuple[str, float]]:
     cases = [
         ("plant: Plant.step (1 RK4 step)", lambda: plant.step(u, d[None], 1)),
         ("plant: pack_state", lambda: cv.pack_state(plant.x[0], plant.euler_rates()[0], 1, 1)),
-        ("plant: unpack_input", lambda: cv.unpack_input(raw_u)),
+        ("plant: unpack_input_floats", lambda: cv.unpack_input_floats(raw_u)),
         (
             "controller: unpack_state + unpack_reference",
             lambda: (cv.unpack_state(raw_state), cv.unpack_reference(raw_ref)),
