@@ -113,7 +113,6 @@ class _ArrayMessage:
         self._len_at = c.string_offset(())
         self._offsets: dict[bytes, int] = {}  # frame_id length field -> block offset
         self._floats = struct.Struct(f"<{self.block.size}d")
-        self._core_order = operator.itemgetter(*self.positions.tolist())
 
     def _offset(self, raw: bytes | memoryview) -> int:
         """Buffer offset of the float64 block (it follows the header's one string)."""
@@ -135,10 +134,11 @@ class _ArrayMessage:
     def floats(self, raw: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
         """(stamp ns, the core array's values as a tuple of floats) of ``raw`` (a buffer
         check_raw accepted): the values of :meth:`values` without numpy (a hot path's few
-        numbers)."""
+        numbers), for a block in core-array order only (CodecError otherwise)."""
+        if not self.identity:
+            raise CodecError(f"{self.codec.msgtype}: block not in core-array order")
         sec, nanosec = _STAMP.unpack_from(raw)
-        block = self._floats.unpack_from(raw, self._offset(raw))
-        return sec * _NS + nanosec, (block if self.identity else self._core_order(block))
+        return sec * _NS + nanosec, self._floats.unpack_from(raw, self._offset(raw))
 
     def block_of(self, values: np.ndarray) -> list[float]:
         """The block's values (message order) of one core array."""
