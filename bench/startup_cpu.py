@@ -11,6 +11,13 @@ own default (one per core), side by side.
 helpers), and each node's start-up CPU (imports and node set-up until its executor spins:
 the ``start-up`` figure of its ``cpu`` exit line). Then the median of each column per setting
 and their ratio. Not a test: a run that fails ends the bench with exit 1.
+
+    python bench/startup_cpu.py --python-starts 20 [--repeats 3]
+
+instead alternates 20 starts of ``python -c pass`` with the ROS wheels' bootstrapper guard
+that ``scripts/env.sh`` sets (the process starts once) and without it (the bootstrapper's
+``.pth`` re-executes the interpreter once to set LD_LIBRARY_PATH): CPU and wall time of the
+20 starts, side by side. Every Python process of a run (nodes, helpers) starts this way.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from alternating import alternate, parse_run_options
@@ -57,9 +65,47 @@ def one_run(out: Path, blas_threads: int, args: argparse.Namespace) -> dict[str,
     return row
 
 
+GUARD = "_ROS_WHEELS_BOOTSTRAP_COMPLETE"
+START_COLUMNS = ("CPU", "wall")
+
+
+def python_starts(count: int, guarded: bool) -> dict[str, float]:
+    """``count`` starts of ``python -c pass`` with or without the bootstrapper guard: their
+    CPU (user + system) and wall time, s."""
+    env = {k: v for k, v in os.environ.items() if k != GUARD}
+    if guarded:
+        env[GUARD] = "1"
+    cpu0, t0 = children_cpu(), time.perf_counter()
+    for _ in range(count):
+        subprocess.run([sys.executable, "-c", "pass"], env=env, check=True, timeout=60)
+    return {"CPU": children_cpu() - cpu0, "wall": time.perf_counter() - t0}
+
+
+def compare_python_starts(count: int, repeats: int) -> int:
+    """The --python-starts table; exit 2 outside a shell that sourced scripts/env.sh."""
+    if os.environ.get(GUARD) != "1":
+        print(f"startup_cpu: {GUARD} is not set: source scripts/env.sh first", file=sys.stderr)
+        return 2
+    settings = {"guard set (scripts/env.sh)": True, "bootstrapper re-exec": False}
+    alternate(
+        settings,
+        repeats,
+        lambda _name, guarded, _i: python_starts(count, guarded),
+        START_COLUMNS,
+        digits=3,
+    )
+    print(f"\n{repeats} x {len(settings)} x {count} starts of python -c pass, alternating.")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--python-starts", type=int, default=0, metavar="N")
     args = parse_run_options(p, argv)
+    if args.python_starts:
+        if not 1 <= args.python_starts <= 1000:
+            p.error(f"--python-starts: {args.python_starts} is not allowed; allowed 1..1000")
+        return compare_python_starts(args.python_starts, args.repeats)
     cores = os.cpu_count() or 1
     settings = {"1 OpenBLAS thread": 1, f"{cores} OpenBLAS threads": cores}
     with tempfile.TemporaryDirectory(prefix="startup_cpu_") as tmp:

@@ -7,10 +7,12 @@
 # is already set (Fast DDS discovery and heartbeat timing: start-up and stop in well under a
 # second instead of up to 3 s each; docs/performance.md). With a system ROS 2 Jazzy, source
 # its setup.bash before this file.
-# Puts quad-analyze and quad-tune (install/quad_control/lib/quad_control) on PATH.
+# Puts quad-analyze and quad-tune (install/quad_control/lib/quad_control) on PATH. On the
+# wheel install, puts the venv's ROS library folders on LD_LIBRARY_PATH and sets the wheels'
+# bootstrapper guard, so Python processes do not re-execute themselves to do it.
 
 _quad_env() {
-    local root venv mode had_u=0
+    local root venv mode had_u=0 lib
     root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
     venv="$root/.venv"
     if [[ ! -x "$venv/bin/python" || ! -f "$venv/.quad-setup-stamp" ]]; then
@@ -54,6 +56,21 @@ _quad_env() {
         esac
     else
         echo "env.sh: no install/ overlay yet; run scripts/setup.sh to build src/" >&2
+    fi
+    if [[ "$mode" == wheels ]]; then
+        # The ROS wheels' bootstrapper (a .pth file) re-executes every Python process once,
+        # with the venv's lib/ and site-packages/ros_*.libs/ on LD_LIBRARY_PATH, unless its
+        # guard variable is set. Put those folders there and set the guard: each process then
+        # starts once (docs/performance.md, The main job). scripts/setup.sh clears the guard
+        # for its own processes: a pip install may add a folder.
+        for lib in "$venv"/lib/python3*/site-packages/ros_*.libs "$venv/lib"; do
+            [[ -d "$lib" ]] || continue
+            case ":${LD_LIBRARY_PATH:-}:" in
+                *":$lib:"*) ;;
+                *) LD_LIBRARY_PATH="$lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" ;;
+            esac
+        done
+        export LD_LIBRARY_PATH _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
     fi
     export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
     export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$root/config/dds/fastdds_timing.xml}"

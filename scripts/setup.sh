@@ -18,6 +18,10 @@
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# A shell that sourced scripts/env.sh carries the ROS wheels' bootstrapper guard: without it,
+# every Python process here finds the venv's library folders itself, also after a pip install
+# that adds one.
+unset _ROS_WHEELS_BOOTSTRAP_COMPLETE
 venv="$root/.venv"
 stamp="$venv/.quad-setup-stamp"
 req="$root/requirements"

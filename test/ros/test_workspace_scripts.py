@@ -150,6 +150,27 @@ def test_env_sh_from_a_bare_shell_under_set_u(preset, expected) -> None:
     assert result.stdout.split() == ["ok", expected]
 
 
+def test_env_sh_spares_python_the_wheel_bootstrappers_re_exec() -> None:
+    """From a bare shell, ``. scripts/env.sh`` puts every library folder the ROS wheels'
+    bootstrapper would add on LD_LIBRARY_PATH and sets its guard, so a Python process starts
+    once instead of re-executing itself (docs/performance.md, The main job)."""
+    if _setup_mode() != "wheels":
+        pytest.skip("a system ROS 2 sets its own library path; the bootstrapper is not installed")
+    env = {"HOME": os.environ.get("HOME", "/"), "PATH": "/usr/bin:/bin"}
+    probe = (
+        "import os, ros_wheels_bootstrapper as b; "
+        "have = set(os.environ['LD_LIBRARY_PATH'].split(os.pathsep)); "
+        "need = set(b.get_ros_paths().split(os.pathsep)); "
+        "print(sorted(need - have))"
+    )
+    # The guard as the shell holds it (the bootstrapper sets it too, when it re-executes).
+    guard = 'echo "guard=${_ROS_WHEELS_BOOTSTRAP_COMPLETE:-}"'
+    script = f'. scripts/env.sh; {guard}; python -c "{probe}"'
+    result = _run(["bash", "-c", script], env)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split("\n")[:2] == ["guard=1", "[]"]
+
+
 @pytest.mark.parametrize("preset", [None, "/elsewhere/own_profiles.xml"])
 def test_env_sh_exports_the_fast_dds_timing_profile_unless_set(preset) -> None:
     """``. scripts/env.sh`` points FASTRTPS_DEFAULT_PROFILES_FILE at
