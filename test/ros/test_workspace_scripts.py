@@ -150,10 +150,17 @@ def test_env_sh_from_a_bare_shell_under_set_u(preset, expected) -> None:
     assert result.stdout.split() == ["ok", expected]
 
 
-def test_env_sh_spares_python_the_wheel_bootstrappers_re_exec() -> None:
+@pytest.mark.parametrize(
+    "before",
+    ["", ". scripts/env.sh; LD_LIBRARY_PATH=/elsewhere/lib; "],
+    ids=["bare shell", "sourced again after the path lost the folders"],
+)
+def test_env_sh_spares_python_the_wheel_bootstrappers_re_exec(before) -> None:
     """From a bare shell, ``. scripts/env.sh`` puts every library folder the ROS wheels'
     bootstrapper would add on LD_LIBRARY_PATH and sets its guard, so a Python process starts
-    once instead of re-executing itself (docs/performance.md, The main job)."""
+    once instead of re-executing itself (docs/performance.md, The main job). Sourced again
+    (README: after a pip install of another ROS wheel) it adds what is missing and keeps the
+    rest."""
     if _setup_mode() != "wheels":
         pytest.skip("a system ROS 2 sets its own library path; the bootstrapper is not installed")
     env = {"HOME": os.environ.get("HOME", "/"), "PATH": "/usr/bin:/bin"}
@@ -165,10 +172,12 @@ def test_env_sh_spares_python_the_wheel_bootstrappers_re_exec() -> None:
     )
     # The guard as the shell holds it (the bootstrapper sets it too, when it re-executes).
     guard = 'echo "guard=${_ROS_WHEELS_BOOTSTRAP_COMPLETE:-}"'
-    script = f'. scripts/env.sh; {guard}; python -c "{probe}"'
+    script = f'{before}. scripts/env.sh; {guard}; python -c "{probe}"; echo "$LD_LIBRARY_PATH"'
     result = _run(["bash", "-c", script], env)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split("\n")[:2] == ["guard=1", "[]"]
+    if before:
+        assert "/elsewhere/lib" in result.stdout.split("\n")[2].split(":")
 
 
 @pytest.mark.parametrize("preset", [None, "/elsewhere/own_profiles.xml"])
