@@ -298,6 +298,24 @@ def test_recover_cli_prints_summary(tmp_path):
     ), out.stdout
 
 
+@pytest.mark.parametrize("command", ["recover", "info"])
+def test_bagio_cli_refuses_a_missing_bag_in_one_line_naming_the_command(tmp_path, command):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    missing = tmp_path / "nothing_here"
+    out = subprocess.run(
+        [sys.executable, "-m", "quad_control.bagio", command, str(missing)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert out.returncode == 2 and out.stdout == ""
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr
+    assert lines[0].startswith(f"python -m quad_control.bagio {command}: error: "), lines
+    assert str(missing) in lines[0]
+
+
 def test_loss_accounting_reports_exactly_the_removed_messages(tmp_path):
     """Sequences 5, 6, 7, 900 removed from /control_input and 42 from /state."""
     drop = {"/control_input": {5, 6, 7, 900}, "/state": {42}}

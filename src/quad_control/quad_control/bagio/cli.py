@@ -44,6 +44,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             for w in run.warnings:
                 print(f"warning: {w}", file=sys.stderr)
     except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{parser.prog} {args.command}: error: {exc}", file=sys.stderr)
         return 2
     return 0
