@@ -42,6 +42,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cpu_capacity
+
 ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = ("main", "graph", "analysis", "realtime", "batch")
 MAIN_TARGET = 0.35  # issue goal: main job wall <= 0.35 x simulated time
@@ -311,10 +313,19 @@ def cpu_model() -> str:
     return f"{name}, {len(os.sched_getaffinity(0))} CPUs"
 
 
-def summary(sections: list[Section]) -> str:
+def capacity_note(before: str, after: str) -> str:
+    """The machine's CPU capacity before and after the benchmarks (bench/cpu_capacity.py's
+    lines), one sentence: the figures of a CPU-bound row follow it."""
+    return (
+        f"CPU capacity (`python bench/cpu_capacity.py`) before the benchmarks: {before}; "
+        f"after: {after}."
+    ).replace("cpu capacity: ", "")
+
+
+def summary(sections: list[Section], capacity: str) -> str:
     lines = [
         f"Measured {machine()} on {cpu_model()} by `python bench/performance_doc.py` (each "
-        "row's command: its section below).",
+        f"row's command: its section below). {capacity}",
         "",
         "| what | measured | reference or goal (same run) | ratio |",
         "|---|---|---|---|",
@@ -323,7 +334,7 @@ def summary(sections: list[Section]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def update_summary(text: str, sections: list[Section]) -> str:
+def update_summary(text: str, sections: list[Section], capacity: str) -> str:
     """``text`` with the summary rows of ``sections`` (a subset re-measured) replaced, row by
     row (matched by their first cell), and a line saying which were re-measured when."""
     begin, end = "<!-- generated: summary -->", "<!-- end generated: summary -->"
@@ -337,7 +348,7 @@ def update_summary(text: str, sections: list[Section]) -> str:
                 raise BenchError(f"--out: no summary row {a!r} (run every section once)")
             lines[at[0]] = f"| {a} | {b} | {c} | {d} |"
     names = ", ".join(s.name for s in sections)
-    note = f"Rows of section(s) {names} re-measured {machine()}."
+    note = f"Rows of section(s) {names} re-measured {machine()}. {capacity}"
     lines = [line for line in lines if not line.startswith("Rows of section(s) ")]
     while lines and not lines[-1].strip():
         lines.pop()
@@ -376,15 +387,17 @@ def main() -> int:
     }
     try:
         text = args.out.read_text(encoding="utf-8")
+        before = cpu_capacity.line()
         with tempfile.TemporaryDirectory(prefix="quad-perf-") as name:
             done = [jobs[s](Path(name)) for s in SECTIONS if s in chosen]
+        capacity = capacity_note(before, cpu_capacity.line())
         for s in done:  # the run's temporary folder is no path of the repository: TMP
             block = re.sub(r"/tmp/soak_\w+", "TMP_SOAK", s.block.replace(name, "TMP"))
             text = replace_block(text, s.name, block)
         if set(chosen) == set(SECTIONS):
-            text = replace_block(text, "summary", summary(done))
+            text = replace_block(text, "summary", summary(done, capacity))
         else:
-            text = update_summary(text, done)
+            text = update_summary(text, done, capacity)
     except BenchError as exc:
         print(f"performance_doc: error: {exc}", file=sys.stderr)
         return 1
