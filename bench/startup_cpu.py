@@ -18,6 +18,14 @@ instead alternates 20 starts of ``python -c pass`` with the ROS wheels' bootstra
 that ``scripts/env.sh`` sets (the process starts once) and without it (the bootstrapper's
 ``.pth`` re-executes the interpreter once to set LD_LIBRARY_PATH): CPU and wall time of the
 20 starts, side by side. Every Python process of a run (nodes, helpers) starts this way.
+
+    python bench/startup_cpu.py --bytecode [--repeats 3]
+
+instead alternates the same graph with the byte-code caches of the packages' modules in
+place (what ``scripts/setup.sh`` writes, its warm phase) and with them removed, both under
+``PYTHONDONTWRITEBYTECODE=1`` (so each process of the second compiles every module it
+imports from source, as before the warm phase wrote them where that variable is set). It
+writes the caches again at the end.
 """
 
 from __future__ import annotations
@@ -98,14 +106,52 @@ def compare_python_starts(count: int, repeats: int) -> int:
     return 0
 
 
+PACKAGES = [ROOT / "src" / pkg / pkg for pkg in ("quad_common", "quad_sim", "quad_control")]
+
+
+def set_bytecode(cached: bool) -> None:
+    """Write (``compileall``) or remove the byte-code caches of the packages' modules."""
+    if cached:
+        argv = [sys.executable, "-m", "compileall", "-q", *map(str, PACKAGES)]
+        subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, timeout=300)
+        return
+    for package in PACKAGES:
+        for pyc in package.rglob("__pycache__/*.pyc"):
+            pyc.unlink()
+
+
+def compare_bytecode(args: argparse.Namespace) -> int:
+    """The --bytecode table: one graph with the caches, one without, alternating."""
+    os.environ["PYTHONDONTWRITEBYTECODE"] = "1"
+    settings = {"byte-code cached": True, "compiled at each start": False}
+
+    def run(_name: str, cached: bool, i: int) -> dict[str, float]:
+        set_bytecode(cached)
+        return one_run(Path(tmp) / f"bytecode{int(cached)}_{i}", 1, args)
+
+    try:
+        with tempfile.TemporaryDirectory(prefix="startup_cpu_") as tmp:
+            alternate(settings, args.repeats, run, COLUMNS, digits=3)
+    finally:
+        set_bytecode(True)
+    print(
+        f"\n{args.repeats} x {len(settings)} runs of scripts/run_case.sh {args.case} {args.law} "
+        "--duration 0.1 under PYTHONDONTWRITEBYTECODE=1, alternating."
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--python-starts", type=int, default=0, metavar="N")
+    p.add_argument("--bytecode", action="store_true", help="with and without byte-code caches")
     args = parse_run_options(p, argv)
     if args.python_starts:
         if not 1 <= args.python_starts <= 1000:
             p.error(f"--python-starts: {args.python_starts} is not allowed; allowed 1..1000")
         return compare_python_starts(args.python_starts, args.repeats)
+    if args.bytecode:
+        return compare_bytecode(args)
     cores = os.cpu_count() or 1
     settings = {"1 OpenBLAS thread": 1, f"{cores} OpenBLAS threads": cores}
     with tempfile.TemporaryDirectory(prefix="startup_cpu_") as tmp:

@@ -170,16 +170,24 @@ build() {
     phase_end build "$(grep -E '^Summary:' "$build_log" | tail -n 1)"
 }
 
-# warm: numba compiles each kernel at its first call and caches it beside the sources
-# (cache=True), and the build starts that cache afresh; without this, the first processes of
-# the first run after a change each compile for seconds (docs/performance.md, The main job).
-# One composed graph per law (the nodes' own classes and calls, so their own signatures),
-# not recorded, 2 steps. A failure is reported and left to the first run: the cache then
-# fills as it goes.
+# warm: first the byte-code of the packages' modules (compileall; beside the sources, where
+# the symlinked build/ imports them from): Python writes it itself on a first import, but not
+# where PYTHONDONTWRITEBYTECODE is set, and then every process compiled each of its modules
+# from source again. Then numba: it compiles each kernel at its first call and caches it
+# beside the sources (cache=True), and the build starts that cache afresh; without this, the
+# first processes of the first run after a change each compile for seconds
+# (docs/performance.md, The main job). One composed graph per law (the nodes' own classes
+# and calls, so their own signatures), not recorded, 2 steps. A failure is reported and left
+# to the first run: the cache then fills as it goes.
 warm() {
     phase_begin
+    # every time: it writes only missing or outdated files (a cleaned __pycache__ comes back)
+    if ! "$vpy" -m compileall -q "$root"/src/quad_*/quad_* >&2; then
+        phase_end warm "byte-compiling the packages under src/ failed (compileall, above)"
+        return
+    fi
     if [[ -f "$warm_stamp" && "$(cat "$warm_stamp")" == "$build_inputs" ]]; then
-        phase_end warm "up to date (numba cache filled after the last build)"
+        phase_end warm "up to date (byte-code current, numba cache filled after the last build)"
         return
     fi
     rm -f "$warm_stamp"
@@ -197,7 +205,7 @@ warm() {
         fi
     done
     printf '%s\n' "$build_inputs" >"$warm_stamp"
-    phase_end warm "numba cache filled by ${#laws[@]} composed graphs (${laws[*]})"
+    phase_end warm "byte-code written; numba cache filled by ${#laws[@]} composed graphs (${laws[*]})"
 }
 
 # colcon itself re-runs every package's install step (rewriting hooks and entry points) even

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import struct
 import subprocess
 import time
 import xml.etree.ElementTree as ET
@@ -265,6 +267,30 @@ def test_setup_sh_rerun_is_a_noop() -> None:
     assert stamp == (build / ".quad-build-stamp").read_text()
     cached = {p.name.split("-")[0] for p in (REPO_ROOT / "src").rglob("*.nbi")}
     assert {"plant.step_rows", "bstc.bstc_kernel", "px4.px4_kernel"} <= cached, sorted(cached)
+    # ... after the byte-code of every module of the packages: a process imports them without
+    # compiling, also where PYTHONDONTWRITEBYTECODE is set.
+    modules = [
+        py
+        for pkg in ("quad_common", "quad_sim", "quad_control")
+        for py in (REPO_ROOT / "src" / pkg / pkg).rglob("*.py")
+    ]
+    assert len(modules) > 50
+    stale = [str(py.relative_to(REPO_ROOT)) for py in modules if not _bytecode_current(py)]
+    assert not stale, stale
+
+
+def _bytecode_current(source: Path) -> bool:
+    """Whether ``source`` has a byte-code cache that Python accepts as current (PEP 552
+    header: magic number, timestamp flags, the source's mtime and size)."""
+    cache = Path(importlib.util.cache_from_source(str(source)))
+    if not cache.is_file():
+        return False
+    head = cache.read_bytes()[:16]
+    st = source.stat()
+    expected = struct.pack("<II", int(st.st_mtime) & 0xFFFFFFFF, st.st_size & 0xFFFFFFFF)
+    return (
+        head[:4] == importlib.util.MAGIC_NUMBER and head[4:8] == b"\0" * 4 and head[8:] == expected
+    )
 
 
 @pytest.mark.slow
