@@ -71,13 +71,18 @@ def measure(seconds: float, repeats: int) -> tuple[float, float, int]:
     return statistics.median(single), statistics.median(ratio), cpus
 
 
-def line(seconds: float = 1.0, repeats: int = 3) -> str:
-    """The one line this bench prints (bench/performance_doc.py reads it)."""
+def figures(seconds: float = 1.0, repeats: int = 3) -> str:
+    """The measured figures in words (bench/performance_doc.py quotes them)."""
     rate, ratio, cpus = measure(seconds, repeats)
     return (
-        f"cpu capacity: one process {rate / 1e6:.1f} M loop steps/s; {cpus} at once "
+        f"one process {rate / 1e6:.1f} M loop steps/s; {cpus} at once "
         f"{ratio:.2f}x one (ideal {cpus}); medians of {repeats}"
     )
+
+
+def line(seconds: float = 1.0, repeats: int = 3) -> str:
+    """The one line this bench prints."""
+    return f"cpu capacity: {figures(seconds, repeats)}"
 
 
 def main() -> int:

@@ -314,12 +314,10 @@ def cpu_model() -> str:
 
 
 def capacity_note(before: str, after: str) -> str:
-    """The machine's CPU capacity before and after the benchmarks (bench/cpu_capacity.py's
-    lines), one sentence: the figures of a CPU-bound row follow it."""
-    return (
-        f"CPU capacity (`python bench/cpu_capacity.py`) before the benchmarks: {before}; "
-        f"after: {after}."
-    ).replace("cpu capacity: ", "")
+    """The machine's CPU capacity before and after the benchmarks (cpu_capacity.figures),
+    one sentence: the figures of a CPU-bound row follow it."""
+    command = "`python bench/cpu_capacity.py`"
+    return f"CPU capacity ({command}) before the benchmarks: {before}; after: {after}."
 
 
 def summary(sections: list[Section], capacity: str) -> str:
@@ -387,10 +385,10 @@ def main() -> int:
     }
     try:
         text = args.out.read_text(encoding="utf-8")
-        before = cpu_capacity.line()
+        before = cpu_capacity.figures()
         with tempfile.TemporaryDirectory(prefix="quad-perf-") as name:
             done = [jobs[s](Path(name)) for s in SECTIONS if s in chosen]
-        capacity = capacity_note(before, cpu_capacity.line())
+        capacity = capacity_note(before, cpu_capacity.figures())
         for s in done:  # the run's temporary folder is no path of the repository: TMP
             block = re.sub(r"/tmp/soak_\w+", "TMP_SOAK", s.block.replace(name, "TMP"))
             text = replace_block(text, s.name, block)

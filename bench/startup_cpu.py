@@ -106,7 +106,8 @@ def compare_python_starts(count: int, repeats: int) -> int:
     return 0
 
 
-PACKAGES = [ROOT / "src" / pkg / pkg for pkg in ("quad_common", "quad_sim", "quad_control")]
+#: The Python packages under src/, by the glob of scripts/setup.sh's byte-code step.
+PACKAGES = sorted((ROOT / "src").glob("quad_*/quad_*"))
 
 
 def set_bytecode(cached: bool) -> None:

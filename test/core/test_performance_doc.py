@@ -25,7 +25,7 @@ def test_blocks_are_replaced_and_prose_kept():
     out = doc.replace_block(TEXT, "main", "new main\n")
     assert out == TEXT.replace("old\nlines\n", "new main\n")
     section = doc.Section("main", "cmd", "b", [("main job", "100 s", "goal 56 s", "0.62 x")])
-    capacity = doc.capacity_note("cpu capacity: one process 17.0 M", "cpu capacity: two 1.9x")
+    capacity = doc.capacity_note("one process 17.0 M", "two 1.9x")
     assert capacity == (
         "CPU capacity (`python bench/cpu_capacity.py`) before the benchmarks: one process "
         "17.0 M; after: two 1.9x."

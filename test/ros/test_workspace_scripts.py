@@ -269,11 +269,9 @@ def test_setup_sh_rerun_is_a_noop() -> None:
     assert {"plant.step_rows", "bstc.bstc_kernel", "px4.px4_kernel"} <= cached, sorted(cached)
     # ... after the byte-code of every module of the packages: a process imports them without
     # compiling, also where PYTHONDONTWRITEBYTECODE is set.
-    modules = [
-        py
-        for pkg in ("quad_common", "quad_sim", "quad_control")
-        for py in (REPO_ROOT / "src" / pkg / pkg).rglob("*.py")
-    ]
+    packages = sorted((REPO_ROOT / "src").glob("quad_*/quad_*"))  # setup.sh's glob
+    assert [p.name for p in packages] == ["quad_common", "quad_control", "quad_sim"]
+    modules = [py for package in packages for py in package.rglob("*.py")]
     assert len(modules) > 50
     stale = [str(py.relative_to(REPO_ROOT)) for py in modules if not _bytecode_current(py)]
     assert not stale, stale
